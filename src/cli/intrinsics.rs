@@ -1,0 +1,8 @@
+//! `vq3d-colmap intrinsics`: arguments (not built yet).
+
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+pub async fn run(_args: Args) -> anyhow::Result<u8> {
+    anyhow::bail!("`intrinsics` is not built yet")
+}

@@ -1,0 +1,55 @@
+//! Small file helpers shared by every writer: atomic writes (temporary file in the same folder,
+//! then rename) so that an interrupted or failed run never leaves a half-written output.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Writes `path` atomically: `f` fills a temporary file next to it, which is renamed over
+/// `path` only when `f` succeeds.
+pub fn write_atomic<F>(path: &Path, f: F) -> std::io::Result<()>
+where
+    F: FnOnce(&mut std::io::BufWriter<&mut std::fs::File>) -> std::io::Result<()>,
+{
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let mut tmp = tempfile::Builder::new().prefix(".tmp-").tempfile_in(dir)?;
+    {
+        let mut w = std::io::BufWriter::new(tmp.as_file_mut());
+        f(&mut w)?;
+        w.flush()?;
+    }
+    tmp.as_file().sync_all().ok();
+    tmp.persist(path).map_err(|e| e.error)?;
+    Ok(())
+}
+
+/// Atomically writes bytes.
+pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic(path, |w| w.write_all(bytes))
+}
+
+/// Atomically writes pretty JSON.
+pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> std::io::Result<()> {
+    write_atomic(path, |w| {
+        serde_json::to_writer_pretty(&mut *w, value).map_err(std::io::Error::other)?;
+        w.write_all(b"\n")
+    })
+}
+
+/// Creates a fresh temporary sibling directory for `final_dir`; call [`commit_dir`] to move it
+/// into place once it is complete.
+pub fn staging_dir(final_dir: &Path) -> std::io::Result<PathBuf> {
+    let parent = final_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent)?;
+    let name = final_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = tempfile::Builder::new().prefix(&format!(".{name}.tmp-")).tempdir_in(parent)?;
+    Ok(tmp.keep())
+}
+
+/// Replaces `final_dir` with the completed `staging` directory.
+pub fn commit_dir(staging: &Path, final_dir: &Path) -> std::io::Result<()> {
+    if final_dir.exists() {
+        std::fs::remove_dir_all(final_dir)?;
+    }
+    std::fs::rename(staging, final_dir)
+}

@@ -1,0 +1,1 @@
+//! Pipelines over COLMAP: frame extraction, `reconstruct` (stages, resume manifest), `batch`.

@@ -1,0 +1,1 @@
+//! Exports: JSON / CSV / Markdown tables and SVG plots.

@@ -1,0 +1,1 @@
+//! Synthetic egocentric clips with exact ground truth.

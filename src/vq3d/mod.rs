@@ -1,0 +1,1 @@
+//! Ego4D VQ3D: formats, localization, metrics.
