@@ -1,0 +1,98 @@
+//! Shared helpers for the integration tests: finding COLMAP and the shared fixtures (skipping,
+//! or failing when `VQ3D_REQUIRE_COLMAP=1` / `VQ3D_REQUIRE_FIXTURES=1`), running the real
+//! binary, and a per-run cache so that several tests can share one generated clip or one
+//! COLMAP reconstruction instead of each paying for its own.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The `vq3d-colmap` binary built for these tests.
+pub fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_vq3d-colmap"))
+}
+
+/// Runs the binary with `args`; returns its output (whatever the exit status).
+pub fn run_bin<I, S>(args: I) -> Output
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    Command::new(bin()).args(args).output().expect("failed to start vq3d-colmap")
+}
+
+/// Runs the binary and panics with its stderr unless it succeeds; returns stdout.
+pub fn run_ok<I, S>(args: I) -> String
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    let args: Vec<std::ffi::OsString> = args.into_iter().map(|a| a.as_ref().to_owned()).collect();
+    let out = run_bin(&args);
+    assert!(
+        out.status.success(),
+        "vq3d-colmap {:?} failed ({}):\n{}\n{}",
+        args,
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn required(var: &str) -> bool {
+    std::env::var(var).is_ok_and(|v| v == "1")
+}
+
+/// True when `colmap` is on PATH. When it is not: panics under `VQ3D_REQUIRE_COLMAP=1`,
+/// otherwise prints a notice and returns false so the caller can skip.
+pub fn require_colmap(test: &str) -> bool {
+    let ok = Command::new("colmap").arg("-h").output().is_ok_and(|o| !o.stdout.is_empty());
+    if !ok {
+        assert!(!required("VQ3D_REQUIRE_COLMAP"), "{test}: colmap is required (VQ3D_REQUIRE_COLMAP=1) but not found");
+        eprintln!("SKIP {test}: colmap not found on PATH");
+    }
+    ok
+}
+
+/// The shared fixtures folder (`../shared/fixtures`, or `VQ3D_FIXTURES`). When absent: panics
+/// under `VQ3D_REQUIRE_FIXTURES=1`, otherwise prints a notice and returns None.
+pub fn fixtures(test: &str) -> Option<PathBuf> {
+    let dir = std::env::var_os("VQ3D_FIXTURES")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures"));
+    if dir.join("README.md").exists() {
+        return Some(dir);
+    }
+    assert!(
+        !required("VQ3D_REQUIRE_FIXTURES"),
+        "{test}: fixtures are required (VQ3D_REQUIRE_FIXTURES=1) but {} is missing",
+        dir.display()
+    );
+    eprintln!("SKIP {test}: fixtures not found at {}", dir.display());
+    None
+}
+
+/// A folder for this run's shared, expensive artefacts (under `target/`, so never committed).
+pub fn cache_dir() -> PathBuf {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/test-cache");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Produces `cache_dir()/key` once (until `target/` is cleaned): `make` runs under an
+/// exclusive file lock and its result is kept only when it returns normally.
+pub fn cached(key: &str, make: impl FnOnce(&Path)) -> PathBuf {
+    let dir = cache_dir().join(key);
+    let lock = std::fs::File::create(cache_dir().join(format!("{key}.lock"))).unwrap();
+    lock.lock().unwrap();
+    let done = cache_dir().join(format!("{key}.done"));
+    if !done.exists() {
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        make(&dir);
+        std::fs::write(&done, b"").unwrap();
+    }
+    drop(lock);
+    dir
+}
