@@ -127,7 +127,7 @@ pub fn umeyama(src: &[Vector3<f64>], dst: &[Vector3<f64>], with_scale: bool) -> 
     }
     cov /= nf;
     var_s /= nf;
-    if !(var_s > 1e-18) {
+    if var_s.is_nan() || var_s <= 1e-18 {
         return None;
     }
     let svd = cov.svd(true, true);
