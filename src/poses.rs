@@ -407,3 +407,25 @@ mod tests {
         assert!(e.contains("expected shape (N, 3, 4)"), "{e}");
     }
 }
+
+/// The video frame index a file name stands for: the last run of digits in its stem
+/// (`frame_000123.jpg` → 123, Ego4D's `color_0000861.jpg` → 861). `None` without digits.
+pub fn frame_index_from_name(name: &str) -> Option<usize> {
+    let file = name.rsplit(['/', '\\']).next().unwrap_or(name);
+    let stem = file.rsplit_once('.').map_or(file, |(s, _)| s);
+    let end = stem.rfind(|c: char| c.is_ascii_digit())? + 1;
+    let start = stem[..end].rfind(|c: char| !c.is_ascii_digit()).map_or(0, |i| i + 1);
+    stem[start..end].parse().ok()
+}
+
+#[cfg(test)]
+mod name_tests {
+    #[test]
+    fn frame_index_from_names() {
+        use super::frame_index_from_name as f;
+        assert_eq!(f("frame_000123.jpg"), Some(123));
+        assert_eq!(f("images/color_0000861.jpg"), Some(861));
+        assert_eq!(f("7.png"), Some(7));
+        assert_eq!(f("abc.jpg"), None);
+    }
+}
