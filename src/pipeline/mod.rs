@@ -1,1 +1,5 @@
 //! Pipelines over COLMAP: frame extraction, `reconstruct` (stages, resume manifest), `batch`.
+
+pub mod ego4d_intrinsics;
+pub mod frames;
+pub mod intrinsics;

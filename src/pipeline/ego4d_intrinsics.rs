@@ -1,0 +1,199 @@
+//! Ego4D's per-scan fisheye intrinsics: `scan_to_intrinsics.json`,
+//! `{scan_uid: {"('W', 'H')": {f, cx, cy, k1, k2}}}` — COLMAP's RADIAL_FISHEYE parameters for
+//! frames of that resolution. Both Ego4D's file and the method authors' file use this layout;
+//! `intrinsics` writes it too. Ego4D's own reader looks the resolution up from the first frame
+//! (`str((str(W), str(H)))`), and so does [`ScanIntrinsicsFile::lookup`].
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::io_util;
+
+#[derive(Debug, thiserror::Error)]
+pub enum IntrinsicsFileError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not valid JSON: {source}")]
+    Json { path: PathBuf, source: serde_json::Error },
+    #[error("{path}: {msg}")]
+    Format { path: PathBuf, msg: String },
+    #[error("{path}: no scan {scan:?}; scans in the file: {available}")]
+    NoScan { path: PathBuf, scan: String, available: String },
+    #[error("{path}: scan {scan:?} has no intrinsics for {width}x{height}; it has: {available}")]
+    NoResolution { path: PathBuf, scan: String, width: u32, height: u32, available: String },
+}
+
+/// RADIAL_FISHEYE parameters of one resolution.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FisheyeIntrinsics {
+    pub f: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub k1: f64,
+    pub k2: f64,
+}
+
+impl FisheyeIntrinsics {
+    /// In COLMAP's RADIAL_FISHEYE order `f, cx, cy, k1, k2`.
+    pub fn colmap_params(&self) -> [f64; 5] {
+        [self.f, self.cx, self.cy, self.k1, self.k2]
+    }
+
+    /// `f,cx,cy,k1,k2` for `--ImageReader.camera_params`, each number printed so that it parses
+    /// back to exactly the same f64.
+    pub fn colmap_params_arg(&self) -> String {
+        self.colmap_params().iter().map(|v| format!("{v:?}")).collect::<Vec<_>>().join(",")
+    }
+}
+
+/// The COLMAP options that keep the given intrinsics fixed through the mapper's bundle
+/// adjustments (`--Mapper.ba_refine_*` 0).
+pub const FIXED_INTRINSICS_MAPPER_OPTIONS: [(&str, &str); 3] = [
+    ("Mapper.ba_refine_focal_length", "0"),
+    ("Mapper.ba_refine_principal_point", "0"),
+    ("Mapper.ba_refine_extra_params", "0"),
+];
+
+/// The key Ego4D uses for a resolution: `('1920', '1080')`.
+pub fn resolution_key(width: u32, height: u32) -> String {
+    format!("('{width}', '{height}')")
+}
+
+/// Parses `('1920', '1080')` (quotes optional, also `1920x1080`).
+pub fn parse_resolution_key(key: &str) -> Option<(u32, u32)> {
+    let nums: Vec<&str> = key.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).collect();
+    let ok = key.chars().all(|c| c.is_ascii_digit() || " ()'\",x".contains(c));
+    match (ok, nums.as_slice()) {
+        (true, [w, h]) => Some((w.parse().ok()?, h.parse().ok()?)),
+        _ => None,
+    }
+}
+
+/// A whole `scan_to_intrinsics.json`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ScanIntrinsicsFile {
+    /// scan → (width, height) → intrinsics.
+    pub scans: BTreeMap<String, BTreeMap<(u32, u32), FisheyeIntrinsics>>,
+    /// Where it was read from (for messages).
+    pub path: PathBuf,
+}
+
+impl ScanIntrinsicsFile {
+    pub fn read(path: &Path) -> Result<Self, IntrinsicsFileError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| IntrinsicsFileError::Io { path: path.to_path_buf(), source })?;
+        let root: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|source| IntrinsicsFileError::Json { path: path.to_path_buf(), source })?;
+        let fmt = |msg: String| IntrinsicsFileError::Format { path: path.to_path_buf(), msg };
+        let obj = root
+            .as_object()
+            .ok_or_else(|| fmt("expected an object {scan_uid: {\"('W', 'H')\": {f, cx, cy, k1, k2}}}".into()))?;
+        let mut scans = BTreeMap::new();
+        for (scan, res) in obj {
+            let res =
+                res.as_object().ok_or_else(|| fmt(format!("scan {scan:?}: expected an object of resolutions")))?;
+            let mut by_res = BTreeMap::new();
+            for (key, v) in res {
+                let (w, h) = parse_resolution_key(key).ok_or_else(|| {
+                    fmt(format!("scan {scan:?}: resolution key {key:?} is not like \"('1920', '1080')\""))
+                })?;
+                let num = |name: &str| -> Result<f64, IntrinsicsFileError> {
+                    let x = v.get(name).ok_or_else(|| fmt(format!("scan {scan:?} {key}: missing \"{name}\"")))?;
+                    // Ego4D's parser kept COLMAP's text, so numbers may come as strings.
+                    let n = x.as_f64().or_else(|| x.as_str().and_then(|s| s.trim().parse().ok()));
+                    n.filter(|n| n.is_finite())
+                        .ok_or_else(|| fmt(format!("scan {scan:?} {key}: \"{name}\" = {x} is not a finite number")))
+                };
+                let intr =
+                    FisheyeIntrinsics { f: num("f")?, cx: num("cx")?, cy: num("cy")?, k1: num("k1")?, k2: num("k2")? };
+                if intr.f <= 0.0 {
+                    return Err(fmt(format!("scan {scan:?} {key}: focal length {} must be > 0", intr.f)));
+                }
+                by_res.insert((w, h), intr);
+            }
+            scans.insert(scan.clone(), by_res);
+        }
+        Ok(ScanIntrinsicsFile { scans, path: path.to_path_buf() })
+    }
+
+    /// Writes the Ego4D layout (atomically).
+    pub fn write(&self, path: &Path) -> Result<(), IntrinsicsFileError> {
+        io_util::write_json_atomic(path, &self.to_json())
+            .map_err(|source| IntrinsicsFileError::Io { path: path.to_path_buf(), source })
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut root = serde_json::Map::new();
+        for (scan, res) in &self.scans {
+            let mut m = serde_json::Map::new();
+            for ((w, h), i) in res {
+                m.insert(resolution_key(*w, *h), serde_json::to_value(i).expect("plain numbers"));
+            }
+            root.insert(scan.clone(), serde_json::Value::Object(m));
+        }
+        serde_json::Value::Object(root)
+    }
+
+    /// The intrinsics of `scan` at exactly `width`×`height` (errors list what there is).
+    pub fn lookup(&self, scan: &str, width: u32, height: u32) -> Result<FisheyeIntrinsics, IntrinsicsFileError> {
+        let res = self.scans.get(scan).ok_or_else(|| IntrinsicsFileError::NoScan {
+            path: self.path.clone(),
+            scan: scan.to_string(),
+            available: self.scans.keys().map(|s| format!("{s:?}")).collect::<Vec<_>>().join(", "),
+        })?;
+        res.get(&(width, height)).copied().ok_or_else(|| IntrinsicsFileError::NoResolution {
+            path: self.path.clone(),
+            scan: scan.to_string(),
+            width,
+            height,
+            available: res.keys().map(|(w, h)| format!("{w}x{h}")).collect::<Vec<_>>().join(", "),
+        })
+    }
+}
+
+/// Reads `path` and looks up `scan` at `width`×`height`.
+pub fn lookup(path: &Path, scan: &str, width: u32, height: u32) -> Result<FisheyeIntrinsics, IntrinsicsFileError> {
+    ScanIntrinsicsFile::read(path)?.lookup(scan, width, height)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_round_trip() {
+        assert_eq!(resolution_key(1920, 1080), "('1920', '1080')");
+        assert_eq!(parse_resolution_key("('1920', '1080')"), Some((1920, 1080)));
+        assert_eq!(parse_resolution_key("(1440, 1080)"), Some((1440, 1080)));
+        assert_eq!(parse_resolution_key("1440x1080"), Some((1440, 1080)));
+        assert_eq!(parse_resolution_key("('1920', '1080', '3')"), None);
+        assert_eq!(parse_resolution_key("width"), None);
+    }
+
+    #[test]
+    fn params_print_exactly() {
+        let i = FisheyeIntrinsics { f: 1076.5858156306927, cx: 960.0, cy: 540.0, k1: 0.3148276404844933, k2: 0.1 };
+        let back: Vec<f64> = i.colmap_params_arg().split(',').map(|s| s.parse().unwrap()).collect();
+        assert_eq!(back, i.colmap_params());
+    }
+
+    #[test]
+    fn bad_files_name_the_problem() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("s.json");
+        std::fs::write(&p, r#"{"scan": {"('10', '20')": {"f": 1, "cx": 2, "cy": 3, "k1": 0.1}}}"#).unwrap();
+        let e = ScanIntrinsicsFile::read(&p).unwrap_err().to_string();
+        assert!(e.contains("\"k2\"") && e.contains("s.json"), "{e}");
+        std::fs::write(&p, r#"{"scan": {"10 by 20": {"f": 1, "cx": 2, "cy": 3, "k1": 0.1, "k2": 0}}}"#).unwrap();
+        assert!(ScanIntrinsicsFile::read(&p).unwrap_err().to_string().contains("resolution key"));
+        std::fs::write(&p, r#"{"scan": {"('10', '20')": {"f": "5.5", "cx": 2, "cy": 3, "k1": 0.1, "k2": 0}}}"#)
+            .unwrap();
+        let f = ScanIntrinsicsFile::read(&p).unwrap();
+        assert_eq!(f.lookup("scan", 10, 20).unwrap().f, 5.5);
+        let e = f.lookup("scan", 11, 20).unwrap_err().to_string();
+        assert!(e.contains("10x20") && e.contains("11x20"), "{e}");
+        assert!(f.lookup("other", 10, 20).unwrap_err().to_string().contains("\"scan\""));
+    }
+}

@@ -1,0 +1,1 @@
+//! Intrinsics estimation from windows of sharp frames (being built).
