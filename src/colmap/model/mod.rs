@@ -1,6 +1,408 @@
 //! COLMAP's sparse model (cameras, images, points3D) as plain Rust values, and its readers and
 //! writers for the `.bin` and `.txt` layouts. A `sparse/` folder with sub-models `0`, `1`, … is
 //! read as a list of [`Reconstruction`]s.
+//!
+//! Readers never trust a count before checking it against the bytes left in the file, never
+//! panic on bad input, and reject NaN/infinite numbers, unknown camera models, duplicate ids
+//! and cross-references to cameras/images/2D points that do not exist. Errors
+//! ([`ModelError`]) name the file, the byte offset or line, the record and what was expected.
+//!
+//! Writers validate the whole reconstruction first, then write each file atomically
+//! (temporary file + rename), so a failure never leaves a half-written file. Records are
+//! written in id order, or in a given [`ModelOrder`] — [`ModelOrder::colmap38_after_reading`]
+//! gives the order COLMAP 3.8 itself would write, for byte-identical conversions.
 
+pub mod binary;
+mod error;
+pub mod order;
+pub mod random;
+mod stats;
+pub mod text;
 mod types;
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+pub use error::ModelError;
+pub use stats::ModelStats;
 pub use types::*;
+
+use crate::geometry::Rigid3;
+
+/// Which of COLMAP's two layouts a model folder uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModelFormat {
+    Binary,
+    Text,
+}
+
+impl ModelFormat {
+    fn ext(self) -> &'static str {
+        match self {
+            ModelFormat::Binary => "bin",
+            ModelFormat::Text => "txt",
+        }
+    }
+}
+
+/// The order of the records in a model's files (ids as they appear in each file).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ModelOrder {
+    pub cameras: Vec<u32>,
+    pub images: Vec<u32>,
+    pub points3d: Vec<u64>,
+}
+
+impl ModelOrder {
+    /// Ids in ascending order (what this crate's writers use by default).
+    pub fn sorted(rec: &Reconstruction) -> Self {
+        ModelOrder {
+            cameras: rec.cameras.keys().copied().collect(),
+            images: rec.images.keys().copied().collect(),
+            points3d: rec.points3d.keys().copied().collect(),
+        }
+    }
+
+    /// The order in which COLMAP 3.8 (libstdc++ build) writes a model it read in `self`'s order.
+    pub fn colmap38_after_reading(&self) -> Self {
+        let widen = |v: &[u32]| v.iter().map(|&x| x as u64).collect::<Vec<_>>();
+        ModelOrder {
+            cameras: order::colmap38_iteration_order(&widen(&self.cameras)).into_iter().map(|x| x as u32).collect(),
+            images: order::colmap38_iteration_order(&widen(&self.images)).into_iter().map(|x| x as u32).collect(),
+            points3d: order::colmap38_iteration_order(&self.points3d),
+        }
+    }
+}
+
+/// COLMAP's `(qw, qx, qy, qz), (tx, ty, tz)` to a rigid transform. The quaternion is normalized
+/// exactly as COLMAP 3.8 does when it reads a model (Eigen's vectorized `norm()`), so values
+/// round-trip bit for bit through COLMAP.
+pub fn qvec_to_rigid(q: [f64; 4], t: [f64; 3]) -> Result<Rigid3, String> {
+    let [w, x, y, z] = q;
+    if !q.iter().chain(t.iter()).all(|v| v.is_finite()) {
+        return Err(format!("pose must be finite numbers, found q = {q:?}, t = {t:?}"));
+    }
+    let norm = ((w * w + y * y) + (x * x + z * z)).sqrt();
+    if norm == 0.0 || !norm.is_finite() {
+        return Err(format!("quaternion {q:?} has no valid norm"));
+    }
+    let rotation = UnitQuaternion::new_unchecked(Quaternion::new(w / norm, x / norm, y / norm, z / norm));
+    Ok(Rigid3 { rotation, translation: Vector3::from(t) })
+}
+
+/// A rigid transform as COLMAP's `(qw, qx, qy, qz), (tx, ty, tz)`.
+pub fn rigid_to_qvec(r: &Rigid3) -> ([f64; 4], [f64; 3]) {
+    let q = r.rotation.quaternion();
+    ([q.w, q.i, q.j, q.k], [r.translation.x, r.translation.y, r.translation.z])
+}
+
+const NAMES: [&str; 3] = ["cameras", "images", "points3D"];
+
+/// Which layout `dir` holds (binary preferred when both are complete, as COLMAP does).
+pub fn detect_format(dir: &Path) -> Result<ModelFormat, ModelError> {
+    for newer in ["rigs.bin", "frames.bin", "rigs.txt", "frames.txt"] {
+        if dir.join(newer).exists() {
+            return Err(ModelError::Unsupported {
+                path: dir.to_path_buf(),
+                message: format!(
+                    "{newer} present: this model was written by COLMAP 3.12 or newer, whose rigs and frames \
+                     (multi-camera rigs, frame poses) are not supported; export it with COLMAP ≤ 3.11 \
+                     or a single-camera pipeline (this crate reads the layout of COLMAP 3.8–3.11)"
+                ),
+            });
+        }
+    }
+    let complete = |f: ModelFormat| NAMES.iter().all(|n| dir.join(format!("{n}.{}", f.ext())).is_file());
+    if complete(ModelFormat::Binary) {
+        return Ok(ModelFormat::Binary);
+    }
+    if complete(ModelFormat::Text) {
+        return Ok(ModelFormat::Text);
+    }
+    if !dir.is_dir() {
+        return Err(ModelError::NotAModel { path: dir.to_path_buf(), message: "no such folder".into() });
+    }
+    let present: Vec<String> = ["bin", "txt"]
+        .iter()
+        .flat_map(|e| NAMES.iter().map(move |n| format!("{n}.{e}")))
+        .filter(|f| dir.join(f).is_file())
+        .collect();
+    Err(ModelError::NotAModel {
+        path: dir.to_path_buf(),
+        message: if present.is_empty() {
+            "not a COLMAP model folder: expected cameras, images and points3D as .bin or .txt".into()
+        } else {
+            format!(
+                "incomplete COLMAP model: found only {}; expected cameras, images and points3D with the same extension",
+                present.join(", ")
+            )
+        },
+    })
+}
+
+fn open(path: &Path) -> Result<(BufReader<File>, u64), ModelError> {
+    let f = File::open(path).map_err(|e| ModelError::io(path, e))?;
+    let len = f.metadata().map_err(|e| ModelError::io(path, e))?.len();
+    Ok((BufReader::with_capacity(1 << 20, f), len))
+}
+
+/// Reads the model in `dir` (binary or text, detected).
+pub fn read_model(dir: &Path) -> Result<Reconstruction, ModelError> {
+    read_model_impl(dir, None)
+}
+
+/// Reads the model in `dir` and the order of the records in its files.
+pub fn read_model_ordered(dir: &Path) -> Result<(Reconstruction, ModelOrder), ModelError> {
+    let mut order = ModelOrder::default();
+    let rec = read_model_impl(dir, Some(&mut order))?;
+    Ok((rec, order))
+}
+
+fn read_model_impl(dir: &Path, mut order: Option<&mut ModelOrder>) -> Result<Reconstruction, ModelError> {
+    let format = detect_format(dir)?;
+    let file = |n: &str| dir.join(format!("{n}.{}", format.ext()));
+    let (cameras, images, points3d) = match format {
+        ModelFormat::Binary => {
+            let p = file("cameras");
+            let (r, len) = open(&p)?;
+            let cameras = binary::read_cameras(r, len, &p, order.as_deref_mut().map(|o| &mut o.cameras))?;
+            let p = file("images");
+            let (r, len) = open(&p)?;
+            let images = binary::read_images(r, len, &p, order.as_deref_mut().map(|o| &mut o.images))?;
+            let p = file("points3D");
+            let (r, len) = open(&p)?;
+            let points = binary::read_points3d(r, len, &p, order.map(|o| &mut o.points3d))?;
+            (cameras, images, points)
+        }
+        ModelFormat::Text => {
+            let p = file("cameras");
+            let cameras = text::read_cameras(open(&p)?.0, &p, order.as_deref_mut().map(|o| &mut o.cameras))?;
+            let p = file("images");
+            let images = text::read_images(open(&p)?.0, &p, order.as_deref_mut().map(|o| &mut o.images))?;
+            let p = file("points3D");
+            let points = text::read_points3d(open(&p)?.0, &p, order.map(|o| &mut o.points3d))?;
+            (cameras, images, points)
+        }
+    };
+    let rec = Reconstruction { cameras, images, points3d };
+    check_references(&rec, &file("images"), &file("points3D"))?;
+    Ok(rec)
+}
+
+/// Cross-references: each image's camera exists; each track element names an existing image
+/// and 2D point; each 2D point's 3D point exists.
+fn check_references(rec: &Reconstruction, images_path: &Path, points_path: &Path) -> Result<(), ModelError> {
+    let invalid = |path: &Path, record: String, message: String| ModelError::Invalid {
+        path: path.to_path_buf(),
+        location: "after reading".into(),
+        record,
+        message,
+    };
+    for im in rec.images.values() {
+        if !rec.cameras.contains_key(&im.camera_id) {
+            return Err(invalid(
+                images_path,
+                format!("image id {} ({})", im.id, im.name),
+                format!("camera id {} is not in the cameras file", im.camera_id),
+            ));
+        }
+        for (k, p) in im.points2d.iter().enumerate() {
+            if let Some(pid) = p.point3d_id
+                && !rec.points3d.contains_key(&pid)
+            {
+                return Err(invalid(
+                    images_path,
+                    format!("image id {} ({}), 2D point {k}", im.id, im.name),
+                    format!("point3D id {pid} is not in the points3D file"),
+                ));
+            }
+        }
+    }
+    for p in rec.points3d.values() {
+        for t in &p.track {
+            let ok = rec.images.get(&t.image_id).is_some_and(|im| (t.point2d_idx as usize) < im.points2d.len());
+            if !ok {
+                return Err(invalid(
+                    points_path,
+                    format!("point3D id {}", p.id),
+                    format!(
+                        "track element (image {}, 2D point {}) does not exist in the images file",
+                        t.image_id, t.point2d_idx
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads every reconstruction under `dir`: a model folder gives one entry (named after the
+/// folder); a `sparse/` folder gives its numbered sub-models `0`, `1`, … in numeric order.
+pub fn read_sparse(dir: &Path) -> Result<Vec<(String, Reconstruction)>, ModelError> {
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| ".".into());
+    match detect_format(dir) {
+        Ok(_) => return Ok(vec![(name, read_model(dir)?)]),
+        Err(e @ ModelError::Unsupported { .. }) => return Err(e),
+        Err(_) => {}
+    }
+    let mut subs: Vec<(u64, String, PathBuf)> = Vec::new();
+    let entries = std::fs::read_dir(dir).map_err(|e| ModelError::io(dir, e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| ModelError::io(dir, e))?;
+        let n = entry.file_name().to_string_lossy().into_owned();
+        if let Ok(k) = n.parse::<u64>()
+            && entry.path().is_dir()
+        {
+            subs.push((k, n, entry.path()));
+        }
+    }
+    if subs.is_empty() {
+        return Err(ModelError::NotAModel {
+            path: dir.to_path_buf(),
+            message: "neither a COLMAP model folder (cameras/images/points3D .bin or .txt) nor a sparse folder \
+                      with numbered sub-models (0, 1, …)"
+                .into(),
+        });
+    }
+    subs.sort();
+    subs.into_iter().map(|(_, n, p)| Ok((n, read_model(&p)?))).collect()
+}
+
+/// Checks everything a writer needs, so that writing can only fail on I/O.
+fn validate_for_write(rec: &Reconstruction, dir: &Path, format: ModelFormat) -> Result<(), ModelError> {
+    let bad = |file: &str, record: String, message: String| ModelError::Unwritable {
+        path: dir.join(format!("{file}.{}", format.ext())),
+        record,
+        message,
+    };
+    for (id, c) in &rec.cameras {
+        if c.id != *id {
+            return Err(bad("cameras", format!("camera id {id}"), format!("stored under id {id} but says {}", c.id)));
+        }
+        if !c.params_valid() {
+            return Err(bad(
+                "cameras",
+                format!("camera id {id}"),
+                format!("{} needs {} parameters, has {}", c.model, c.model.num_params(), c.params.len()),
+            ));
+        }
+        if c.params.iter().any(|v| !v.is_finite()) {
+            return Err(bad("cameras", format!("camera id {id}"), format!("non-finite parameter in {:?}", c.params)));
+        }
+    }
+    for (id, im) in &rec.images {
+        let record = || format!("image id {id} ({})", im.name);
+        if im.id != *id {
+            return Err(bad("images", record(), format!("stored under id {id} but says {}", im.id)));
+        }
+        if im.name.is_empty() || im.name.contains('\0') {
+            return Err(bad("images", record(), "an image name must be non-empty and contain no NUL byte".into()));
+        }
+        if format == ModelFormat::Text && im.name.chars().any(|c| c.is_whitespace()) {
+            return Err(bad("images", record(), "images.txt cannot store an image name containing whitespace".into()));
+        }
+        let (q, t) = rigid_to_qvec(&im.cam_from_world);
+        if !q.iter().chain(t.iter()).all(|v| v.is_finite()) {
+            return Err(bad("images", record(), "non-finite pose".into()));
+        }
+        if let Some(k) = im.points2d.iter().position(|p| !(p.xy.x.is_finite() && p.xy.y.is_finite())) {
+            return Err(bad("images", record(), format!("2D point {k} has non-finite coordinates")));
+        }
+        if im.points2d.iter().any(|p| p.point3d_id == Some(INVALID_POINT3D_ID)) {
+            return Err(bad("images", record(), "a 2D point uses the reserved id u64::MAX (write None)".into()));
+        }
+    }
+    for (id, p) in &rec.points3d {
+        if p.id != *id {
+            return Err(bad("points3D", format!("point3D id {id}"), format!("stored under id {id} but says {}", p.id)));
+        }
+        if !(p.xyz.iter().all(|v| v.is_finite()) && p.error.is_finite()) {
+            return Err(bad("points3D", format!("point3D id {id}"), "non-finite position or error".into()));
+        }
+    }
+    Ok(())
+}
+
+fn check_order(rec: &Reconstruction, order: &ModelOrder, dir: &Path) -> Result<(), ModelError> {
+    fn same<K: Ord + Copy + std::fmt::Display, V>(
+        ids: &[K],
+        map: &std::collections::BTreeMap<K, V>,
+        what: &str,
+        dir: &Path,
+    ) -> Result<(), ModelError> {
+        let mut sorted = ids.to_vec();
+        sorted.sort_unstable();
+        if sorted.len() != map.len() || !sorted.iter().zip(map.keys()).all(|(a, b)| a == b) {
+            return Err(ModelError::Unwritable {
+                path: dir.to_path_buf(),
+                record: format!("{what} order"),
+                message: format!("the given order is not a permutation of the {} {what} ids", map.len()),
+            });
+        }
+        Ok(())
+    }
+    same(&order.cameras, &rec.cameras, "camera", dir)?;
+    same(&order.images, &rec.images, "image", dir)?;
+    same(&order.points3d, &rec.points3d, "point3D", dir)
+}
+
+fn write_file(
+    path: &Path,
+    f: impl FnOnce(&mut std::io::BufWriter<&mut File>) -> std::io::Result<()>,
+) -> Result<(), ModelError> {
+    crate::io_util::write_atomic(path, f).map_err(|e| ModelError::io(path, e))
+}
+
+/// Writes `rec` into `dir` as `cameras.bin`, `images.bin`, `points3D.bin` (records by id).
+pub fn write_model_bin(rec: &Reconstruction, dir: &Path) -> Result<(), ModelError> {
+    write_model(rec, dir, ModelFormat::Binary, None)
+}
+
+/// Writes `rec` into `dir` as `cameras.txt`, `images.txt`, `points3D.txt` (records by id).
+pub fn write_model_txt(rec: &Reconstruction, dir: &Path) -> Result<(), ModelError> {
+    write_model(rec, dir, ModelFormat::Text, None)
+}
+
+/// Writes `rec` in `format`, records in `order` (ids ascending when `None`).
+pub fn write_model(
+    rec: &Reconstruction,
+    dir: &Path,
+    format: ModelFormat,
+    order: Option<&ModelOrder>,
+) -> Result<(), ModelError> {
+    validate_for_write(rec, dir, format)?;
+    if let Some(o) = order {
+        check_order(rec, o, dir)?;
+    }
+    std::fs::create_dir_all(dir).map_err(|e| ModelError::io(dir, e))?;
+    let path = |n: &str| dir.join(format!("{n}.{}", format.ext()));
+    macro_rules! records {
+        ($map:expr, $ids:ident) => {
+            match order {
+                Some(o) => Box::new(o.$ids.iter().map(|id| &$map[id])) as Box<dyn ExactSizeIterator<Item = _>>,
+                None => Box::new($map.values()),
+            }
+        };
+    }
+    let stats = rec.stats();
+    match format {
+        ModelFormat::Binary => {
+            write_file(&path("cameras"), |w| binary::write_cameras(w, records!(rec.cameras, cameras)))?;
+            write_file(&path("images"), |w| binary::write_images(w, records!(rec.images, images)))?;
+            write_file(&path("points3D"), |w| binary::write_points3d(w, records!(rec.points3d, points3d)))?;
+        }
+        ModelFormat::Text => {
+            write_file(&path("cameras"), |w| text::write_cameras(w, records!(rec.cameras, cameras)))?;
+            write_file(&path("images"), |w| {
+                text::write_images(w, records!(rec.images, images), stats.mean_observations_per_image)
+            })?;
+            write_file(&path("points3D"), |w| {
+                text::write_points3d(w, records!(rec.points3d, points3d), stats.mean_track_length)
+            })?;
+        }
+    }
+    Ok(())
+}
