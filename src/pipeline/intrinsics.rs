@@ -1,1 +1,674 @@
-//! Intrinsics estimation from windows of sharp frames (being built).
+//! Fisheye intrinsics from windows of sharp frames: the first step of Ego4D's VQ3D baseline
+//! (`Camera_Intrinsics_API/get_camera_intrinsics.py`), done over several windows.
+//!
+//! 1. Every frame is scored by the variance of its Laplacian (OpenCV's `Laplacian(gray, CV_64F)`
+//!    with the 3×3 kernel `[0 1 0; 1 −4 1; 0 1 0]`, reflect-101 borders, on OpenCV's 8-bit grey);
+//!    a frame is sharp when the variance is above the threshold (Ego4D: 100).
+//! 2. Runs of consecutive sharp frames are cut into windows of up to `window` frames (Ego4D: 11);
+//!    up to `max_windows` of them, spread over the clip, are kept. A blurred frame is never in a
+//!    window.
+//! 3. COLMAP runs on each window alone with one RADIAL_FISHEYE camera (feature_extractor,
+//!    exhaustive or sequential matcher, mapper refining f and k1, k2) — subprocesses, CPU only.
+//! 4. The per-window cameras and their per-parameter median are reported; the median is written
+//!    in the `scan_to_intrinsics.json` layout so that it can be used directly.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::io_util;
+use crate::pipeline::ego4d_intrinsics::{FisheyeIntrinsics, ScanIntrinsicsFile};
+use crate::pipeline::frames::{self, ExtractOptions};
+
+#[derive(Debug, thiserror::Error)]
+pub enum IntrinsicsError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: cannot read image: {source}")]
+    Image { path: PathBuf, source: image::ImageError },
+    #[error(transparent)]
+    Frames(#[from] frames::FramesError),
+    #[error(transparent)]
+    File(#[from] crate::pipeline::ego4d_intrinsics::IntrinsicsFileError),
+    #[error("{0}")]
+    Invalid(String),
+    #[error("colmap could not be started ({source}); is COLMAP installed and on PATH?")]
+    Spawn { source: std::io::Error },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> IntrinsicsError + '_ {
+    move |source| IntrinsicsError::Io { path: path.to_path_buf(), source }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sharpness
+
+/// OpenCV's RGB → 8-bit grey (`cv2.cvtColor(…, COLOR_RGB2GRAY)`, fixed point).
+fn gray_u8(img: &image::RgbImage) -> Vec<u8> {
+    img.pixels().map(|p| ((p[0] as u32 * 4899 + p[1] as u32 * 9617 + p[2] as u32 * 1868 + 8192) >> 14) as u8).collect()
+}
+
+/// Variance of the Laplacian of a grey image (`cv2.Laplacian(gray, cv2.CV_64F).var()`).
+pub fn laplacian_variance_gray(gray: &[u8], width: usize, height: usize) -> f64 {
+    if width == 0 || height == 0 {
+        return 0.0;
+    }
+    // Reflect-101 border: index −1 → 1, n → n − 2 (a single row/column reflects onto itself).
+    let refl = |i: isize, n: usize| -> usize {
+        if n == 1 {
+            0
+        } else if i < 0 {
+            (-i) as usize
+        } else if i as usize >= n {
+            2 * (n - 1) - i as usize
+        } else {
+            i as usize
+        }
+    };
+    let at = |x: isize, y: isize| gray[refl(y, height) * width + refl(x, width)] as f64;
+    let (mut sum, mut sum2) = (0.0f64, 0.0f64);
+    for y in 0..height as isize {
+        for x in 0..width as isize {
+            let l = at(x - 1, y) + at(x + 1, y) + at(x, y - 1) + at(x, y + 1) - 4.0 * at(x, y);
+            sum += l;
+            sum2 += l * l;
+        }
+    }
+    let n = (width * height) as f64;
+    let mean = sum / n;
+    (sum2 / n - mean * mean).max(0.0)
+}
+
+/// Variance of the Laplacian of an image file.
+pub fn laplacian_variance(path: &Path) -> Result<f64, IntrinsicsError> {
+    let img = image::open(path).map_err(|source| IntrinsicsError::Image { path: path.to_path_buf(), source })?;
+    let rgb = img.to_rgb8();
+    Ok(laplacian_variance_gray(&gray_u8(&rgb), rgb.width() as usize, rgb.height() as usize))
+}
+
+/// One frame's score.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameSharpness {
+    pub file: String,
+    pub laplacian_variance: f64,
+    pub sharp: bool,
+}
+
+/// Scores `files` (in `dir`) in parallel.
+pub fn score_frames(dir: &Path, files: &[String], threshold: f64) -> Result<Vec<FrameSharpness>, IntrinsicsError> {
+    files
+        .par_iter()
+        .map(|f| {
+            let v = laplacian_variance(&dir.join(f))?;
+            Ok(FrameSharpness { file: f.clone(), laplacian_variance: v, sharp: v > threshold })
+        })
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Windows
+
+/// A window: positions `first, first + step, …` (`len` frames) in the frame list.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Window {
+    pub positions: Vec<usize>,
+}
+
+/// Cuts the runs of consecutive sharp frames into windows of `window` frames taking every
+/// `step`-th frame of the run (a window spans `(window − 1)·step + 1` sharp frames); a run's
+/// remainder becomes a window when it has at least `min_window` frames. Then keeps at most
+/// `max_windows`, full windows first, evenly spread over the clip.
+pub fn select_windows(
+    sharp: &[bool],
+    window: usize,
+    min_window: usize,
+    step: usize,
+    max_windows: usize,
+) -> Vec<Window> {
+    let (window, step, min_window) = (window.max(1), step.max(1), min_window.max(1).min(window.max(1)));
+    let mut all = Vec::new();
+    let mut i = 0;
+    while i < sharp.len() {
+        if !sharp[i] {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while i < sharp.len() && sharp[i] {
+            i += 1;
+        }
+        let end = i; // run is start..end
+        let span = (window - 1) * step + 1;
+        let mut s = start;
+        while s < end {
+            let positions: Vec<usize> = (s..end.min(s + span)).step_by(step).collect();
+            if positions.len() >= min_window {
+                all.push(Window { positions });
+            }
+            s += span;
+        }
+    }
+    if all.len() <= max_windows {
+        return all;
+    }
+    // Prefer full windows; spread the choice evenly over the clip.
+    let full: Vec<Window> = all.iter().filter(|w| w.positions.len() == window).cloned().collect();
+    let pool = if full.len() >= max_windows { full } else { all };
+    let n = pool.len();
+    let mut picked: Vec<Window> = (0..max_windows).map(|k| pool[(k * n + n / 2) / max_windows].clone()).collect();
+    picked.dedup();
+    picked
+}
+
+// ---------------------------------------------------------------------------------------------
+// Options and report
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum WindowMatcher {
+    Exhaustive,
+    Sequential,
+}
+
+/// Options of [`estimate`].
+#[derive(Clone, Debug)]
+pub struct IntrinsicsOptions {
+    /// A video (cut into frames with Ego4D's numbering into `WS/images`)…
+    pub video: Option<PathBuf>,
+    /// …or a folder of frames (used in place, in name order).
+    pub images: Option<PathBuf>,
+    pub workspace: PathBuf,
+    /// Scan uid the result is filed under.
+    pub scan: String,
+    pub threshold: f64,
+    pub window: usize,
+    pub min_window: usize,
+    pub frame_step: usize,
+    pub max_windows: usize,
+    /// A window's estimate counts when its model registered at least this many frames.
+    pub min_registered: usize,
+    pub matcher: WindowMatcher,
+    pub max_image_size: Option<u32>,
+    pub max_num_features: Option<u32>,
+    pub threads: Option<usize>,
+    /// Starting focal length for COLMAP (default: COLMAP's own guess, 1.2 · max(W, H)).
+    pub initial_focal: Option<f64>,
+    pub colmap: PathBuf,
+}
+
+impl IntrinsicsOptions {
+    pub fn new(workspace: impl Into<PathBuf>, scan: impl Into<String>) -> Self {
+        IntrinsicsOptions {
+            video: None,
+            images: None,
+            workspace: workspace.into(),
+            scan: scan.into(),
+            threshold: 100.0,
+            window: 11,
+            min_window: 5,
+            frame_step: 1,
+            max_windows: 5,
+            min_registered: 5,
+            matcher: WindowMatcher::Exhaustive,
+            max_image_size: None,
+            max_num_features: None,
+            threads: None,
+            initial_focal: None,
+            colmap: PathBuf::from("colmap"),
+        }
+    }
+}
+
+/// One COLMAP command as run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CommandRecord {
+    pub stage: String,
+    pub argv: Vec<String>,
+    pub exit_code: Option<i32>,
+    pub seconds: f64,
+    pub log: PathBuf,
+}
+
+/// What one window gave.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WindowEstimate {
+    pub index: usize,
+    pub frames: Vec<String>,
+    pub mean_laplacian_variance: f64,
+    pub min_laplacian_variance: f64,
+    pub registered: usize,
+    pub points3d: usize,
+    /// Mean reprojection error of the model's points (px), when COLMAP reports it.
+    pub mean_reprojection_error: Option<f64>,
+    pub intrinsics: Option<FisheyeIntrinsics>,
+    /// Why this window gave no estimate.
+    pub failure: Option<String>,
+    pub used: bool,
+    pub commands: Vec<CommandRecord>,
+}
+
+/// The whole result (`WS/intrinsics_report.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IntrinsicsReport {
+    pub scan: String,
+    pub width: u32,
+    pub height: u32,
+    pub images_dir: PathBuf,
+    pub threshold: f64,
+    pub frames: Vec<FrameSharpness>,
+    pub windows: Vec<WindowEstimate>,
+    /// Per-parameter median of the used windows' estimates.
+    pub median: Option<FisheyeIntrinsics>,
+    pub colmap_version: Option<String>,
+    pub seconds: f64,
+}
+
+impl IntrinsicsReport {
+    /// The result in the `scan_to_intrinsics.json` layout (empty without an estimate).
+    pub fn to_scan_file(&self) -> ScanIntrinsicsFile {
+        let mut f = ScanIntrinsicsFile::default();
+        if let Some(m) = self.median {
+            f.scans.entry(self.scan.clone()).or_default().insert((self.width, self.height), m);
+        }
+        f
+    }
+}
+
+pub const REPORT_JSON: &str = "intrinsics_report.json";
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+/// Per-parameter median (like Ego4D's `get_median_intrinsics.py`).
+pub fn median_intrinsics(all: &[FisheyeIntrinsics]) -> Option<FisheyeIntrinsics> {
+    if all.is_empty() {
+        return None;
+    }
+    let m = |g: fn(&FisheyeIntrinsics) -> f64| median(all.iter().map(g).collect());
+    Some(FisheyeIntrinsics { f: m(|i| i.f), cx: m(|i| i.cx), cy: m(|i| i.cy), k1: m(|i| i.k1), k2: m(|i| i.k2) })
+}
+
+// ---------------------------------------------------------------------------------------------
+// COLMAP
+
+async fn run_colmap(
+    opts: &IntrinsicsOptions,
+    stage: &str,
+    args: Vec<String>,
+    logs: &Path,
+) -> Result<CommandRecord, IntrinsicsError> {
+    std::fs::create_dir_all(logs).map_err(io_err(logs))?;
+    let log = logs.join(format!("{stage}.log"));
+    let file = std::fs::File::create(&log).map_err(io_err(&log))?;
+    let err_file = file.try_clone().map_err(io_err(&log))?;
+    let mut cmd = tokio::process::Command::new(&opts.colmap);
+    cmd.arg(stage).args(&args);
+    cmd.env("GLOG_log_dir", logs).env("QT_QPA_PLATFORM", "offscreen");
+    cmd.stdin(Stdio::null()).stdout(file).stderr(err_file).kill_on_drop(true);
+    #[cfg(unix)]
+    cmd.process_group(0);
+    let mut argv = vec![opts.colmap.display().to_string(), stage.to_string()];
+    argv.extend(args);
+    tracing::debug!("running {}", argv.join(" "));
+    let t = Instant::now();
+    let status = cmd.status().await.map_err(|source| IntrinsicsError::Spawn { source })?;
+    Ok(CommandRecord { stage: stage.into(), argv, exit_code: status.code(), seconds: t.elapsed().as_secs_f64(), log })
+}
+
+fn log_tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    lines[lines.len().saturating_sub(4)..].join(" | ")
+}
+
+/// The camera and counts of a text model folder.
+struct TxtModel {
+    params: Vec<f64>,
+    model: String,
+    images: usize,
+    points: usize,
+    mean_error: Option<f64>,
+}
+
+fn read_txt_model(dir: &Path) -> Result<TxtModel, IntrinsicsError> {
+    let read = |name: &str| std::fs::read_to_string(dir.join(name)).map_err(io_err(&dir.join(name)));
+    let cams = read("cameras.txt")?;
+    let line = cams
+        .lines()
+        .find(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .ok_or_else(|| IntrinsicsError::Invalid(format!("{}: no camera", dir.join("cameras.txt").display())))?;
+    let parts: Vec<&str> = line.split_whitespace().collect();
+    if parts.len() < 4 {
+        return Err(IntrinsicsError::Invalid(format!("{}: bad camera line {line:?}", dir.display())));
+    }
+    let params: Vec<f64> = parts[4..].iter().filter_map(|p| p.parse().ok()).collect();
+    let images_txt = read("images.txt")?;
+    let header_num = |text: &str, key: &str| -> Option<f64> {
+        text.lines().filter(|l| l.starts_with('#')).find_map(|l| {
+            let i = l.find(key)?;
+            l[i + key.len()..].split([',', ' ']).find(|s| !s.is_empty())?.parse().ok()
+        })
+    };
+    let images = header_num(&images_txt, "Number of images:")
+        .map(|n| n as usize)
+        .unwrap_or_else(|| images_txt.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()).count() / 2);
+    let points_txt = read("points3D.txt")?;
+    let points = header_num(&points_txt, "Number of points:").map(|n| n as usize).unwrap_or(0);
+    // Mean of the per-point reprojection errors (column 8 of points3D.txt).
+    let errs: Vec<f64> = points_txt
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| l.split_whitespace().nth(7)?.parse().ok())
+        .collect();
+    let mean_error = (!errs.is_empty()).then(|| errs.iter().sum::<f64>() / errs.len() as f64);
+    Ok(TxtModel { params, model: parts[1].to_string(), images, points, mean_error })
+}
+
+async fn colmap_version(colmap: &Path) -> Option<String> {
+    let out = tokio::process::Command::new(colmap).arg("-h").stdin(Stdio::null()).output().await.ok()?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    text.lines().find(|l| l.contains("COLMAP")).map(|l| l.trim().to_string())
+}
+
+async fn run_window(
+    opts: &IntrinsicsOptions,
+    images_dir: &Path,
+    index: usize,
+    files: &[String],
+    width: u32,
+    height: u32,
+) -> Result<WindowEstimate, IntrinsicsError> {
+    let wdir = opts.workspace.join("windows").join(format!("{index:02}"));
+    if wdir.exists() {
+        std::fs::remove_dir_all(&wdir).map_err(io_err(&wdir))?;
+    }
+    let logs = wdir.join("logs");
+    let sparse = wdir.join("sparse");
+    std::fs::create_dir_all(&sparse).map_err(io_err(&sparse))?;
+    let list = wdir.join("image_list.txt");
+    std::fs::write(&list, files.join("\n") + "\n").map_err(io_err(&list))?;
+    let db = wdir.join("database.db");
+    let s = |p: &Path| p.display().to_string();
+    let threads = opts.threads.map(|t| t.to_string()).unwrap_or_else(|| "-1".into());
+    let mut est = WindowEstimate {
+        index,
+        frames: files.to_vec(),
+        mean_laplacian_variance: 0.0,
+        min_laplacian_variance: 0.0,
+        registered: 0,
+        points3d: 0,
+        mean_reprojection_error: None,
+        intrinsics: None,
+        failure: None,
+        used: false,
+        commands: Vec::new(),
+    };
+
+    let mut fe = vec![
+        "--database_path".into(),
+        s(&db),
+        "--image_path".into(),
+        s(images_dir),
+        "--image_list_path".into(),
+        s(&list),
+        "--ImageReader.camera_model".into(),
+        "RADIAL_FISHEYE".into(),
+        "--ImageReader.single_camera".into(),
+        "1".into(),
+        "--SiftExtraction.use_gpu".into(),
+        "0".into(),
+        "--SiftExtraction.num_threads".into(),
+        threads.clone(),
+    ];
+    if let Some(f) = opts.initial_focal {
+        let p = FisheyeIntrinsics { f, cx: width as f64 / 2.0, cy: height as f64 / 2.0, k1: 0.0, k2: 0.0 };
+        fe.extend(["--ImageReader.camera_params".into(), p.colmap_params_arg()]);
+    }
+    if let Some(m) = opts.max_image_size {
+        fe.extend(["--SiftExtraction.max_image_size".into(), m.to_string()]);
+    }
+    if let Some(m) = opts.max_num_features {
+        fe.extend(["--SiftExtraction.max_num_features".into(), m.to_string()]);
+    }
+    let matcher = match opts.matcher {
+        WindowMatcher::Exhaustive => "exhaustive_matcher",
+        WindowMatcher::Sequential => "sequential_matcher",
+    };
+    let mut ma = vec!["--database_path".into(), s(&db), "--SiftMatching.use_gpu".into(), "0".into()];
+    ma.extend(["--SiftMatching.num_threads".into(), threads.clone()]);
+    let mp: Vec<String> = vec![
+        "--database_path".into(),
+        s(&db),
+        "--image_path".into(),
+        s(images_dir),
+        "--output_path".into(),
+        s(&sparse),
+        "--Mapper.num_threads".into(),
+        threads.clone(),
+        "--Mapper.ba_refine_focal_length".into(),
+        "1".into(),
+        "--Mapper.ba_refine_principal_point".into(),
+        "0".into(),
+        "--Mapper.ba_refine_extra_params".into(),
+        "1".into(),
+        "--Mapper.min_model_size".into(),
+        opts.min_registered.min(files.len()).max(2).to_string(),
+    ];
+    for (stage, args) in [("feature_extractor", fe), (matcher, ma), ("mapper", mp)] {
+        let rec = run_colmap(opts, stage, args, &logs).await?;
+        let ok = rec.exit_code == Some(0);
+        let log = rec.log.clone();
+        est.commands.push(rec);
+        if !ok {
+            est.failure = Some(format!("{stage} failed: {}", log_tail(&log)));
+            return Ok(est);
+        }
+    }
+    // The biggest sub-model.
+    let mut best: Option<TxtModel> = None;
+    let mut subs: Vec<PathBuf> = std::fs::read_dir(&sparse)
+        .map_err(io_err(&sparse))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("cameras.bin").exists())
+        .collect();
+    subs.sort();
+    for sub in subs {
+        let txt = wdir.join("txt").join(sub.file_name().unwrap_or_default());
+        std::fs::create_dir_all(&txt).map_err(io_err(&txt))?;
+        let args =
+            vec!["--input_path".into(), s(&sub), "--output_path".into(), s(&txt), "--output_type".into(), "TXT".into()];
+        let rec = run_colmap(opts, "model_converter", args, &logs.join(sub.file_name().unwrap_or_default())).await?;
+        let ok = rec.exit_code == Some(0);
+        est.commands.push(rec);
+        if !ok {
+            continue;
+        }
+        let m = read_txt_model(&txt)?;
+        if best.as_ref().is_none_or(|b| m.images > b.images) {
+            best = Some(m);
+        }
+    }
+    let Some(m) = best else {
+        est.failure = Some("the mapper made no model".into());
+        return Ok(est);
+    };
+    est.registered = m.images;
+    est.points3d = m.points;
+    est.mean_reprojection_error = m.mean_error;
+    if m.model != "RADIAL_FISHEYE" || m.params.len() != 5 {
+        est.failure = Some(format!("unexpected camera {} with {} parameters", m.model, m.params.len()));
+        return Ok(est);
+    }
+    let p = &m.params;
+    est.intrinsics = Some(FisheyeIntrinsics { f: p[0], cx: p[1], cy: p[2], k1: p[3], k2: p[4] });
+    if m.images < opts.min_registered {
+        est.failure =
+            Some(format!("only {} of {} frames registered (need {})", m.images, files.len(), opts.min_registered));
+    }
+    Ok(est)
+}
+
+/// Runs the whole estimate and writes `WS/intrinsics_report.json`.
+pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, IntrinsicsError> {
+    let t0 = Instant::now();
+    if opts.window < 2 || opts.min_window < 2 {
+        return Err(IntrinsicsError::Invalid("a window needs at least 2 frames (--window, --min-window)".into()));
+    }
+    if opts.max_windows == 0 {
+        return Err(IntrinsicsError::Invalid("--max-windows must be ≥ 1".into()));
+    }
+    if !(opts.threshold.is_finite() && opts.threshold >= 0.0) {
+        return Err(IntrinsicsError::Invalid(format!("threshold {} must be a number ≥ 0", opts.threshold)));
+    }
+    std::fs::create_dir_all(&opts.workspace).map_err(io_err(&opts.workspace))?;
+    let (images_dir, files) = match (&opts.video, &opts.images) {
+        (Some(v), None) => {
+            let dir = opts.workspace.join("images");
+            let mut ex = ExtractOptions::new(v, &dir);
+            ex.frames_json = Some(opts.workspace.join(frames::FRAMES_JSON));
+            let map = frames::extract(&ex).await?;
+            (dir, map.frames.into_iter().map(|f| f.file).collect::<Vec<_>>())
+        }
+        (None, Some(d)) => {
+            let mut files: Vec<String> = std::fs::read_dir(d)
+                .map_err(io_err(d))?
+                .filter_map(|e| e.ok())
+                .filter(|e| e.path().is_file())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| frames::is_image_name(n))
+                .collect();
+            files.sort();
+            (d.clone(), files)
+        }
+        _ => return Err(IntrinsicsError::Invalid("give exactly one of a video or an images folder".into())),
+    };
+    if files.is_empty() {
+        return Err(IntrinsicsError::Invalid(format!("{}: no image files", images_dir.display())));
+    }
+    let first = images_dir.join(&files[0]);
+    let (width, height) =
+        image::image_dimensions(&first).map_err(|source| IntrinsicsError::Image { path: first.clone(), source })?;
+    for f in &files {
+        let p = images_dir.join(f);
+        let d = image::image_dimensions(&p).map_err(|source| IntrinsicsError::Image { path: p.clone(), source })?;
+        if d != (width, height) {
+            return Err(IntrinsicsError::Invalid(format!(
+                "{}: {}x{} differs from the first frame's {width}x{height}; one camera needs one resolution",
+                p.display(),
+                d.0,
+                d.1
+            )));
+        }
+    }
+
+    let scores = score_frames(&images_dir, &files, opts.threshold)?;
+    let sharp: Vec<bool> = scores.iter().map(|s| s.sharp).collect();
+    let windows = select_windows(&sharp, opts.window, opts.min_window, opts.frame_step, opts.max_windows);
+    tracing::info!(
+        "{} of {} frames sharp (Laplacian variance > {}); {} window(s)",
+        sharp.iter().filter(|s| **s).count(),
+        files.len(),
+        opts.threshold,
+        windows.len()
+    );
+    if windows.is_empty() {
+        return Err(IntrinsicsError::Invalid(format!(
+            "no run of {} consecutive sharp frames (Laplacian variance > {}) in {}; the sharpest frame scores {:.1}",
+            opts.min_window,
+            opts.threshold,
+            images_dir.display(),
+            scores.iter().map(|s| s.laplacian_variance).fold(0.0, f64::max)
+        )));
+    }
+    let colmap_version = colmap_version(&opts.colmap).await;
+    let mut estimates = Vec::new();
+    for (k, w) in windows.iter().enumerate() {
+        let wfiles: Vec<String> = w.positions.iter().map(|&p| files[p].clone()).collect();
+        let vars: Vec<f64> = w.positions.iter().map(|&p| scores[p].laplacian_variance).collect();
+        tracing::info!("window {k}: {} … {} ({} frames)", wfiles[0], wfiles[wfiles.len() - 1], wfiles.len());
+        let mut est = run_window(opts, &images_dir, k, &wfiles, width, height).await?;
+        est.mean_laplacian_variance = vars.iter().sum::<f64>() / vars.len() as f64;
+        est.min_laplacian_variance = vars.iter().copied().fold(f64::INFINITY, f64::min);
+        est.used = est.failure.is_none() && est.intrinsics.is_some();
+        match (&est.intrinsics, &est.failure) {
+            (Some(i), None) => tracing::info!(
+                "window {k}: {}/{} registered, f {:.3} k1 {:.4} k2 {:.4}",
+                est.registered,
+                wfiles.len(),
+                i.f,
+                i.k1,
+                i.k2
+            ),
+            (_, Some(f)) => tracing::warn!("window {k}: no estimate: {f}"),
+            _ => {}
+        }
+        estimates.push(est);
+    }
+    let used: Vec<FisheyeIntrinsics> = estimates.iter().filter(|e| e.used).filter_map(|e| e.intrinsics).collect();
+    let report = IntrinsicsReport {
+        scan: opts.scan.clone(),
+        width,
+        height,
+        images_dir,
+        threshold: opts.threshold,
+        frames: scores,
+        windows: estimates,
+        median: median_intrinsics(&used),
+        colmap_version,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    let rp = opts.workspace.join(REPORT_JSON);
+    io_util::write_json_atomic(&rp, &report).map_err(io_err(&rp))?;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn laplacian_of_flat_and_checker() {
+        assert_eq!(laplacian_variance_gray(&[7; 30], 6, 5), 0.0);
+        // A single bright pixel in the middle of a 3×3 image: Laplacian −4·v at it; with
+        // reflect-101 each edge pixel sees it twice (2v: once directly, once mirrored), the
+        // corners not at all.
+        let mut g = [0u8; 9];
+        g[4] = 10;
+        let l = [0.0, 20.0, 0.0, 20.0, -40.0, 20.0, 0.0, 20.0, 0.0];
+        let mean = l.iter().sum::<f64>() / 9.0;
+        let var = l.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / 9.0;
+        assert!((laplacian_variance_gray(&g, 3, 3) - var).abs() < 1e-9);
+    }
+
+    #[test]
+    fn windows_never_hold_a_blurred_frame() {
+        let sharp: Vec<bool> = (0..60).map(|i| !(i % 17 == 5 || (30..34).contains(&i))).collect();
+        let w = select_windows(&sharp, 11, 5, 1, 100);
+        assert!(!w.is_empty());
+        for win in &w {
+            assert!(win.positions.iter().all(|&p| sharp[p]));
+            assert!(win.positions.windows(2).all(|p| p[1] == p[0] + 1));
+            assert!((5..=11).contains(&win.positions.len()));
+        }
+        let few = select_windows(&sharp, 11, 5, 1, 2);
+        assert_eq!(few.len(), 2);
+        assert!(few.iter().all(|w| w.positions.len() == 11));
+        let stepped = select_windows(&[true; 40], 11, 5, 3, 10);
+        assert_eq!(stepped[0].positions, (0..31).step_by(3).collect::<Vec<_>>());
+        assert!(select_windows(&[false; 40], 11, 5, 1, 10).is_empty());
+    }
+
+    #[test]
+    fn medians() {
+        let i = |f| FisheyeIntrinsics { f, cx: 1.0, cy: 2.0, k1: f / 10.0, k2: 0.0 };
+        let m = median_intrinsics(&[i(3.0), i(1.0), i(2.0), i(10.0)]).unwrap();
+        assert_eq!((m.f, m.k1), (2.5, 0.25));
+        assert!(median_intrinsics(&[]).is_none());
+    }
+}
