@@ -1,8 +1,114 @@
-//! `vq3d-colmap synth`: arguments (not built yet).
+//! `vq3d-colmap synth`: generate a synthetic egocentric clip with exact ground truth.
+
+use std::path::PathBuf;
+
+use crate::synth::{DepthFormat, SynthCameraModel, SynthOptions};
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Output folder (created; an earlier synth output there is replaced).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 150)]
+    pub frames: usize,
+    #[arg(long, default_value_t = 640)]
+    pub width: usize,
+    #[arg(long, default_value_t = 480)]
+    pub height: usize,
+    #[arg(long, default_value_t = 5.0)]
+    pub fps: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long, value_enum, default_value = "PINHOLE")]
+    pub camera_model: SynthCameraModel,
+    /// Fraction of frames with motion blur along the image motion.
+    #[arg(long, default_value_t = 0.0)]
+    pub blur_fraction: f64,
+    /// Breaks that split COLMAP's model: a close-up of a bare surface, then a new room.
+    #[arg(long, default_value_t = 0)]
+    pub breaks: usize,
+    /// Per-frame exposure change: gain uniform in 1 ± X.
+    #[arg(long, default_value_t = 0.0)]
+    pub exposure_jitter: f64,
+    /// Number of VQ3D queries.
+    #[arg(long, default_value_t = 3)]
+    pub queries: usize,
+    /// Fraction of frames the simulated baseline poses.
+    #[arg(long, default_value_t = 0.15)]
+    pub baseline_coverage: f64,
+    /// Baseline position noise (metres, per axis).
+    #[arg(long, default_value_t = 0.05)]
+    pub baseline_noise_m: f64,
+    /// Baseline rotation noise (degrees).
+    #[arg(long, default_value_t = 1.0)]
+    pub baseline_noise_deg: f64,
+    /// Fraction of baseline poses that are gross outliers.
+    #[arg(long, default_value_t = 0.2)]
+    pub baseline_outliers: f64,
+    /// Noise on the predicted response-track boxes (pixels, standard deviation).
+    #[arg(long, default_value_t = 0.0)]
+    pub track_noise_px: f64,
+    /// Probability that a predicted response-track frame is missing.
+    #[arg(long, default_value_t = 0.0)]
+    pub track_miss: f64,
+    /// n×n supersampling for anti-aliasing.
+    #[arg(long, default_value_t = 2)]
+    pub supersample: usize,
+    #[arg(long, default_value_t = 95)]
+    pub jpeg_quality: u8,
+    #[arg(long, value_enum, default_value = "both")]
+    pub depth_format: DepthFormat,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
 
-pub async fn run(_args: Args) -> anyhow::Result<u8> {
-    anyhow::bail!("`synth` is not built yet")
+impl Args {
+    pub fn options(&self) -> SynthOptions {
+        SynthOptions {
+            frames: self.frames,
+            width: self.width,
+            height: self.height,
+            fps: self.fps,
+            seed: self.seed,
+            camera_model: self.camera_model,
+            blur_fraction: self.blur_fraction,
+            breaks: self.breaks,
+            exposure_jitter: self.exposure_jitter,
+            queries: self.queries,
+            baseline_coverage: self.baseline_coverage,
+            baseline_noise_m: self.baseline_noise_m,
+            baseline_noise_deg: self.baseline_noise_deg,
+            baseline_outliers: self.baseline_outliers,
+            track_noise_px: self.track_noise_px,
+            track_miss: self.track_miss,
+            supersample: self.supersample,
+            jpeg_quality: self.jpeg_quality,
+            depth_format: self.depth_format,
+        }
+    }
+}
+
+pub async fn run(args: Args) -> anyhow::Result<u8> {
+    let opts = args.options();
+    let out = args.out.clone();
+    let start = std::time::Instant::now();
+    let summary = tokio::task::spawn_blocking(move || crate::synth::generate(&opts, &out)).await??;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "wrote {} frames to {} in {:.1} s: clip {}, path {:.2} m, {} queries, {} breaks, baseline {} posed ({} good)",
+            summary.frames,
+            summary.out.display(),
+            start.elapsed().as_secs_f64(),
+            summary.clip_uid,
+            summary.path_length_m,
+            summary.queries,
+            summary.breaks.len(),
+            summary.baseline_posed,
+            summary.baseline_good
+        );
+    }
+    Ok(0)
 }

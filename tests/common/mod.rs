@@ -96,3 +96,30 @@ pub fn cached(key: &str, make: impl FnOnce(&Path)) -> PathBuf {
     drop(lock);
     dir
 }
+
+/// A synthetic clip made once per run by `vq3d-colmap synth --out <cache>/<key> <args…>` and
+/// shared by every test that asks for the same key. Canonical keys: `"clip60"` =
+/// `--frames 60 --width 320 --height 240 --seed 1`; `"breaks2"` = a 320×240 clip with
+/// `--breaks 2` that COLMAP splits into sub-models (see tests/synth_colmap.rs).
+pub fn synth_clip(key: &str, args: &[&str]) -> PathBuf {
+    cached(key, |dir| {
+        let mut all: Vec<std::ffi::OsString> = vec!["synth".into(), "--out".into(), dir.as_os_str().to_owned()];
+        all.extend(args.iter().map(std::ffi::OsString::from));
+        run_ok(all);
+    })
+}
+
+/// The canonical 60-frame 320×240 clip without breaks.
+pub fn clip60() -> PathBuf {
+    synth_clip("clip60", CLIP60_ARGS)
+}
+
+pub const CLIP60_ARGS: &[&str] = &["--frames", "60", "--width", "320", "--height", "240", "--seed", "1"];
+
+/// The canonical clip with two breaks.
+pub fn breaks2() -> PathBuf {
+    synth_clip("breaks2", BREAKS2_ARGS)
+}
+
+pub const BREAKS2_ARGS: &[&str] =
+    &["--frames", "120", "--width", "320", "--height", "240", "--seed", "2", "--breaks", "2"];

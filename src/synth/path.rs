@@ -1,0 +1,312 @@
+//! The head-mounted camera path: in each room a walk through free-space waypoints (cubic
+//! Hermite in time), with pauses, revisits of earlier waypoints, head turns and glances, a
+//! look-around during pauses, step bob and sway. Between rooms (a "break") the camera faces a
+//! bare surface at close range while it moves into the next room.
+//!
+//! Poses are `cam_from_world` with COLMAP's camera axes (x right, y down, z forward).
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+
+use super::rng::Rng;
+use super::scene::Scene;
+use crate::geometry::Rigid3;
+
+const DT: f64 = 0.02;
+/// Eye height above the floor (metres).
+const EYE: f64 = 1.58;
+
+/// Camera pose from a position and yaw / pitch / roll (radians; world z up, yaw about z from
+/// the x axis, pitch positive up).
+pub fn look_pose(pos: &Vector3<f64>, yaw: f64, pitch: f64, roll: f64) -> Rigid3 {
+    let f = Vector3::new(pitch.cos() * yaw.cos(), pitch.cos() * yaw.sin(), pitch.sin());
+    let up = Vector3::z();
+    let r0 = f.cross(&up).normalize();
+    let d0 = f.cross(&r0);
+    let (c, s) = (roll.cos(), roll.sin());
+    let r = r0 * c + d0 * s;
+    let d = -r0 * s + d0 * c;
+    // Rows of cam_from_world's rotation are the camera axes in world coordinates.
+    let m = Matrix3::from_rows(&[r.transpose(), d.transpose(), f.transpose()]);
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
+    Rigid3::new(rot, -(rot * pos))
+}
+
+struct Sample {
+    pos: Vector3<f64>,
+    yaw: f64,
+    pitch: f64,
+    roll: f64,
+}
+
+/// One room's walk, sampled every `DT` seconds from `t0`.
+struct Walk {
+    t0: f64,
+    samples: Vec<Sample>,
+}
+
+impl Walk {
+    fn at(&self, t: f64) -> (Vector3<f64>, f64, f64, f64) {
+        let x = ((t - self.t0) / DT).clamp(0.0, (self.samples.len() - 1) as f64);
+        let i = (x.floor() as usize).min(self.samples.len() - 2);
+        let a = x - i as f64;
+        let (p, q) = (&self.samples[i], &self.samples[i + 1]);
+        (
+            p.pos * (1.0 - a) + q.pos * a,
+            p.yaw * (1.0 - a) + q.yaw * a,
+            p.pitch * (1.0 - a) + q.pitch * a,
+            p.roll * (1.0 - a) + q.roll * a,
+        )
+    }
+
+    fn pose(&self, t: f64) -> Rigid3 {
+        let (p, y, pi, r) = self.at(t);
+        look_pose(&p, y, pi, r)
+    }
+}
+
+/// The whole clip's camera path.
+pub struct CameraPath {
+    walks: Vec<Walk>,
+    /// Time ranges [start, end] of each walk's frames and of each break.
+    seg_times: Vec<(f64, f64)>,
+    /// Per frame: the room whose walk it belongs to, or `None` inside a break.
+    pub frame_room: Vec<Option<usize>>,
+    /// Frame ranges `[start, end)` of the breaks.
+    pub breaks: Vec<(usize, usize)>,
+    pub fps: f64,
+}
+
+/// Frames per break for a clip of `n` frames.
+pub fn break_len(n: usize) -> usize {
+    ((n as f64 * 0.06).round() as usize).clamp(4, 12)
+}
+
+fn smooth_series(v: &mut [f64], tau: f64) {
+    let a = (DT / tau).min(1.0);
+    for i in 1..v.len() {
+        v[i] = v[i - 1] + a * (v[i] - v[i - 1]);
+    }
+    for i in (0..v.len().saturating_sub(1)).rev() {
+        v[i] = v[i + 1] + a * (v[i] - v[i + 1]);
+    }
+}
+
+impl CameraPath {
+    pub fn generate(seed: u64, scene: &Scene, frames: usize, fps: f64, breaks: usize) -> CameraPath {
+        let blen = if breaks > 0 { break_len(frames) } else { 0 };
+        let walk_frames = frames - breaks * blen;
+        let per = walk_frames / (breaks + 1);
+        let extra = walk_frames % (breaks + 1);
+        let mut frame_room = Vec::with_capacity(frames);
+        let mut break_ranges = Vec::new();
+        let mut seg_times = Vec::new();
+        let mut walks = Vec::new();
+        let mut start = 0usize;
+        for s in 0..=breaks {
+            let n = per + usize::from(s < extra);
+            let (t0, t1) = (start as f64 / fps, (start + n - 1) as f64 / fps);
+            seg_times.push((t0, t1));
+            frame_room.extend(std::iter::repeat_n(Some(s), n));
+            walks.push(Walk::generate(seed, s, scene, t0 - 1.0, t1 + 1.0));
+            start += n;
+            if s < breaks {
+                break_ranges.push((start, start + blen));
+                frame_room.extend(std::iter::repeat_n(None, blen));
+                start += blen;
+            }
+        }
+        CameraPath { walks, seg_times, frame_room, breaks: break_ranges, fps }
+    }
+
+    /// The camera pose at time `t` (seconds from frame 0).
+    pub fn pose_at(&self, t: f64) -> Rigid3 {
+        for (k, &(t0, t1)) in self.seg_times.iter().enumerate() {
+            let next = self.seg_times.get(k + 1).map(|s| s.0);
+            if t <= t1 + 0.5 / self.fps || next.is_none() || t < t0 {
+                return self.walks[k].pose(t);
+            }
+            let tn = next.unwrap();
+            if t < tn - 0.5 / self.fps {
+                // Inside the break: move from this walk's end to the next walk's start.
+                let a = ((t - t1) / (tn - t1)).clamp(0.0, 1.0);
+                let a = a * a * (3.0 - 2.0 * a);
+                let p = self.walks[k].pose(t1);
+                let q = self.walks[k + 1].pose(tn);
+                let rot = p.rotation.slerp(&q.rotation, a);
+                let c = p.center() * (1.0 - a) + q.center() * a;
+                return Rigid3::new(rot, -(rot * c));
+            }
+        }
+        self.walks.last().unwrap().pose(t)
+    }
+
+    pub fn frame_pose(&self, i: usize) -> Rigid3 {
+        self.pose_at(i as f64 / self.fps)
+    }
+}
+
+impl Walk {
+    fn generate(seed: u64, room: usize, scene: &Scene, t0: f64, t1: f64) -> Walk {
+        let mut best: Option<(f64, Walk)> = None;
+        for attempt in 0..40 {
+            let mut rng = Rng::stream(seed, &format!("walk-{room}-{attempt}"));
+            let w = Self::try_generate(&mut rng, room, scene, t0, t1);
+            let worst = w.samples.iter().map(|s| scene.clearance(room, &s.pos)).fold(f64::INFINITY, f64::min);
+            if worst >= 0.3 {
+                return w;
+            }
+            if best.as_ref().is_none_or(|(b, _)| worst > *b) {
+                best = Some((worst, w));
+            }
+        }
+        best.unwrap().1
+    }
+
+    fn free_point(rng: &mut Rng, room: usize, scene: &Scene, min_clear: f64) -> Vector3<f64> {
+        let r = &scene.rooms[room];
+        let mut best = (f64::NEG_INFINITY, Vector3::new((r.min[0] + r.max[0]) / 2.0, r.max[1] / 2.0, 0.0));
+        for _ in 0..200 {
+            let p =
+                Vector3::new(rng.range(r.min[0] + 0.8, r.max[0] - 0.8), rng.range(r.min[1] + 0.8, r.max[1] - 0.8), 0.0);
+            let c = scene.clearance(room, &p);
+            if c >= min_clear {
+                return p;
+            }
+            if c > best.0 {
+                best = (c, p);
+            }
+        }
+        best.1
+    }
+
+    fn try_generate(rng: &mut Rng, room: usize, scene: &Scene, t0: f64, t1: f64) -> Walk {
+        // Knots: (time, position, is_pause_end).
+        let mut way: Vec<Vector3<f64>> = vec![Self::free_point(rng, room, scene, 0.75)];
+        let mut knots: Vec<(f64, Vector3<f64>, bool)> = vec![(t0, way[0], true)];
+        let mut t = t0;
+        let mut pauses: Vec<(f64, f64)> = Vec::new();
+        if rng.chance(0.3) {
+            let d = rng.range(0.6, 1.4);
+            pauses.push((t + 1.0, t + 1.0 + d));
+            t += d;
+            knots.push((t, way[0], true));
+        }
+        while t < t1 {
+            let cur = knots.last().unwrap().1;
+            let next = if way.len() >= 3 && rng.chance(0.3) {
+                way[rng.below(way.len() - 2)]
+            } else {
+                let mut p = Self::free_point(rng, room, scene, 0.75);
+                for _ in 0..10 {
+                    if (p - cur).norm() > 1.2 {
+                        break;
+                    }
+                    p = Self::free_point(rng, room, scene, 0.75);
+                }
+                way.push(p);
+                p
+            };
+            let dist = (next - cur).norm().max(0.3);
+            let speed = rng.range(0.45, 0.8);
+            t += dist / speed;
+            let pause = rng.chance(0.3);
+            knots.push((t, next, pause));
+            if pause {
+                let d = rng.range(0.8, 2.0);
+                pauses.push((t, t + d));
+                t += d;
+                knots.push((t, next, true));
+            }
+        }
+        // Hermite tangents (zero at pause knots).
+        let n = knots.len();
+        let mut tang = vec![Vector3::zeros(); n];
+        for k in 1..n.saturating_sub(1) {
+            let same_prev = (knots[k].1 - knots[k - 1].1).norm() < 1e-9;
+            let same_next = (knots[k + 1].1 - knots[k].1).norm() < 1e-9;
+            if !(knots[k].2 || same_prev || same_next) {
+                tang[k] = (knots[k + 1].1 - knots[k - 1].1) / (knots[k + 1].0 - knots[k - 1].0) * 0.8;
+            }
+        }
+        let num = ((t1 - t0) / DT).ceil() as usize + 2;
+        let mut pos = Vec::with_capacity(num);
+        let mut k = 0;
+        for i in 0..num {
+            let ts = t0 + i as f64 * DT;
+            while k + 2 < n && ts > knots[k + 1].0 {
+                k += 1;
+            }
+            let (ta, pa) = (knots[k].0, knots[k].1);
+            let (tb, pb) = (knots[(k + 1).min(n - 1)].0, knots[(k + 1).min(n - 1)].1);
+            let h = (tb - ta).max(1e-9);
+            let s = ((ts - ta) / h).clamp(0.0, 1.0);
+            let (s2, s3) = (s * s, s * s * s);
+            let p = pa * (2.0 * s3 - 3.0 * s2 + 1.0)
+                + tang[k] * h * (s3 - 2.0 * s2 + s)
+                + pb * (-2.0 * s3 + 3.0 * s2)
+                + tang[(k + 1).min(n - 1)] * h * (s3 - s2);
+            pos.push(p);
+        }
+        // Walking direction, held while standing still, unwrapped and smoothed.
+        let mut yaw = vec![0.0; num];
+        let mut speed = vec![0.0; num];
+        let mut last = rng.range(-std::f64::consts::PI, std::f64::consts::PI);
+        for i in 0..num {
+            let (a, b) = (pos[i.saturating_sub(2)], pos[(i + 2).min(num - 1)]);
+            let v = (b - a) / (DT * ((i + 2).min(num - 1) - i.saturating_sub(2)) as f64);
+            speed[i] = v.norm();
+            if speed[i] > 0.15 {
+                let mut y = v.y.atan2(v.x);
+                while y - last > std::f64::consts::PI {
+                    y -= std::f64::consts::TAU;
+                }
+                while y - last < -std::f64::consts::PI {
+                    y += std::f64::consts::TAU;
+                }
+                last = y;
+            }
+            yaw[i] = last;
+        }
+        smooth_series(&mut yaw, 0.6);
+        // Head turns: slow random glances, plus a look-around during pauses.
+        let glances: Vec<(f64, f64, f64)> = (0..3)
+            .map(|_| (rng.range(0.12, 0.35), rng.range(0.07, 0.19), rng.range(0.0, std::f64::consts::TAU)))
+            .collect();
+        let pitch_w: Vec<(f64, f64, f64)> = (0..2)
+            .map(|_| (rng.range(0.04, 0.1), rng.range(0.08, 0.25), rng.range(0.0, std::f64::consts::TAU)))
+            .collect();
+        let base_pitch = rng.range(-0.32, -0.18);
+        let pause_dir: Vec<f64> = pauses.iter().map(|_| if rng.chance(0.5) { 1.0 } else { -1.0 }).collect();
+        let mut dist = 0.0;
+        let mut samples = Vec::with_capacity(num);
+        for i in 0..num {
+            let ts = t0 + i as f64 * DT;
+            if i > 0 {
+                dist += (pos[i] - pos[i - 1]).norm();
+            }
+            let mut y = yaw[i];
+            for &(amp, f, ph) in &glances {
+                y += amp * (std::f64::consts::TAU * f * ts + ph).sin();
+            }
+            for (p, &(a, b)) in pauses.iter().enumerate() {
+                if ts > a && ts < b {
+                    let s = (ts - a) / (b - a);
+                    y += pause_dir[p] * 0.7 * (std::f64::consts::PI * s).sin().powi(2);
+                }
+            }
+            let mut pitch = base_pitch;
+            for &(amp, f, ph) in &pitch_w {
+                pitch += amp * (std::f64::consts::TAU * f * ts + ph).sin();
+            }
+            let walking = (speed[i] / 0.5).min(1.0);
+            let stride = 0.7;
+            let bob = 0.022 * walking * (std::f64::consts::TAU * dist / (stride / 2.0) * 0.5).cos();
+            let sway = 0.012 * walking * (std::f64::consts::TAU * dist / stride).sin();
+            let roll = 0.02 * (std::f64::consts::TAU * dist / stride).sin() * walking + 0.01 * (0.37 * ts).sin();
+            let right = Vector3::new(yaw[i].sin(), -yaw[i].cos(), 0.0);
+            let p = Vector3::new(pos[i].x, pos[i].y, EYE + bob) + right * sway;
+            samples.push(Sample { pos: p, yaw: y, pitch: pitch + 0.01 * bob, roll });
+        }
+        Walk { t0, samples }
+    }
+}
