@@ -35,12 +35,13 @@ fn fmt(x: Option<f64>) -> String {
 fn text(s: &Scores) -> String {
     format!(
         "total number of queries: {}\nqueries with 3D estimation: {}\nqueries with poses for both RT and QF: {}\n\
-         L2: {}\nangular: {}\nSuccess*: {}\nSuccess: {}\nQwP ratio: {}",
+         L2: {}\nangular: {} (cosine clamped: {})\nSuccess*: {}\nSuccess: {}\nQwP ratio: {}",
         s.total,
         s.with_estimate,
         s.with_query_pose,
         fmt(s.l2),
         fmt(s.angle),
+        fmt(s.angle_clamped),
         fmt(s.succ_star),
         fmt(s.succ),
         fmt(s.qwp)

@@ -48,6 +48,8 @@ pub struct QueryScore {
     pub has_query_vec: bool,
     pub l2: Option<f64>,
     pub angle: Option<f64>,
+    /// The angle with the cosine clamped to [−1, 1] (finite where rounding made `angle` NaN).
+    pub angle_clamped: Option<f64>,
     pub success: Option<bool>,
 }
 
@@ -59,7 +61,11 @@ pub struct Scores {
     pub with_query_pose: usize,
     /// `None` (JSON null) where numpy's mean of an empty list is NaN.
     pub l2: Option<f64>,
+    /// As the scripts compute it: NaN (null) as soon as one cosine rounds past ±1.
     pub angle: Option<f64>,
+    /// Mean angle with each cosine clamped to [−1, 1] (not in the scripts; never NaN for
+    /// non-zero vectors).
+    pub angle_clamped: Option<f64>,
     pub succ_star: Option<f64>,
     pub succ: Option<f64>,
     pub qwp: Option<f64>,
@@ -171,6 +177,7 @@ pub fn score_query(key: &QueryKey, q: &QuerySet, conv: Convention) -> Result<Que
         has_query_vec: false,
         l2: None,
         angle: None,
+        angle_clamped: None,
         success: None,
     };
     if vec3(q, "pred_3d_vec_world").map_err(qerr)?.is_none() {
@@ -196,6 +203,7 @@ pub fn score_query(key: &QueryKey, q: &QuerySet, conv: Convention) -> Result<Que
         let p = need(q, pv).map_err(qerr)?;
         let gq = need(q, gv).map_err(qerr)?;
         s.angle = Some(angular_error(&p, &gq));
+        s.angle_clamped = Some((dot3(&p, &gq) / (norm3(&p) * norm3(&gq))).clamp(-1.0, 1.0).acos());
     }
     Ok(s)
 }
@@ -205,6 +213,7 @@ pub fn aggregate(scores: &[QueryScore]) -> Scores {
     let total = scores.len();
     let l2: Vec<f64> = scores.iter().filter_map(|s| s.l2).collect();
     let angles: Vec<f64> = scores.iter().filter_map(|s| s.angle).collect();
+    let clamped: Vec<f64> = scores.iter().filter_map(|s| s.angle_clamped).collect();
     let with_estimate = scores.iter().filter(|s| s.has_estimate).count();
     let with_query_pose = scores.iter().filter(|s| s.has_query_vec).count();
     let succ_star_n = scores.iter().filter(|s| s.success == Some(true)).count();
@@ -216,6 +225,7 @@ pub fn aggregate(scores: &[QueryScore]) -> Scores {
         with_query_pose,
         l2: finite(numpy_mean(&l2)),
         angle: finite(numpy_mean(&angles)),
+        angle_clamped: finite(numpy_mean(&clamped)),
         succ_star: pct(succ_star_n, with_estimate),
         succ: pct(succ_n, total),
         qwp: pct(with_query_pose, total),

@@ -8,4 +8,8 @@
 //! - [`localize`]: the 3D position of each query object from poses, tracks and depth.
 
 pub mod annotations;
+pub mod depth;
+pub mod intrinsics;
+pub mod localize;
 pub mod metrics;
+pub mod tracks;
