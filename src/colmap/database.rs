@@ -1,1 +1,547 @@
-//! TODO
+//! COLMAP's `database.db` (SQLite), opened read-only: cameras, images (id ↔ name), keypoints
+//! (f32, N×2/4/6), descriptors (u8, N×128), raw matches and two-view geometries (u32 N×2 blobs,
+//! `config`, F/E/H), addressed by `pair_id = min·2147483647 + max`. Columns are selected by
+//! name, so the extra columns and tables of newer COLMAP versions are ignored; a SQLite file
+//! without COLMAP's tables is rejected with a message saying so.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Vector3, Vector4};
+use rusqlite::{Connection, OpenFlags, OptionalExtension};
+use serde::Serialize;
+
+use crate::colmap::camera_models::CameraModel;
+use crate::colmap::model::Camera;
+
+/// COLMAP's largest image id + 1, the multiplier of [`pair_id`].
+pub const MAX_IMAGE_ID: u64 = 2_147_483_647;
+
+/// `pair_id` of two image ids, in either order (COLMAP puts the smaller id first).
+pub fn pair_id(a: u32, b: u32) -> u64 {
+    let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+    lo as u64 * MAX_IMAGE_ID + hi as u64
+}
+
+/// The two image ids `(smaller, larger)` of a `pair_id`.
+pub fn pair_from_id(pair_id: u64) -> (u32, u32) {
+    ((pair_id / MAX_IMAGE_ID) as u32, (pair_id % MAX_IMAGE_ID) as u32)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DatabaseError {
+    #[error("{}: cannot open as a SQLite database: {source}", path.display())]
+    Open {
+        path: PathBuf,
+        #[source]
+        source: rusqlite::Error,
+    },
+    #[error("{}: not a COLMAP database: {message}", path.display())]
+    NotColmap { path: PathBuf, message: String },
+    #[error("{}: {what}: {source}", path.display())]
+    Sql {
+        path: PathBuf,
+        what: String,
+        #[source]
+        source: rusqlite::Error,
+    },
+    #[error("{}: table {table}, {record}: {message}", path.display())]
+    Invalid { path: PathBuf, table: &'static str, record: String, message: String },
+}
+
+/// A row of `images`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct DbImage {
+    pub id: u32,
+    pub name: String,
+    pub camera_id: u32,
+}
+
+/// Keypoints of one image: `rows × cols` f32, row-major; `cols` is 2 (x, y), 4 (x, y, scale,
+/// orientation) or 6 (x, y, a11, a12, a21, a22).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Keypoints {
+    pub cols: usize,
+    pub data: Vec<f32>,
+}
+
+impl Keypoints {
+    pub fn len(&self) -> usize {
+        self.data.len().checked_div(self.cols).unwrap_or(0)
+    }
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+    /// `(x, y)` of keypoint `i`.
+    pub fn xy(&self, i: usize) -> (f32, f32) {
+        (self.data[i * self.cols], self.data[i * self.cols + 1])
+    }
+}
+
+/// Descriptors of one image: `rows × cols` u8 (cols = 128 for SIFT), row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Descriptors {
+    pub cols: usize,
+    pub data: Vec<u8>,
+}
+
+impl Descriptors {
+    pub fn len(&self) -> usize {
+        self.data.len().checked_div(self.cols).unwrap_or(0)
+    }
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+}
+
+/// A verified pair from `two_view_geometries`, oriented as requested (`image_id1 → image_id2`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TwoViewGeometry {
+    /// COLMAP's `TwoViewGeometry::ConfigurationType` (0 undefined, 1 degenerate, 2 calibrated,
+    /// 3 uncalibrated, 4 planar, 5 panoramic, 6 planar or panoramic, 7 watermark, 8 multiple).
+    pub config: i64,
+    /// Inlier matches `[index in image 1, index in image 2]`.
+    pub inliers: Vec<[u32; 2]>,
+    pub f: Option<Matrix3<f64>>,
+    pub e: Option<Matrix3<f64>>,
+    pub h: Option<Matrix3<f64>>,
+    pub qvec: Option<Vector4<f64>>,
+    pub tvec: Option<Vector3<f64>>,
+}
+
+/// Per-pair counts, without the blobs.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct PairCount {
+    pub image_id1: u32,
+    pub image_id2: u32,
+    pub rows: usize,
+    /// `config` for two-view geometries; 0 for raw matches.
+    pub config: i64,
+}
+
+/// What `inspect` prints for a database.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DatabaseStats {
+    pub cameras: usize,
+    pub images: usize,
+    pub keypoints_total: u64,
+    /// Over all images (an image without a keypoints row counts as 0).
+    pub keypoints_mean: f64,
+    pub keypoints_min: u64,
+    /// Pairs with at least one raw match.
+    pub matched_pairs: usize,
+    /// Pairs with at least one inlier match in `two_view_geometries`.
+    pub verified_pairs: usize,
+    pub mean_inliers_per_verified_pair: f64,
+    /// Images that are in no verified pair.
+    pub images_without_verified_pair: usize,
+}
+
+pub struct Database {
+    conn: Connection,
+    path: PathBuf,
+    user_version: i64,
+}
+
+const REQUIRED: [(&str, &[&str]); 6] = [
+    ("cameras", &["camera_id", "model", "width", "height", "params"]),
+    ("images", &["image_id", "name", "camera_id"]),
+    ("keypoints", &["image_id", "rows", "cols", "data"]),
+    ("descriptors", &["image_id", "rows", "cols", "data"]),
+    ("matches", &["pair_id", "rows", "cols", "data"]),
+    ("two_view_geometries", &["pair_id", "rows", "cols", "data", "config"]),
+];
+
+impl Database {
+    /// Opens `path` read-only and checks that it has COLMAP's tables and columns.
+    pub fn open(path: &Path) -> Result<Self, DatabaseError> {
+        let path = path.to_path_buf();
+        if !path.is_file() {
+            return Err(DatabaseError::Open {
+                path: path.clone(),
+                source: rusqlite::Error::SqliteFailure(
+                    rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_CANTOPEN),
+                    Some("no such file".into()),
+                ),
+            });
+        }
+        let conn = Connection::open_with_flags(
+            &path,
+            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX | OpenFlags::SQLITE_OPEN_URI,
+        )
+        .map_err(|source| DatabaseError::Open { path: path.clone(), source })?;
+        let tables: Vec<String> = (|| {
+            let mut st = conn.prepare("SELECT name FROM sqlite_master WHERE type = 'table'")?;
+            st.query_map([], |r| r.get::<_, String>(0))?.collect::<Result<Vec<_>, _>>()
+        })()
+        .map_err(|source| match source {
+            rusqlite::Error::SqliteFailure(e, _) if e.code == rusqlite::ErrorCode::NotADatabase => {
+                DatabaseError::NotColmap { path: path.clone(), message: "the file is not a SQLite database".into() }
+            }
+            source => DatabaseError::Sql { path: path.clone(), what: "listing tables".into(), source },
+        })?;
+        let missing: Vec<&str> = REQUIRED.iter().map(|(t, _)| *t).filter(|t| !tables.iter().any(|x| x == t)).collect();
+        if !missing.is_empty() {
+            return Err(DatabaseError::NotColmap {
+                path,
+                message: format!(
+                    "missing table(s) {} (found: {})",
+                    missing.join(", "),
+                    if tables.is_empty() { "none".to_string() } else { tables.join(", ") }
+                ),
+            });
+        }
+        for (table, cols) in REQUIRED {
+            let have: Vec<String> = (|| {
+                let mut st = conn.prepare(&format!("PRAGMA table_info({table})"))?;
+                st.query_map([], |r| r.get::<_, String>(1))?.collect::<Result<Vec<_>, _>>()
+            })()
+            .map_err(|source| DatabaseError::Sql {
+                path: path.clone(),
+                what: format!("columns of {table}"),
+                source,
+            })?;
+            let missing: Vec<&str> = cols.iter().copied().filter(|c| !have.iter().any(|h| h == c)).collect();
+            if !missing.is_empty() {
+                return Err(DatabaseError::NotColmap {
+                    path,
+                    message: format!("table {table} lacks column(s) {}", missing.join(", ")),
+                });
+            }
+        }
+        let user_version = conn.query_row("PRAGMA user_version", [], |r| r.get(0)).unwrap_or(0);
+        Ok(Database { conn, path, user_version })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// `PRAGMA user_version` (3800 for COLMAP 3.8; 0 for older versions).
+    pub fn user_version(&self) -> i64 {
+        self.user_version
+    }
+
+    fn sql(&self, what: &str) -> impl Fn(rusqlite::Error) -> DatabaseError + '_ {
+        let what = what.to_string();
+        move |source| DatabaseError::Sql { path: self.path.clone(), what: what.clone(), source }
+    }
+
+    fn invalid(&self, table: &'static str, record: String, message: String) -> DatabaseError {
+        DatabaseError::Invalid { path: self.path.clone(), table, record, message }
+    }
+
+    fn id_u32(&self, table: &'static str, what: &str, v: i64) -> Result<u32, DatabaseError> {
+        u32::try_from(v).map_err(|_| self.invalid(table, format!("{what} {v}"), "id out of range".into()))
+    }
+
+    pub fn cameras(&self) -> Result<BTreeMap<u32, Camera>, DatabaseError> {
+        let mut st = self
+            .conn
+            .prepare("SELECT camera_id, model, width, height, params FROM cameras")
+            .map_err(self.sql("reading cameras"))?;
+        let rows = st
+            .query_map([], |r| {
+                Ok((
+                    r.get::<_, i64>(0)?,
+                    r.get::<_, i64>(1)?,
+                    r.get::<_, i64>(2)?,
+                    r.get::<_, i64>(3)?,
+                    r.get::<_, Option<Vec<u8>>>(4)?,
+                ))
+            })
+            .map_err(self.sql("reading cameras"))?;
+        let mut out = BTreeMap::new();
+        for row in rows {
+            let (id, model, width, height, params) = row.map_err(self.sql("reading cameras"))?;
+            let rec = format!("camera_id {id}");
+            let id = self.id_u32("cameras", "camera_id", id)?;
+            let model = i32::try_from(model)
+                .ok()
+                .and_then(CameraModel::from_id)
+                .ok_or_else(|| self.invalid("cameras", rec.clone(), format!("unknown camera model id {model}")))?;
+            let params = params.unwrap_or_default();
+            if params.len() != 8 * model.num_params() {
+                return Err(self.invalid(
+                    "cameras",
+                    rec,
+                    format!(
+                        "{model} needs {} f64 parameters ({} bytes), blob has {} bytes",
+                        model.num_params(),
+                        8 * model.num_params(),
+                        params.len()
+                    ),
+                ));
+            }
+            let params = params.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect();
+            let (width, height) = (width.max(0) as u64, height.max(0) as u64);
+            out.insert(id, Camera { id, model, width, height, params });
+        }
+        Ok(out)
+    }
+
+    /// All images, by id.
+    pub fn images(&self) -> Result<Vec<DbImage>, DatabaseError> {
+        let mut st = self
+            .conn
+            .prepare("SELECT image_id, name, camera_id FROM images ORDER BY image_id")
+            .map_err(self.sql("reading images"))?;
+        let rows = st
+            .query_map([], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, String>(1)?, r.get::<_, i64>(2)?)))
+            .map_err(self.sql("reading images"))?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (id, name, camera_id) = row.map_err(self.sql("reading images"))?;
+            out.push(DbImage {
+                id: self.id_u32("images", "image_id", id)?,
+                name,
+                camera_id: self.id_u32("images", "camera_id", camera_id)?,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Image name → id.
+    pub fn image_ids_by_name(&self) -> Result<BTreeMap<String, u32>, DatabaseError> {
+        Ok(self.images()?.into_iter().map(|i| (i.name, i.id)).collect())
+    }
+
+    /// Checks a `rows × cols` blob of `elem`-byte values; returns (rows, cols).
+    fn blob_shape(
+        &self,
+        table: &'static str,
+        record: &str,
+        rows: i64,
+        cols: i64,
+        blob_len: usize,
+        elem: usize,
+    ) -> Result<(usize, usize), DatabaseError> {
+        let (Ok(r), Ok(c)) = (usize::try_from(rows), usize::try_from(cols)) else {
+            return Err(self.invalid(table, record.into(), format!("negative shape {rows} × {cols}")));
+        };
+        if r.checked_mul(c).and_then(|n| n.checked_mul(elem)) != Some(blob_len) {
+            return Err(self.invalid(
+                table,
+                record.into(),
+                format!("shape {rows} × {cols} of {elem}-byte values does not match the {blob_len}-byte blob"),
+            ));
+        }
+        Ok((r, c))
+    }
+
+    fn matrix_blob(
+        &self,
+        table: &'static str,
+        record: &str,
+        id: i64,
+        key: &str,
+    ) -> Result<Option<(i64, i64, Vec<u8>)>, DatabaseError> {
+        let q = format!("SELECT rows, cols, data FROM {table} WHERE {key} = ?1");
+        self.conn
+            .query_row(&q, [id], |r| {
+                Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?, r.get::<_, Option<Vec<u8>>>(2)?.unwrap_or_default()))
+            })
+            .optional()
+            .map_err(self.sql(&format!("reading {table} for {record}")))
+    }
+
+    /// Keypoints of `image_id` (`None` without a row).
+    pub fn keypoints(&self, image_id: u32) -> Result<Option<Keypoints>, DatabaseError> {
+        let rec = format!("image_id {image_id}");
+        let Some((rows, cols, data)) = self.matrix_blob("keypoints", &rec, image_id as i64, "image_id")? else {
+            return Ok(None);
+        };
+        let (r, c) = self.blob_shape("keypoints", &rec, rows, cols, data.len(), 4)?;
+        if r > 0 && ![2, 4, 6].contains(&c) {
+            return Err(self.invalid("keypoints", rec, format!("{c} columns (expected 2, 4 or 6)")));
+        }
+        let data = data.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect();
+        Ok(Some(Keypoints { cols: c, data }))
+    }
+
+    /// Descriptors of `image_id` (`None` without a row).
+    pub fn descriptors(&self, image_id: u32) -> Result<Option<Descriptors>, DatabaseError> {
+        let rec = format!("image_id {image_id}");
+        let Some((rows, cols, data)) = self.matrix_blob("descriptors", &rec, image_id as i64, "image_id")? else {
+            return Ok(None);
+        };
+        let (_, c) = self.blob_shape("descriptors", &rec, rows, cols, data.len(), 1)?;
+        Ok(Some(Descriptors { cols: c, data }))
+    }
+
+    fn pair_blob(&self, table: &'static str, a: u32, b: u32) -> Result<Option<Vec<[u32; 2]>>, DatabaseError> {
+        let rec = format!("pair ({a}, {b}), pair_id {}", pair_id(a, b));
+        let Some((rows, cols, data)) = self.matrix_blob(table, &rec, pair_id(a, b) as i64, "pair_id")? else {
+            return Ok(None);
+        };
+        let (r, c) = self.blob_shape(table, &rec, rows, cols, data.len(), 4)?;
+        if r > 0 && c != 2 {
+            return Err(self.invalid(table, rec, format!("{c} columns (expected 2)")));
+        }
+        let swap = a > b;
+        Ok(Some(
+            data.chunks_exact(8)
+                .map(|m| {
+                    let i = u32::from_le_bytes(m[0..4].try_into().unwrap());
+                    let j = u32::from_le_bytes(m[4..8].try_into().unwrap());
+                    if swap { [j, i] } else { [i, j] }
+                })
+                .collect(),
+        ))
+    }
+
+    /// Raw matches between `a` and `b`, as `[index in a, index in b]` (either order of ids).
+    pub fn matches(&self, a: u32, b: u32) -> Result<Option<Vec<[u32; 2]>>, DatabaseError> {
+        self.pair_blob("matches", a, b)
+    }
+
+    /// The verified geometry of `a → b` (either order of ids; for `a > b` the matches are
+    /// swapped, F and E transposed and H inverted, as COLMAP does).
+    pub fn two_view_geometry(&self, a: u32, b: u32) -> Result<Option<TwoViewGeometry>, DatabaseError> {
+        let Some(inliers) = self.pair_blob("two_view_geometries", a, b)? else {
+            return Ok(None);
+        };
+        let pid = pair_id(a, b) as i64;
+        let rec = format!("pair ({a}, {b}), pair_id {pid}");
+        let have: Vec<String> = {
+            let mut st = self.conn.prepare("PRAGMA table_info(two_view_geometries)").map_err(self.sql("columns"))?;
+            st.query_map([], |r| r.get::<_, String>(1)).map_err(self.sql("columns"))?.filter_map(Result::ok).collect()
+        };
+        let config: i64 = self
+            .conn
+            .query_row("SELECT config FROM two_view_geometries WHERE pair_id = ?1", [pid], |r| r.get(0))
+            .map_err(self.sql(&format!("reading config of {rec}")))?;
+        let blob = |col: &str, n: usize| -> Result<Option<Vec<f64>>, DatabaseError> {
+            if !have.iter().any(|h| h == col) {
+                return Ok(None);
+            }
+            let v: Option<Vec<u8>> = self
+                .conn
+                .query_row(&format!("SELECT {col} FROM two_view_geometries WHERE pair_id = ?1"), [pid], |r| r.get(0))
+                .map_err(self.sql(&format!("reading {col} of {rec}")))?;
+            match v {
+                None => Ok(None),
+                Some(b) if b.is_empty() => Ok(None),
+                Some(b) if b.len() == 8 * n => {
+                    Ok(Some(b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect()))
+                }
+                Some(b) => Err(self.invalid(
+                    "two_view_geometries",
+                    rec.clone(),
+                    format!("{col} has {} bytes (expected {} f64)", b.len(), n),
+                )),
+            }
+        };
+        // COLMAP stores F, E, H row-major.
+        let mat = |v: Option<Vec<f64>>| v.map(|v| Matrix3::from_row_slice(&v));
+        let (mut f, mut e, mut h) = (mat(blob("F", 9)?), mat(blob("E", 9)?), mat(blob("H", 9)?));
+        let mut qvec = blob("qvec", 4)?.map(|v| Vector4::from_column_slice(&v));
+        let mut tvec = blob("tvec", 3)?.map(|v| Vector3::from_column_slice(&v));
+        if a > b {
+            f = f.map(|m| m.transpose());
+            e = e.map(|m| m.transpose());
+            h = h.and_then(|m| m.try_inverse());
+            // Relative pose b→a to a→b: q⁻¹, −R⁻¹t.
+            if let (Some(q), Some(t)) = (qvec, tvec) {
+                let uq = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+                let inv = uq.inverse();
+                let ti = -(inv * t);
+                qvec = Some(Vector4::new(inv.w, inv.i, inv.j, inv.k));
+                tvec = Some(ti);
+            }
+        }
+        Ok(Some(TwoViewGeometry { config, inliers, f, e, h, qvec, tvec }))
+    }
+
+    /// Number of keypoints per image id (from the `rows` column, without reading blobs).
+    pub fn keypoint_counts(&self) -> Result<BTreeMap<u32, u64>, DatabaseError> {
+        let mut st =
+            self.conn.prepare("SELECT image_id, rows FROM keypoints").map_err(self.sql("reading keypoints"))?;
+        let rows = st
+            .query_map([], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?)))
+            .map_err(self.sql("reading keypoints"))?;
+        let mut out = BTreeMap::new();
+        for row in rows {
+            let (id, n) = row.map_err(self.sql("reading keypoints"))?;
+            out.insert(self.id_u32("keypoints", "image_id", id)?, n.max(0) as u64);
+        }
+        Ok(out)
+    }
+
+    fn pair_counts(&self, table: &'static str, with_config: bool) -> Result<Vec<PairCount>, DatabaseError> {
+        let q = if with_config {
+            format!("SELECT pair_id, rows, config FROM {table}")
+        } else {
+            format!("SELECT pair_id, rows, 0 FROM {table}")
+        };
+        let mut st = self.conn.prepare(&q).map_err(self.sql(&format!("reading {table}")))?;
+        let rows = st
+            .query_map([], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?, r.get::<_, i64>(2)?)))
+            .map_err(self.sql(&format!("reading {table}")))?;
+        let mut out = Vec::new();
+        for row in rows {
+            let (pid, n, config) = row.map_err(self.sql(&format!("reading {table}")))?;
+            let (image_id1, image_id2) = pair_from_id(pid.max(0) as u64);
+            out.push(PairCount { image_id1, image_id2, rows: n.max(0) as usize, config });
+        }
+        Ok(out)
+    }
+
+    /// Every row of `matches`: the pair and its number of raw matches.
+    pub fn match_counts(&self) -> Result<Vec<PairCount>, DatabaseError> {
+        self.pair_counts("matches", false)
+    }
+
+    /// Every row of `two_view_geometries`: the pair, its number of inliers and `config`.
+    pub fn two_view_geometry_counts(&self) -> Result<Vec<PairCount>, DatabaseError> {
+        self.pair_counts("two_view_geometries", true)
+    }
+
+    /// The numbers `inspect` prints.
+    pub fn stats(&self) -> Result<DatabaseStats, DatabaseError> {
+        let cameras: i64 = self
+            .conn
+            .query_row("SELECT COUNT(*) FROM cameras", [], |r| r.get(0))
+            .map_err(self.sql("counting cameras"))?;
+        let images = self.images()?;
+        let kp = self.keypoint_counts()?;
+        let per_image: Vec<u64> = images.iter().map(|im| kp.get(&im.id).copied().unwrap_or(0)).collect();
+        let keypoints_total: u64 = per_image.iter().sum();
+        let matched_pairs = self.match_counts()?.iter().filter(|p| p.rows > 0).count();
+        let verified: Vec<PairCount> = self.two_view_geometry_counts()?.into_iter().filter(|p| p.rows > 0).collect();
+        let mut in_pair = std::collections::BTreeSet::new();
+        for p in &verified {
+            in_pair.insert(p.image_id1);
+            in_pair.insert(p.image_id2);
+        }
+        let inliers: usize = verified.iter().map(|p| p.rows).sum();
+        Ok(DatabaseStats {
+            cameras: cameras as usize,
+            images: images.len(),
+            keypoints_total,
+            keypoints_mean: if images.is_empty() { 0.0 } else { keypoints_total as f64 / images.len() as f64 },
+            keypoints_min: per_image.iter().copied().min().unwrap_or(0),
+            matched_pairs,
+            verified_pairs: verified.len(),
+            mean_inliers_per_verified_pair: if verified.is_empty() {
+                0.0
+            } else {
+                inliers as f64 / verified.len() as f64
+            },
+            images_without_verified_pair: images.iter().filter(|im| !in_pair.contains(&im.id)).count(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pair_ids_both_ways() {
+        assert_eq!(pair_id(1, 2), MAX_IMAGE_ID + 2);
+        assert_eq!(pair_id(2, 1), MAX_IMAGE_ID + 2);
+        assert_eq!(pair_from_id(pair_id(7, 3)), (3, 7));
+        assert_eq!(pair_from_id(pair_id(2_147_483_646, 5)), (5, 2_147_483_646));
+    }
+}
