@@ -533,6 +533,34 @@ impl Database {
     }
 }
 
+/// Opens a database given as bytes (written to a temporary file) and reads every table through
+/// this module; returns the number of images. For fuzzing.
+pub fn read_all_from_bytes(data: &[u8]) -> Result<usize, DatabaseError> {
+    let tmp = tempfile::NamedTempFile::new().map_err(|e| DatabaseError::Open {
+        path: PathBuf::from("<temporary>"),
+        source: rusqlite::Error::ToSqlConversionFailure(Box::new(e)),
+    })?;
+    std::fs::write(tmp.path(), data).map_err(|e| DatabaseError::Open {
+        path: tmp.path().to_path_buf(),
+        source: rusqlite::Error::ToSqlConversionFailure(Box::new(e)),
+    })?;
+    let db = Database::open(tmp.path())?;
+    db.cameras()?;
+    let images = db.images()?;
+    db.stats()?;
+    for im in &images {
+        db.keypoints(im.id)?;
+        db.descriptors(im.id)?;
+    }
+    for p in db.match_counts()? {
+        db.matches(p.image_id2, p.image_id1)?;
+    }
+    for p in db.two_view_geometry_counts()? {
+        db.two_view_geometry(p.image_id2, p.image_id1)?;
+    }
+    Ok(images.len())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -14,6 +14,7 @@
 
 pub mod binary;
 mod error;
+pub mod fuzzing;
 pub mod order;
 pub mod random;
 mod stats;
