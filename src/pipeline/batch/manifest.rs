@@ -1,0 +1,443 @@
+//! The batch manifest: which clips to run, with which inputs and which stages.
+//!
+//! A manifest is TOML or JSON (chosen by the file extension, `.json` → JSON, anything else →
+//! TOML). It has an optional output folder, optional `defaults` applied to every clip, and a
+//! list of clips (`[[clip]]` in TOML, `"clips": [...]` in JSON; both keys are accepted in both).
+//! Relative paths are relative to the manifest's folder. Unknown keys are errors (a typo must
+//! not silently drop an input), and every error names the manifest and the clip.
+//!
+//! ```toml
+//! out = "runs"
+//! [defaults]
+//! profile = "fast"
+//! [[clip]]
+//! id = "kitchen_01"
+//! video = "videos/kitchen_01.mp4"      # or: images = "frames/kitchen_01"
+//! reference = "baseline/kitchen_01/poses.json"
+//! annotations = "vq3d_val.json"
+//! tracks = "vq2d/kitchen_01.json"
+//! depth = "depth/kitchen_01"
+//! intrinsics = "scan_to_intrinsics.json"
+//! stages = ["reconstruct", "register", "localize", "evaluate"]
+//! ```
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// The pipeline stages a batch can run for a clip, in their only possible order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    Reconstruct,
+    Register,
+    Localize,
+    Evaluate,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 4] = [Stage::Reconstruct, Stage::Register, Stage::Localize, Stage::Evaluate];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Reconstruct => "reconstruct",
+            Stage::Register => "register",
+            Stage::Localize => "localize",
+            Stage::Evaluate => "evaluate",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Stage> {
+        Stage::ALL.into_iter().find(|st| st.name() == s)
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Camera parameters: `"f,cx,cy,k1,k2"` or a list of numbers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum CameraParams {
+    Text(String),
+    List(Vec<f64>),
+}
+
+impl CameraParams {
+    pub fn to_text(&self) -> String {
+        match self {
+            CameraParams::Text(s) => s.clone(),
+            CameraParams::List(v) => v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(","),
+        }
+    }
+}
+
+/// One clip as written in the manifest (also the `defaults` table): every field optional.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClipFields {
+    pub id: Option<String>,
+    pub video: Option<PathBuf>,
+    pub images: Option<PathBuf>,
+    pub profile: Option<String>,
+    pub camera_model: Option<String>,
+    pub camera_params: Option<CameraParams>,
+    pub stride: Option<u32>,
+    pub fps: Option<f64>,
+    pub max_image_size: Option<u32>,
+    pub matcher: Option<String>,
+    /// Seconds for the whole reconstruction of this clip.
+    pub timeout: Option<f64>,
+    /// Reference poses (ours, EgoLoc JSON, or the folder of the Ego4D npy pair).
+    pub reference: Option<PathBuf>,
+    /// `register --method`.
+    pub register_method: Option<String>,
+    pub annotations: Option<PathBuf>,
+    pub tracks: Option<PathBuf>,
+    pub depth: Option<PathBuf>,
+    pub intrinsics: Option<PathBuf>,
+    /// `localize --frame`.
+    pub query_frame: Option<String>,
+    /// `evaluate --convention`.
+    pub convention: Option<String>,
+    pub stages: Option<Vec<Stage>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ManifestFile {
+    out: Option<PathBuf>,
+    #[serde(default)]
+    defaults: ClipFields,
+    #[serde(alias = "clip", default)]
+    clips: Vec<ClipFields>,
+}
+
+/// The input of a clip's reconstruction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClipInput {
+    Video(PathBuf),
+    Images(PathBuf),
+}
+
+/// A clip with defaults applied, paths made absolute and stages decided.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClipSpec {
+    pub id: String,
+    pub input: ClipInput,
+    pub profile: String,
+    pub camera_model: Option<String>,
+    pub camera_params: Option<String>,
+    pub stride: Option<u32>,
+    pub fps: Option<f64>,
+    pub max_image_size: Option<u32>,
+    pub matcher: Option<String>,
+    pub timeout: Option<f64>,
+    pub reference: Option<PathBuf>,
+    pub register_method: Option<String>,
+    pub annotations: Option<PathBuf>,
+    pub tracks: Option<PathBuf>,
+    pub depth: Option<PathBuf>,
+    pub intrinsics: Option<PathBuf>,
+    pub query_frame: Option<String>,
+    pub convention: Option<String>,
+    pub stages: Vec<Stage>,
+}
+
+/// A parsed, validated manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub path: PathBuf,
+    /// The output folder named in the manifest (absolute), if any.
+    pub out: Option<PathBuf>,
+    pub clips: Vec<ClipSpec>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ManifestError {
+    #[error("cannot read manifest {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("manifest {path} is not valid {format}: {message}")]
+    Syntax { path: PathBuf, format: &'static str, message: String },
+    #[error("manifest {path}: {what}")]
+    Invalid { path: PathBuf, what: String },
+}
+
+const DEFAULT_PROFILE: &str = "egoloc";
+
+impl Manifest {
+    /// Reads and validates a manifest file.
+    pub fn load(path: &Path) -> Result<Manifest, ManifestError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ManifestError::Read { path: path.to_owned(), source })?;
+        let is_json = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json"));
+        Self::parse(&text, is_json, path)
+    }
+
+    /// Parses manifest text; `path` names it in errors and anchors relative paths.
+    pub fn parse(text: &str, is_json: bool, path: &Path) -> Result<Manifest, ManifestError> {
+        let file: ManifestFile = if is_json {
+            serde_json::from_str(text).map_err(|e| ManifestError::Syntax {
+                path: path.to_owned(),
+                format: "JSON",
+                message: e.to_string(),
+            })?
+        } else {
+            toml::from_str(text).map_err(|e| ManifestError::Syntax {
+                path: path.to_owned(),
+                format: "TOML",
+                message: e.to_string(),
+            })?
+        };
+        let base = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let base = std::path::absolute(base).unwrap_or_else(|_| base.to_owned());
+        let invalid = |what: String| ManifestError::Invalid { path: path.to_owned(), what };
+        if file.defaults.id.is_some() {
+            return Err(invalid("`defaults` cannot set `id`".into()));
+        }
+        if file.clips.is_empty() {
+            return Err(invalid("no clips (expected at least one `[[clip]]` table or a `clips` list)".into()));
+        }
+        let mut seen = HashSet::new();
+        let mut clips = Vec::with_capacity(file.clips.len());
+        for (i, c) in file.clips.iter().enumerate() {
+            let spec = resolve_clip(i, c, &file.defaults, &base).map_err(invalid)?;
+            if !seen.insert(spec.id.clone()) {
+                return Err(invalid(format!("clip {i}: duplicate id `{}`", spec.id)));
+            }
+            clips.push(spec);
+        }
+        Ok(Manifest { path: path.to_owned(), out: file.out.map(|o| abs(&base, &o)), clips })
+    }
+}
+
+fn abs(base: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() { p.to_owned() } else { base.join(p) }
+}
+
+/// A clip id becomes a folder name: letters, digits, `.`, `_`, `-`, not starting with `.`.
+fn check_id(id: &str) -> Result<(), String> {
+    if id.is_empty() {
+        return Err("empty id".into());
+    }
+    if id.starts_with('.') {
+        return Err(format!("id `{id}` must not start with `.`"));
+    }
+    if let Some(bad) = id.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'))) {
+        return Err(format!("id `{id}` contains `{bad}` (allowed: letters, digits, `.`, `_`, `-`)"));
+    }
+    Ok(())
+}
+
+fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result<ClipSpec, String> {
+    let id = c.id.clone().ok_or_else(|| format!("clip {i}: missing `id`"))?;
+    check_id(&id).map_err(|e| format!("clip {i}: {e}"))?;
+    let who = format!("clip {i} (`{id}`)");
+    macro_rules! pick {
+        ($f:ident) => {
+            c.$f.clone().or_else(|| d.$f.clone())
+        };
+    }
+    let p = |v: Option<PathBuf>| v.map(|x| abs(base, &x));
+    let input = match (c.video.as_ref(), c.images.as_ref()) {
+        (Some(_), Some(_)) => return Err(format!("{who}: give either `video` or `images`, not both")),
+        (Some(v), None) => ClipInput::Video(abs(base, v)),
+        (None, Some(im)) => ClipInput::Images(abs(base, im)),
+        (None, None) => return Err(format!("{who}: missing `video` or `images`")),
+    };
+    if d.video.is_some() || d.images.is_some() {
+        return Err("`defaults` cannot set `video` or `images` (they are per clip)".into());
+    }
+    let stride = pick!(stride);
+    let fps = pick!(fps);
+    if stride.is_some() && fps.is_some() {
+        return Err(format!("{who}: give either `stride` or `fps`, not both"));
+    }
+    if stride == Some(0) {
+        return Err(format!("{who}: `stride` must be at least 1"));
+    }
+    if let Some(f) = fps
+        && !(f.is_finite() && f > 0.0)
+    {
+        return Err(format!("{who}: `fps` must be a positive number, got {f}"));
+    }
+    if let Some(t) = pick!(timeout)
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(format!("{who}: `timeout` must be a positive number of seconds, got {t}"));
+    }
+    let mut spec = ClipSpec {
+        id: id.clone(),
+        input,
+        profile: pick!(profile).unwrap_or_else(|| DEFAULT_PROFILE.to_string()),
+        camera_model: pick!(camera_model),
+        camera_params: pick!(camera_params).map(|c| c.to_text()),
+        stride,
+        fps,
+        max_image_size: pick!(max_image_size),
+        matcher: pick!(matcher),
+        timeout: pick!(timeout),
+        reference: p(pick!(reference)),
+        register_method: pick!(register_method),
+        annotations: p(pick!(annotations)),
+        tracks: p(pick!(tracks)),
+        depth: p(pick!(depth)),
+        intrinsics: p(pick!(intrinsics)),
+        query_frame: pick!(query_frame),
+        convention: pick!(convention),
+        stages: Vec::new(),
+    };
+    spec.stages = match pick!(stages) {
+        Some(list) => {
+            check_stages(&list).map_err(|e| format!("{who}: {e}"))?;
+            for st in &list {
+                let missing = missing_inputs(&spec, *st);
+                if !missing.is_empty() {
+                    return Err(format!("{who}: stage `{st}` needs {}", missing.join(", ")));
+                }
+            }
+            list
+        }
+        None => Stage::ALL.into_iter().take_while(|st| missing_inputs(&spec, *st).is_empty()).collect(),
+    };
+    Ok(spec)
+}
+
+/// Stages must start with `reconstruct` and follow the pipeline order without gaps.
+fn check_stages(list: &[Stage]) -> Result<(), String> {
+    if list.is_empty() {
+        return Err("`stages` is empty".into());
+    }
+    for (k, st) in list.iter().enumerate() {
+        if *st != Stage::ALL[k] {
+            let expected: Vec<&str> = Stage::ALL[..list.len().min(4)].iter().map(|s| s.name()).collect();
+            return Err(format!(
+                "`stages` must be a leading part of reconstruct, register, localize, evaluate in that order \
+                 (expected {expected:?}, got `{st}` at position {k})"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The manifest fields a stage needs that this clip does not give.
+fn missing_inputs(c: &ClipSpec, st: Stage) -> Vec<&'static str> {
+    let mut m = Vec::new();
+    match st {
+        Stage::Reconstruct => {}
+        Stage::Register => {
+            if c.reference.is_none() {
+                m.push("`reference`");
+            }
+        }
+        Stage::Localize => {
+            for (name, v) in [
+                ("`annotations`", &c.annotations),
+                ("`tracks`", &c.tracks),
+                ("`depth`", &c.depth),
+                ("`intrinsics`", &c.intrinsics),
+            ] {
+                if v.is_none() {
+                    m.push(name);
+                }
+            }
+        }
+        Stage::Evaluate => {
+            if c.annotations.is_none() {
+                m.push("`annotations`");
+            }
+        }
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse_toml(s: &str) -> Result<Manifest, ManifestError> {
+        Manifest::parse(s, false, Path::new("/data/m.toml"))
+    }
+
+    #[test]
+    fn toml_with_defaults_and_stage_inference() {
+        let m = parse_toml(
+            r#"
+out = "runs"
+[defaults]
+profile = "fast"
+reference = "ref.json"
+[[clip]]
+id = "a"
+images = "a/images"
+[[clip]]
+id = "b"
+video = "/abs/b.mp4"
+profile = "egoloc"
+annotations = "ann.json"
+tracks = "t.json"
+depth = "d"
+intrinsics = "i.json"
+camera_params = [1.0, 2.5, 3]
+"#,
+        )
+        .unwrap();
+        assert_eq!(m.out.as_deref(), Some(Path::new("/data/runs")));
+        assert_eq!(m.clips[0].input, ClipInput::Images("/data/a/images".into()));
+        assert_eq!(m.clips[0].profile, "fast");
+        assert_eq!(m.clips[0].stages, vec![Stage::Reconstruct, Stage::Register]);
+        assert_eq!(m.clips[1].input, ClipInput::Video("/abs/b.mp4".into()));
+        assert_eq!(m.clips[1].profile, "egoloc");
+        assert_eq!(m.clips[1].stages, Stage::ALL.to_vec());
+        assert_eq!(m.clips[1].camera_params.as_deref(), Some("1,2.5,3"));
+        assert_eq!(m.clips[1].reference.as_deref(), Some(Path::new("/data/ref.json")));
+    }
+
+    #[test]
+    fn json_same_as_toml() {
+        let j = Manifest::parse(
+            r#"{"clips":[{"id":"a","images":"a/images","profile":"fast","stages":["reconstruct"]}]}"#,
+            true,
+            Path::new("/data/m.json"),
+        )
+        .unwrap();
+        let t = Manifest::parse(
+            "[[clips]]\nid='a'\nimages='a/images'\nprofile='fast'\nstages=['reconstruct']\n",
+            false,
+            Path::new("/data/m.json"),
+        )
+        .unwrap();
+        assert_eq!(j, t);
+    }
+
+    #[test]
+    fn errors_name_the_clip_and_field() {
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nvidoe='y'\n").unwrap_err().to_string();
+        assert!(e.contains("vidoe") && e.contains("m.toml"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\n").unwrap_err().to_string();
+        assert!(e.contains("clip 0 (`a`)") && e.contains("`video` or `images`"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\n[[clip]]\nid='a'\nimages='y'\n").unwrap_err().to_string();
+        assert!(e.contains("duplicate id `a`"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a/b'\nimages='x'\n").unwrap_err().to_string();
+        assert!(e.contains("contains `/`"), "{e}");
+        let e =
+            parse_toml("[[clip]]\nid='a'\nimages='x'\nstages=['reconstruct','localize']\n").unwrap_err().to_string();
+        assert!(e.contains("position 1"), "{e}");
+        let e =
+            parse_toml("[[clip]]\nid='a'\nimages='x'\nstages=['reconstruct','register']\n").unwrap_err().to_string();
+        assert!(e.contains("stage `register` needs `reference`"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nstages=['mapping']\n").unwrap_err().to_string();
+        assert!(e.contains("mapping"), "{e}");
+        let e = parse_toml("").unwrap_err().to_string();
+        assert!(e.contains("no clips"), "{e}");
+        let e = Manifest::parse("{\"clips\": [", true, Path::new("m.json")).unwrap_err().to_string();
+        assert!(e.contains("not valid JSON"), "{e}");
+        let e = Manifest::load(Path::new("/nonexistent/m.toml")).unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/m.toml"), "{e}");
+    }
+}

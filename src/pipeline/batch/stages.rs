@@ -1,0 +1,299 @@
+//! The real stages of a batch clip.
+//!
+//! `reconstruct` is called through the reconstruct library API in this process: it keeps its
+//! own resume manifest, runs COLMAP in per-stage process groups that it ends itself on
+//! cancellation, and writes `WS/logs/<stage>.log` and `WS/report.json`.
+//!
+//! `register`, `localize` and `evaluate` run as child processes of this same binary (the
+//! subcommands' command lines are the agreed contracts between their owners, unlike their
+//! library signatures), each in its own process group with stdout/stderr in
+//! `WS/logs/<stage>.log`. That isolates a clip from a stage that aborts, overflows its stack or
+//! runs out of memory, gives every stage a complete log for the failure record, and lets
+//! cancellation end the whole group. Their cost (a process start, reading JSON) is negligible
+//! next to COLMAP's.
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+
+use super::{ClipInput, StageCtx, StageFailure, StageFuture, StageOutput, StageRunner};
+use crate::pipeline::batch::Stage;
+
+/// Runs the real pipeline stages.
+#[derive(Debug, Clone)]
+pub struct PipelineRunner {
+    /// The `vq3d-colmap` binary for the child stages.
+    pub bin: PathBuf,
+}
+
+impl PipelineRunner {
+    /// The binary is `VQ3D_BIN` when set, else the running executable.
+    pub fn from_env() -> std::io::Result<Self> {
+        let bin = match std::env::var_os("VQ3D_BIN") {
+            Some(b) => PathBuf::from(b),
+            None => std::env::current_exe()?,
+        };
+        Ok(PipelineRunner { bin })
+    }
+}
+
+/// Outputs of the later stages inside the workspace.
+pub fn register_dir(ws: &Path) -> PathBuf {
+    ws.join("register")
+}
+pub fn predictions_path(ws: &Path) -> PathBuf {
+    ws.join("localize").join("predictions.json")
+}
+pub fn metrics_path(ws: &Path) -> PathBuf {
+    ws.join("evaluate").join("metrics.json")
+}
+
+fn os(s: impl Into<OsString>) -> OsString {
+    s.into()
+}
+
+/// Command-line arguments of a child stage.
+fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
+    let c = &ctx.clip;
+    let ws = &ctx.workspace;
+    let mut a: Vec<OsString> = Vec::new();
+    match stage {
+        Stage::Reconstruct => {
+            a.push(os("reconstruct"));
+            match &c.input {
+                ClipInput::Video(v) => a.extend([os("--video"), os(v)]),
+                ClipInput::Images(d) => a.extend([os("--images"), os(d)]),
+            }
+            a.extend([os("--workspace"), os(ws), os("--profile"), os(&c.profile)]);
+            a.extend([os("--threads"), os(ctx.threads.to_string())]);
+            if let Some(m) = &c.camera_model {
+                a.extend([os("--camera-model"), os(m)]);
+            }
+            if let Some(p) = &c.camera_params {
+                a.extend([os("--camera-params"), os(p)]);
+            }
+            if let Some(s) = c.stride {
+                a.extend([os("--stride"), os(s.to_string())]);
+            }
+            if let Some(f) = c.fps {
+                a.extend([os("--fps"), os(f.to_string())]);
+            }
+            if let Some(m) = c.max_image_size {
+                a.extend([os("--max-image-size"), os(m.to_string())]);
+            }
+            if let Some(m) = &c.matcher {
+                a.extend([os("--matcher"), os(m)]);
+            }
+            if let Some(t) = c.timeout {
+                a.extend([os("--timeout"), os(t.to_string())]);
+            }
+        }
+        Stage::Register => {
+            a.push(os("register"));
+            a.extend([os("--model"), os(ws.join("sparse"))]);
+            a.extend([os("--reference"), os(c.reference.clone().unwrap_or_default())]);
+            a.extend([os("--out"), os(register_dir(ws))]);
+            if ws.join("frames.json").exists() {
+                a.extend([os("--frames"), os(ws.join("frames.json"))]);
+            }
+            if let Some(m) = &c.register_method {
+                a.extend([os("--method"), os(m)]);
+            }
+        }
+        Stage::Localize => {
+            a.push(os("localize"));
+            a.extend([os("--annotations"), os(c.annotations.clone().unwrap_or_default())]);
+            a.extend([os("--tracks"), os(c.tracks.clone().unwrap_or_default())]);
+            a.extend([os("--poses"), os(register_dir(ws).join("poses.json"))]);
+            a.extend([os("--depth"), os(c.depth.clone().unwrap_or_default())]);
+            a.extend([os("--intrinsics"), os(c.intrinsics.clone().unwrap_or_default())]);
+            a.extend([os("--out"), os(predictions_path(ws))]);
+            if let Some(f) = &c.query_frame {
+                a.extend([os("--frame"), os(f)]);
+            }
+        }
+        Stage::Evaluate => {
+            a.push(os("evaluate"));
+            a.extend([os("--results"), os(predictions_path(ws)), os("--json")]);
+            if let Some(cv) = &c.convention {
+                a.extend([os("--convention"), os(cv)]);
+            }
+        }
+    }
+    a
+}
+
+/// Size and modification time of an input, so that a replaced input file reruns its stage.
+fn stamp(p: &Path) -> String {
+    match std::fs::metadata(p) {
+        Ok(m) => {
+            let t = m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok());
+            format!("{}:{}", m.len(), t.map_or(0, |d| d.as_nanos()))
+        }
+        Err(_) => "missing".into(),
+    }
+}
+
+impl StageRunner for PipelineRunner {
+    fn fingerprint(&self, stage: Stage, ctx: &StageCtx) -> String {
+        let mut h = Sha256::new();
+        for a in child_args(stage, ctx) {
+            h.update(a.as_encoded_bytes());
+            h.update([0]);
+        }
+        let c = &ctx.clip;
+        let inputs: Vec<&PathBuf> = match stage {
+            Stage::Reconstruct => vec![],
+            Stage::Register => c.reference.iter().collect(),
+            Stage::Localize => [&c.annotations, &c.tracks, &c.intrinsics].into_iter().flatten().collect(),
+            Stage::Evaluate => vec![],
+        };
+        for p in inputs {
+            h.update(stamp(p).as_bytes());
+        }
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    fn resumes_itself(&self, stage: Stage) -> bool {
+        stage == Stage::Reconstruct
+    }
+
+    fn run(&self, stage: Stage, ctx: StageCtx) -> StageFuture {
+        let bin = self.bin.clone();
+        Box::pin(async move {
+            match stage {
+                Stage::Reconstruct => reconstruct(&bin, &ctx).await,
+                Stage::Register => {
+                    let dir = register_dir(&ctx.workspace);
+                    if dir.exists() {
+                        std::fs::remove_dir_all(&dir)
+                            .map_err(|e| StageFailure::new(format!("cannot clear {}: {e}", dir.display()), None))?;
+                    }
+                    run_child(&bin, stage, &ctx, None).await
+                }
+                Stage::Localize => {
+                    let p = predictions_path(&ctx.workspace);
+                    std::fs::create_dir_all(p.parent().unwrap())
+                        .map_err(|e| StageFailure::new(format!("cannot create {}: {e}", p.display()), None))?;
+                    run_child(&bin, stage, &ctx, None).await
+                }
+                Stage::Evaluate => run_child(&bin, stage, &ctx, Some(metrics_path(&ctx.workspace))).await,
+            }
+        })
+    }
+}
+
+/// Reconstruct, as a child process of this binary (`reconstruct` subcommand).
+async fn reconstruct(bin: &Path, ctx: &StageCtx) -> Result<StageOutput, StageFailure> {
+    let mut out = run_child(bin, Stage::Reconstruct, ctx, None).await.map_err(|mut f| {
+        if let Some(l) = newest_colmap_log(&ctx.workspace) {
+            f.log = Some(l);
+        }
+        f
+    })?;
+    out.reused = report_all_reused(&ctx.workspace.join("report.json"));
+    Ok(out)
+}
+
+/// The most recently written stage log of reconstruct (where a COLMAP failure is told).
+fn newest_colmap_log(ws: &Path) -> Option<PathBuf> {
+    std::fs::read_dir(ws.join("logs"))
+        .ok()?
+        .flatten()
+        .filter(|e| {
+            let n = e.file_name();
+            let n = n.to_string_lossy();
+            n.ends_with(".log") && !n.starts_with("batch-")
+        })
+        .filter_map(|e| Some((e.metadata().ok()?.modified().ok()?, e.path())))
+        .max()
+        .map(|(_, p)| p)
+}
+
+/// True when reconstruct's report says every stage was reused.
+pub fn report_all_reused(report: &Path) -> bool {
+    let Some(v) = std::fs::read_to_string(report).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return false;
+    };
+    let stages: Vec<&serde_json::Value> = match v.get("stages") {
+        Some(serde_json::Value::Array(a)) => a.iter().collect(),
+        Some(serde_json::Value::Object(o)) => o.values().collect(),
+        _ => return false,
+    };
+    !stages.is_empty() && stages.iter().all(|s| s.get("reused").and_then(|r| r.as_bool()) == Some(true))
+}
+
+/// Kills a child's process group when dropped before the child was reaped (cancellation).
+struct GroupGuard {
+    pgid: Option<i32>,
+}
+
+impl Drop for GroupGuard {
+    fn drop(&mut self) {
+        if let Some(pgid) = self.pgid {
+            // SIGINT first: a child `vq3d-colmap` ends its own COLMAP process groups on it.
+            unsafe {
+                libc::kill(-pgid, libc::SIGINT);
+            }
+        }
+    }
+}
+
+/// Last `n` lines of a log, for error messages.
+pub fn log_tail(p: &Path, n: usize) -> String {
+    let text = std::fs::read_to_string(p).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+/// Runs `bin <stage args>` with stdout+stderr in `WS/logs/batch-<stage>.log` (or stdout into
+/// `stdout_json`, which must be JSON and is written atomically).
+async fn run_child(
+    bin: &Path,
+    stage: Stage,
+    ctx: &StageCtx,
+    stdout_json: Option<PathBuf>,
+) -> Result<StageOutput, StageFailure> {
+    let log = ctx.log_path(&format!("batch-{stage}"));
+    let fail = |e: String| StageFailure::new(e, Some(log.clone()));
+    let file = std::fs::File::create(&log).map_err(|e| fail(format!("cannot create log {}: {e}", log.display())))?;
+    let err_file = file.try_clone().map_err(|e| fail(format!("cannot open log {}: {e}", log.display())))?;
+    let args = child_args(stage, ctx);
+    {
+        use std::io::Write;
+        let mut f = &file;
+        let shown: Vec<String> = args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
+        let _ = writeln!(f, "$ {} {}", bin.display(), shown.join(" "));
+    }
+    let mut cmd = tokio::process::Command::new(bin);
+    cmd.args(&args)
+        .stdin(std::process::Stdio::null())
+        .stderr(std::process::Stdio::from(err_file))
+        .env("RAYON_NUM_THREADS", ctx.threads.to_string())
+        .env("OMP_NUM_THREADS", ctx.threads.to_string())
+        .env("QT_QPA_PLATFORM", "offscreen")
+        .process_group(0);
+    if stdout_json.is_some() {
+        cmd.stdout(std::process::Stdio::piped());
+    } else {
+        cmd.stdout(std::process::Stdio::from(file));
+    }
+    let child = cmd.spawn().map_err(|e| fail(format!("cannot start {}: {e}", bin.display())))?;
+    let mut guard = GroupGuard { pgid: child.id().map(|p| p as i32) };
+    let output = child.wait_with_output().await;
+    guard.pgid = None;
+    let output = output.map_err(|e| fail(format!("waiting for `{stage}`: {e}")))?;
+    if !output.status.success() {
+        let tail = log_tail(&log, 6);
+        return Err(fail(format!("`vq3d-colmap {stage}` failed ({}): {tail}", output.status)));
+    }
+    if let Some(dest) = stdout_json {
+        let v: serde_json::Value = serde_json::from_slice(&output.stdout)
+            .map_err(|e| fail(format!("`vq3d-colmap {stage} --json` printed no JSON object: {e}")))?;
+        crate::io_util::write_json_atomic(&dest, &v)
+            .map_err(|e| fail(format!("cannot write {}: {e}", dest.display())))?;
+    }
+    Ok(StageOutput { reused: false, log: Some(log) })
+}
