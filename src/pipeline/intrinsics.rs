@@ -327,49 +327,6 @@ fn log_tail(path: &Path) -> String {
     lines[lines.len().saturating_sub(4)..].join(" | ")
 }
 
-/// The camera and counts of a text model folder.
-struct TxtModel {
-    params: Vec<f64>,
-    model: String,
-    images: usize,
-    points: usize,
-    mean_error: Option<f64>,
-}
-
-fn read_txt_model(dir: &Path) -> Result<TxtModel, IntrinsicsError> {
-    let read = |name: &str| std::fs::read_to_string(dir.join(name)).map_err(io_err(&dir.join(name)));
-    let cams = read("cameras.txt")?;
-    let line = cams
-        .lines()
-        .find(|l| !l.starts_with('#') && !l.trim().is_empty())
-        .ok_or_else(|| IntrinsicsError::Invalid(format!("{}: no camera", dir.join("cameras.txt").display())))?;
-    let parts: Vec<&str> = line.split_whitespace().collect();
-    if parts.len() < 4 {
-        return Err(IntrinsicsError::Invalid(format!("{}: bad camera line {line:?}", dir.display())));
-    }
-    let params: Vec<f64> = parts[4..].iter().filter_map(|p| p.parse().ok()).collect();
-    let images_txt = read("images.txt")?;
-    let header_num = |text: &str, key: &str| -> Option<f64> {
-        text.lines().filter(|l| l.starts_with('#')).find_map(|l| {
-            let i = l.find(key)?;
-            l[i + key.len()..].split([',', ' ']).find(|s| !s.is_empty())?.parse().ok()
-        })
-    };
-    let images = header_num(&images_txt, "Number of images:")
-        .map(|n| n as usize)
-        .unwrap_or_else(|| images_txt.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()).count() / 2);
-    let points_txt = read("points3D.txt")?;
-    let points = header_num(&points_txt, "Number of points:").map(|n| n as usize).unwrap_or(0);
-    // Mean of the per-point reprojection errors (column 8 of points3D.txt).
-    let errs: Vec<f64> = points_txt
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .filter_map(|l| l.split_whitespace().nth(7)?.parse().ok())
-        .collect();
-    let mean_error = (!errs.is_empty()).then(|| errs.iter().sum::<f64>() / errs.len() as f64);
-    Ok(TxtModel { params, model: parts[1].to_string(), images, points, mean_error })
-}
-
 async fn colmap_version(colmap: &Path) -> Option<String> {
     let out = tokio::process::Command::new(colmap).arg("-h").stdin(Stdio::null()).output().await.ok()?;
     let text = String::from_utf8_lossy(&out.stdout);
@@ -470,46 +427,34 @@ async fn run_window(
             return Ok(est);
         }
     }
-    // The biggest sub-model.
-    let mut best: Option<TxtModel> = None;
-    let mut subs: Vec<PathBuf> = std::fs::read_dir(&sparse)
-        .map_err(io_err(&sparse))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.join("cameras.bin").exists())
-        .collect();
-    subs.sort();
-    for sub in subs {
-        let txt = wdir.join("txt").join(sub.file_name().unwrap_or_default());
-        std::fs::create_dir_all(&txt).map_err(io_err(&txt))?;
-        let args =
-            vec!["--input_path".into(), s(&sub), "--output_path".into(), s(&txt), "--output_type".into(), "TXT".into()];
-        let rec = run_colmap(opts, "model_converter", args, &logs.join(sub.file_name().unwrap_or_default())).await?;
-        let ok = rec.exit_code == Some(0);
-        est.commands.push(rec);
-        if !ok {
-            continue;
-        }
-        let m = read_txt_model(&txt)?;
-        if best.as_ref().is_none_or(|b| m.images > b.images) {
-            best = Some(m);
-        }
-    }
-    let Some(m) = best else {
+    // The biggest sub-model (read with the model readers: full f64 parameters).
+    let models = crate::colmap::model::read_sparse(&sparse)
+        .map_err(|e| IntrinsicsError::Invalid(format!("{}: {e}", sparse.display())))?;
+    let Some((_, rec)) = models.into_iter().max_by_key(|(_, r)| r.images.len()) else {
         est.failure = Some("the mapper made no model".into());
         return Ok(est);
     };
-    est.registered = m.images;
-    est.points3d = m.points;
-    est.mean_reprojection_error = m.mean_error;
-    if m.model != "RADIAL_FISHEYE" || m.params.len() != 5 {
-        est.failure = Some(format!("unexpected camera {} with {} parameters", m.model, m.params.len()));
+    est.registered = rec.images.len();
+    est.points3d = rec.points3d.len();
+    est.mean_reprojection_error = (!rec.points3d.is_empty())
+        .then(|| rec.points3d.values().map(|p| p.error).sum::<f64>() / rec.points3d.len() as f64);
+    let Some(cam) = rec.cameras.values().next().filter(|_| rec.cameras.len() == 1) else {
+        est.failure = Some(format!("the model has {} cameras, expected one", rec.cameras.len()));
+        return Ok(est);
+    };
+    if cam.model != crate::colmap::camera_models::CameraModel::RadialFisheye || cam.params.len() != 5 {
+        est.failure = Some(format!("unexpected camera {} with {} parameters", cam.model.name(), cam.params.len()));
         return Ok(est);
     }
-    let p = &m.params;
+    let p = &cam.params;
     est.intrinsics = Some(FisheyeIntrinsics { f: p[0], cx: p[1], cy: p[2], k1: p[3], k2: p[4] });
-    if m.images < opts.min_registered {
-        est.failure =
-            Some(format!("only {} of {} frames registered (need {})", m.images, files.len(), opts.min_registered));
+    if est.registered < opts.min_registered {
+        est.failure = Some(format!(
+            "only {} of {} frames registered (need {})",
+            est.registered,
+            files.len(),
+            opts.min_registered
+        ));
     }
     Ok(est)
 }
