@@ -67,11 +67,15 @@ fn intrinsics_skip_blurred_frames_and_recover_the_fisheye() {
         "--out".as_ref(),
         out.as_os_str(),
         "--max-windows".as_ref(),
-        "3".as_ref(),
+        "6".as_ref(),
+        "--min-window".as_ref(),
+        "4".as_ref(),
+        "--min-registered".as_ref(),
+        "4".as_ref(),
         "--threads".as_ref(),
         "2".as_ref(),
         "--max-num-features".as_ref(),
-        "2048".as_ref(),
+        "1024".as_ref(),
     ]);
     let report: IntrinsicsReport =
         serde_json::from_value(read_json(&ws.path().join("intrinsics_report.json"))).unwrap();

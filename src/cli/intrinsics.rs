@@ -30,6 +30,13 @@ pub struct Args {
     /// A frame is sharp when its variance of the Laplacian is above this (Ego4D: 100).
     #[arg(long, default_value_t = 100.0)]
     pub threshold: f64,
+    /// …and at least this fraction of the median variance of its neighbours (0 = Ego4D's rule,
+    /// the absolute threshold alone).
+    #[arg(long, default_value_t = 0.5)]
+    pub relative_threshold: f64,
+    /// Neighbours on each side for that median.
+    #[arg(long, default_value_t = 10)]
+    pub sharpness_radius: usize,
     /// Frames per window (Ego4D: 11).
     #[arg(long, default_value_t = 11)]
     pub window: usize,
@@ -46,6 +53,12 @@ pub struct Args {
     /// A window counts when at least this many of its frames register.
     #[arg(long, default_value_t = 5)]
     pub min_registered: usize,
+    /// A window counts when its model has at least this many 3D points.
+    #[arg(long, default_value_t = 50)]
+    pub min_points: usize,
+    /// A window counts when its mean reprojection error is at most this × the best window's.
+    #[arg(long, default_value_t = 2.0)]
+    pub max_error_ratio: f64,
     #[arg(long, value_enum, default_value_t = WindowMatcher::Exhaustive)]
     pub matcher: WindowMatcher,
     /// SiftExtraction.max_image_size.
@@ -60,6 +73,9 @@ pub struct Args {
     /// Starting focal length in pixels (default: COLMAP's 1.2·max(W, H)).
     #[arg(long)]
     pub initial_focal: Option<f64>,
+    /// Score the frames and pick the windows, run no COLMAP (the report shows the choice).
+    #[arg(long)]
+    pub dry_run: bool,
     /// Print the whole report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -75,11 +91,16 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
     o.video = args.video.clone();
     o.images = args.images.clone();
     o.threshold = args.threshold;
+    o.relative_threshold = args.relative_threshold;
+    o.sharpness_radius = args.sharpness_radius;
+    o.dry_run = args.dry_run;
     o.window = args.window;
     o.min_window = args.min_window;
     o.frame_step = args.frame_step;
     o.max_windows = args.max_windows;
     o.min_registered = args.min_registered;
+    o.min_points = args.min_points;
+    o.max_error_ratio = args.max_error_ratio;
     o.matcher = args.matcher;
     o.max_image_size = args.max_image_size;
     o.max_num_features = args.max_num_features;
@@ -136,6 +157,9 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
             None => println!("no window gave an estimate"),
         }
         println!("report: {}", args.workspace.join(REPORT_JSON).display());
+    }
+    if args.dry_run {
+        return Ok(0);
     }
     if report.median.is_none() {
         anyhow::bail!("no window gave an estimate; see {}", args.workspace.join(REPORT_JSON).display());

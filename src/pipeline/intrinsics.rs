@@ -94,16 +94,41 @@ pub fn laplacian_variance(path: &Path) -> Result<f64, IntrinsicsError> {
 pub struct FrameSharpness {
     pub file: String,
     pub laplacian_variance: f64,
+    /// Median variance of the frames within `sharpness_radius` of this one.
+    pub local_median: f64,
     pub sharp: bool,
 }
 
-/// Scores `files` (in `dir`) in parallel.
-pub fn score_frames(dir: &Path, files: &[String], threshold: f64) -> Result<Vec<FrameSharpness>, IntrinsicsError> {
-    files
-        .par_iter()
-        .map(|f| {
-            let v = laplacian_variance(&dir.join(f))?;
-            Ok(FrameSharpness { file: f.clone(), laplacian_variance: v, sharp: v > threshold })
+/// Scores `files` (in `dir`) in parallel. A frame is sharp when its variance is above
+/// `threshold` (absolute, Ego4D's 100) and at least `relative` × the median variance of the
+/// frames within `radius` of it: the absolute number depends on resolution and scene texture
+/// (at 320×240 a motion-blurred frame of a textured room still scores several hundred), the
+/// ratio to its neighbours much less so. `relative = 0` is Ego4D's rule.
+pub fn score_frames(
+    dir: &Path,
+    files: &[String],
+    threshold: f64,
+    relative: f64,
+    radius: usize,
+) -> Result<Vec<FrameSharpness>, IntrinsicsError> {
+    let vars: Vec<f64> =
+        files.par_iter().map(|f| laplacian_variance(&dir.join(f))).collect::<Result<Vec<_>, IntrinsicsError>>()?;
+    Ok(classify(files, &vars, threshold, relative, radius))
+}
+
+/// The sharp/blurred decision of [`score_frames`] on given variances.
+pub fn classify(files: &[String], vars: &[f64], threshold: f64, relative: f64, radius: usize) -> Vec<FrameSharpness> {
+    (0..vars.len())
+        .map(|i| {
+            let (lo, hi) = (i.saturating_sub(radius), (i + radius + 1).min(vars.len()));
+            let local_median = median(vars[lo..hi].to_vec());
+            let v = vars[i];
+            FrameSharpness {
+                file: files[i].clone(),
+                laplacian_variance: v,
+                local_median,
+                sharp: v > threshold && v >= relative * local_median,
+            }
         })
         .collect()
 }
@@ -184,12 +209,22 @@ pub struct IntrinsicsOptions {
     /// Scan uid the result is filed under.
     pub scan: String,
     pub threshold: f64,
+    /// Sharp also needs ≥ this × the local median variance (0: Ego4D's absolute rule only).
+    pub relative_threshold: f64,
+    /// Frames on each side that make up the local median.
+    pub sharpness_radius: usize,
     pub window: usize,
     pub min_window: usize,
     pub frame_step: usize,
     pub max_windows: usize,
     /// A window's estimate counts when its model registered at least this many frames.
     pub min_registered: usize,
+    /// …and its model has at least this many 3D points.
+    pub min_points: usize,
+    /// …and its mean reprojection error is at most this × the best window's: a window whose
+    /// self-calibration went wrong (too little parallax for f and k1, k2 to separate) explains
+    /// its own matches markedly worse than a well-conditioned one.
+    pub max_error_ratio: f64,
     pub matcher: WindowMatcher,
     pub max_image_size: Option<u32>,
     pub max_num_features: Option<u32>,
@@ -197,6 +232,8 @@ pub struct IntrinsicsOptions {
     /// Starting focal length for COLMAP (default: COLMAP's own guess, 1.2 · max(W, H)).
     pub initial_focal: Option<f64>,
     pub colmap: PathBuf,
+    /// Score and pick windows only; run no COLMAP.
+    pub dry_run: bool,
 }
 
 impl IntrinsicsOptions {
@@ -207,17 +244,22 @@ impl IntrinsicsOptions {
             workspace: workspace.into(),
             scan: scan.into(),
             threshold: 100.0,
+            relative_threshold: 0.5,
+            sharpness_radius: 10,
             window: 11,
             min_window: 5,
             frame_step: 1,
             max_windows: 5,
             min_registered: 5,
+            min_points: 50,
+            max_error_ratio: 2.0,
             matcher: WindowMatcher::Exhaustive,
             max_image_size: None,
             max_num_features: None,
             threads: None,
             initial_focal: None,
             colmap: PathBuf::from("colmap"),
+            dry_run: false,
         }
     }
 }
@@ -459,6 +501,32 @@ async fn run_window(
     Ok(est)
 }
 
+/// Marks the windows whose estimate goes into the median: a camera, enough registered frames
+/// (already checked), at least `min_points` 3D points, and a mean reprojection error at most
+/// `max_error_ratio` × the best such window's.
+pub fn select_used(estimates: &mut [WindowEstimate], min_points: usize, max_error_ratio: f64) {
+    for e in estimates.iter_mut() {
+        e.used = e.failure.is_none() && e.intrinsics.is_some();
+        if e.used && e.points3d < min_points {
+            e.used = false;
+            e.failure = Some(format!("only {} 3D points (need {min_points})", e.points3d));
+        }
+    }
+    let best =
+        estimates.iter().filter(|e| e.used).filter_map(|e| e.mean_reprojection_error).fold(f64::INFINITY, f64::min);
+    if best.is_finite() {
+        for e in estimates.iter_mut().filter(|e| e.used) {
+            let err = e.mean_reprojection_error.unwrap_or(f64::INFINITY);
+            if err > max_error_ratio * best {
+                e.used = false;
+                e.failure = Some(format!(
+                    "mean reprojection error {err:.3} px > {max_error_ratio} × the best window's {best:.3} px"
+                ));
+            }
+        }
+    }
+}
+
 /// Runs the whole estimate and writes `WS/intrinsics_report.json`.
 pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, IntrinsicsError> {
     let t0 = Instant::now();
@@ -467,6 +535,15 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
     }
     if opts.max_windows == 0 {
         return Err(IntrinsicsError::Invalid("--max-windows must be ≥ 1".into()));
+    }
+    if !(opts.relative_threshold.is_finite() && (0.0..=1.0).contains(&opts.relative_threshold)) {
+        return Err(IntrinsicsError::Invalid(format!(
+            "relative threshold {} must be in [0, 1]",
+            opts.relative_threshold
+        )));
+    }
+    if !(opts.max_error_ratio.is_finite() && opts.max_error_ratio >= 1.0) {
+        return Err(IntrinsicsError::Invalid(format!("max error ratio {} must be ≥ 1", opts.max_error_ratio)));
     }
     if !(opts.threshold.is_finite() && opts.threshold >= 0.0) {
         return Err(IntrinsicsError::Invalid(format!("threshold {} must be a number ≥ 0", opts.threshold)));
@@ -512,7 +589,7 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
         }
     }
 
-    let scores = score_frames(&images_dir, &files, opts.threshold)?;
+    let scores = score_frames(&images_dir, &files, opts.threshold, opts.relative_threshold, opts.sharpness_radius)?;
     let sharp: Vec<bool> = scores.iter().map(|s| s.sharp).collect();
     let windows = select_windows(&sharp, opts.window, opts.min_window, opts.frame_step, opts.max_windows);
     tracing::info!(
@@ -537,10 +614,25 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
         let wfiles: Vec<String> = w.positions.iter().map(|&p| files[p].clone()).collect();
         let vars: Vec<f64> = w.positions.iter().map(|&p| scores[p].laplacian_variance).collect();
         tracing::info!("window {k}: {} … {} ({} frames)", wfiles[0], wfiles[wfiles.len() - 1], wfiles.len());
-        let mut est = run_window(opts, &images_dir, k, &wfiles, width, height).await?;
+        let mut est = if opts.dry_run {
+            WindowEstimate {
+                index: k,
+                frames: wfiles.clone(),
+                mean_laplacian_variance: 0.0,
+                min_laplacian_variance: 0.0,
+                registered: 0,
+                points3d: 0,
+                mean_reprojection_error: None,
+                intrinsics: None,
+                failure: Some("dry run: COLMAP not run".into()),
+                used: false,
+                commands: Vec::new(),
+            }
+        } else {
+            run_window(opts, &images_dir, k, &wfiles, width, height).await?
+        };
         est.mean_laplacian_variance = vars.iter().sum::<f64>() / vars.len() as f64;
         est.min_laplacian_variance = vars.iter().copied().fold(f64::INFINITY, f64::min);
-        est.used = est.failure.is_none() && est.intrinsics.is_some();
         match (&est.intrinsics, &est.failure) {
             (Some(i), None) => tracing::info!(
                 "window {k}: {}/{} registered, f {:.3} k1 {:.4} k2 {:.4}",
@@ -555,6 +647,7 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
         }
         estimates.push(est);
     }
+    select_used(&mut estimates, opts.min_points, opts.max_error_ratio);
     let used: Vec<FisheyeIntrinsics> = estimates.iter().filter(|e| e.used).filter_map(|e| e.intrinsics).collect();
     let report = IntrinsicsReport {
         scan: opts.scan.clone(),
@@ -607,6 +700,28 @@ mod tests {
         let stepped = select_windows(&[true; 40], 11, 5, 3, 10);
         assert_eq!(stepped[0].positions, (0..31).step_by(3).collect::<Vec<_>>());
         assert!(select_windows(&[false; 40], 11, 5, 1, 10).is_empty());
+    }
+
+    #[test]
+    fn badly_conditioned_windows_are_left_out() {
+        let w = |f: f64, pts: usize, err: f64| WindowEstimate {
+            index: 0,
+            frames: vec![],
+            mean_laplacian_variance: 0.0,
+            min_laplacian_variance: 0.0,
+            registered: 10,
+            points3d: pts,
+            mean_reprojection_error: Some(err),
+            intrinsics: Some(FisheyeIntrinsics { f, cx: 0.0, cy: 0.0, k1: 0.0, k2: 0.0 }),
+            failure: None,
+            used: false,
+            commands: vec![],
+        };
+        let mut e = vec![w(158.0, 600, 0.15), w(337.0, 600, 0.55), w(166.0, 3, 1e-5), w(159.0, 900, 0.18)];
+        select_used(&mut e, 50, 2.0);
+        assert_eq!(e.iter().map(|e| e.used).collect::<Vec<_>>(), [true, false, false, true]);
+        assert!(e[1].failure.as_ref().unwrap().contains("reprojection"));
+        assert!(e[2].failure.as_ref().unwrap().contains("3D points"));
     }
 
     #[test]
