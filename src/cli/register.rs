@@ -1,8 +1,78 @@
-//! `vq3d-colmap register`: arguments (not built yet).
+//! `vq3d-colmap register`: every COLMAP sub-model into the world frame of reference poses.
+
+use std::path::PathBuf;
+
+use crate::register::{self, FrameMap, Method, Prefer, Reference, ReferenceFilter, RegisterOptions};
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// A COLMAP `sparse/` folder of sub-models (0/, 1/, …) or one model folder (bin or txt).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Reference world poses: the Ego4D npy pair (folder or cameras_pnp_triangulation.npy), the
+    /// authors' pose JSON, our poses JSON, a COLMAP model folder, or `name X Y Z` centre lines.
+    #[arg(long)]
+    pub reference: PathBuf,
+    /// Output folder (poses.json, the npy pair, egoloc_poses.json, registration.json, models/).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, value_enum, default_value = "sim3")]
+    pub method: Method,
+    /// Inlier threshold on camera-centre error, metres in the world frame.
+    #[arg(long, default_value_t = 0.25)]
+    pub max_error: f64,
+    /// Inlier threshold on rotation error, degrees (skipped for centres-only references).
+    #[arg(long, default_value_t = 10.0)]
+    pub max_rotation_error: f64,
+    /// Which reference poses to use: those that passed the reference's filter, or all.
+    #[arg(long, value_enum, default_value = "good")]
+    pub reference_filter: ReferenceFilter,
+    /// Which pose to keep for frames posed by both the reference and a sub-model.
+    #[arg(long, value_enum, default_value = "reference")]
+    pub prefer: Prefer,
+    /// The frame map `reconstruct` writes (WS/frames.json); default: frame index from the names.
+    #[arg(long)]
+    pub frames: Option<PathBuf>,
+    /// Number of video frames in the outputs (default: from the reference and the models).
+    #[arg(long)]
+    pub num_frames: Option<usize>,
+    /// Clip uid for egoloc_poses.json (and to pick a clip from a multi-clip authors' JSON).
+    #[arg(long)]
+    pub clip_uid: Option<String>,
+    /// RANSAC seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print registration.json to stdout instead of the summary table.
+    #[arg(long)]
+    pub json: bool,
+}
 
-pub async fn run(_args: Args) -> anyhow::Result<u8> {
-    anyhow::bail!("`register` is not built yet")
+pub async fn run(args: Args) -> anyhow::Result<u8> {
+    use anyhow::Context;
+    let frames = match &args.frames {
+        Some(p) => FrameMap::read(p)?,
+        None => FrameMap::new(),
+    };
+    let reference = Reference::read(&args.reference, args.clip_uid.as_deref(), &frames)
+        .with_context(|| format!("reading the reference poses {}", args.reference.display()))?;
+    let models = register::read_models(&args.model)?;
+    let opts = RegisterOptions {
+        method: args.method,
+        max_error: args.max_error,
+        max_rotation_error_deg: args.max_rotation_error,
+        reference_filter: args.reference_filter,
+        prefer: args.prefer,
+        num_frames: args.num_frames,
+        seed: args.seed,
+    };
+    let reg = register::register(&models, &reference, &frames, &opts)?;
+    let clip = args.clip_uid.clone().or_else(|| reference.clip_uid.clone()).unwrap_or_else(|| "clip".into());
+    register::write_outputs(&reg, &models, &args.out, &clip)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&reg)?);
+    } else {
+        print!("{}", register::summary_table(&reg));
+        println!("outputs in {}", args.out.display());
+    }
+    Ok(0)
 }

@@ -5,6 +5,10 @@
 use nalgebra::{Matrix3, Matrix3x4, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
+pub mod ransac;
+pub mod robust;
+pub mod rotavg;
+
 /// A rigid transform `x_a = R · x_b + t`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Rigid3 {
@@ -152,6 +156,27 @@ pub fn umeyama(src: &[Vector3<f64>], dst: &[Vector3<f64>], with_scale: bool) -> 
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
     let translation = mu_d - scale * (rotation * mu_s);
     Some(Sim3 { scale, rotation, translation })
+}
+
+/// How far from a line a point set is: `sqrt(λ2 / λ1)` of its scatter matrix (0 for collinear
+/// or coincident points, 1 for an isotropic spread in at least two directions). `0` with fewer
+/// than 2 points.
+pub fn planarity_ratio(points: &[Vector3<f64>]) -> f64 {
+    if points.len() < 2 {
+        return 0.0;
+    }
+    let mu = points.iter().sum::<Vector3<f64>>() / points.len() as f64;
+    let mut c = Matrix3::zeros();
+    for p in points {
+        let d = p - mu;
+        c += d * d.transpose();
+    }
+    let mut ev: Vec<f64> = c.symmetric_eigenvalues().iter().copied().collect();
+    ev.sort_by(|a, b| b.total_cmp(a));
+    if !(ev[0] > 0.0) || !ev[0].is_finite() {
+        return 0.0;
+    }
+    (ev[1].max(0.0) / ev[0]).sqrt()
 }
 
 /// Angle of a rotation in degrees.

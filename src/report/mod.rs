@@ -1,1 +1,2 @@
 //! Exports: JSON / CSV / Markdown tables and SVG plots.
+pub mod svg;
