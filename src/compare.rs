@@ -93,9 +93,12 @@ impl Side {
             .iter()
             .enumerate()
             .filter_map(|(i, f)| {
-                f.as_ref()
-                    .filter(|p| p.good)
-                    .map(|p| Entry { name: None, frame: Some(i), cam_from_world: p.cam_from_world, group: 0 })
+                f.as_ref().filter(|p| p.good).map(|p| Entry {
+                    name: None,
+                    frame: Some(i),
+                    cam_from_world: p.cam_from_world,
+                    group: 0,
+                })
             })
             .collect();
         Self { path: path.to_path_buf(), kind, groups: vec!["0".into()], entries, models: None }
@@ -129,7 +132,7 @@ impl Side {
             if path.join(NPY_POSES).exists() {
                 return Ok(Self::from_table(&PoseTable::read_npy(path)?, SideKind::Npy, path));
             }
-            let models = crate::register::colmap_shim::read_sparse(path)
+            let models = crate::colmap::model::read_sparse(path)
                 .map_err(|e| CompareError::Model { path: path.to_path_buf(), msg: e.to_string() })?;
             if models.is_empty() {
                 return Err(CompareError::Format {
@@ -176,7 +179,7 @@ impl Side {
                 return Err(bad("not finite"));
             }
             let q = nalgebra::Quaternion::new(v[7], v[4], v[5], v[6]);
-            if !(q.norm() > 1e-6) {
+            if q.norm().is_nan() || q.norm() <= 1e-6 {
                 return Err(bad("zero quaternion"));
             }
             let world_from_cam = Rigid3::new(UnitQuaternion::from_quaternion(q), Vector3::new(v[1], v[2], v[3]));
@@ -194,7 +197,10 @@ impl Side {
             });
         }
         if entries.is_empty() {
-            return Err(CompareError::Format { path: path.to_path_buf(), msg: "no poses (TUM lines) in the file".into() });
+            return Err(CompareError::Format {
+                path: path.to_path_buf(),
+                msg: "no poses (TUM lines) in the file".into(),
+            });
         }
         Ok(Self { path: path.to_path_buf(), kind: SideKind::Tum, groups: vec!["0".into()], entries, models: None })
     }
@@ -346,30 +352,26 @@ fn basename(s: &str) -> &str {
 /// Matched pairs `(index in A, index in B)` and how they were matched.
 pub fn match_entries(a: &Side, b: &Side) -> (Vec<(usize, usize)>, &'static str) {
     let names = |s: &Side| -> HashMap<String, usize> {
-        s.entries.iter().enumerate().filter_map(|(i, e)| e.name.as_ref().map(|n| (basename(n).to_string(), i))).collect()
+        s.entries
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| e.name.as_ref().map(|n| (basename(n).to_string(), i)))
+            .collect()
     };
     let (na, nb) = (names(a), names(b));
-    let by_name: Vec<(usize, usize)> =
-        na.iter().filter_map(|(n, &i)| nb.get(n).map(|&j| (i, j))).collect::<Vec<_>>();
+    let by_name: Vec<(usize, usize)> = na.iter().filter_map(|(n, &i)| nb.get(n).map(|&j| (i, j))).collect::<Vec<_>>();
     let frames = |s: &Side| -> HashMap<usize, usize> {
         s.entries.iter().enumerate().filter_map(|(i, e)| e.frame.map(|f| (f, i))).collect()
     };
     let (fa, fb) = (frames(a), frames(b));
     let by_frame: Vec<(usize, usize)> = fa.iter().filter_map(|(f, &i)| fb.get(f).map(|&j| (i, j))).collect();
-    let (mut pairs, how) = if by_name.len() >= by_frame.len() && !by_name.is_empty() {
-        (by_name, "name")
-    } else {
-        (by_frame, "frame")
-    };
+    let (mut pairs, how) =
+        if by_name.len() >= by_frame.len() && !by_name.is_empty() { (by_name, "name") } else { (by_frame, "frame") };
     pairs.sort();
     (pairs, how)
 }
 
-fn align_pairs(
-    a: &[Vector3<f64>],
-    b: &[Vector3<f64>],
-    opts: &CompareOptions,
-) -> Result<(Sim3, Vec<bool>), String> {
+fn align_pairs(a: &[Vector3<f64>], b: &[Vector3<f64>], opts: &CompareOptions) -> Result<(Sim3, Vec<bool>), String> {
     if opts.align == Align::None {
         return Ok((Sim3::identity(), vec![true; a.len()]));
     }
@@ -398,13 +400,7 @@ fn align_pairs(
     }
 }
 
-fn rpe(
-    pairs: &[(usize, usize)],
-    a: &Side,
-    b: &Side,
-    s: &Sim3,
-    delta: usize,
-) -> (Vec<f64>, Vec<f64>) {
+fn rpe(pairs: &[(usize, usize)], a: &Side, b: &Side, s: &Sim3, delta: usize) -> (Vec<f64>, Vec<f64>) {
     // Order by frame index when every pair has one, else by position in the list.
     let with_frames = pairs.iter().all(|&(i, _)| a.entries[i].frame.is_some());
     let mut trans = Vec::new();
@@ -445,13 +441,10 @@ pub fn compare(a: &Side, b: &Side, opts: &CompareOptions) -> Result<CompareRepor
         return Err(CompareError::Options("--delta must be at least 1".into()));
     }
     let (pairs, how) = match_entries(a, b);
-    let mut groups: Vec<((usize, usize), Vec<(usize, usize)>)> = Vec::new();
-    {
-        let mut map: std::collections::BTreeMap<(usize, usize), Vec<(usize, usize)>> = Default::default();
-        for &(i, j) in &pairs {
-            map.entry((a.entries[i].group, b.entries[j].group)).or_default().push((i, j));
-        }
-        groups.extend(map);
+    // Pairs per (A group, B group): each gets its own alignment.
+    let mut groups: std::collections::BTreeMap<(usize, usize), Vec<(usize, usize)>> = Default::default();
+    for &(i, j) in &pairs {
+        groups.entry((a.entries[i].group, b.entries[j].group)).or_default().push((i, j));
     }
     let mut reports = Vec::new();
     let mut rows = Vec::new();
@@ -472,7 +465,12 @@ pub fn compare(a: &Side, b: &Side, opts: &CompareOptions) -> Result<CompareRepor
             reason: None,
             ate: ErrorStats::default(),
             rotation_error_deg: ErrorStats::default(),
-            rpe: RpeStats { delta: opts.delta, pairs: 0, translation: ErrorStats::default(), rotation_deg: ErrorStats::default() },
+            rpe: RpeStats {
+                delta: opts.delta,
+                pairs: 0,
+                translation: ErrorStats::default(),
+                rotation_deg: ErrorStats::default(),
+            },
         };
         let row = |k: usize, s: Option<(&Sim3, bool)>| {
             let (i, j) = gp[k];
@@ -483,12 +481,21 @@ pub fn compare(a: &Side, b: &Side, opts: &CompareOptions) -> Result<CompareRepor
                 Some((s, inl)) => {
                     let moved = s.transform_cam_from(&eb.cam_from_world);
                     let bc = moved.center();
-                    (Some((bc - c).norm()), Some(ea.cam_from_world.rotation.angle_to(&moved.rotation).to_degrees()), Some([bc.x, bc.y, bc.z]), inl)
+                    (
+                        Some((bc - c).norm()),
+                        Some(ea.cam_from_world.rotation.angle_to(&moved.rotation).to_degrees()),
+                        Some([bc.x, bc.y, bc.z]),
+                        inl,
+                    )
                 }
                 None => (None, None, None, false),
             };
             FrameRow {
-                name: ea.name.clone().or_else(|| eb.name.clone()).unwrap_or_else(|| ea.frame.map_or(String::new(), |f| f.to_string())),
+                name: ea
+                    .name
+                    .clone()
+                    .or_else(|| eb.name.clone())
+                    .unwrap_or_else(|| ea.frame.map_or(String::new(), |f| f.to_string())),
                 frame: ea.frame.or(eb.frame),
                 a_submodel: a_name.clone(),
                 b_submodel: b_name.clone(),
@@ -511,11 +518,11 @@ pub fn compare(a: &Side, b: &Side, opts: &CompareOptions) -> Result<CompareRepor
             Ok((s, inl)) => {
                 let mut pos = Vec::new();
                 let mut rot = Vec::new();
-                for k in 0..gp.len() {
-                    let r = row(k, Some((&s, inl[k])));
+                for (k, &is_in) in inl.iter().enumerate() {
+                    let r = row(k, Some((&s, is_in)));
                     pos.push(r.position_error.unwrap());
                     rot.push(r.rotation_error_deg.unwrap());
-                    if inl[k] {
+                    if is_in {
                         all_pos_in.push(r.position_error.unwrap());
                     }
                     rows.push(r);
@@ -583,8 +590,20 @@ pub fn write_per_frame_csv(report: &CompareReport, path: &Path) -> std::io::Resu
     crate::io_util::write_atomic(path, |w| {
         let mut c = csv::Writer::from_writer(w);
         c.write_record([
-            "name", "frame", "a_submodel", "b_submodel", "aligned", "inlier", "position_error", "rotation_error_deg",
-            "a_x", "a_y", "a_z", "b_x", "b_y", "b_z",
+            "name",
+            "frame",
+            "a_submodel",
+            "b_submodel",
+            "aligned",
+            "inlier",
+            "position_error",
+            "rotation_error_deg",
+            "a_x",
+            "a_y",
+            "a_z",
+            "b_x",
+            "b_y",
+            "b_z",
         ])?;
         let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x}"));
         for r in &report.rows {
@@ -617,7 +636,14 @@ pub fn summary_text(r: &CompareReport) -> String {
     let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.6}"));
     let mut s = String::new();
     let side = |s: &mut String, label: &str, x: &SideSummary| {
-        let _ = write!(s, "{label}: {} ({:?}), {} posed in {} sub-model(s)", x.path.display(), x.kind, x.posed, x.submodels.len());
+        let _ = write!(
+            s,
+            "{label}: {} ({:?}), {} posed in {} sub-model(s)",
+            x.path.display(),
+            x.kind,
+            x.posed,
+            x.submodels.len()
+        );
         if let (Some(p), Some(e)) = (x.points3d, x.mean_reprojection_error_px) {
             let _ = write!(s, ", {p} points, mean reprojection error {e:.4} px");
         }
@@ -713,11 +739,16 @@ pub fn plot(report: &CompareReport, unit: &str) -> crate::report::svg::Trajector
         let d = Vector3::new(p[0], p[1], p[2]) - mu;
         [d.dot(&e1), d.dot(&e2)]
     };
-    let a_tracks =
-        report.a_tracks.iter().map(|(name, t)| Track { label: name.clone(), points: t.iter().map(proj).collect(), errors: None }).collect();
+    let a_tracks = report
+        .a_tracks
+        .iter()
+        .map(|(name, t)| Track { label: name.clone(), points: t.iter().map(proj).collect(), errors: None })
+        .collect();
     let mut b_tracks: Vec<Track> = Vec::new();
     let mut rows: Vec<&FrameRow> = report.rows.iter().filter(|r| r.b_center.is_some()).collect();
-    rows.sort_by(|x, y| (&x.b_submodel, &x.a_submodel, x.frame, &x.name).cmp(&(&y.b_submodel, &y.a_submodel, y.frame, &y.name)));
+    rows.sort_by(|x, y| {
+        (&x.b_submodel, &x.a_submodel, x.frame, &x.name).cmp(&(&y.b_submodel, &y.a_submodel, y.frame, &y.name))
+    });
     for r in rows {
         let label = if report.a.submodels.len() > 1 {
             format!("{} (on A:{})", r.b_submodel, r.a_submodel)

@@ -31,7 +31,12 @@ fn colmap_frame_errors(reg: &Registration, gt: &[vq3d_colmap::geometry::Rigid3])
 }
 
 /// Errors of a sub-model's estimated transform over *all* its frames (registered or not).
-fn submodel_rmse(reg: &Registration, k: usize, models: &[(String, vq3d_colmap::colmap::model::Reconstruction)], gt: &[vq3d_colmap::geometry::Rigid3]) -> f64 {
+fn submodel_rmse(
+    reg: &Registration,
+    k: usize,
+    models: &[(String, vq3d_colmap::colmap::model::Reconstruction)],
+    gt: &[vq3d_colmap::geometry::Rigid3],
+) -> f64 {
     let s = reg.submodels[k].world_from_model.expect("a transform");
     let errs: Vec<f64> = models[k]
         .1
@@ -67,7 +72,10 @@ fn exact_reference_registers_every_submodel() {
         let (pos, rot) = colmap_frame_errors(&reg, &gt);
         let max_pos = pos.iter().cloned().fold(0.0, f64::max);
         let max_rot = rot.iter().cloned().fold(0.0, f64::max);
-        eprintln!("exact reference, sim3: {} frames from COLMAP, max position error {max_pos:.2e} m, max rotation error {max_rot:.2e}°", pos.len());
+        eprintln!(
+            "exact reference, sim3: {} frames from COLMAP, max position error {max_pos:.2e} m, max rotation error {max_rot:.2e}°",
+            pos.len()
+        );
         assert_eq!(pos.len() + reg.frames_from_reference, 600);
         assert!(max_pos <= 0.02, "{max_pos}");
         assert!(max_rot <= 0.5, "{max_rot}");
@@ -105,7 +113,10 @@ fn realistic_reference_sim3_within_10cm_and_rigid_rotavg_worse_at_another_scale(
     let (pos, rot) = colmap_frame_errors(&sim, &gt);
     let sim_rmse = rms(&pos);
     let rot_med = vq3d_colmap::geometry::robust::median(&rot).unwrap();
-    eprintln!("sim3: {} frames from COLMAP, position RMSE {sim_rmse:.4} m, median rotation error {rot_med:.3}°", pos.len());
+    eprintln!(
+        "sim3: {} frames from COLMAP, position RMSE {sim_rmse:.4} m, median rotation error {rot_med:.3}°",
+        pos.len()
+    );
     assert!(sim_rmse <= 0.10, "sim3 RMSE {sim_rmse}");
     // No outlier may be counted as an inlier.
     for m in &sim.submodels {
@@ -114,12 +125,24 @@ fn realistic_reference_sim3_within_10cm_and_rigid_rotavg_worse_at_another_scale(
         }
     }
 
-    let rr = register(&models, &reference, &FrameMap::new(), &RegisterOptions { method: Method::RigidRotavg, ..Default::default() }).unwrap();
-    let bf = register(&models, &reference, &FrameMap::new(), &RegisterOptions { method: Method::BestFrame, ..Default::default() }).unwrap();
-    for k in 0..4 {
+    let rr = register(
+        &models,
+        &reference,
+        &FrameMap::new(),
+        &RegisterOptions { method: Method::RigidRotavg, ..Default::default() },
+    )
+    .unwrap();
+    let bf = register(
+        &models,
+        &reference,
+        &FrameMap::new(),
+        &RegisterOptions { method: Method::BestFrame, ..Default::default() },
+    )
+    .unwrap();
+    for (k, scale) in scales.iter().enumerate() {
         eprintln!(
             "sub-model {k} (scale {}): RMSE over all its frames sim3 {:.4} m, rigid-rotavg {:.4} m{}, best-frame {:.4} m{}",
-            scales[k],
+            scale,
             submodel_rmse(&sim, k, &models, &gt),
             submodel_rmse(&rr, k, &models, &gt),
             if rr.submodels[k].registered { "" } else { " (unregistered)" },
@@ -128,15 +151,27 @@ fn realistic_reference_sim3_within_10cm_and_rigid_rotavg_worse_at_another_scale(
         );
     }
     for m in &sim.submodels {
-        eprintln!("  sim3 {}: common {} inliers {} scale {:.4} pos rmse {:?} rot median {:?}", m.name, m.num_common, m.num_inliers, m.world_from_model.unwrap().scale, m.position_residual_m.rmse, m.rotation_residual_deg.median);
+        eprintln!(
+            "  sim3 {}: common {} inliers {} scale {:.4} pos rmse {:?} rot median {:?}",
+            m.name,
+            m.num_common,
+            m.num_inliers,
+            m.world_from_model.unwrap().scale,
+            m.position_residual_m.rmse,
+            m.rotation_residual_deg.median
+        );
     }
-    for (k, s) in sims.iter().enumerate() { eprintln!("  true scale {}: {:.4}", k, 1.0 / s.scale); }
+    for (k, s) in sims.iter().enumerate() {
+        eprintln!("  true scale {}: {:.4}", k, 1.0 / s.scale);
+    }
     let sim_k2 = submodel_rmse(&sim, 2, &models, &gt);
     let rr_k2 = submodel_rmse(&rr, 2, &models, &gt);
     assert!(sim_k2 <= 0.10);
     // Without scale the other-scale sub-model is off by metres (measurably worse: > 5× and > 0.5 m).
     assert!(rr_k2 > 5.0 * sim_k2 && rr_k2 > 0.5, "rigid-rotavg {rr_k2} vs sim3 {sim_k2}");
-    assert!(rr.submodels[2].position_residual_all_m.rmse.unwrap() > sim.submodels[2].position_residual_all_m.rmse.unwrap());
+    assert!(
+        rr.submodels[2].position_residual_all_m.rmse.unwrap() > sim.submodels[2].position_residual_all_m.rmse.unwrap()
+    );
 }
 
 #[test]
@@ -150,7 +185,8 @@ fn two_common_frames_are_unregistered_not_guessed() {
     }
     let reference = reference_of(&table);
     for method in [Method::Sim3, Method::RigidRotavg, Method::BestFrame] {
-        let reg = register(&models, &reference, &FrameMap::new(), &RegisterOptions { method, ..Default::default() }).unwrap();
+        let reg =
+            register(&models, &reference, &FrameMap::new(), &RegisterOptions { method, ..Default::default() }).unwrap();
         let m1 = &reg.submodels[1];
         assert_eq!(m1.num_common, 2);
         assert!(!m1.registered);
@@ -178,9 +214,15 @@ fn collinear_common_centres_are_degenerate_without_rotations() {
     // Centres only: the rotation about the line is not determined.
     let named: Vec<_> = (0..60)
         .step_by(5)
-        .map(|f| (format!("frame_{f:06}.jpg"), vq3d_colmap::register::RefPose { center: gt[f].center(), cam_from_world: None, good: true }))
+        .map(|f| {
+            (
+                format!("frame_{f:06}.jpg"),
+                vq3d_colmap::register::RefPose { center: gt[f].center(), cam_from_world: None, good: true },
+            )
+        })
         .collect();
-    let centres = Reference::from_named(named, ReferenceKind::Centers, std::path::Path::new("geo.txt"), &FrameMap::new());
+    let centres =
+        Reference::from_named(named, ReferenceKind::Centers, std::path::Path::new("geo.txt"), &FrameMap::new());
     let reg = register(&models, &centres, &FrameMap::new(), &RegisterOptions::default()).unwrap();
     assert!(!reg.submodels[0].registered);
     let r = reg.submodels[0].reason.as_deref().unwrap();
@@ -218,11 +260,23 @@ fn reference_filter_and_prefer() {
     assert_eq!(good.frames_from_colmap, 175);
     assert_eq!(good.poses.get(4).unwrap().source, "submodel:0");
     assert_eq!(good.poses.get(0).unwrap().source, "reference");
-    let all = register(&models, &reference, &FrameMap::new(), &RegisterOptions { reference_filter: ReferenceFilter::All, ..Default::default() }).unwrap();
+    let all = register(
+        &models,
+        &reference,
+        &FrameMap::new(),
+        &RegisterOptions { reference_filter: ReferenceFilter::All, ..Default::default() },
+    )
+    .unwrap();
     assert_eq!(all.submodels[0].num_common, 50);
     assert_eq!(all.frames_from_reference, 50);
     assert!(all.poses.get(4).unwrap().good);
-    let colmap = register(&models, &reference, &FrameMap::new(), &RegisterOptions { prefer: Prefer::Colmap, ..Default::default() }).unwrap();
+    let colmap = register(
+        &models,
+        &reference,
+        &FrameMap::new(),
+        &RegisterOptions { prefer: Prefer::Colmap, ..Default::default() },
+    )
+    .unwrap();
     assert_eq!(colmap.frames_from_colmap, 200);
     assert_eq!(colmap.frames_from_reference, 0);
     let (e, r) = pose_error(&colmap.poses.get(0).unwrap().cam_from_world, &gt[0]);
@@ -236,10 +290,14 @@ fn centres_only_reference_skips_rotations() {
     let named: Vec<_> = (0..150)
         .step_by(3)
         .map(|f| {
-            (format!("frame_{f:06}.jpg"), vq3d_colmap::register::RefPose { center: gt[f].center(), cam_from_world: None, good: true })
+            (
+                format!("frame_{f:06}.jpg"),
+                vq3d_colmap::register::RefPose { center: gt[f].center(), cam_from_world: None, good: true },
+            )
         })
         .collect();
-    let reference = Reference::from_named(named, ReferenceKind::Centers, std::path::Path::new("geo.txt"), &FrameMap::new());
+    let reference =
+        Reference::from_named(named, ReferenceKind::Centers, std::path::Path::new("geo.txt"), &FrameMap::new());
     assert!(!reference.has_rotations());
     let reg = register(&models, &reference, &FrameMap::new(), &RegisterOptions::default()).unwrap();
     assert!(reg.submodels[0].registered);
@@ -247,7 +305,13 @@ fn centres_only_reference_skips_rotations() {
     assert_eq!(reg.frames_from_colmap, 150);
     let (pos, rot) = colmap_frame_errors(&reg, &gt);
     assert!(pos.iter().all(|e| *e < 1e-6) && rot.iter().all(|r| *r < 1e-6));
-    let e = register(&models, &reference, &FrameMap::new(), &RegisterOptions { method: Method::RigidRotavg, ..Default::default() }).unwrap_err();
+    let e = register(
+        &models,
+        &reference,
+        &FrameMap::new(),
+        &RegisterOptions { method: Method::RigidRotavg, ..Default::default() },
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("needs reference rotations"), "{e}");
 }
 

@@ -173,7 +173,7 @@ pub fn planarity_ratio(points: &[Vector3<f64>]) -> f64 {
     }
     let mut ev: Vec<f64> = c.symmetric_eigenvalues().iter().copied().collect();
     ev.sort_by(|a, b| b.total_cmp(a));
-    if !(ev[0] > 0.0) || !ev[0].is_finite() {
+    if (ev[0].is_nan() || ev[0] <= 0.0) || !ev[0].is_finite() {
         return 0.0;
     }
     (ev[1].max(0.0) / ev[0]).sqrt()

@@ -23,7 +23,14 @@ pub struct RansacOptions {
 
 impl Default for RansacOptions {
     fn default() -> Self {
-        Self { max_error: 0.25, confidence: 0.9999, min_iterations: 50, max_iterations: 5000, with_scale: true, seed: 0 }
+        Self {
+            max_error: 0.25,
+            confidence: 0.9999,
+            min_iterations: 50,
+            max_iterations: 5000,
+            with_scale: true,
+            seed: 0,
+        }
     }
 }
 
@@ -150,7 +157,7 @@ fn needed_iterations(inlier_ratio: f64, confidence: f64) -> f64 {
 /// minimal sample exists (e.g. all sources collinear).
 pub fn ransac_sim3(src: &[Vector3<f64>], dst: &[Vector3<f64>], opts: &RansacOptions) -> Option<RansacResult> {
     let n = src.len();
-    if n < 3 || n != dst.len() || !(opts.max_error > 0.0) {
+    if n < 3 || n != dst.len() || (opts.max_error.is_nan() || opts.max_error <= 0.0) {
         return None;
     }
     let t2 = opts.max_error * opts.max_error;
@@ -176,7 +183,7 @@ pub fn ransac_sim3(src: &[Vector3<f64>], dst: &[Vector3<f64>], opts: &RansacOpti
             }
         }
     } else {
-        let mut rng = SplitMix64::new(opts.seed ^ 0x5EED_0F_AA11_u64);
+        let mut rng = SplitMix64::new(opts.seed ^ 0x005E_ED0F_AA11_u64);
         let mut limit = opts.max_iterations as f64;
         while (iterations as f64) < limit.max(opts.min_iterations as f64) && iterations < opts.max_iterations {
             let a = rng.below(n);
@@ -268,9 +275,9 @@ pub fn nearest_rotation(m: &nalgebra::Matrix3<f64>) -> Option<nalgebra::UnitQuat
         d[(k, k)] = -1.0;
     }
     let r = u * d * v_t;
-    r.iter().all(|v| v.is_finite()).then(|| {
-        nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r))
-    })
+    r.iter()
+        .all(|v| v.is_finite())
+        .then(|| nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(r)))
 }
 
 /// Least-squares similarity `dst ≈ s·R·src + t` that also agrees with per-point estimates
@@ -301,7 +308,7 @@ pub fn fit_sim3_oriented(
     }
     c /= nf;
     var_s /= nf;
-    if !(var_s > 1e-18) {
+    if var_s.is_nan() || var_s <= 1e-18 {
         return None;
     }
     let r_bar: nalgebra::Matrix3<f64> =
@@ -338,7 +345,7 @@ pub fn ransac_sim3_oriented(
     max_rotation_rad: f64,
 ) -> Option<RansacResult> {
     let n = src.len();
-    if n < 2 || n != dst.len() || n != rots.len() || !(opts.max_error > 0.0) {
+    if n < 2 || n != dst.len() || n != rots.len() || (opts.max_error.is_nan() || opts.max_error <= 0.0) {
         return None;
     }
     let t2 = opts.max_error * opts.max_error;
@@ -412,7 +419,7 @@ pub fn ransac_sim3_oriented(
             }
         }
     } else {
-        let mut rng = SplitMix64::new(opts.seed ^ 0x0_12E_A7ED_u64);
+        let mut rng = SplitMix64::new(opts.seed ^ 0x012E_A7ED_u64);
         let mut limit = opts.max_iterations as f64;
         while (iterations as f64) < limit.max(opts.min_iterations as f64) && iterations < opts.max_iterations {
             let a = rng.below(n);

@@ -47,8 +47,7 @@ pub fn rotation_error_deg(s: &Sim3, c: &Correspondence) -> Option<f64> {
 /// Inlier test shared by every method: position within `max_error` and (when the reference has
 /// rotations) rotation within `max_rotation_error_deg`.
 pub fn is_inlier(s: &Sim3, c: &Correspondence, opts: &RegisterOptions) -> bool {
-    position_error(s, c) <= opts.max_error
-        && rotation_error_deg(s, c).is_none_or(|e| e <= opts.max_rotation_error_deg)
+    position_error(s, c) <= opts.max_error && rotation_error_deg(s, c).is_none_or(|e| e <= opts.max_rotation_error_deg)
 }
 
 pub fn estimate(corr: &[Correspondence], opts: &RegisterOptions) -> Estimate {

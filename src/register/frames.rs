@@ -48,10 +48,10 @@ impl FrameMap {
 
     /// The video frame of `name`: from the map (full name or file name), else from its digits.
     pub fn frame_of(&self, name: &str) -> Option<usize> {
-        if !self.by_name.is_empty() {
-            if let Some(f) = self.by_name.get(name).or_else(|| self.by_name.get(basename(name))) {
-                return Some(*f);
-            }
+        if !self.by_name.is_empty()
+            && let Some(f) = self.by_name.get(name).or_else(|| self.by_name.get(basename(name)))
+        {
+            return Some(*f);
         }
         frame_index_from_name(name)
     }
@@ -67,7 +67,9 @@ impl FrameMap {
         let mut map = FrameMap::new();
         let records = match &v {
             serde_json::Value::Array(a) => Some(a),
-            serde_json::Value::Object(o) => ["frames", "images"].iter().find_map(|k| o.get(*k).and_then(|x| x.as_array())),
+            serde_json::Value::Object(o) => {
+                ["frames", "images"].iter().find_map(|k| o.get(*k).and_then(|x| x.as_array()))
+            }
             _ => None,
         };
         if let Some(records) = records {
@@ -87,9 +89,9 @@ impl FrameMap {
             }
         } else if let serde_json::Value::Object(o) = &v {
             for (k, x) in o {
-                let f = x.as_u64().ok_or_else(|| {
-                    fmt(format!("'{k}': expected a video frame index (or a list of frame records)"))
-                })?;
+                let f = x
+                    .as_u64()
+                    .ok_or_else(|| fmt(format!("'{k}': expected a video frame index (or a list of frame records)")))?;
                 map.insert(k, f as usize);
             }
         } else {
@@ -110,13 +112,18 @@ mod tests {
     fn reads_records_and_objects() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("frames.json");
-        std::fs::write(&p, r#"{"frames": [{"name": "000001.jpg", "video_frame": 40, "clip_frame": 1}]}"#).unwrap();
+        std::fs::write(&p, r#"{"frames": [{"name": "000001.jpg", "video_frame": 40}, {"name": "b.jpg", "video_frame": 9, "clip_frame": 2}]}"#).unwrap();
         let m = FrameMap::read(&p).unwrap();
         assert_eq!(m.frame_of("000001.jpg"), Some(40));
         assert_eq!(m.frame_of("images/000001.jpg"), Some(40));
         assert_eq!(m.frame_of("frame_000007.jpg"), Some(7));
+        assert_eq!(m.frame_of("b.jpg"), Some(2));
         // The layout `vq3d-colmap frames` writes.
-        std::fs::write(&p, r#"{"version": 1, "frames": [{"file": "color_0000005.jpg", "clip_frame": 5, "video_frame": null}]}"#).unwrap();
+        std::fs::write(
+            &p,
+            r#"{"version": 1, "frames": [{"file": "color_0000005.jpg", "clip_frame": 5, "video_frame": null}]}"#,
+        )
+        .unwrap();
         assert_eq!(FrameMap::read(&p).unwrap().frame_of("color_0000005.jpg"), Some(5));
         std::fs::write(&p, r#"{"a.jpg": 3}"#).unwrap();
         assert_eq!(FrameMap::read(&p).unwrap().frame_of("a.jpg"), Some(3));

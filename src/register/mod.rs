@@ -194,7 +194,12 @@ pub struct Registration {
     pub poses: PoseTable,
 }
 
-fn usable<'a>(reference: &'a Reference, name: &str, frame: Option<usize>, filter: ReferenceFilter) -> Option<&'a RefPose> {
+fn usable<'a>(
+    reference: &'a Reference,
+    name: &str,
+    frame: Option<usize>,
+    filter: ReferenceFilter,
+) -> Option<&'a RefPose> {
     reference.lookup(name, frame).filter(|p| p.good || filter == ReferenceFilter::All)
 }
 
@@ -222,7 +227,13 @@ pub fn correspondences(
 }
 
 /// Registers one sub-model from its common frames.
-pub fn register_one(name: &str, index: usize, rec: &Reconstruction, corr: &[Correspondence], opts: &RegisterOptions) -> SubModelResult {
+pub fn register_one(
+    name: &str,
+    index: usize,
+    rec: &Reconstruction,
+    corr: &[Correspondence],
+    opts: &RegisterOptions,
+) -> SubModelResult {
     let mut res = SubModelResult {
         name: name.to_string(),
         index,
@@ -252,10 +263,8 @@ pub fn register_one(name: &str, index: usize, rec: &Reconstruction, corr: &[Corr
             .collect(),
     };
     if corr.len() < MIN_INLIERS {
-        res.reason = Some(format!(
-            "only {} common frame(s) with the reference; at least {MIN_INLIERS} are needed",
-            corr.len()
-        ));
+        res.reason =
+            Some(format!("only {} common frame(s) with the reference; at least {MIN_INLIERS} are needed", corr.len()));
         return res;
     }
     let est = estimate::estimate(corr, opts);
@@ -316,7 +325,7 @@ pub fn register(
     if !(opts.max_error > 0.0 && opts.max_error.is_finite()) {
         return Err(RegisterError::BadMaxError(opts.max_error));
     }
-    if !(opts.max_rotation_error_deg > 0.0) {
+    if opts.max_rotation_error_deg.is_nan() || opts.max_rotation_error_deg <= 0.0 {
         return Err(RegisterError::BadMaxRotation(opts.max_rotation_error_deg));
     }
     if reference.is_empty() {
@@ -385,7 +394,11 @@ pub fn register(
             }
             poses.set(
                 f,
-                FramePose { cam_from_world: s.transform_cam_from(&im.cam_from_world), good: true, source: source.clone() },
+                FramePose {
+                    cam_from_world: s.transform_cam_from(&im.cam_from_world),
+                    good: true,
+                    source: source.clone(),
+                },
             );
             from_colmap[f] = true;
             from_ref[f] = false;
@@ -450,13 +463,14 @@ pub fn write_outputs(
         let dst = models_dir.join(&res.name);
         let staging = crate::io_util::staging_dir(&dst).with_context(|| format!("staging {}", dst.display()))?;
         let moved = transform_reconstruction(rec, &s);
-        let written = colmap_shim::write_model_bin(&moved, &staging)
+        let written = crate::colmap::model::write_model_bin(&moved, &staging)
             .with_context(|| format!("writing the registered model {}", dst.display()));
         if let Err(e) = written {
             let _ = std::fs::remove_dir_all(&staging);
             return Err(e);
         }
-        crate::io_util::commit_dir(&staging, &dst).with_context(|| format!("moving the model into {}", dst.display()))?;
+        crate::io_util::commit_dir(&staging, &dst)
+            .with_context(|| format!("moving the model into {}", dst.display()))?;
     }
     reg.poses.write_npy(out)?;
     reg.poses.write_egoloc_json(&out.join(OUT_EGOLOC_JSON), clip_uid)?;
@@ -469,28 +483,15 @@ pub fn write_outputs(
 /// Reads the COLMAP side: a `sparse/` folder of sub-models or one model folder.
 pub fn read_models(path: &Path) -> anyhow::Result<Vec<(String, Reconstruction)>> {
     use anyhow::Context;
-    let models = colmap_shim::read_sparse(path)
+    let models = crate::colmap::model::read_sparse(path)
         .with_context(|| format!("reading the COLMAP model(s) in {}", path.display()))?;
     if models.is_empty() {
-        anyhow::bail!("{}: no COLMAP sub-models found (expected 0/, 1/, … or cameras/images/points3D files)", path.display());
+        anyhow::bail!(
+            "{}: no COLMAP sub-models found (expected 0/, 1/, … or cameras/images/points3D files)",
+            path.display()
+        );
     }
     Ok(models)
-}
-
-// TEMPORARY until the foundation readers land on main.
-#[allow(dead_code)]
-pub(crate) mod colmap_shim {
-    use crate::colmap::model::Reconstruction;
-    use std::path::Path;
-    pub fn read_sparse(_p: &Path) -> anyhow::Result<Vec<(String, Reconstruction)>> {
-        anyhow::bail!("not yet")
-    }
-    pub fn read_model(_p: &Path) -> anyhow::Result<Reconstruction> {
-        anyhow::bail!("not yet")
-    }
-    pub fn write_model_bin(_r: &Reconstruction, _p: &Path) -> anyhow::Result<()> {
-        anyhow::bail!("not yet")
-    }
 }
 
 /// A human-readable summary of a registration.
@@ -508,7 +509,11 @@ pub fn summary_table(reg: &Registration) -> String {
         reg.num_registered,
         reg.num_submodels
     );
-    let _ = writeln!(s, "{:>8} {:>7} {:>7} {:>8} {:>10} {:>12} {:>10}  status", "model", "images", "common", "inliers", "scale", "pos RMSE m", "rot med °");
+    let _ = writeln!(
+        s,
+        "{:>8} {:>7} {:>7} {:>8} {:>10} {:>12} {:>10}  status",
+        "model", "images", "common", "inliers", "scale", "pos RMSE m", "rot med °"
+    );
     for m in &reg.submodels {
         let f = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
         let _ = writeln!(
@@ -521,7 +526,11 @@ pub fn summary_table(reg: &Registration) -> String {
             f(m.world_from_model.map(|w| w.scale), 4),
             f(m.position_residual_m.rmse, 4),
             f(m.rotation_residual_deg.median, 2),
-            if m.registered { "registered".to_string() } else { format!("unregistered: {}", m.reason.as_deref().unwrap_or("")) }
+            if m.registered {
+                "registered".to_string()
+            } else {
+                format!("unregistered: {}", m.reason.as_deref().unwrap_or(""))
+            }
         );
     }
     let _ = writeln!(

@@ -73,7 +73,14 @@ impl Reference {
             .enumerate()
             .filter_map(|(i, f)| {
                 f.as_ref().map(|p| {
-                    (i, RefPose { center: p.cam_from_world.center(), cam_from_world: Some(p.cam_from_world), good: p.good })
+                    (
+                        i,
+                        RefPose {
+                            center: p.cam_from_world.center(),
+                            cam_from_world: Some(p.cam_from_world),
+                            good: p.good,
+                        },
+                    )
                 })
             })
             .collect();
@@ -112,9 +119,7 @@ impl Reference {
             if ["images.bin", "images.txt"].iter().any(|f| path.join(f).exists()) {
                 return Self::read_colmap(path, frames);
             }
-            return Err(fmt(format!(
-                "folder has neither {NPY_POSES} nor a COLMAP model (images.bin / images.txt)"
-            )));
+            return Err(fmt(format!("folder has neither {NPY_POSES} nor a COLMAP model (images.bin / images.txt)")));
         }
         if !path.exists() {
             return Err(ReferenceError::Io {
@@ -163,7 +168,8 @@ impl Reference {
             if parts.len() != 4 {
                 return Err(bad());
             }
-            let xyz: Vec<f64> = parts[1..].iter().map(|p| p.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
+            let xyz: Vec<f64> =
+                parts[1..].iter().map(|p| p.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
             if xyz.iter().any(|v| !v.is_finite()) {
                 return Err(bad());
             }
@@ -188,7 +194,7 @@ impl Reference {
     }
 
     fn read_colmap(path: &Path, frames: &FrameMap) -> Result<Self, ReferenceError> {
-        let rec = super::colmap_shim::read_model(path)
+        let rec = crate::colmap::model::read_model(path)
             .map_err(|e| ReferenceError::Model { path: path.to_path_buf(), msg: e.to_string() })?;
         let named = rec
             .images

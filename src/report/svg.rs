@@ -64,7 +64,7 @@ const DASHES: [&str; 4] = ["none", "6 3", "2 3", "8 3 2 3"];
 
 /// A "nice" length (1, 2 or 5 × 10ⁿ) close to `x`.
 pub fn nice_length(x: f64) -> f64 {
-    if !(x > 0.0) || !x.is_finite() {
+    if (x.is_nan() || x <= 0.0) || !x.is_finite() {
         return 1.0;
     }
     let e = x.log10().floor();
@@ -83,7 +83,11 @@ pub fn nice_length(x: f64) -> f64 {
 }
 
 fn fmt_len(x: f64) -> String {
-    if x >= 1.0 { format!("{}", (x * 1000.0).round() / 1000.0) } else { format!("{:.3}", x).trim_end_matches('0').to_string() }
+    if x >= 1.0 {
+        format!("{}", (x * 1000.0).round() / 1000.0)
+    } else {
+        format!("{:.3}", x).trim_end_matches('0').to_string()
+    }
 }
 
 /// The SVG document.
@@ -138,7 +142,7 @@ pub fn trajectory_svg(plot: &TrajectoryPlot) -> String {
         if t.points.is_empty() {
             continue;
         }
-        let pts: Vec<String> = t.points.iter().map(|p| px(p)).map(|(x, y)| format!("{x:.2},{y:.2}")).collect();
+        let pts: Vec<String> = t.points.iter().map(&px).map(|(x, y)| format!("{x:.2},{y:.2}")).collect();
         let _ = writeln!(
             s,
             r##"<polyline class="traj-a" data-submodel="{}" points="{}" fill="none" stroke="#444" stroke-width="2" stroke-opacity="0.6" stroke-dasharray="{}"/>"##,
@@ -155,7 +159,7 @@ pub fn trajectory_svg(plot: &TrajectoryPlot) -> String {
             continue;
         }
         let colour = PALETTE[i % PALETTE.len()];
-        let pts: Vec<String> = t.points.iter().map(|p| px(p)).map(|(x, y)| format!("{x:.2},{y:.2}")).collect();
+        let pts: Vec<String> = t.points.iter().map(&px).map(|(x, y)| format!("{x:.2},{y:.2}")).collect();
         let _ = writeln!(
             s,
             r##"<polyline class="traj-b" data-submodel="{}" points="{}" fill="none" stroke="{colour}" stroke-width="1.2"/>"##,
@@ -212,7 +216,8 @@ pub fn trajectory_svg(plot: &TrajectoryPlot) -> String {
         ly += 18.0;
     }
     ly += 10.0;
-    let _ = writeln!(s, r##"<text x="{lx}" y="{ly}" font-weight="bold">B (aligned): {}</text>"##, escape(&plot.b_label));
+    let _ =
+        writeln!(s, r##"<text x="{lx}" y="{ly}" font-weight="bold">B (aligned): {}</text>"##, escape(&plot.b_label));
     ly += 20.0;
     for (i, t) in plot.b_tracks.iter().enumerate().take(8) {
         let _ = writeln!(
@@ -228,7 +233,8 @@ pub fn trajectory_svg(plot: &TrajectoryPlot) -> String {
         ly += 18.0;
     }
     ly += 14.0;
-    let _ = writeln!(s, r##"<text x="{lx}" y="{ly}" font-weight="bold">B frame error ({})</text>"##, escape(&plot.unit));
+    let _ =
+        writeln!(s, r##"<text x="{lx}" y="{ly}" font-weight="bold">B frame error ({})</text>"##, escape(&plot.unit));
     ly += 10.0;
     let (bar_h, bar_w) = (200.0, 18.0);
     for i in 0..50 {
@@ -242,7 +248,13 @@ pub fn trajectory_svg(plot: &TrajectoryPlot) -> String {
         );
     }
     for (frac, label) in [(0.0, format!("≥ {emax:.3}")), (0.5, format!("{:.3}", emax / 2.0)), (1.0, "0".into())] {
-        let _ = writeln!(s, r##"<text x="{:.1}" y="{:.1}">{}</text>"##, lx + bar_w + 6.0, ly + bar_h * frac + 4.0, escape(&label));
+        let _ = writeln!(
+            s,
+            r##"<text x="{:.1}" y="{:.1}">{}</text>"##,
+            lx + bar_w + 6.0,
+            ly + bar_h * frac + 4.0,
+            escape(&label)
+        );
     }
     let _ = writeln!(s, "</g>");
     let _ = writeln!(s, "</svg>");

@@ -63,7 +63,13 @@ pub fn submodel(gt: &[Rigid3], range: std::ops::Range<usize>, model_from_world: 
     let mut rec = Reconstruction::default();
     rec.cameras.insert(
         1,
-        Camera { id: 1, model: CameraModel::Pinhole, width: 320, height: 240, params: vec![250.0, 250.0, 160.0, 120.0] },
+        Camera {
+            id: 1,
+            model: CameraModel::Pinhole,
+            width: 320,
+            height: 240,
+            params: vec![250.0, 250.0, 160.0, 120.0],
+        },
     );
     for (k, f) in range.enumerate() {
         let id = k as u32 + 1;
@@ -80,14 +86,22 @@ pub fn submodel(gt: &[Rigid3], range: std::ops::Range<usize>, model_from_world: 
     }
     for i in 0..20u64 {
         let w = Vector3::new((i as f64 * 0.7).sin() * 3.0, (i as f64 * 1.1).cos() * 2.0, (i % 3) as f64);
-        rec.points3d.insert(i + 1, Point3D { id: i + 1, xyz: model_from_world.transform_point(&w), rgb: [1, 2, 3], error: 0.5, track: vec![] });
+        rec.points3d.insert(
+            i + 1,
+            Point3D { id: i + 1, xyz: model_from_world.transform_point(&w), rgb: [1, 2, 3], error: 0.5, track: vec![] },
+        );
     }
     rec
 }
 
 /// Sub-models for consecutive segments of `gt` split at `cuts`, each with its own random
 /// similarity (`scales[k]`). Returns the models and each segment's `model_from_world`.
-pub fn submodels(gt: &[Rigid3], cuts: &[usize], scales: &[f64], seed: u64) -> (Vec<(String, Reconstruction)>, Vec<Sim3>) {
+pub fn submodels(
+    gt: &[Rigid3],
+    cuts: &[usize],
+    scales: &[f64],
+    seed: u64,
+) -> (Vec<(String, Reconstruction)>, Vec<Sim3>) {
     let mut rng = SplitMix64::new(seed);
     let mut bounds = vec![0];
     bounds.extend_from_slice(cuts);
@@ -126,9 +140,9 @@ pub fn reference(gt: &[Rigid3], spec: &RefSpec, seed: u64) -> (PoseTable, BTreeM
         guard += 1;
         let len = spec.run_len.0 + rng.below(spec.run_len.1 - spec.run_len.0 + 1);
         let start = rng.below(n);
-        for f in start..(start + len).min(n) {
-            if count < target && !posed[f] {
-                posed[f] = true;
+        for p in posed.iter_mut().take((start + len).min(n)).skip(start) {
+            if count < target && !*p {
+                *p = true;
                 count += 1;
             }
         }
