@@ -1,0 +1,249 @@
+//! `vq3d-colmap compare` on synthetic trajectories with a known similarity and known noise:
+//! the recovered transform, ATE against an independent closed-form Umeyama written here, per
+//! sub-model alignment, the SVG plot (parsed), the per-frame CSV and bad input.
+
+mod common;
+mod register_support;
+
+use std::io::Write;
+use std::path::Path;
+
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use register_support::*;
+use vq3d_colmap::geometry::ransac::SplitMix64;
+use vq3d_colmap::geometry::{Rigid3, Sim3};
+use vq3d_colmap::poses::{FramePose, PoseTable};
+
+/// Writes poses as a TUM trajectory (timestamp = frame index).
+fn write_tum(path: &Path, poses: &[(usize, Rigid3)]) {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    writeln!(f, "# timestamp tx ty tz qx qy qz qw").unwrap();
+    for (i, p) in poses {
+        let w = p.inverse();
+        let q = w.rotation.quaternion();
+        writeln!(f, "{i} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", w.translation.x, w.translation.y, w.translation.z, q.i, q.j, q.k, q.w)
+            .unwrap();
+    }
+}
+
+fn write_json(path: &Path, poses: &[Rigid3]) {
+    let mut t = PoseTable::with_len(poses.len());
+    for (i, p) in poses.iter().enumerate() {
+        t.set(i, FramePose { cam_from_world: *p, good: true, source: "ground_truth".into() });
+    }
+    t.write_json(path).unwrap();
+}
+
+fn truth() -> Sim3 {
+    Sim3 { scale: 0.37, rotation: UnitQuaternion::from_euler_angles(0.4, -1.1, 2.5), translation: Vector3::new(3.0, -7.0, 1.5) }
+}
+
+/// Moves a camera by a similarity `b_from_a` and perturbs its centre by `noise` (in B units).
+fn moved(p: &Rigid3, s: &Sim3, noise: Vector3<f64>) -> Rigid3 {
+    let q = p.rotation * s.rotation.inverse();
+    let c = s.transform_point(&p.center()) + noise;
+    Rigid3::new(q, -(q * c))
+}
+
+fn run_json(args: &[&str]) -> serde_json::Value {
+    let out = common::run_ok(args);
+    serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"))
+}
+
+/// Independent closed-form Umeyama (1991), written out here from the paper's equations.
+fn umeyama_reference(src: &[Vector3<f64>], dst: &[Vector3<f64>]) -> (f64, Matrix3<f64>, Vector3<f64>) {
+    let n = src.len() as f64;
+    let ms: Vector3<f64> = src.iter().sum::<Vector3<f64>>() / n;
+    let md: Vector3<f64> = dst.iter().sum::<Vector3<f64>>() / n;
+    let mut sigma = Matrix3::zeros();
+    let mut var = 0.0;
+    for (s, d) in src.iter().zip(dst) {
+        sigma += (d - md) * (s - ms).transpose() / n;
+        var += (s - ms).norm_squared() / n;
+    }
+    let svd = sigma.svd(true, true);
+    let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+    let mut sd = Matrix3::identity();
+    if sigma.determinant() < 0.0 {
+        sd[(2, 2)] = -1.0; // singular values come sorted in decreasing order
+    }
+    let r = u * sd * vt;
+    let c = (Matrix3::from_diagonal(&svd.singular_values) * sd).trace() / var;
+    let t = md - c * r * ms;
+    (c, r, t)
+}
+
+#[test]
+fn known_similarity_is_recovered_and_ate_matches_injected_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt = trajectory(3000, 71);
+    let s = truth();
+    write_json(&dir.path().join("a.json"), &gt);
+    // Exact: B = S(A).
+    let exact: Vec<_> = gt.iter().enumerate().map(|(i, p)| (i, moved(p, &s, Vector3::zeros()))).collect();
+    write_tum(&dir.path().join("b_exact.txt"), &exact);
+    let r = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), dir.path().join("b_exact.txt").to_str().unwrap(), "--json"]);
+    assert_eq!(r["posed_in_both"], 3000);
+    assert_eq!(r["matched_by"], "frame");
+    let al = &r["alignment"]["a_from_b"];
+    let inv = s.inverse();
+    let scale = al["scale"].as_f64().unwrap();
+    let q: Vec<f64> = al["rotation_wxyz"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+    let t: Vec<f64> = al["translation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    eprintln!(
+        "exact: scale error {:.2e}, rotation error {:.2e} rad, translation error {:.2e}, ATE RMSE {:.2e}",
+        (scale - inv.scale).abs(),
+        rot.angle_to(&inv.rotation),
+        (Vector3::new(t[0], t[1], t[2]) - inv.translation).norm(),
+        r["ate"]["rmse"].as_f64().unwrap()
+    );
+    assert!((scale - inv.scale).abs() < 1e-6);
+    assert!(rot.angle_to(&inv.rotation) < 1e-6);
+    assert!((Vector3::new(t[0], t[1], t[2]) - inv.translation).norm() < 1e-6);
+    assert!(r["ate"]["rmse"].as_f64().unwrap() < 1e-6);
+    assert!(r["rotation_error_deg"]["max"].as_f64().unwrap() < 1e-6);
+    assert!(r["rpe"]["translation"]["max"].as_f64().unwrap() < 1e-6);
+
+    // Noisy: 2 cm (A units) per axis on every centre.
+    let mut rng = SplitMix64::new(72);
+    let sigma_a = 0.02;
+    let mut injected = Vec::new();
+    let noisy: Vec<_> = gt
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let n = Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma_a;
+            injected.push(n.norm());
+            (i, moved(p, &s, n * s.scale))
+        })
+        .collect();
+    let b = dir.path().join("b_noisy.txt");
+    write_tum(&b, &noisy);
+    let r = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), b.to_str().unwrap(), "--json"]);
+    let ate = r["ate"]["rmse"].as_f64().unwrap();
+    let inj = rms(&injected);
+    eprintln!("noisy: injected RMSE {inj:.6}, reported ATE RMSE {ate:.6} ({:+.3}%)", (ate / inj - 1.0) * 100.0);
+    assert!((ate / inj - 1.0).abs() < 0.01, "ATE {ate} vs injected {inj}");
+
+    // Against the independent Umeyama: same transform, same ATE.
+    let a_c: Vec<_> = gt.iter().map(|p| p.center()).collect();
+    let b_c: Vec<_> = noisy.iter().map(|(_, p)| p.center()).collect();
+    let (c, rr, tt) = umeyama_reference(&b_c, &a_c);
+    let errs: Vec<f64> = a_c.iter().zip(&b_c).map(|(a, b)| (c * rr * b + tt - a).norm()).collect();
+    let ref_ate = rms(&errs);
+    let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+    eprintln!("independent Umeyama: ATE RMSE {ref_ate:.9}, tool {ate:.9}; mean {mean:.9} vs {}", r["ate"]["mean"]);
+    assert!((ate - ref_ate).abs() < 1e-9 * ref_ate.max(1.0));
+    assert!((r["ate"]["mean"].as_f64().unwrap() - mean).abs() < 1e-9);
+    assert!((r["alignment"]["a_from_b"]["scale"].as_f64().unwrap() - c).abs() < 1e-9);
+    // se3 cannot absorb the scale: far worse.
+    let r3 = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), b.to_str().unwrap(), "--json", "--align", "se3"]);
+    assert!(r3["ate"]["rmse"].as_f64().unwrap() > 10.0 * ate);
+    assert_eq!(r3["alignment"]["a_from_b"]["scale"], 1.0);
+}
+
+#[test]
+fn submodels_plot_csv_and_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt = trajectory(500, 81);
+    write_json(&dir.path().join("gt.json"), &gt);
+    let (models, _) = submodels(&gt, &[240], &[0.5, 2.0], 82);
+    for (name, rec) in &models {
+        vq3d_colmap::colmap::model::write_model_bin(rec, &dir.path().join("sparse").join(name)).unwrap();
+    }
+    let svg = dir.path().join("plot.svg");
+    let csv = dir.path().join("frames.csv");
+    let r = run_json(&[
+        "compare",
+        dir.path().join("gt.json").to_str().unwrap(),
+        dir.path().join("sparse").to_str().unwrap(),
+        "--json",
+        "--plot",
+        svg.to_str().unwrap(),
+        "--per-frame",
+        csv.to_str().unwrap(),
+        "--delta",
+        "5",
+    ]);
+    let groups = r["groups"].as_array().unwrap();
+    assert_eq!(groups.len(), 2);
+    for (g, scale) in groups.iter().zip([0.5, 2.0]) {
+        assert!((g["alignment"]["a_from_b"]["scale"].as_f64().unwrap() * scale - 1.0).abs() < 1e-9);
+        assert!(g["ate"]["rmse"].as_f64().unwrap() < 1e-9);
+        assert_eq!(g["rpe"]["delta"], 5);
+    }
+    assert_eq!(r["posed_in_both"], 500);
+    assert_eq!(r["b"]["submodels"].as_array().unwrap().len(), 2);
+    assert_eq!(r["rpe"]["pairs"], 500 - 2 * 5);
+    // CSV: a header and one row per matched frame.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 501);
+    assert!(text.starts_with("name,frame,a_submodel,b_submodel,aligned,inlier,position_error,rotation_error_deg"));
+    // The SVG parses and shows both trajectories.
+    let xml = std::fs::read_to_string(&svg).unwrap();
+    let doc = roxmltree::Document::parse(&xml).expect("valid XML");
+    let root = doc.root_element();
+    assert_eq!(root.tag_name().name(), "svg");
+    let class = |c: &str| doc.descendants().filter(|n| n.attribute("class") == Some(c)).count();
+    assert_eq!(class("traj-a"), 1);
+    assert_eq!(class("traj-b"), 2, "one B polyline per sub-model");
+    assert_eq!(class("frame-b"), 500);
+    let a_line = doc.descendants().find(|n| n.attribute("class") == Some("traj-a")).unwrap();
+    assert_eq!(a_line.attribute("points").unwrap().split_whitespace().count(), 500);
+    for id in ["trajectory-a", "trajectory-b", "scale-bar", "legend"] {
+        assert!(doc.descendants().any(|n| n.attribute("id") == Some(id)), "missing #{id}");
+    }
+    // Both sides models: points and mean reprojection error reported.
+    let r = run_json(&["compare", dir.path().join("sparse/0").to_str().unwrap(), dir.path().join("sparse").to_str().unwrap(), "--json"]);
+    assert_eq!(r["matched_by"], "name");
+    assert_eq!(r["posed_in_both"], 240);
+    assert_eq!(r["only_in_b"], 260);
+    assert_eq!(r["a"]["points3d"], 20);
+    assert_eq!(r["b"]["points3d"], 40);
+}
+
+#[test]
+fn robust_alignment_ignores_outliers() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt = trajectory(400, 91);
+    write_json(&dir.path().join("a.json"), &gt);
+    let s = truth();
+    let mut rng = SplitMix64::new(92);
+    let b: Vec<_> = gt
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let off = if i % 5 == 0 { Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 3.0 } else { Vector3::zeros() };
+            (i, moved(p, &s, off * s.scale))
+        })
+        .collect();
+    write_tum(&dir.path().join("b.txt"), &b);
+    let plain = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), dir.path().join("b.txt").to_str().unwrap(), "--json"]);
+    let robust = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), dir.path().join("b.txt").to_str().unwrap(), "--json", "--max-error", "0.05"]);
+    assert_eq!(robust["alignment"]["inliers"], 320);
+    assert!(robust["ate_inliers"]["rmse"].as_f64().unwrap() < 1e-6);
+    assert!((robust["alignment"]["a_from_b"]["scale"].as_f64().unwrap() - 1.0 / 0.37).abs() < 1e-6);
+    assert!(plain["ate"]["median"].as_f64().unwrap() > 0.01);
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.txt");
+    std::fs::write(&a, "0 0 0 0 0 0 0 1\n1 0 0 0 0 0 1\n").unwrap();
+    let o = common::run_bin(["compare", a.to_str().unwrap(), a.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("a.txt") && err.contains("line 2") && err.contains("TUM"), "{err}");
+    assert!(!err.contains("panicked"));
+    let o = common::run_bin(["compare", dir.path().join("missing").to_str().unwrap(), a.to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("missing"));
+    // No common frames.
+    let b = dir.path().join("b.txt");
+    std::fs::write(&a, "0 0 0 0 0 0 0 1\n").unwrap();
+    std::fs::write(&b, "5 0 0 0 0 0 0 1\n").unwrap();
+    let plot = dir.path().join("p.svg");
+    let o = common::run_bin(["compare", a.to_str().unwrap(), b.to_str().unwrap(), "--plot", plot.to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no frame is posed in both"));
+    assert!(!plot.exists());
+}
