@@ -21,8 +21,12 @@ fn write_tum(path: &Path, poses: &[(usize, Rigid3)]) {
     for (i, p) in poses {
         let w = p.inverse();
         let q = w.rotation.quaternion();
-        writeln!(f, "{i} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", w.translation.x, w.translation.y, w.translation.z, q.i, q.j, q.k, q.w)
-            .unwrap();
+        writeln!(
+            f,
+            "{i} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
+            w.translation.x, w.translation.y, w.translation.z, q.i, q.j, q.k, q.w
+        )
+        .unwrap();
     }
 }
 
@@ -35,7 +39,11 @@ fn write_json(path: &Path, poses: &[Rigid3]) {
 }
 
 fn truth() -> Sim3 {
-    Sim3 { scale: 0.37, rotation: UnitQuaternion::from_euler_angles(0.4, -1.1, 2.5), translation: Vector3::new(3.0, -7.0, 1.5) }
+    Sim3 {
+        scale: 0.37,
+        rotation: UnitQuaternion::from_euler_angles(0.4, -1.1, 2.5),
+        translation: Vector3::new(3.0, -7.0, 1.5),
+    }
 }
 
 /// Moves a camera by a similarity `b_from_a` and perturbs its centre by `noise` (in B units).
@@ -82,7 +90,12 @@ fn known_similarity_is_recovered_and_ate_matches_injected_noise() {
     // Exact: B = S(A).
     let exact: Vec<_> = gt.iter().enumerate().map(|(i, p)| (i, moved(p, &s, Vector3::zeros()))).collect();
     write_tum(&dir.path().join("b_exact.txt"), &exact);
-    let r = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), dir.path().join("b_exact.txt").to_str().unwrap(), "--json"]);
+    let r = run_json(&[
+        "compare",
+        dir.path().join("a.json").to_str().unwrap(),
+        dir.path().join("b_exact.txt").to_str().unwrap(),
+        "--json",
+    ]);
     assert_eq!(r["posed_in_both"], 3000);
     assert_eq!(r["matched_by"], "frame");
     let al = &r["alignment"]["a_from_b"];
@@ -138,7 +151,14 @@ fn known_similarity_is_recovered_and_ate_matches_injected_noise() {
     assert!((r["ate"]["mean"].as_f64().unwrap() - mean).abs() < 1e-9);
     assert!((r["alignment"]["a_from_b"]["scale"].as_f64().unwrap() - c).abs() < 1e-9);
     // se3 cannot absorb the scale: far worse.
-    let r3 = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), b.to_str().unwrap(), "--json", "--align", "se3"]);
+    let r3 = run_json(&[
+        "compare",
+        dir.path().join("a.json").to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--json",
+        "--align",
+        "se3",
+    ]);
     assert!(r3["ate"]["rmse"].as_f64().unwrap() > 10.0 * ate);
     assert_eq!(r3["alignment"]["a_from_b"]["scale"], 1.0);
 }
@@ -195,7 +215,12 @@ fn submodels_plot_csv_and_models() {
         assert!(doc.descendants().any(|n| n.attribute("id") == Some(id)), "missing #{id}");
     }
     // Both sides models: points and mean reprojection error reported.
-    let r = run_json(&["compare", dir.path().join("sparse/0").to_str().unwrap(), dir.path().join("sparse").to_str().unwrap(), "--json"]);
+    let r = run_json(&[
+        "compare",
+        dir.path().join("sparse/0").to_str().unwrap(),
+        dir.path().join("sparse").to_str().unwrap(),
+        "--json",
+    ]);
     assert_eq!(r["matched_by"], "name");
     assert_eq!(r["posed_in_both"], 240);
     assert_eq!(r["only_in_b"], 260);
@@ -214,13 +239,29 @@ fn robust_alignment_ignores_outliers() {
         .iter()
         .enumerate()
         .map(|(i, p)| {
-            let off = if i % 5 == 0 { Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 3.0 } else { Vector3::zeros() };
+            let off = if i % 5 == 0 {
+                Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 3.0
+            } else {
+                Vector3::zeros()
+            };
             (i, moved(p, &s, off * s.scale))
         })
         .collect();
     write_tum(&dir.path().join("b.txt"), &b);
-    let plain = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), dir.path().join("b.txt").to_str().unwrap(), "--json"]);
-    let robust = run_json(&["compare", dir.path().join("a.json").to_str().unwrap(), dir.path().join("b.txt").to_str().unwrap(), "--json", "--max-error", "0.05"]);
+    let plain = run_json(&[
+        "compare",
+        dir.path().join("a.json").to_str().unwrap(),
+        dir.path().join("b.txt").to_str().unwrap(),
+        "--json",
+    ]);
+    let robust = run_json(&[
+        "compare",
+        dir.path().join("a.json").to_str().unwrap(),
+        dir.path().join("b.txt").to_str().unwrap(),
+        "--json",
+        "--max-error",
+        "0.05",
+    ]);
     assert_eq!(robust["alignment"]["inliers"], 320);
     assert!(robust["ate_inliers"]["rmse"].as_f64().unwrap() < 1e-6);
     assert!((robust["alignment"]["a_from_b"]["scale"].as_f64().unwrap() - 1.0 / 0.37).abs() < 1e-6);
