@@ -1,8 +1,143 @@
-//! `vq3d-colmap reconstruct`: arguments (not built yet).
+//! `vq3d-colmap reconstruct`: COLMAP features, matching and mapper on a video or a folder of
+//! frames, with profiles, validation against the installed COLMAP, resume and cancellation.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::colmap::profile::Matcher;
+use crate::pipeline::reconstruct::{ReconstructOptions, reconstruct};
+
+/// The arguments, boxed so that the subcommand enum stays small.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub args: Box<ReconstructArgs>,
+}
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct ReconstructArgs {
+    /// Video to cut into frames with ffmpeg (into WS/images, named by video frame index).
+    #[arg(long, conflicts_with = "images", required_unless_present = "images")]
+    pub video: Option<PathBuf>,
+    /// Folder of frames, used in place.
+    #[arg(long)]
+    pub images: Option<PathBuf>,
+    /// Workspace folder (database.db, sparse/, logs/, report.json, manifest.json, frames.json).
+    #[arg(long)]
+    pub workspace: PathBuf,
+    /// Built-in profile (see `vq3d-colmap profiles`) or a path to a profile TOML.
+    #[arg(long, default_value = "egoloc")]
+    pub profile: String,
+    /// COLMAP camera model for the single camera (e.g. PINHOLE, RADIAL_FISHEYE).
+    #[arg(long)]
+    pub camera_model: Option<String>,
+    /// Camera parameters in COLMAP's order, comma-separated (e.g. f,cx,cy,k1,k2).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub camera_params: Option<Vec<f64>>,
+    /// Threads per COLMAP stage (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Use every K-th frame.
+    #[arg(long, conflicts_with = "fps")]
+    pub stride: Option<usize>,
+    /// Use frames at about this rate (video only).
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Longest image side for SIFT (overrides the profile).
+    #[arg(long)]
+    pub max_image_size: Option<u32>,
+    /// Matcher (overrides the profile's).
+    #[arg(long, value_enum)]
+    pub matcher: Option<Matcher>,
+    /// Vocabulary tree: turns on the sequential matcher's loop detection.
+    #[arg(long)]
+    pub vocab_tree: Option<PathBuf>,
+    /// Stop after this many seconds (kills the running COLMAP stage; exit code 124).
+    #[arg(long)]
+    pub timeout: Option<f64>,
+    /// Extra COLMAP option for one stage: STAGE:Section.option=VALUE (e.g.
+    /// mapper:Mapper.min_num_matches=20). Repeatable.
+    #[arg(long = "colmap-option", value_name = "STAGE:NAME=VALUE")]
+    pub colmap_option: Vec<String>,
+    /// COLMAP executable.
+    #[arg(long, default_value = "colmap")]
+    pub colmap: PathBuf,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress bars.
+    #[arg(long)]
+    pub no_progress: bool,
+}
 
-pub async fn run(_args: Args) -> anyhow::Result<u8> {
-    anyhow::bail!("`reconstruct` is not built yet")
+/// Parses `STAGE:NAME=VALUE`.
+pub fn parse_colmap_option(s: &str) -> anyhow::Result<(String, String, String)> {
+    let (stage, rest) =
+        s.split_once(':').ok_or_else(|| anyhow::anyhow!("--colmap-option {s:?}: expected STAGE:NAME=VALUE"))?;
+    let (name, value) =
+        rest.split_once('=').ok_or_else(|| anyhow::anyhow!("--colmap-option {s:?}: expected STAGE:NAME=VALUE"))?;
+    Ok((stage.to_string(), name.trim_start_matches("--").to_string(), value.to_string()))
+}
+
+impl ReconstructArgs {
+    pub fn to_options(&self) -> anyhow::Result<ReconstructOptions> {
+        let timeout = match self.timeout {
+            Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
+            Some(t) => anyhow::bail!("--timeout must be a positive number of seconds, not {t}"),
+            None => None,
+        };
+        Ok(ReconstructOptions {
+            video: self.video.clone(),
+            images: self.images.clone(),
+            workspace: self.workspace.clone(),
+            profile: self.profile.clone(),
+            camera_model: self.camera_model.clone(),
+            camera_params: self.camera_params.clone(),
+            threads: self.threads,
+            stride: self.stride,
+            fps: self.fps,
+            max_image_size: self.max_image_size,
+            matcher: self.matcher,
+            vocab_tree: self.vocab_tree.clone(),
+            timeout,
+            extra_options: self.colmap_option.iter().map(|s| parse_colmap_option(s)).collect::<anyhow::Result<_>>()?,
+            colmap: self.colmap.clone(),
+            progress: !self.no_progress,
+            ..Default::default()
+        })
+    }
+}
+
+pub async fn run(args: Args) -> anyhow::Result<u8> {
+    let args = args.args;
+    let opts = args.to_options()?;
+    match reconstruct(&opts).await {
+        Ok(report) => {
+            if args.json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                for s in &report.stages {
+                    println!("{:<18} {:>8.1} s  {}", s.name, s.wall_s, if s.reused { "reused" } else { "ran" });
+                }
+                if let Some(m) = &report.model {
+                    let subs: Vec<String> =
+                        m.sub_models.iter().map(|s| format!("{}: {}", s.name, s.registered)).collect();
+                    println!(
+                        "registered {}/{} frames ({:.1}%) in {} sub-model(s) [{}]; report {}",
+                        m.registered_total,
+                        m.num_frames,
+                        100.0 * m.fraction_posed,
+                        m.sub_models.len(),
+                        subs.join(", "),
+                        report.workspace.join(crate::pipeline::reconstruct::REPORT).display()
+                    );
+                }
+            }
+            Ok(0)
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            Ok(e.exit_code())
+        }
+    }
 }

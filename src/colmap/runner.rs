@@ -1,1 +1,642 @@
-//! TODO
+//! Running the COLMAP binary: version detection, option validation against the installed
+//! binary's own `-h` listing (with translation of options renamed between versions), and one
+//! stage as a child process.
+//!
+//! Every child runs in its own process group, so that cancellation (Ctrl-C, a timeout, or the
+//! future being dropped) ends COLMAP and anything it started. Its stdout and stderr go to a
+//! per-stage log file; progress is parsed from COLMAP's own stdout lines into an indicatif bar.
+
+use std::collections::{BTreeSet, HashMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::sync::watch;
+
+/// What went wrong while talking to COLMAP.
+#[derive(Debug, thiserror::Error)]
+pub enum RunnerError {
+    #[error("cannot run `{program}`: {source} (is COLMAP installed and on PATH?)")]
+    Spawn { program: String, source: std::io::Error },
+    #[error("`{program} -h` printed no version line (first line: {line:?}); expected `COLMAP X.Y …`")]
+    Version { program: String, line: String },
+    #[error(
+        "option `--{option}` is not an option of `colmap {command}` ({version}){}",
+        suggestion.as_ref().map(|s| format!("; did you mean `--{s}`?")).unwrap_or_default()
+    )]
+    UnknownOption { command: String, option: String, suggestion: Option<String>, version: String },
+    #[error(
+        "option `--{option}` of `colmap {command}` is ambiguous: it is a prefix of {}; did you mean `--{suggestion}`? (give the full option name)",
+        candidates.iter().map(|c| format!("`--{c}`")).collect::<Vec<_>>().join(", ")
+    )]
+    AmbiguousOption { command: String, option: String, candidates: Vec<String>, suggestion: String },
+    #[error("option `--{option}` of `colmap {command}` is an abbreviation of `--{full}`: give the full option name")]
+    AbbreviatedOption { command: String, option: String, full: String },
+    #[error("`colmap {command} -h` listed no options; is `{command}` a COLMAP command?")]
+    NoOptions { command: String },
+    #[error("{stage}: writing the log {}: {source}", path.display())]
+    Log { stage: String, path: PathBuf, source: std::io::Error },
+    #[error("{stage}: COLMAP failed ({status}); log {}; last lines:\n{tail}", log.display())]
+    Failed { stage: String, status: String, log: PathBuf, tail: String },
+    #[error("{stage}: interrupted ({reason}); COLMAP's process group was killed")]
+    Cancelled { stage: String, reason: CancelReason },
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Why a run was stopped from outside.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CancelReason {
+    Interrupt,
+    Timeout,
+}
+
+impl std::fmt::Display for CancelReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            CancelReason::Interrupt => "Ctrl-C / SIGINT",
+            CancelReason::Timeout => "timeout",
+        })
+    }
+}
+
+/// A cancellation signal shared by the stages of one run: `None` while running.
+pub type Cancel = watch::Receiver<Option<CancelReason>>;
+
+/// The installed COLMAP's version, from the first line of `colmap -h`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ColmapVersion {
+    pub major: u32,
+    pub minor: u32,
+    pub patch: u32,
+    /// Whether the build has CUDA (`without CUDA` in the banner means it has not).
+    pub cuda: bool,
+    /// The banner line as printed.
+    pub banner: String,
+}
+
+impl ColmapVersion {
+    /// Parses `COLMAP 3.8 -- Structure-from-Motion …` / `COLMAP 3.12.3 (Commit …)`.
+    pub fn parse(text: &str) -> Option<Self> {
+        let line = text.lines().map(str::trim).find(|l| !l.is_empty())?;
+        let rest = line.strip_prefix("COLMAP")?.trim_start();
+        let ver: String = rest.chars().take_while(|c| c.is_ascii_digit() || *c == '.').collect();
+        let mut parts = ver.split('.').filter(|s| !s.is_empty()).map(|s| s.parse::<u32>());
+        let major = parts.next()?.ok()?;
+        let minor = parts.next().unwrap_or(Ok(0)).ok()?;
+        let patch = parts.next().unwrap_or(Ok(0)).ok()?;
+        let cuda = text.contains("with CUDA") && !text.contains("without CUDA");
+        Some(Self { major, minor, patch, cuda, banner: line.to_string() })
+    }
+
+    pub fn at_least(&self, major: u32, minor: u32) -> bool {
+        (self.major, self.minor) >= (major, minor)
+    }
+}
+
+impl std::fmt::Display for ColmapVersion {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "COLMAP {}.{}", self.major, self.minor)?;
+        if self.patch > 0 {
+            write!(f, ".{}", self.patch)?;
+        }
+        Ok(())
+    }
+}
+
+/// Options renamed between COLMAP versions: `(old name, new name, version that renamed it)`.
+/// Applied in whichever direction the installed binary needs.
+pub const RENAMED_OPTIONS: &[(&str, &str, (u32, u32))] = &[
+    ("SiftExtraction.use_gpu", "FeatureExtraction.use_gpu", (3, 13)),
+    ("SiftExtraction.gpu_index", "FeatureExtraction.gpu_index", (3, 13)),
+    ("SiftExtraction.num_threads", "FeatureExtraction.num_threads", (3, 13)),
+    ("SiftExtraction.max_image_size", "FeatureExtraction.max_image_size", (3, 13)),
+    ("SiftMatching.use_gpu", "FeatureMatching.use_gpu", (3, 13)),
+    ("SiftMatching.gpu_index", "FeatureMatching.gpu_index", (3, 13)),
+    ("SiftMatching.num_threads", "FeatureMatching.num_threads", (3, 13)),
+    ("SiftMatching.guided_matching", "FeatureMatching.guided_matching", (3, 13)),
+    ("SiftMatching.max_num_matches", "FeatureMatching.max_num_matches", (3, 13)),
+    ("Mapper.ba_global_images_ratio", "Mapper.ba_global_frames_ratio", (3, 12)),
+    ("Mapper.ba_global_images_freq", "Mapper.ba_global_frames_freq", (3, 12)),
+    ("Mapper.ba_local_max_num_images", "Mapper.ba_local_max_num_frames", (3, 12)),
+];
+
+/// The option names one COLMAP command accepts (without the leading `--`).
+#[derive(Clone, Debug, Default)]
+pub struct OptionSet {
+    pub command: String,
+    pub names: BTreeSet<String>,
+}
+
+impl OptionSet {
+    /// Parses the listing printed by `colmap <command> -h`: lines `  --Name arg (=default)`.
+    pub fn parse(command: &str, help: &str) -> Self {
+        let mut names = BTreeSet::new();
+        for line in help.lines() {
+            let line = line.trim_start();
+            if let Some(rest) = line.strip_prefix("--") {
+                let name: String = rest.chars().take_while(|c| !c.is_whitespace()).collect();
+                if !name.is_empty() {
+                    names.insert(name);
+                }
+            } else if let Some(idx) = line.find("[ --") {
+                // `-h [ --help ]`
+                let name: String = line[idx + 4..].chars().take_while(|c| !c.is_whitespace() && *c != ']').collect();
+                if !name.is_empty() {
+                    names.insert(name);
+                }
+            }
+        }
+        Self { command: command.to_string(), names }
+    }
+
+    /// The valid option closest to `name` (Levenshtein distance on the full name, ties broken
+    /// by Jaro–Winkler similarity).
+    pub fn closest(&self, name: &str) -> Option<String> {
+        self.names
+            .iter()
+            .map(|c| (strsim::levenshtein(name, c), -strsim::jaro_winkler(name, c), c))
+            .min_by(|a, b| a.0.cmp(&b.0).then(a.1.partial_cmp(&b.1).unwrap_or(std::cmp::Ordering::Equal)))
+            .map(|(_, _, c)| c.clone())
+    }
+
+    /// Checks one option name: exact names pass; a prefix (which COLMAP would silently accept
+    /// when it matches one option, or reject as ambiguous) or an unknown name is an error.
+    pub fn check(&self, name: &str, version: &ColmapVersion) -> Result<(), RunnerError> {
+        if self.names.contains(name) {
+            return Ok(());
+        }
+        let prefixed: Vec<String> = self.names.iter().filter(|c| c.starts_with(name)).cloned().collect();
+        match prefixed.len() {
+            0 => Err(RunnerError::UnknownOption {
+                command: self.command.clone(),
+                option: name.to_string(),
+                suggestion: self.closest(name),
+                version: version.to_string(),
+            }),
+            1 => Err(RunnerError::AbbreviatedOption {
+                command: self.command.clone(),
+                option: name.to_string(),
+                full: prefixed[0].clone(),
+            }),
+            _ => {
+                let suggestion =
+                    self.closest(name).filter(|s| prefixed.contains(s)).unwrap_or_else(|| prefixed[0].clone());
+                Err(RunnerError::AmbiguousOption {
+                    command: self.command.clone(),
+                    option: name.to_string(),
+                    candidates: prefixed,
+                    suggestion,
+                })
+            }
+        }
+    }
+
+    /// Translates `name` if it is not valid here but a renamed twin is; returns the name to
+    /// use and, when translated, a note saying so.
+    pub fn translate(&self, name: &str, version: &ColmapVersion) -> (String, Option<String>) {
+        if self.names.contains(name) {
+            return (name.to_string(), None);
+        }
+        for (old, new, (ma, mi)) in RENAMED_OPTIONS {
+            let (from, to) = if name == *old {
+                (*old, *new)
+            } else if name == *new {
+                (*new, *old)
+            } else {
+                continue;
+            };
+            if self.names.contains(to) {
+                let note = format!(
+                    "colmap {}: `--{from}` translated to `--{to}` for {version} (renamed in COLMAP {ma}.{mi})",
+                    self.command
+                );
+                return (to.to_string(), Some(note));
+            }
+        }
+        (name.to_string(), None)
+    }
+}
+
+/// The COLMAP executable plus what has been learnt about it (version, option listings).
+#[derive(Clone, Debug)]
+pub struct Colmap {
+    pub program: PathBuf,
+    pub version: ColmapVersion,
+    options: HashMap<String, OptionSet>,
+}
+
+impl Colmap {
+    /// Runs `colmap -h` and reads the version from its first line.
+    pub async fn detect(program: &Path) -> Result<Self, RunnerError> {
+        let out = help_output(program, None).await?;
+        let version = ColmapVersion::parse(&out).ok_or_else(|| RunnerError::Version {
+            program: program.display().to_string(),
+            line: out.lines().next().unwrap_or("").to_string(),
+        })?;
+        Ok(Self { program: program.to_path_buf(), version, options: HashMap::new() })
+    }
+
+    /// The options of `command`, from `colmap <command> -h` (cached).
+    pub async fn options(&mut self, command: &str) -> Result<&OptionSet, RunnerError> {
+        if !self.options.contains_key(command) {
+            let out = help_output(&self.program, Some(command)).await?;
+            let set = OptionSet::parse(command, &out);
+            if set.names.is_empty() {
+                return Err(RunnerError::NoOptions { command: command.to_string() });
+            }
+            self.options.insert(command.to_string(), set);
+        }
+        Ok(&self.options[command])
+    }
+
+    /// Translates renamed options for this version and validates every name; returns the
+    /// options to pass and the translation notes.
+    pub async fn prepare(
+        &mut self,
+        command: &str,
+        opts: &[(String, String)],
+    ) -> Result<(Vec<(String, String)>, Vec<String>), RunnerError> {
+        let version = self.version.clone();
+        let set = self.options(command).await?;
+        let mut out = Vec::with_capacity(opts.len());
+        let mut notes = Vec::new();
+        for (k, v) in opts {
+            let (name, note) = set.translate(k, &version);
+            set.check(&name, &version)?;
+            notes.extend(note);
+            out.push((name, v.clone()));
+        }
+        Ok((out, notes))
+    }
+}
+
+async fn help_output(program: &Path, command: Option<&str>) -> Result<String, RunnerError> {
+    let mut cmd = tokio::process::Command::new(program);
+    if let Some(c) = command {
+        cmd.arg(c);
+    }
+    cmd.arg("-h").env("QT_QPA_PLATFORM", "offscreen").stdin(Stdio::null()).kill_on_drop(true);
+    let out =
+        cmd.output().await.map_err(|source| RunnerError::Spawn { program: program.display().to_string(), source })?;
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// How to turn COLMAP's stdout into progress.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ProgressKind {
+    /// `Processed file [i/N]` (feature_extractor).
+    Files,
+    /// `Matching image [i/N]` (sequential) or `Matching block [a/A, b/B]` (exhaustive).
+    Matching,
+    /// `Registering image #id (count)` (mapper); the length is the number of images.
+    Registering,
+    None,
+}
+
+/// Parses one stdout line into `(position, length)` for the bar.
+pub fn parse_progress(kind: ProgressKind, line: &str, total_images: u64) -> Option<(u64, u64)> {
+    fn bracket(s: &str) -> Option<(u64, u64)> {
+        let inner = s.split_once('[')?.1.split_once(']')?.0;
+        let (a, b) = inner.split_once('/')?;
+        let b = b.split(['/', ',']).next()?;
+        Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
+    }
+    let line = line.trim();
+    match kind {
+        ProgressKind::Files => line.strip_prefix("Processed file").and_then(bracket),
+        ProgressKind::Matching => {
+            if let Some(rest) = line.strip_prefix("Matching block") {
+                // [a/A, b/B]
+                let inner = rest.split_once('[')?.1.split_once(']')?.0;
+                let (x, y) = inner.split_once(',')?;
+                let (a, na) = x.split_once('/')?;
+                let (b, nb) = y.split_once('/')?;
+                let (a, na, b, nb): (u64, u64, u64, u64) =
+                    (a.trim().parse().ok()?, na.trim().parse().ok()?, b.trim().parse().ok()?, nb.trim().parse().ok()?);
+                Some(((a.saturating_sub(1)) * nb + b, na * nb))
+            } else {
+                line.strip_prefix("Matching image").and_then(bracket)
+            }
+        }
+        ProgressKind::Registering => {
+            let rest = line.strip_prefix("Registering image #")?;
+            let count = rest.split_once('(')?.1.split_once(')')?.0.trim().parse().ok()?;
+            Some((count, total_images.max(count)))
+        }
+        ProgressKind::None => None,
+    }
+}
+
+/// One COLMAP invocation.
+#[derive(Clone, Debug)]
+pub struct StageCommand {
+    /// Stage name (log file `<stage>.log`, progress bar label).
+    pub stage: String,
+    /// COLMAP command (`feature_extractor`, …).
+    pub command: String,
+    /// `--name value` pairs, already validated.
+    pub options: Vec<(String, String)>,
+    /// Arguments after the options (for programs other than COLMAP, with an empty `command`).
+    pub extra_args: Vec<String>,
+    pub progress: ProgressKind,
+    /// Number of images (length of the mapper's bar).
+    pub total_images: u64,
+}
+
+impl StageCommand {
+    /// The command line as it will be run (program first).
+    pub fn argv(&self, program: &Path) -> Vec<String> {
+        let mut v = vec![program.display().to_string()];
+        if !self.command.is_empty() {
+            v.push(self.command.clone());
+        }
+        for (k, val) in &self.options {
+            v.push(format!("--{k}"));
+            v.push(val.clone());
+        }
+        v.extend(self.extra_args.iter().cloned());
+        v
+    }
+}
+
+/// What a finished child did.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StageRun {
+    pub pid: u32,
+    pub exit_code: Option<i32>,
+    pub wall_s: f64,
+}
+
+/// Kills the whole process group of a child unless disarmed (the child ended normally).
+struct GroupGuard {
+    pgid: i32,
+    armed: bool,
+}
+
+impl GroupGuard {
+    fn signal(&self, sig: i32) {
+        // SAFETY: plain syscall; a negative pid addresses the process group.
+        unsafe {
+            libc::kill(-self.pgid, sig);
+        }
+    }
+}
+
+impl Drop for GroupGuard {
+    fn drop(&mut self) {
+        if self.armed {
+            self.signal(libc::SIGKILL);
+        }
+    }
+}
+
+/// A progress bar for a stage, hidden when `show` is false.
+pub fn stage_bar(multi: Option<&indicatif::MultiProgress>, stage: &str) -> indicatif::ProgressBar {
+    let Some(multi) = multi else {
+        return indicatif::ProgressBar::hidden();
+    };
+    let bar = multi.add(indicatif::ProgressBar::new(0));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix:>18} [{elapsed_precise}] {wide_bar} {pos}/{len} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(stage.to_string());
+    bar
+}
+
+/// Runs one stage: the child in its own process group, stdout+stderr into `log`, progress
+/// into `bar`. Stops (killing the group) when `cancel` fires; a non-zero exit is an error
+/// carrying the tail of the log.
+pub async fn run_stage(
+    program: &Path,
+    stage: &StageCommand,
+    env: &[(String, String)],
+    cwd: &Path,
+    log: &Path,
+    bar: &indicatif::ProgressBar,
+    cancel: &mut Cancel,
+) -> Result<StageRun, RunnerError> {
+    let log_err = |source| RunnerError::Log { stage: stage.stage.clone(), path: log.to_path_buf(), source };
+    if let Some(dir) = log.parent() {
+        tokio::fs::create_dir_all(dir).await.map_err(log_err)?;
+    }
+    let mut logf = tokio::fs::File::create(log).await.map_err(log_err)?;
+    let argv = stage.argv(program);
+    let mut cmd = tokio::process::Command::new(program);
+    cmd.args(&argv[1..]);
+    cmd.current_dir(cwd)
+        .env("QT_QPA_PLATFORM", "offscreen")
+        .envs(env.iter().map(|(k, v)| (k.as_str(), v.as_str())))
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .kill_on_drop(true);
+    if let Some(r) = *cancel.borrow() {
+        return Err(RunnerError::Cancelled { stage: stage.stage.clone(), reason: r });
+    }
+    let start = Instant::now();
+    let mut child =
+        cmd.spawn().map_err(|source| RunnerError::Spawn { program: program.display().to_string(), source })?;
+    let pid = child.id().unwrap_or(0);
+    let mut guard = GroupGuard { pgid: pid as i32, armed: pid != 0 };
+    let header = format!("# stage {} pid {pid}\n# {}\n", stage.stage, shell_join(&argv));
+    logf.write_all(header.as_bytes()).await.map_err(log_err)?;
+
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(bool, String)>();
+    let stdout = child.stdout.take().map(|s| {
+        let tx = tx.clone();
+        tokio::spawn(async move {
+            let mut lines = BufReader::new(s).lines();
+            while let Ok(Some(l)) = lines.next_line().await {
+                if tx.send((false, l)).is_err() {
+                    break;
+                }
+            }
+        })
+    });
+    let stderr = child.stderr.take().map(|s| {
+        let tx = tx.clone();
+        tokio::spawn(async move {
+            let mut lines = BufReader::new(s).lines();
+            while let Ok(Some(l)) = lines.next_line().await {
+                if tx.send((true, l)).is_err() {
+                    break;
+                }
+            }
+        })
+    });
+    drop(tx);
+
+    let mut tail: VecDeque<String> = VecDeque::with_capacity(41);
+    let mut status = None;
+    let mut cancelled = None;
+    let mut lines_open = true;
+    let mut cancel_live = true;
+    let handle = |is_err: bool, line: String, tail: &mut VecDeque<String>| {
+        if !is_err && let Some((pos, len)) = parse_progress(stage.progress, &line, stage.total_images) {
+            bar.set_length(len);
+            bar.set_position(pos);
+        }
+        if tail.len() == 40 {
+            tail.pop_front();
+        }
+        tail.push_back(line);
+    };
+    while status.is_none() || lines_open {
+        tokio::select! {
+            msg = rx.recv(), if lines_open => match msg {
+                Some((is_err, line)) => {
+                    let mut bytes = line.clone().into_bytes();
+                    bytes.push(b'\n');
+                    logf.write_all(&bytes).await.map_err(log_err)?;
+                    handle(is_err, line, &mut tail);
+                }
+                None => lines_open = false,
+            },
+            st = child.wait(), if status.is_none() => {
+                let st = st?;
+                // The leader is gone: anything it left in the group goes too.
+                guard.signal(libc::SIGKILL);
+                guard.armed = false;
+                status = Some(st);
+            }
+            changed = cancel.changed(), if cancelled.is_none() && status.is_none() && cancel_live => {
+                match changed {
+                    Ok(()) => {
+                        let reason = *cancel.borrow();
+                        if let Some(r) = reason {
+                            cancelled = Some(r);
+                            guard.signal(libc::SIGTERM);
+                            if tokio::time::timeout(Duration::from_secs(2), child.wait()).await.is_err() {
+                                guard.signal(libc::SIGKILL);
+                                let _ = child.wait().await;
+                            }
+                            guard.signal(libc::SIGKILL);
+                            guard.armed = false;
+                            break;
+                        }
+                    }
+                    // Sender gone: nothing can cancel this stage any more.
+                    Err(_) => cancel_live = false,
+                }
+            }
+        }
+    }
+    for h in [stdout, stderr].into_iter().flatten() {
+        h.abort();
+    }
+    let wall_s = start.elapsed().as_secs_f64();
+    if let Some(reason) = cancelled {
+        let _ = logf.write_all(format!("# interrupted: {reason}\n").as_bytes()).await;
+        let _ = logf.flush().await;
+        return Err(RunnerError::Cancelled { stage: stage.stage.clone(), reason });
+    }
+    let status = status.expect("loop ends with a status");
+    let _ = logf.write_all(format!("# exit: {status} after {wall_s:.2} s\n").as_bytes()).await;
+    logf.flush().await.map_err(log_err)?;
+    if !status.success() {
+        return Err(RunnerError::Failed {
+            stage: stage.stage.clone(),
+            status: describe_status(&status),
+            log: log.to_path_buf(),
+            tail: tail.into_iter().rev().take(20).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n"),
+        });
+    }
+    Ok(StageRun { pid, exit_code: status.code(), wall_s })
+}
+
+fn describe_status(st: &std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (st.code(), st.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => st.to_string(),
+    }
+}
+
+/// Joins arguments into one shell-readable line (quoting only where needed).
+pub fn shell_join(argv: &[String]) -> String {
+    argv.iter()
+        .map(|a| {
+            if !a.is_empty() && a.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+".contains(c)) {
+                a.clone()
+            } else {
+                format!("'{}'", a.replace('\'', r"'\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const HELP: &str = "COLMAP 3.8 (Commit Unknown on Unknown without CUDA)\n\n  -h [ --help ] \n  --database_path arg\n  --Mapper.ba_global_max_refinements arg (=5)\n  --Mapper.ba_global_max_refinement_change arg (=0.00050000000000000001)\n  --Mapper.ba_global_images_ratio arg (=1.1000000000000001)\n  --Mapper.ba_global_max_num_iterations arg (=50)\n";
+
+    fn v38() -> ColmapVersion {
+        ColmapVersion::parse(
+            "COLMAP 3.8 -- Structure-from-Motion and Multi-View Stereo\n (Commit Unknown on Unknown without CUDA)",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn version_lines() {
+        let v = v38();
+        assert_eq!((v.major, v.minor, v.patch, v.cuda), (3, 8, 0, false));
+        let v = ColmapVersion::parse("COLMAP 3.12.3 (Commit abc with CUDA)").unwrap();
+        assert_eq!((v.major, v.minor, v.patch, v.cuda), (3, 12, 3, true));
+        assert!(ColmapVersion::parse("colmap: command not found").is_none());
+    }
+
+    #[test]
+    fn ambiguous_prefix_names_the_closest() {
+        let set = OptionSet::parse("mapper", HELP);
+        assert!(set.names.contains("help") && set.names.contains("database_path"));
+        let e = set.check("Mapper.ba_global_max_refinement", &v38()).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            matches!(e, RunnerError::AmbiguousOption { ref suggestion, .. } if suggestion == "Mapper.ba_global_max_refinements"),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("--Mapper.ba_global_max_refinement`")
+                && msg.contains("did you mean `--Mapper.ba_global_max_refinements`"),
+            "{msg}"
+        );
+        let e = set.check("Mapper.ba_global_max_num_iter", &v38()).unwrap_err();
+        assert!(matches!(e, RunnerError::AbbreviatedOption { .. }), "{e}");
+        let e = set.check("Mapper.ba_globl_images_ratio", &v38()).unwrap_err().to_string();
+        assert!(e.contains("did you mean `--Mapper.ba_global_images_ratio`"), "{e}");
+        set.check("Mapper.ba_global_max_refinements", &v38()).unwrap();
+    }
+
+    #[test]
+    fn renamed_options_translate_both_ways() {
+        let set = OptionSet::parse("mapper", HELP);
+        let (n, note) = set.translate("Mapper.ba_global_frames_ratio", &v38());
+        assert_eq!(n, "Mapper.ba_global_images_ratio");
+        assert!(note.unwrap().contains("renamed in COLMAP 3.12"));
+        let new = OptionSet::parse("mapper", "  --Mapper.ba_global_frames_ratio arg (=1.1)\n");
+        let (n, note) = new.translate("Mapper.ba_global_images_ratio", &v38());
+        assert_eq!(n, "Mapper.ba_global_frames_ratio");
+        assert!(note.is_some());
+        let (n, note) = set.translate("Mapper.ba_global_images_ratio", &v38());
+        assert_eq!((n.as_str(), note), ("Mapper.ba_global_images_ratio", None));
+    }
+
+    #[test]
+    fn progress_lines() {
+        assert_eq!(parse_progress(ProgressKind::Files, "Processed file [12/60]", 0), Some((12, 60)));
+        assert_eq!(parse_progress(ProgressKind::Matching, "Matching image [3/60] in 0.5s", 0), Some((3, 60)));
+        assert_eq!(parse_progress(ProgressKind::Matching, "Matching block [2/3, 1/3] in 1.2s", 0), Some((4, 9)));
+        assert_eq!(parse_progress(ProgressKind::Registering, "Registering image #14 (5)", 60), Some((5, 60)));
+        assert_eq!(parse_progress(ProgressKind::Registering, "  => Image sees 3 / 4 points", 60), None);
+    }
+}

@@ -4,3 +4,4 @@ pub mod batch;
 pub mod ego4d_intrinsics;
 pub mod frames;
 pub mod intrinsics;
+pub mod reconstruct;

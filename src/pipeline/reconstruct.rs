@@ -1,0 +1,811 @@
+//! `reconstruct`: a video or a folder of frames → COLMAP sparse model(s) in a workspace.
+//!
+//! Stages: `frames` (ffmpeg, only for a video), `feature_extractor`, `matcher`
+//! (`sequential_matcher` or `exhaustive_matcher`), `mapper`. Before any stage runs, every COLMAP
+//! option is checked against the installed binary. Each stage writes into a staging location
+//! that is moved into place only when it succeeds, and is recorded in `WS/manifest.json` with a
+//! fingerprint of its inputs and options, so that a rerun skips what is finished and an
+//! interrupted stage leaves nothing half-written.
+//!
+//! Workspace layout: `database.db`, `sparse/0..n/`, `images/` (video only), `image_list.txt`,
+//! `frames.json`, `logs/<stage>.log`, `manifest.json`, `report.json`.
+
+pub mod frames;
+pub mod manifest;
+pub mod stats;
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+use tokio::sync::watch;
+
+use crate::colmap::profile::{Matcher, Profile, ProfileError, get_option, set_option};
+use crate::colmap::runner::{self, CancelReason, Colmap, ProgressKind, RunnerError, StageCommand};
+use frames::{FRAMES_JSON, FrameMap, IMAGE_LIST};
+use manifest::{Fingerprint, Manifest, StageRecord};
+pub use stats::{DatabaseStats, ModelStats, SubModelStats};
+
+pub const DATABASE: &str = "database.db";
+pub const SPARSE: &str = "sparse";
+pub const REPORT: &str = "report.json";
+const STAGING: &str = ".staging";
+
+/// Everything `reconstruct` needs. Build with `..Default::default()`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ReconstructOptions {
+    /// A video to cut into frames (exclusive with `images`).
+    pub video: Option<PathBuf>,
+    /// A folder of frames, used in place (exclusive with `video`).
+    pub images: Option<PathBuf>,
+    pub workspace: PathBuf,
+    /// Built-in profile name or path to a profile TOML.
+    pub profile: String,
+    /// COLMAP camera model name (`PINHOLE`, `RADIAL_FISHEYE`, …); one camera for all frames.
+    pub camera_model: Option<String>,
+    /// Camera parameters in COLMAP's order for the model.
+    pub camera_params: Option<Vec<f64>>,
+    /// Threads per COLMAP stage (COLMAP's default: all cores).
+    pub threads: Option<usize>,
+    /// Use every `stride`-th frame.
+    pub stride: Option<usize>,
+    /// Use frames at about this rate (video: from its frame rate; exclusive with `stride`).
+    pub fps: Option<f64>,
+    /// Longest image side for SIFT.
+    pub max_image_size: Option<u32>,
+    /// Overrides the profile's matcher.
+    pub matcher: Option<Matcher>,
+    /// Vocabulary tree for the sequential matcher's loop detection (off without one).
+    pub vocab_tree: Option<PathBuf>,
+    /// Stop the whole run after this long (kills the running COLMAP stage).
+    pub timeout: Option<Duration>,
+    /// More COLMAP options, applied after the profile: (stage table, option, value); the stage
+    /// table is one of `feature_extractor`, `matching`, `sequential_matcher`, `exhaustive_matcher`,
+    /// `mapper`.
+    pub extra_options: Vec<(String, String, String)>,
+    /// The COLMAP executable.
+    pub colmap: PathBuf,
+    pub ffmpeg: PathBuf,
+    pub ffprobe: PathBuf,
+    /// Draw progress bars (only ever on a terminal).
+    pub progress: bool,
+    /// Stop cleanly on Ctrl-C / SIGTERM (kills the running stage, exits with an error).
+    pub handle_signals: bool,
+}
+
+impl Default for ReconstructOptions {
+    fn default() -> Self {
+        Self {
+            video: None,
+            images: None,
+            workspace: PathBuf::from("workspace"),
+            profile: "egoloc".into(),
+            camera_model: None,
+            camera_params: None,
+            threads: None,
+            stride: None,
+            fps: None,
+            max_image_size: None,
+            matcher: None,
+            vocab_tree: None,
+            timeout: None,
+            extra_options: Vec::new(),
+            colmap: PathBuf::from("colmap"),
+            ffmpeg: PathBuf::from("ffmpeg"),
+            ffprobe: PathBuf::from("ffprobe"),
+            progress: true,
+            handle_signals: true,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReconstructError {
+    #[error("{0}")]
+    Input(String),
+    #[error(transparent)]
+    Profile(#[from] ProfileError),
+    #[error(transparent)]
+    Runner(#[from] RunnerError),
+    #[error("{stage}: {message}")]
+    Stage { stage: String, message: String },
+    #[error("workspace {}: {source}", path.display())]
+    Workspace { path: PathBuf, source: std::io::Error },
+}
+
+impl ReconstructError {
+    /// The exit code the CLI uses: 130 after Ctrl-C, 124 after a timeout, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            ReconstructError::Runner(RunnerError::Cancelled { reason: CancelReason::Interrupt, .. }) => 130,
+            ReconstructError::Runner(RunnerError::Cancelled { reason: CancelReason::Timeout, .. }) => 124,
+            _ => 1,
+        }
+    }
+
+    fn status(&self) -> &'static str {
+        match self.exit_code() {
+            130 => "interrupted",
+            124 => "timeout",
+            _ => "failed",
+        }
+    }
+}
+
+/// One stage in `report.json`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageReport {
+    pub name: String,
+    /// The program's subcommand (`feature_extractor`, …; `ffmpeg` for frames).
+    pub command: String,
+    pub command_line: String,
+    /// True when the manifest showed the stage finished with the same fingerprint, so it did
+    /// not run; `wall_s` and `exit_code` are then those of the run that produced it.
+    pub reused: bool,
+    pub wall_s: f64,
+    pub exit_code: Option<i32>,
+    pub log: PathBuf,
+    pub fingerprint: String,
+}
+
+/// `WS/report.json`: what ran, how long it took, and what came out.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ReconstructReport {
+    /// `ok`, `failed`, `interrupted` or `timeout`.
+    pub status: String,
+    pub error: Option<String>,
+    /// Stage that failed or was interrupted.
+    pub failed_stage: Option<String>,
+    pub workspace: PathBuf,
+    pub profile: String,
+    pub profile_description: String,
+    pub matcher: Option<Matcher>,
+    pub colmap_version: String,
+    pub colmap_banner: String,
+    /// Options translated for the installed COLMAP version.
+    pub option_notes: Vec<String>,
+    pub num_frames: usize,
+    pub stages: Vec<StageReport>,
+    /// Wall time of this call.
+    pub total_wall_s: f64,
+    /// Sum of the wall times of the child processes that ran in this call.
+    pub children_wall_s: f64,
+    pub database: Option<DatabaseStats>,
+    pub model: Option<ModelStats>,
+}
+
+impl ReconstructReport {
+    pub fn read(path: &Path) -> Result<Self, String> {
+        let b = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        serde_json::from_slice(&b).map_err(|e| format!("{}: not a reconstruct report: {e}", path.display()))
+    }
+}
+
+/// A stage prepared to run: the command plus its fingerprint.
+struct Planned {
+    name: &'static str,
+    program: PathBuf,
+    cmd: StageCommand,
+    fingerprint: String,
+}
+
+/// Option names left out of fingerprints: paths (the content they point to is fingerprinted
+/// instead) and settings that do not change results.
+fn fingerprinted(name: &str) -> bool {
+    !matches!(
+        name,
+        "database_path"
+            | "image_path"
+            | "output_path"
+            | "image_list_path"
+            | "input_path"
+            | "log_to_stderr"
+            | "log_level"
+    ) && !name.ends_with(".num_threads")
+        && !name.ends_with(".use_gpu")
+        && !name.ends_with(".gpu_index")
+}
+
+fn stage_fingerprint(prev: &str, cmd: &StageCommand) -> String {
+    let mut f = Fingerprint::new(&cmd.stage);
+    f.field(prev).field(&cmd.command);
+    let mut opts: Vec<_> = cmd.options.iter().filter(|(k, _)| fingerprinted(k)).collect();
+    opts.sort();
+    for (k, v) in opts {
+        f.field(k).field(v);
+    }
+    f.finish()
+}
+
+fn ws_err(path: &Path) -> impl FnOnce(std::io::Error) -> ReconstructError + '_ {
+    move |source| ReconstructError::Workspace { path: path.to_path_buf(), source }
+}
+
+fn abs(p: &Path) -> PathBuf {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+/// Runs the reconstruction. Writes `WS/report.json` whether it succeeds or not.
+pub async fn reconstruct(opts: &ReconstructOptions) -> Result<ReconstructReport, ReconstructError> {
+    let start = Instant::now();
+    let ws = abs(&opts.workspace);
+    let mut report = ReconstructReport { workspace: ws.clone(), profile: opts.profile.clone(), ..Default::default() };
+    let result = run(opts, &ws, &mut report, start).await;
+    report.total_wall_s = start.elapsed().as_secs_f64();
+    match &result {
+        Ok(()) => report.status = "ok".into(),
+        Err(e) => {
+            report.status = e.status().into();
+            report.error = Some(e.to_string());
+            if report.failed_stage.is_none()
+                && let ReconstructError::Runner(
+                    RunnerError::Cancelled { stage, .. } | RunnerError::Failed { stage, .. },
+                ) = e
+            {
+                report.failed_stage = Some(stage.clone());
+            }
+        }
+    }
+    // A report is written only into a workspace that exists (validation errors come before it).
+    if ws.is_dir() {
+        crate::io_util::write_json_atomic(&ws.join(REPORT), &report).map_err(ws_err(&ws.join(REPORT)))?;
+    }
+    result.map(|()| report)
+}
+
+fn check_inputs(opts: &ReconstructOptions) -> Result<(), ReconstructError> {
+    let bad = |m: String| Err(ReconstructError::Input(m));
+    match (&opts.video, &opts.images) {
+        (Some(_), Some(_)) => return bad("give either a video or an image folder, not both".into()),
+        (None, None) => return bad("give a video (--video FILE) or an image folder (--images DIR)".into()),
+        (Some(v), None) if !v.is_file() => return bad(format!("video {} does not exist", v.display())),
+        (None, Some(d)) if !d.is_dir() => return bad(format!("image folder {} does not exist", d.display())),
+        _ => {}
+    }
+    if opts.stride.is_some() && opts.fps.is_some() {
+        return bad("give --stride or --fps, not both".into());
+    }
+    if opts.stride == Some(0) {
+        return bad("--stride must be at least 1".into());
+    }
+    if let Some(f) = opts.fps
+        && !(f.is_finite() && f > 0.0)
+    {
+        return bad(format!("--fps must be a positive number, not {f}"));
+    }
+    if opts.fps.is_some() && opts.video.is_none() {
+        return bad("--fps needs a video (an image folder has no frame rate: use --stride)".into());
+    }
+    if opts.threads == Some(0) {
+        return bad("--threads must be at least 1".into());
+    }
+    if let Some(m) = &opts.camera_model {
+        let Some(model) = crate::colmap::camera_models::CameraModel::from_name(m) else {
+            let names: Vec<_> = crate::colmap::camera_models::CameraModel::ALL.iter().map(|m| m.name()).collect();
+            return bad(format!("unknown camera model `{m}` (COLMAP's models: {})", names.join(", ")));
+        };
+        if let Some(p) = &opts.camera_params
+            && p.len() != model.num_params()
+        {
+            return bad(format!(
+                "camera model {} takes {} parameters, --camera-params gave {}",
+                model.name(),
+                model.num_params(),
+                p.len()
+            ));
+        }
+    } else if opts.camera_params.is_some() {
+        return bad("--camera-params needs --camera-model (the parameter order depends on the model)".into());
+    }
+    if let Some(v) = &opts.vocab_tree
+        && !v.is_file()
+    {
+        return bad(format!("vocabulary tree {} does not exist", v.display()));
+    }
+    Ok(())
+}
+
+/// Builds the option list of one COLMAP stage: profile, then overrides, then what
+/// `reconstruct` itself must set.
+fn stage_options(
+    profile: &Profile,
+    opts: &ReconstructOptions,
+    tables: &[&str],
+    mut fixed: Vec<(String, String)>,
+) -> Vec<(String, String)> {
+    let mut o: Vec<(String, String)> = Vec::new();
+    for t in tables {
+        for (k, v) in profile.stage(t) {
+            set_option(&mut o, k, v.clone());
+        }
+    }
+    for (t, k, v) in &opts.extra_options {
+        if tables.contains(&t.as_str()) {
+            set_option(&mut o, k.trim_start_matches("--"), v.clone());
+        }
+    }
+    for (k, v) in fixed.drain(..) {
+        set_option(&mut o, &k, v);
+    }
+    o
+}
+
+async fn run(
+    opts: &ReconstructOptions,
+    ws: &Path,
+    report: &mut ReconstructReport,
+    start: Instant,
+) -> Result<(), ReconstructError> {
+    check_inputs(opts)?;
+    let profile = Profile::load(&opts.profile)?;
+    report.profile = profile.name.clone();
+    report.profile_description = profile.description.clone();
+    let matcher = opts.matcher.unwrap_or(profile.matcher);
+    report.matcher = Some(matcher);
+    for (t, _, _) in &opts.extra_options {
+        if !crate::colmap::profile::STAGE_TABLES.contains(&t.as_str()) {
+            return Err(ReconstructError::Input(format!(
+                "extra option for unknown stage `{t}` (stages: {})",
+                crate::colmap::profile::STAGE_TABLES.join(", ")
+            )));
+        }
+    }
+
+    let mut colmap = Colmap::detect(&opts.colmap).await?;
+    report.colmap_version = colmap.version.to_string();
+    report.colmap_banner = colmap.version.banner.clone();
+    let version = colmap.version.clone();
+
+    // Paths COLMAP will use.
+    let staging = ws.join(STAGING);
+    let logs = ws.join("logs");
+    let db = ws.join(DATABASE);
+    let sparse = ws.join(SPARSE);
+    let stage_db = staging.join(DATABASE);
+    let stage_sparse = staging.join(SPARSE);
+    let image_dir = match (&opts.images, &opts.video) {
+        (Some(d), _) => abs(d),
+        _ => ws.join("images"),
+    };
+    let s = |p: &Path| p.display().to_string();
+
+    // --- Option lists for every COLMAP stage (validated below, before anything runs).
+    let gpu = |name: &str, table_opts: &[(String, String)]| -> Option<(String, String)> {
+        // On a build without CUDA, GPU SIFT aborts without a display: always CPU there.
+        if !version.cuda || get_option(table_opts, name).is_none() {
+            Some((name.to_string(), "0".into()))
+        } else {
+            None
+        }
+    };
+    let threads = opts.threads.map(|t| t.to_string());
+
+    let mut fx_fixed = vec![
+        ("database_path".to_string(), s(&stage_db)),
+        ("image_path".to_string(), s(&image_dir)),
+        ("image_list_path".to_string(), s(&ws.join(IMAGE_LIST))),
+        ("ImageReader.single_camera".to_string(), "1".to_string()),
+    ];
+    if let Some(m) = &opts.camera_model {
+        fx_fixed.push(("ImageReader.camera_model".into(), m.to_ascii_uppercase()));
+    }
+    if let Some(p) = &opts.camera_params {
+        fx_fixed
+            .push(("ImageReader.camera_params".into(), p.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")));
+    }
+    if let Some(px) = opts.max_image_size {
+        fx_fixed.push(("SiftExtraction.max_image_size".into(), px.to_string()));
+    }
+    if let Some(t) = &threads {
+        fx_fixed.push(("SiftExtraction.num_threads".into(), t.clone()));
+    }
+    fx_fixed.extend(gpu("SiftExtraction.use_gpu", profile.stage("feature_extractor")));
+    let fx_opts = stage_options(&profile, opts, &["feature_extractor"], fx_fixed);
+
+    let mtable = match matcher {
+        Matcher::Sequential => "sequential_matcher",
+        Matcher::Exhaustive => "exhaustive_matcher",
+    };
+    let mut m_fixed = vec![("database_path".to_string(), s(&stage_db))];
+    if let Some(t) = &threads {
+        m_fixed.push(("SiftMatching.num_threads".into(), t.clone()));
+    }
+    let mut m_probe = profile.stage("matching").to_vec();
+    m_probe.extend(profile.stage(mtable).iter().cloned());
+    m_fixed.extend(gpu("SiftMatching.use_gpu", &m_probe));
+    if matcher == Matcher::Sequential {
+        match &opts.vocab_tree {
+            Some(v) => {
+                m_fixed.push(("SequentialMatching.loop_detection".into(), "1".into()));
+                m_fixed.push(("SequentialMatching.vocab_tree_path".into(), s(&abs(v))));
+            }
+            None => {
+                let asked =
+                    get_option(profile.stage(mtable), "SequentialMatching.loop_detection").is_some_and(|v| v != "0");
+                let has_tree = get_option(profile.stage(mtable), "SequentialMatching.vocab_tree_path")
+                    .is_some_and(|v| !v.is_empty());
+                if asked && !has_tree {
+                    return Err(ReconstructError::Input(format!(
+                        "profile {}: SequentialMatching.loop_detection needs a vocabulary tree (--vocab-tree FILE or SequentialMatching.vocab_tree_path); without one COLMAP aborts after matching",
+                        profile.name
+                    )));
+                }
+            }
+        }
+    }
+    let m_opts = stage_options(&profile, opts, &["matching", mtable], m_fixed);
+
+    let mut map_fixed = vec![
+        ("database_path".to_string(), s(&db)),
+        ("image_path".to_string(), s(&image_dir)),
+        ("output_path".to_string(), s(&stage_sparse)),
+    ];
+    if let Some(t) = &threads {
+        map_fixed.push(("Mapper.num_threads".into(), t.clone()));
+    }
+    let map_opts = stage_options(&profile, opts, &["mapper"], map_fixed);
+
+    let mut notes = Vec::new();
+    let (fx_opts, n) = colmap.prepare("feature_extractor", &fx_opts).await?;
+    notes.extend(n);
+    let (m_opts, n) = colmap.prepare(matcher.command(), &m_opts).await?;
+    notes.extend(n);
+    let (map_opts, n) = colmap.prepare("mapper", &map_opts).await?;
+    notes.extend(n);
+    for n in &notes {
+        tracing::info!("{n}");
+    }
+    report.option_notes = notes;
+
+    // --- Everything is valid: set up the workspace.
+    std::fs::create_dir_all(&logs).map_err(ws_err(&logs))?;
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
+    }
+    std::fs::create_dir_all(&staging).map_err(ws_err(&staging))?;
+
+    // Cancellation: Ctrl-C / SIGTERM and the timeout feed one channel.
+    let (cancel_tx, mut cancel) = watch::channel::<Option<CancelReason>>(None);
+    let cancel_tx = std::sync::Arc::new(cancel_tx);
+    let mut tasks = Vec::new();
+    if opts.handle_signals {
+        let tx = cancel_tx.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
+            }
+            let _ = tx.send(Some(CancelReason::Interrupt));
+        }));
+    }
+    if let Some(t) = opts.timeout {
+        let tx = cancel_tx.clone();
+        let left = t.saturating_sub(start.elapsed());
+        tasks.push(tokio::spawn(async move {
+            tokio::time::sleep(left).await;
+            let _ = tx.send(Some(CancelReason::Timeout));
+        }));
+    }
+    struct AbortOnDrop(Vec<tokio::task::JoinHandle<()>>);
+    impl Drop for AbortOnDrop {
+        fn drop(&mut self) {
+            for t in &self.0 {
+                t.abort();
+            }
+        }
+    }
+    let _tasks = AbortOnDrop(tasks);
+
+    let multi = (opts.progress && std::io::stderr().is_terminal()).then(indicatif::MultiProgress::new);
+    let mut manifest = Manifest::load(ws);
+    manifest.version = 1;
+    let stage_env = vec![("GLOG_log_dir".to_string(), s(&logs))];
+
+    // --- Stage 0: frames.
+    let stride = opts.stride.unwrap_or(1);
+    let frame_map = match (&opts.video, &opts.images) {
+        (Some(video), _) => {
+            let video = abs(video);
+            let md = std::fs::metadata(&video)
+                .map_err(|e| ReconstructError::Input(format!("video {}: {e}", video.display())))?;
+            let (stride, fps) = match opts.fps {
+                Some(f) => {
+                    let vfps = frames::probe_fps(&opts.ffprobe, &video).await.map_err(ReconstructError::Input)?;
+                    (((vfps / f).round() as usize).max(1), Some(vfps))
+                }
+                None => (stride, None),
+            };
+            let mut fp = Fingerprint::new("frames");
+            fp.field(&s(&video))
+                .field(&md.len().to_string())
+                .field(&frames::mtime_ns(&md).to_string())
+                .field(&stride.to_string());
+            let fingerprint = fp.finish();
+            let out = staging.join("images");
+            std::fs::create_dir_all(&out).map_err(ws_err(&out))?;
+            let cmd = StageCommand {
+                stage: "frames".into(),
+                command: String::new(),
+                options: Vec::new(),
+                extra_args: frames::ffmpeg_args(&video, stride, &out),
+                progress: ProgressKind::None,
+                total_images: 0,
+            };
+            let done = manifest.is_done("frames", &fingerprint) && image_dir.is_dir() && ws.join(FRAMES_JSON).is_file();
+            let existing = if done { FrameMap::read(&ws.join(FRAMES_JSON)).ok() } else { None };
+            match existing {
+                Some(map) => {
+                    push_reused(report, &manifest, "frames", "ffmpeg", &logs, &fingerprint);
+                    map
+                }
+                None => {
+                    invalidate_from(&mut manifest, ws, 0)?;
+                    let planned = Planned { name: "frames", program: opts.ffmpeg.clone(), cmd, fingerprint };
+                    run_planned(
+                        &planned,
+                        &stage_env,
+                        ws,
+                        &logs,
+                        multi.as_ref(),
+                        &mut cancel,
+                        report,
+                        &mut manifest,
+                        |_| {
+                            let frames = frames::name_extracted(&out, stride)?;
+                            if image_dir.exists() {
+                                std::fs::remove_dir_all(&image_dir)
+                                    .map_err(|e| format!("{}: {e}", image_dir.display()))?;
+                            }
+                            std::fs::rename(&out, &image_dir).map_err(|e| format!("{}: {e}", image_dir.display()))?;
+                            let map = FrameMap {
+                                source: "video".into(),
+                                video: Some(video.clone()),
+                                video_fps: fps,
+                                image_dir: image_dir.clone(),
+                                stride,
+                                frames,
+                            };
+                            crate::io_util::write_json_atomic(&ws.join(FRAMES_JSON), &map)
+                                .map_err(|e| e.to_string())?;
+                            Ok(())
+                        },
+                    )
+                    .await?;
+                    FrameMap::read(&ws.join(FRAMES_JSON)).map_err(ReconstructError::Input)?
+                }
+            }
+        }
+        (None, Some(_)) => {
+            let map = frames::map_image_folder(&image_dir, stride).map_err(ReconstructError::Input)?;
+            crate::io_util::write_json_atomic(&ws.join(FRAMES_JSON), &map).map_err(ws_err(&ws.join(FRAMES_JSON)))?;
+            map
+        }
+        (None, None) => unreachable!("checked above"),
+    };
+    report.num_frames = frame_map.frames.len();
+    let list: String = frame_map.frames.iter().map(|f| format!("{}\n", f.file)).collect();
+    crate::io_util::write_bytes_atomic(&ws.join(IMAGE_LIST), list.as_bytes()).map_err(ws_err(&ws.join(IMAGE_LIST)))?;
+    let mut input_fp = Fingerprint::new("input");
+    frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
+    let input_fp = input_fp.finish();
+    let n = frame_map.frames.len() as u64;
+
+    // --- COLMAP stages.
+    let mk = |stage: &str, command: &str, options: Vec<(String, String)>, progress| StageCommand {
+        stage: stage.into(),
+        command: command.into(),
+        options,
+        extra_args: Vec::new(),
+        progress,
+        total_images: n,
+    };
+    let fx = mk("feature_extractor", "feature_extractor", fx_opts, ProgressKind::Files);
+    let fx_fp = stage_fingerprint(&input_fp, &fx);
+    let mt = mk("matcher", matcher.command(), m_opts, ProgressKind::Matching);
+    let mt_fp = stage_fingerprint(&fx_fp, &mt);
+    let mp = mk("mapper", "mapper", map_opts, ProgressKind::Registering);
+    let mp_fp = stage_fingerprint(&mt_fp, &mp);
+    let plan = [
+        Planned { name: "feature_extractor", program: colmap.program.clone(), cmd: fx, fingerprint: fx_fp },
+        Planned { name: "matcher", program: colmap.program.clone(), cmd: mt, fingerprint: mt_fp },
+        Planned { name: "mapper", program: colmap.program.clone(), cmd: mp, fingerprint: mp_fp },
+    ];
+    let outputs_ok = [db.is_file(), db.is_file(), sparse.is_dir()];
+    let mut rerun = false;
+    for (i, p) in plan.iter().enumerate() {
+        if !rerun && manifest.is_done(p.name, &p.fingerprint) && outputs_ok[i] {
+            push_reused(report, &manifest, p.name, &p.cmd.command, &logs, &p.fingerprint);
+            continue;
+        }
+        rerun = true;
+        invalidate_from(&mut manifest, ws, i + 1)?;
+        match p.name {
+            "feature_extractor" => {
+                let _ = std::fs::remove_file(&stage_db);
+            }
+            "matcher" => {
+                std::fs::copy(&db, &stage_db).map_err(ws_err(&stage_db))?;
+                clear_matches(&stage_db)
+                    .map_err(|message| ReconstructError::Stage { stage: p.name.into(), message })?;
+            }
+            _ => {
+                let _ = std::fs::remove_dir_all(&stage_sparse);
+                std::fs::create_dir_all(&stage_sparse).map_err(ws_err(&stage_sparse))?;
+            }
+        }
+        run_planned(p, &stage_env, ws, &logs, multi.as_ref(), &mut cancel, report, &mut manifest, |name| match name {
+            "mapper" => {
+                if !has_model(&stage_sparse) {
+                    return Err("the mapper exited normally but wrote no model".into());
+                }
+                crate::io_util::commit_dir(&stage_sparse, &sparse)
+                    .map_err(|e| format!("moving the model into {}: {e}", sparse.display()))
+            }
+            _ => std::fs::rename(&stage_db, &db).map_err(|e| format!("moving the database into {}: {e}", db.display())),
+        })
+        .await?;
+    }
+    let _ = std::fs::remove_dir_all(&staging);
+
+    report.database = match stats::database_stats(&db) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            tracing::warn!("database statistics: {e}");
+            None
+        }
+    };
+    report.model = Some(
+        stats::model_stats(&sparse, frame_map.frames.len())
+            .map_err(|message| ReconstructError::Stage { stage: "mapper".into(), message })?,
+    );
+    Ok(())
+}
+
+fn has_model(sparse: &Path) -> bool {
+    std::fs::read_dir(sparse)
+        .map(|rd| rd.flatten().any(|e| e.path().join("images.bin").is_file() || e.path().join("images.txt").is_file()))
+        .unwrap_or(false)
+}
+
+/// Drops manifest records of stage `from` (0 = frames, 1 = features, …) and later.
+fn invalidate_from(manifest: &mut Manifest, ws: &Path, from: usize) -> Result<(), ReconstructError> {
+    const ORDER: [&str; 4] = ["frames", "feature_extractor", "matcher", "mapper"];
+    let before = manifest.stages.len();
+    for name in &ORDER[from..] {
+        manifest.stages.remove(*name);
+    }
+    if manifest.stages.len() != before {
+        manifest.save(ws).map_err(ws_err(&ws.join(manifest::MANIFEST)))?;
+    }
+    Ok(())
+}
+
+fn clear_matches(db: &Path) -> Result<(), String> {
+    let c = rusqlite::Connection::open(db).map_err(|e| format!("{}: {e}", db.display()))?;
+    c.execute_batch("DELETE FROM matches; DELETE FROM two_view_geometries;")
+        .map_err(|e| format!("{}: clearing old matches: {e}", db.display()))
+}
+
+fn push_reused(
+    report: &mut ReconstructReport,
+    manifest: &Manifest,
+    name: &str,
+    command: &str,
+    logs: &Path,
+    fingerprint: &str,
+) {
+    let rec = &manifest.stages[name];
+    tracing::info!("{name}: reused (finished before with the same inputs and options)");
+    report.stages.push(StageReport {
+        name: name.into(),
+        command: command.into(),
+        command_line: rec.command_line.clone(),
+        reused: true,
+        wall_s: rec.wall_s,
+        exit_code: rec.exit_code,
+        log: logs.join(format!("{name}.log")),
+        fingerprint: fingerprint.into(),
+    });
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn run_planned(
+    p: &Planned,
+    env: &[(String, String)],
+    ws: &Path,
+    logs: &Path,
+    multi: Option<&indicatif::MultiProgress>,
+    cancel: &mut runner::Cancel,
+    report: &mut ReconstructReport,
+    manifest: &mut Manifest,
+    commit: impl FnOnce(&str) -> Result<(), String>,
+) -> Result<(), ReconstructError> {
+    let log = logs.join(format!("{}.log", p.name));
+    let argv = p.cmd.argv(&p.program);
+    let command_line = runner::shell_join(&argv);
+    tracing::info!("{}: running {}", p.name, command_line);
+    let bar = runner::stage_bar(multi, p.name);
+    report.failed_stage = Some(p.name.to_string());
+    let run = runner::run_stage(&p.program, &p.cmd, env, ws, &log, &bar, cancel).await;
+    bar.finish_and_clear();
+    let run = run?;
+    report.children_wall_s += run.wall_s;
+    commit(p.name).map_err(|message| ReconstructError::Stage { stage: p.name.into(), message })?;
+    report.failed_stage = None;
+    let finished_at = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    manifest.stages.insert(
+        p.name.to_string(),
+        StageRecord {
+            fingerprint: p.fingerprint.clone(),
+            command_line: command_line.clone(),
+            wall_s: run.wall_s,
+            exit_code: run.exit_code,
+            finished_at,
+        },
+    );
+    manifest.save(ws).map_err(ws_err(&ws.join(manifest::MANIFEST)))?;
+    tracing::info!("{}: finished in {:.1} s", p.name, run.wall_s);
+    report.stages.push(StageReport {
+        name: p.name.into(),
+        command: if p.cmd.command.is_empty() { p.program.display().to_string() } else { p.cmd.command.clone() },
+        command_line,
+        reused: false,
+        wall_s: run.wall_s,
+        exit_code: run.exit_code,
+        log,
+        fingerprint: p.fingerprint.clone(),
+    });
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fingerprints_ignore_paths_and_threads_but_not_options() {
+        let mk = |opts: &[(&str, &str)]| StageCommand {
+            stage: "mapper".into(),
+            command: "mapper".into(),
+            options: opts.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect(),
+            extra_args: vec![],
+            progress: ProgressKind::None,
+            total_images: 0,
+        };
+        let a = stage_fingerprint(
+            "x",
+            &mk(&[("database_path", "/a"), ("Mapper.num_threads", "1"), ("Mapper.ba_global_max_refinements", "3")]),
+        );
+        let b = stage_fingerprint("x", &mk(&[("Mapper.ba_global_max_refinements", "3"), ("database_path", "/b")]));
+        let c = stage_fingerprint("x", &mk(&[("Mapper.ba_global_max_refinements", "2")]));
+        let d = stage_fingerprint("y", &mk(&[("Mapper.ba_global_max_refinements", "3")]));
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        assert_ne!(a, d);
+    }
+
+    #[test]
+    fn input_errors_name_the_problem() {
+        let o = ReconstructOptions { images: Some("/nonexistent/frames".into()), ..Default::default() };
+        assert!(check_inputs(&o).unwrap_err().to_string().contains("/nonexistent/frames"));
+        let d = tempfile::tempdir().unwrap();
+        let o = ReconstructOptions {
+            images: Some(d.path().into()),
+            camera_model: Some("PINHOLE".into()),
+            camera_params: Some(vec![1.0, 2.0]),
+            ..Default::default()
+        };
+        assert!(check_inputs(&o).unwrap_err().to_string().contains("takes 4 parameters"));
+        let o = ReconstructOptions {
+            images: Some(d.path().into()),
+            camera_model: Some("PINHOL".into()),
+            ..Default::default()
+        };
+        assert!(check_inputs(&o).unwrap_err().to_string().contains("unknown camera model `PINHOL`"));
+        let o =
+            ReconstructOptions { images: Some(d.path().into()), stride: Some(2), fps: Some(5.0), ..Default::default() };
+        assert!(check_inputs(&o).is_err());
+    }
+}

@@ -1,0 +1,121 @@
+//! The resume manifest (`WS/manifest.json`): one record per finished stage with the
+//! fingerprint (SHA-256) of everything that determines its output. A rerun skips a stage whose
+//! fingerprint is unchanged; fingerprints are chained, so a change reruns that stage and every
+//! stage after it.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+pub const MANIFEST: &str = "manifest.json";
+
+/// One finished stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StageRecord {
+    pub fingerprint: String,
+    pub command_line: String,
+    pub wall_s: f64,
+    pub exit_code: Option<i32>,
+    /// Seconds since the Unix epoch.
+    pub finished_at: u64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub version: u32,
+    pub stages: BTreeMap<String, StageRecord>,
+}
+
+impl Manifest {
+    /// Reads `WS/manifest.json`; a missing or unreadable manifest means "nothing finished"
+    /// (with a warning for the unreadable case), which is always safe.
+    pub fn load(ws: &Path) -> Self {
+        let path = ws.join(MANIFEST);
+        match std::fs::read(&path) {
+            Ok(bytes) => match serde_json::from_slice(&bytes) {
+                Ok(m) => m,
+                Err(e) => {
+                    tracing::warn!("ignoring unreadable {}: {e}; every stage will run", path.display());
+                    Self::default()
+                }
+            },
+            Err(_) => Self::default(),
+        }
+    }
+
+    pub fn save(&self, ws: &Path) -> std::io::Result<()> {
+        crate::io_util::write_json_atomic(&ws.join(MANIFEST), self)
+    }
+
+    /// True when `stage` finished with exactly this fingerprint.
+    pub fn is_done(&self, stage: &str, fingerprint: &str) -> bool {
+        self.stages.get(stage).is_some_and(|r| r.fingerprint == fingerprint)
+    }
+}
+
+/// Incremental SHA-256 over tagged fields (each field length-prefixed, so that field
+/// boundaries cannot be confused).
+#[derive(Clone, Default)]
+pub struct Fingerprint(Sha256);
+
+impl Fingerprint {
+    pub fn new(tag: &str) -> Self {
+        let mut f = Self(Sha256::new());
+        f.field(tag);
+        f
+    }
+
+    pub fn field(&mut self, s: &str) -> &mut Self {
+        self.0.update((s.len() as u64).to_le_bytes());
+        self.0.update(s.as_bytes());
+        self
+    }
+
+    pub fn finish(self) -> String {
+        self.0.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fingerprints_separate_fields() {
+        let a = {
+            let mut f = Fingerprint::new("x");
+            f.field("ab").field("c");
+            f.finish()
+        };
+        let b = {
+            let mut f = Fingerprint::new("x");
+            f.field("a").field("bc");
+            f.finish()
+        };
+        assert_ne!(a, b);
+        assert_eq!(a.len(), 64);
+    }
+
+    #[test]
+    fn manifest_roundtrip_and_corrupt_file() {
+        let d = tempfile::tempdir().unwrap();
+        let mut m = Manifest { version: 1, ..Default::default() };
+        m.stages.insert(
+            "mapper".into(),
+            StageRecord {
+                fingerprint: "f".into(),
+                command_line: "c".into(),
+                wall_s: 1.0,
+                exit_code: Some(0),
+                finished_at: 0,
+            },
+        );
+        m.save(d.path()).unwrap();
+        let r = Manifest::load(d.path());
+        assert!(r.is_done("mapper", "f") && !r.is_done("mapper", "g") && !r.is_done("matcher", "f"));
+        std::fs::write(d.path().join(MANIFEST), b"{not json").unwrap();
+        assert!(Manifest::load(d.path()).stages.is_empty());
+    }
+}
