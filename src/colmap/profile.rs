@@ -96,7 +96,9 @@ impl Profile {
                         Some("sequential") => Matcher::Sequential,
                         Some("exhaustive") => Matcher::Exhaustive,
                         _ => {
-                            return Err(invalid(format!("`matcher` must be \"sequential\" or \"exhaustive\", not {v}")));
+                            return Err(invalid(format!(
+                                "`matcher` must be \"sequential\" or \"exhaustive\", not {v}"
+                            )));
                         }
                     }
                 }

@@ -23,7 +23,8 @@ use tokio::sync::watch;
 
 use crate::colmap::profile::{Matcher, Profile, ProfileError, get_option, set_option};
 use crate::colmap::runner::{self, CancelReason, Colmap, ProgressKind, RunnerError, StageCommand};
-use frames::{FRAMES_JSON, FrameMap, IMAGE_LIST};
+use crate::pipeline::frames::FrameMap;
+use frames::{FRAMES_JSON, IMAGE_LIST};
 use manifest::{Fingerprint, Manifest, StageRecord};
 pub use stats::{DatabaseStats, ModelStats, SubModelStats};
 
@@ -232,6 +233,8 @@ pub async fn reconstruct(opts: &ReconstructOptions) -> Result<ReconstructReport,
     let ws = abs(&opts.workspace);
     let mut report = ReconstructReport { workspace: ws.clone(), profile: opts.profile.clone(), ..Default::default() };
     let result = run(opts, &ws, &mut report, start).await;
+    // Whatever an interrupted or failed stage left half-done goes.
+    let _ = std::fs::remove_dir_all(ws.join(STAGING));
     report.total_wall_s = start.elapsed().as_secs_f64();
     match &result {
         Ok(()) => report.status = "ok".into(),
@@ -505,17 +508,20 @@ async fn run(
 
     // --- Stage 0: frames.
     let stride = opts.stride.unwrap_or(1);
+    let frames_json = ws.join(FRAMES_JSON);
     let frame_map = match (&opts.video, &opts.images) {
         (Some(video), _) => {
             let video = abs(video);
             let md = std::fs::metadata(&video)
                 .map_err(|e| ReconstructError::Input(format!("video {}: {e}", video.display())))?;
-            let (stride, fps) = match opts.fps {
+            let stride = match opts.fps {
                 Some(f) => {
-                    let vfps = frames::probe_fps(&opts.ffprobe, &video).await.map_err(ReconstructError::Input)?;
-                    (((vfps / f).round() as usize).max(1), Some(vfps))
+                    let info = crate::pipeline::frames::probe(&video)
+                        .await
+                        .map_err(|e| ReconstructError::Input(e.to_string()))?;
+                    ((info.fps / f).round() as usize).max(1)
                 }
-                None => (stride, None),
+                None => stride,
             };
             let mut fp = Fingerprint::new("frames");
             fp.field(&s(&video))
@@ -523,18 +529,8 @@ async fn run(
                 .field(&frames::mtime_ns(&md).to_string())
                 .field(&stride.to_string());
             let fingerprint = fp.finish();
-            let out = staging.join("images");
-            std::fs::create_dir_all(&out).map_err(ws_err(&out))?;
-            let cmd = StageCommand {
-                stage: "frames".into(),
-                command: String::new(),
-                options: Vec::new(),
-                extra_args: frames::ffmpeg_args(&video, stride, &out),
-                progress: ProgressKind::None,
-                total_images: 0,
-            };
-            let done = manifest.is_done("frames", &fingerprint) && image_dir.is_dir() && ws.join(FRAMES_JSON).is_file();
-            let existing = if done { FrameMap::read(&ws.join(FRAMES_JSON)).ok() } else { None };
+            let done = manifest.is_done("frames", &fingerprint) && image_dir.is_dir();
+            let existing = if done { FrameMap::read(&frames_json).ok() } else { None };
             match existing {
                 Some(map) => {
                     push_reused(report, &manifest, "frames", "ffmpeg", &logs, &fingerprint);
@@ -542,44 +538,47 @@ async fn run(
                 }
                 None => {
                     invalidate_from(&mut manifest, ws, 0)?;
-                    let planned = Planned { name: "frames", program: opts.ffmpeg.clone(), cmd, fingerprint };
-                    run_planned(
-                        &planned,
-                        &stage_env,
-                        ws,
-                        &logs,
-                        multi.as_ref(),
-                        &mut cancel,
-                        report,
-                        &mut manifest,
-                        |_| {
-                            let frames = frames::name_extracted(&out, stride)?;
-                            if image_dir.exists() {
-                                std::fs::remove_dir_all(&image_dir)
-                                    .map_err(|e| format!("{}: {e}", image_dir.display()))?;
-                            }
-                            std::fs::rename(&out, &image_dir).map_err(|e| format!("{}: {e}", image_dir.display()))?;
-                            let map = FrameMap {
-                                source: "video".into(),
-                                video: Some(video.clone()),
-                                video_fps: fps,
-                                image_dir: image_dir.clone(),
-                                stride,
-                                frames,
-                            };
-                            crate::io_util::write_json_atomic(&ws.join(FRAMES_JSON), &map)
-                                .map_err(|e| e.to_string())?;
-                            Ok(())
-                        },
-                    )
-                    .await?;
-                    FrameMap::read(&ws.join(FRAMES_JSON)).map_err(ReconstructError::Input)?
+                    let mut eo = crate::pipeline::frames::ExtractOptions::new(&video, &image_dir);
+                    eo.frames_json = Some(frames_json.clone());
+                    eo.stride = stride as u64;
+                    let command_line = format!(
+                        "ffmpeg: every {stride}. decoded frame of {} into {}",
+                        video.display(),
+                        image_dir.display()
+                    );
+                    tracing::info!("frames: {command_line}");
+                    report.failed_stage = Some("frames".into());
+                    let t0 = Instant::now();
+                    let res = tokio::select! {
+                        r = crate::pipeline::frames::extract(&eo) => r,
+                        reason = wait_cancel(&mut cancel) => {
+                            return Err(RunnerError::Cancelled { stage: "frames".into(), reason }.into());
+                        }
+                    };
+                    let map =
+                        res.map_err(|e| ReconstructError::Stage { stage: "frames".into(), message: e.to_string() })?;
+                    let wall_s = t0.elapsed().as_secs_f64();
+                    let log = logs.join("frames.log");
+                    let text = format!("# {command_line}\n# {} frames in {wall_s:.2} s\n", map.frames.len());
+                    crate::io_util::write_bytes_atomic(&log, text.as_bytes()).map_err(ws_err(&log))?;
+                    report.children_wall_s += wall_s;
+                    let rec = Finished {
+                        name: "frames",
+                        command: "ffmpeg".into(),
+                        command_line,
+                        fingerprint,
+                        wall_s,
+                        exit_code: Some(0),
+                        log,
+                    };
+                    record_finished(rec, ws, report, &mut manifest)?;
+                    map
                 }
             }
         }
         (None, Some(_)) => {
             let map = frames::map_image_folder(&image_dir, stride).map_err(ReconstructError::Input)?;
-            crate::io_util::write_json_atomic(&ws.join(FRAMES_JSON), &map).map_err(ws_err(&ws.join(FRAMES_JSON)))?;
+            map.write(&frames_json).map_err(|e| ReconstructError::Input(e.to_string()))?;
             map
         }
         (None, None) => unreachable!("checked above"),
@@ -733,31 +732,73 @@ async fn run_planned(
     let run = run?;
     report.children_wall_s += run.wall_s;
     commit(p.name).map_err(|message| ReconstructError::Stage { stage: p.name.into(), message })?;
+    let rec = Finished {
+        name: p.name,
+        command: if p.cmd.command.is_empty() { p.program.display().to_string() } else { p.cmd.command.clone() },
+        command_line,
+        fingerprint: p.fingerprint.clone(),
+        wall_s: run.wall_s,
+        exit_code: run.exit_code,
+        log,
+    };
+    record_finished(rec, ws, report, manifest)
+}
+
+/// A stage that just finished.
+struct Finished {
+    name: &'static str,
+    command: String,
+    command_line: String,
+    fingerprint: String,
+    wall_s: f64,
+    exit_code: Option<i32>,
+    log: PathBuf,
+}
+
+/// Records a finished stage in the manifest (saved at once) and the report.
+fn record_finished(
+    f: Finished,
+    ws: &Path,
+    report: &mut ReconstructReport,
+    manifest: &mut Manifest,
+) -> Result<(), ReconstructError> {
     report.failed_stage = None;
     let finished_at = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
     manifest.stages.insert(
-        p.name.to_string(),
+        f.name.to_string(),
         StageRecord {
-            fingerprint: p.fingerprint.clone(),
-            command_line: command_line.clone(),
-            wall_s: run.wall_s,
-            exit_code: run.exit_code,
+            fingerprint: f.fingerprint.clone(),
+            command_line: f.command_line.clone(),
+            wall_s: f.wall_s,
+            exit_code: f.exit_code,
             finished_at,
         },
     );
     manifest.save(ws).map_err(ws_err(&ws.join(manifest::MANIFEST)))?;
-    tracing::info!("{}: finished in {:.1} s", p.name, run.wall_s);
+    tracing::info!("{}: finished in {:.1} s", f.name, f.wall_s);
     report.stages.push(StageReport {
-        name: p.name.into(),
-        command: if p.cmd.command.is_empty() { p.program.display().to_string() } else { p.cmd.command.clone() },
-        command_line,
+        name: f.name.into(),
+        command: f.command,
+        command_line: f.command_line,
         reused: false,
-        wall_s: run.wall_s,
-        exit_code: run.exit_code,
-        log,
-        fingerprint: p.fingerprint.clone(),
+        wall_s: f.wall_s,
+        exit_code: f.exit_code,
+        log: f.log,
+        fingerprint: f.fingerprint,
     });
     Ok(())
+}
+
+/// Resolves when the run is cancelled (never, once nothing can cancel it).
+async fn wait_cancel(cancel: &mut runner::Cancel) -> CancelReason {
+    loop {
+        if let Some(r) = *cancel.borrow_and_update() {
+            return r;
+        }
+        if cancel.changed().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    }
 }
 
 #[cfg(test)]

@@ -62,12 +62,12 @@ pub fn database_stats(path: &Path) -> Result<DatabaseStats, String> {
 
 /// Per-sub-model counts of a `sparse/` folder.
 pub fn model_stats(sparse: &Path, num_frames: usize) -> Result<ModelStats, String> {
-    let models = read_sparse_names(sparse)?;
+    let models = crate::colmap::model::read_sparse(sparse).map_err(|e| e.to_string())?;
     let mut all = BTreeSet::new();
     let mut subs = Vec::new();
-    for (name, images, points3d) in &models {
-        all.extend(images.iter().cloned());
-        subs.push(SubModelStats { name: name.clone(), registered: images.len(), points3d: *points3d });
+    for (name, rec) in &models {
+        all.extend(rec.images.values().map(|im| im.name.clone()));
+        subs.push(SubModelStats { name: name.clone(), registered: rec.images.len(), points3d: rec.points3d.len() });
     }
     let registered_total = all.len();
     Ok(ModelStats {
@@ -77,57 +77,4 @@ pub fn model_stats(sparse: &Path, num_frames: usize) -> Result<ModelStats, Strin
         num_frames,
         fraction_posed: if num_frames > 0 { registered_total as f64 / num_frames as f64 } else { 0.0 },
     })
-}
-
-/// Sub-model folders of `sparse/` in numeric order with their registered image names and
-/// 3D point counts (binary models, as the mapper writes them).
-// TODO: switch to `colmap::model::read_sparse` once the foundation readers are on main.
-fn read_sparse_names(sparse: &Path) -> Result<Vec<(String, Vec<String>, usize)>, String> {
-    let mut dirs: Vec<(u64, String)> = Vec::new();
-    for e in std::fs::read_dir(sparse).map_err(|e| format!("{}: {e}", sparse.display()))? {
-        let e = e.map_err(|e| format!("{}: {e}", sparse.display()))?;
-        let n = e.file_name().to_string_lossy().into_owned();
-        if let Ok(i) = n.parse::<u64>()
-            && e.path().is_dir()
-        {
-            dirs.push((i, n));
-        }
-    }
-    dirs.sort();
-    let mut out = Vec::new();
-    for (_, n) in dirs {
-        let d = sparse.join(&n);
-        let images = read_image_names(&d.join("images.bin"))?;
-        let pts =
-            std::fs::read(d.join("points3D.bin")).map_err(|e| format!("{}: {e}", d.join("points3D.bin").display()))?;
-        let points = pts
-            .get(..8)
-            .map(|b| u64::from_le_bytes(b.try_into().unwrap()) as usize)
-            .ok_or_else(|| format!("{}: truncated", d.join("points3D.bin").display()))?;
-        out.push((n, images, points));
-    }
-    Ok(out)
-}
-
-fn read_image_names(path: &Path) -> Result<Vec<String>, String> {
-    let b = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let trunc = |at: usize| format!("{}: truncated at byte {at}", path.display());
-    let u64_at = |o: usize| b.get(o..o + 8).map(|s| u64::from_le_bytes(s.try_into().unwrap())).ok_or_else(|| trunc(o));
-    let n = u64_at(0)?;
-    let mut off = 8usize;
-    let mut names = Vec::new();
-    for _ in 0..n {
-        off += 4 + 7 * 8 + 4;
-        let rest = b.get(off..).ok_or_else(|| trunc(off))?;
-        let end = rest.iter().position(|c| *c == 0).ok_or_else(|| trunc(off))?;
-        names.push(String::from_utf8_lossy(&rest[..end]).into_owned());
-        off += end + 1;
-        let np = u64_at(off)?;
-        off = np
-            .checked_mul(24)
-            .and_then(|x| (off as u64 + 8).checked_add(x))
-            .filter(|x| *x <= b.len() as u64)
-            .ok_or_else(|| trunc(off))? as usize;
-    }
-    Ok(names)
 }
