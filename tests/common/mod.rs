@@ -123,3 +123,51 @@ pub fn breaks2() -> PathBuf {
 
 pub const BREAKS2_ARGS: &[&str] =
     &["--frames", "120", "--width", "320", "--height", "240", "--seed", "2", "--breaks", "2"];
+
+/// A COLMAP workspace made once per run by `vq3d-colmap reconstruct --images <images_dir>
+/// --workspace <cache>/<key> <extra_args…>` and shared by every test that asks for the same
+/// key. Canonical keys: `"clip60-fast"` = [`clip60`]'s images with [`CLIP60_FAST_ARGS`];
+/// `"matterport-exhaustive"` = the Matterport fixture's images with [`MATTERPORT_ARGS`]
+/// (see [`clip60_fast`] and [`matterport_exhaustive`]).
+pub fn reconstructed(key: &str, images_dir: &Path, extra_args: &[&str]) -> PathBuf {
+    cached(key, |dir| {
+        let mut all: Vec<std::ffi::OsString> = vec![
+            "reconstruct".into(),
+            "--images".into(),
+            images_dir.as_os_str().to_owned(),
+            "--workspace".into(),
+            dir.as_os_str().to_owned(),
+            "--no-progress".into(),
+        ];
+        all.extend(extra_args.iter().map(std::ffi::OsString::from));
+        run_ok(all);
+    })
+}
+
+pub const CLIP60_FAST_ARGS: &[&str] = &["--profile", "fast"];
+
+/// The `fast` reconstruction of the canonical 60-frame clip (workspace with `sparse/`,
+/// `database.db`, `frames.json`, `report.json`).
+pub fn clip60_fast() -> PathBuf {
+    let clip = clip60();
+    reconstructed("clip60-fast", &clip.join("images"), CLIP60_FAST_ARGS)
+}
+
+/// The Matterport fixture's settings as measured by hand in the fixture README (exhaustive
+/// matcher, one SIMPLE_RADIAL camera, 1024 px), with SIFT capped at 4096 features per image
+/// so that exhaustive matching fits the CI budget on two cores.
+pub const MATTERPORT_ARGS: &[&str] = &[
+    "--profile",
+    "exhaustive",
+    "--camera-model",
+    "SIMPLE_RADIAL",
+    "--max-image-size",
+    "1024",
+    "--colmap-option",
+    "feature_extractor:SiftExtraction.max_num_features=4096",
+];
+
+/// The exhaustive reconstruction of the 35 Matterport renders (`fixtures` = [`fixtures`]'s dir).
+pub fn matterport_exhaustive(fixtures: &Path) -> PathBuf {
+    reconstructed("matterport-exhaustive", &fixtures.join("matterport/unict_3dscan_001/images"), MATTERPORT_ARGS)
+}
