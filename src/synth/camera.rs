@@ -5,6 +5,7 @@ use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::colmap::camera_models::CameraModel;
+use crate::colmap::model::Camera;
 
 /// The camera models the generator renders.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -32,6 +33,8 @@ pub struct Intrinsics {
     pub width: usize,
     pub height: usize,
     pub params: Vec<f64>,
+    #[serde(skip)]
+    camera: Camera,
 }
 
 impl Intrinsics {
@@ -44,15 +47,43 @@ impl Intrinsics {
             SynthCameraModel::Pinhole => vec![0.6 * w, 0.6 * w, w / 2.0, h / 2.0],
             SynthCameraModel::RadialFisheye => vec![0.4955 * w, w / 2.0, h / 2.0, 0.0591923, 0.00218839],
         };
-        Intrinsics { model, width, height, params }
+        let camera =
+            Camera { id: 1, model: model.colmap(), width: width as u64, height: height as u64, params: params.clone() };
+        Intrinsics { model, width, height, params, camera }
     }
 
     pub fn focal(&self) -> f64 {
         self.params[0]
     }
 
-    /// Pixel of a point in camera coordinates (None behind the camera).
+    /// The COLMAP camera (id 1) of these intrinsics.
+    pub fn colmap_camera(&self) -> Camera {
+        Camera {
+            id: 1,
+            model: self.model.colmap(),
+            width: self.width as u64,
+            height: self.height as u64,
+            params: self.params.clone(),
+        }
+    }
+
+    /// Pixel of a point in camera coordinates (None behind the camera), with the shared
+    /// COLMAP camera model code.
     pub fn project(&self, p: &Vector3<f64>) -> Option<Vector2<f64>> {
+        if p.z <= 1e-12 {
+            return None;
+        }
+        self.camera.project(p)
+    }
+
+    /// Ray (x, y, 1) in camera coordinates through a pixel, with the shared COLMAP camera
+    /// model code.
+    pub fn unproject(&self, uv: &Vector2<f64>) -> Option<Vector3<f64>> {
+        self.camera.unproject(uv)
+    }
+
+    /// Closed-form projection (used to cross-check the shared camera code).
+    pub fn analytic_project(&self, p: &Vector3<f64>) -> Option<Vector2<f64>> {
         if p.z <= 1e-12 {
             return None;
         }
@@ -79,8 +110,8 @@ impl Intrinsics {
         }
     }
 
-    /// Ray (x, y, 1) in camera coordinates through a pixel.
-    pub fn unproject(&self, uv: &Vector2<f64>) -> Option<Vector3<f64>> {
+    /// Closed-form unprojection (Newton on the angle).
+    pub fn analytic_unproject(&self, uv: &Vector2<f64>) -> Option<Vector3<f64>> {
         match self.model {
             SynthCameraModel::Pinhole => {
                 let [fx, fy, cx, cy] = [self.params[0], self.params[1], self.params[2], self.params[3]];
@@ -129,6 +160,10 @@ mod tests {
                 let ray = cam.unproject(&uv).unwrap();
                 let back = cam.project(&ray).unwrap();
                 assert!((back - uv).norm() < 1e-9, "{model:?} {uv:?} -> {back:?}");
+                let ray2 = cam.analytic_unproject(&uv).unwrap();
+                assert!((ray2 - ray).norm() < 1e-9, "{model:?} {uv:?}: {ray2:?} vs {ray:?}");
+                let back2 = cam.analytic_project(&ray).unwrap();
+                assert!((back2 - uv).norm() < 1e-9);
             }
         }
     }

@@ -131,22 +131,31 @@ pub fn choose_queries(
             })
             .collect();
         let seen: Vec<bool> = (0..n).map(|f| pixels[f].iter().any(|p| p.id == b.id)).collect();
-        // Candidate query frames: not visible at all, after a visible run of ≥ 2 frames.
-        let mut cands: Vec<(usize, usize, usize)> = Vec::new();
-        let mut last_run: Option<(usize, usize)> = None;
-        for f in 0..n {
-            if vis[f].is_some() {
-                last_run = match last_run {
-                    Some((s, e)) if e + 1 == f => Some((s, f)),
-                    _ => Some((f, f)),
-                };
-            } else if let Some((s, e)) = last_run
-                && usable[f]
-                && !seen[f]
-                && e + 1 - s >= 2
-            {
-                cands.push((f, s, e));
+        // Candidate query frames: after a visible run of ≥ 2 frames, where the object is not
+        // seen at all; failing that, where it is not visible (a few pixels at most, or its
+        // centre out of view).
+        let candidates = |strict: bool| {
+            let mut cands: Vec<(usize, usize, usize)> = Vec::new();
+            let mut last_run: Option<(usize, usize)> = None;
+            for f in 0..n {
+                if vis[f].is_some() {
+                    last_run = match last_run {
+                        Some((s, e)) if e + 1 == f => Some((s, f)),
+                        _ => Some((f, f)),
+                    };
+                } else if let Some((s, e)) = last_run
+                    && usable[f]
+                    && (!strict || !seen[f])
+                    && e + 1 - s >= 2
+                {
+                    cands.push((f, s, e));
+                }
             }
+            cands
+        };
+        let mut cands = candidates(true);
+        if cands.is_empty() {
+            cands = candidates(false);
         }
         if cands.is_empty() {
             continue;

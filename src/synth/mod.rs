@@ -32,7 +32,7 @@ use sha2::{Digest, Sha256};
 
 pub use camera::{Intrinsics, SynthCameraModel};
 
-use crate::colmap::model::{Camera, Image, Reconstruction};
+use crate::colmap::model::{Image, Reconstruction};
 use crate::geometry::Rigid3;
 use crate::io_util;
 use crate::poses::{FramePose, PoseTable};
@@ -249,7 +249,7 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
     let cam = Intrinsics::for_size(opts.camera_model, opts.width, opts.height);
     let texels_per_m = (cam.focal() as f32 * 0.8).clamp(120.0, 400.0);
     let rooms = opts.breaks + 1;
-    let per_room = (3 * opts.queries.max(1)).div_ceil(2 * rooms) + 1;
+    let per_room = (2 * opts.queries.max(1)).div_ceil(rooms).max(4) + 1;
     let scene = scene::Scene::generate(opts.seed, rooms, per_room, texels_per_m);
     let cpath = path::CameraPath::generate(opts.seed, &scene, n, opts.fps, opts.breaks);
     let poses: Vec<Rigid3> = (0..n).map(|f| cpath.frame_pose(f)).collect();
@@ -278,8 +278,16 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
         .into_par_iter()
         .map(|f| -> Result<_, SynthError> {
             let exposures: Vec<Rigid3> = if blurred[f] {
-                let m = 7;
-                (0..m).map(|k| cpath.pose_at((f as f64 + (k as f64 / (m - 1) as f64 - 0.5)) / opts.fps)).collect()
+                // Exposure of half a frame interval, sampled finely enough (≈1.5 px apart) that
+                // the blur is a smear, not ghosts.
+                let (a, b) = (cpath.pose_at((f as f64 - 0.25) / opts.fps), cpath.pose_at((f as f64 + 0.25) / opts.fps));
+                let angle = crate::geometry::rotation_angle_deg(&(b.rotation * a.rotation.inverse())).to_radians();
+                let shift = (b.center() - a.center()).norm();
+                let px = (angle + shift) * cam.focal();
+                let m = ((px / 1.5).ceil() as usize).clamp(4, 32);
+                (0..m)
+                    .map(|k| cpath.pose_at((f as f64 + 0.5 * (k as f64 / (m - 1) as f64 - 0.5)) / opts.fps))
+                    .collect()
             } else {
                 vec![poses[f]]
             };
@@ -344,22 +352,14 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
     let gt_json = dir.join("gt/poses.json");
     gt.write_json(&gt_json).map_err(|e| io_err(&gt_json)(std::io::Error::other(e.to_string())))?;
     let mut rec = Reconstruction::default();
-    rec.cameras.insert(
-        1,
-        Camera {
-            id: 1,
-            model: cam.model.colmap(),
-            width: cam.width as u64,
-            height: cam.height as u64,
-            params: cam.params.clone(),
-        },
-    );
+    rec.cameras.insert(1, cam.colmap_camera());
     for (f, p) in poses.iter().enumerate() {
         let id = f as u32 + 1;
         rec.images.insert(id, Image { id, cam_from_world: *p, camera_id: 1, name: frame_name(f), points2d: vec![] });
     }
     let model_dir = dir.join("gt/sparse/0");
-    output::write_model_bin(&rec, &model_dir).map_err(io_err(&model_dir))?;
+    crate::colmap::model::write_model_bin(&rec, &model_dir)
+        .map_err(|e| io_err(&model_dir)(std::io::Error::other(e.to_string())))?;
 
     // Baseline.
     let base = baseline::simulate(

@@ -2,9 +2,6 @@
 //! Ego4D's VQ3D baseline reads) and as npy (metres), and the ground-truth COLMAP model.
 
 use std::io::Write;
-use std::path::Path;
-
-use crate::colmap::model::{Camera, Image, Reconstruction};
 
 /// JPEG-encodes an RGB image.
 pub fn jpeg_bytes(rgb: &[u8], width: usize, height: usize, quality: u8) -> std::io::Result<Vec<u8>> {
@@ -60,52 +57,4 @@ pub fn read_pfm(bytes: &[u8]) -> Result<(usize, usize, Vec<f32>), String> {
 /// Depth in metres as an (H, W) float32 npy.
 pub fn npy_m_bytes(depth_m: &[f32], width: usize, height: usize) -> std::io::Result<Vec<u8>> {
     crate::poses::npy_bytes(&[height as u64, width as u64], depth_m.iter().copied())
-}
-
-/// Writes a COLMAP binary model (cameras, images without 2D points, no 3D points).
-pub fn write_model_bin(rec: &Reconstruction, dir: &Path) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let mut cams = Vec::new();
-    cams.extend_from_slice(&(rec.cameras.len() as u64).to_le_bytes());
-    for c in rec.cameras.values() {
-        write_camera(&mut cams, c);
-    }
-    crate::io_util::write_bytes_atomic(&dir.join("cameras.bin"), &cams)?;
-    let mut imgs = Vec::new();
-    imgs.extend_from_slice(&(rec.images.len() as u64).to_le_bytes());
-    for im in rec.images.values() {
-        write_image(&mut imgs, im);
-    }
-    crate::io_util::write_bytes_atomic(&dir.join("images.bin"), &imgs)?;
-    crate::io_util::write_bytes_atomic(&dir.join("points3D.bin"), &0u64.to_le_bytes())
-}
-
-fn write_camera(out: &mut Vec<u8>, c: &Camera) {
-    out.extend_from_slice(&c.id.to_le_bytes());
-    out.extend_from_slice(&c.model.id().to_le_bytes());
-    out.extend_from_slice(&c.width.to_le_bytes());
-    out.extend_from_slice(&c.height.to_le_bytes());
-    for p in &c.params {
-        out.extend_from_slice(&p.to_le_bytes());
-    }
-}
-
-fn write_image(out: &mut Vec<u8>, im: &Image) {
-    out.extend_from_slice(&im.id.to_le_bytes());
-    let q = im.cam_from_world.rotation.quaternion();
-    for v in [q.w, q.i, q.j, q.k] {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
-    for v in im.cam_from_world.translation.iter() {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
-    out.extend_from_slice(&im.camera_id.to_le_bytes());
-    out.extend_from_slice(im.name.as_bytes());
-    out.push(0);
-    out.extend_from_slice(&(im.points2d.len() as u64).to_le_bytes());
-    for p in &im.points2d {
-        out.extend_from_slice(&p.xy.x.to_le_bytes());
-        out.extend_from_slice(&p.xy.y.to_le_bytes());
-        out.extend_from_slice(&p.point3d_id.unwrap_or(crate::colmap::model::INVALID_POINT3D_ID).to_le_bytes());
-    }
 }

@@ -14,6 +14,8 @@ use crate::geometry::Rigid3;
 const DT: f64 = 0.02;
 /// Eye height above the floor (metres).
 const EYE: f64 = 1.58;
+/// Fastest head turn (radians per second).
+const MAX_YAW_RATE: f64 = 0.9;
 
 /// Camera pose from a position and yaw / pitch / roll (radians; world z up, yaw about z from
 /// the x axis, pitch positive up).
@@ -186,7 +188,7 @@ impl Walk {
         let mut t = t0;
         let mut pauses: Vec<(f64, f64)> = Vec::new();
         if rng.chance(0.3) {
-            let d = rng.range(0.6, 1.4);
+            let d = rng.range(2.0, 3.0);
             pauses.push((t + 1.0, t + 1.0 + d));
             t += d;
             knots.push((t, way[0], true));
@@ -196,9 +198,13 @@ impl Walk {
             let next = if way.len() >= 3 && rng.chance(0.3) {
                 way[rng.below(way.len() - 2)]
             } else {
+                // Far enough, and not a sharp turn back (people walk on, then turn round).
+                let prev_dir = knots.iter().rev().find(|k| (k.1 - cur).norm() > 1e-6).map(|k| (cur - k.1).normalize());
                 let mut p = Self::free_point(rng, room, scene, 0.75);
-                for _ in 0..10 {
-                    if (p - cur).norm() > 1.2 {
+                for _ in 0..30 {
+                    let d = p - cur;
+                    let straight = prev_dir.is_none_or(|pd| d.norm() < 1e-9 || pd.dot(&d.normalize()) > -0.2);
+                    if d.norm() > 1.2 && straight {
                         break;
                     }
                     p = Self::free_point(rng, room, scene, 0.75);
@@ -212,7 +218,7 @@ impl Walk {
             let pause = rng.chance(0.3);
             knots.push((t, next, pause));
             if pause {
-                let d = rng.range(0.8, 2.0);
+                let d = rng.range(2.0, 3.5);
                 pauses.push((t, t + d));
                 t += d;
                 knots.push((t, next, true));
@@ -250,7 +256,15 @@ impl Walk {
         // Walking direction, held while standing still, unwrapped and smoothed.
         let mut yaw = vec![0.0; num];
         let mut speed = vec![0.0; num];
-        let mut last = rng.range(-std::f64::consts::PI, std::f64::consts::PI);
+        let _ = rng.f64();
+        let mut last = 0.0;
+        for i in 0..num {
+            let (a, b) = (pos[i.saturating_sub(2)], pos[(i + 2).min(num - 1)]);
+            if (b - a).norm() > 1e-3 {
+                last = (b - a).y.atan2((b - a).x);
+                break;
+            }
+        }
         for i in 0..num {
             let (a, b) = (pos[i.saturating_sub(2)], pos[(i + 2).min(num - 1)]);
             let v = (b - a) / (DT * ((i + 2).min(num - 1) - i.saturating_sub(2)) as f64);
@@ -270,13 +284,29 @@ impl Walk {
         smooth_series(&mut yaw, 0.6);
         // Head turns: slow random glances, plus a look-around during pauses.
         let glances: Vec<(f64, f64, f64)> = (0..3)
-            .map(|_| (rng.range(0.12, 0.35), rng.range(0.07, 0.19), rng.range(0.0, std::f64::consts::TAU)))
+            .map(|_| (rng.range(0.06, 0.2), rng.range(0.04, 0.13), rng.range(0.0, std::f64::consts::TAU)))
             .collect();
         let pitch_w: Vec<(f64, f64, f64)> = (0..2)
             .map(|_| (rng.range(0.04, 0.1), rng.range(0.08, 0.25), rng.range(0.0, std::f64::consts::TAU)))
             .collect();
         let base_pitch = rng.range(-0.32, -0.18);
         let pause_dir: Vec<f64> = pauses.iter().map(|_| if rng.chance(0.5) { 1.0 } else { -1.0 }).collect();
+        // Attention: now and then the head turns to look at one of the room's objects.
+        let targets: Vec<Vector3<f64>> = scene
+            .boxes
+            .iter()
+            .filter(|b| b.room == room && b.kind == super::scene::BoxKind::Query)
+            .map(|b| Vector3::from(b.center))
+            .collect();
+        let mut looks: Vec<(f64, f64, usize)> = Vec::new();
+        if !targets.is_empty() {
+            let mut ta = t0 + rng.range(0.5, 2.5);
+            while ta < t1 {
+                let d = rng.range(1.5, 2.5);
+                looks.push((ta, ta + d, rng.below(targets.len())));
+                ta += d + rng.range(1.0, 3.0);
+            }
+        }
         let mut dist = 0.0;
         let mut samples = Vec::with_capacity(num);
         for i in 0..num {
@@ -291,12 +321,23 @@ impl Walk {
             for (p, &(a, b)) in pauses.iter().enumerate() {
                 if ts > a && ts < b {
                     let s = (ts - a) / (b - a);
-                    y += pause_dir[p] * 0.7 * (std::f64::consts::PI * s).sin().powi(2);
+                    y += pause_dir[p] * 0.45 * (std::f64::consts::PI * s).sin().powi(2);
                 }
             }
             let mut pitch = base_pitch;
             for &(amp, f, ph) in &pitch_w {
                 pitch += amp * (std::f64::consts::TAU * f * ts + ph).sin();
+            }
+            for &(a, b, k) in &looks {
+                if ts > a && ts < b {
+                    let w = (std::f64::consts::PI * (ts - a) / (b - a)).sin().powi(2);
+                    let v = targets[k] - Vector3::new(pos[i].x, pos[i].y, EYE);
+                    let mut dy = v.y.atan2(v.x) - y;
+                    dy = (dy + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                    let target_pitch = v.z.atan2(v.xy().norm()).clamp(-0.9, 0.2);
+                    y += w * dy.clamp(-1.6, 1.6);
+                    pitch += w * (target_pitch - pitch);
+                }
             }
             let walking = (speed[i] / 0.5).min(1.0);
             let stride = 0.7;
@@ -306,6 +347,18 @@ impl Walk {
             let right = Vector3::new(yaw[i].sin(), -yaw[i].cos(), 0.0);
             let p = Vector3::new(pos[i].x, pos[i].y, EYE + bob) + right * sway;
             samples.push(Sample { pos: p, yaw: y, pitch: pitch + 0.01 * bob, roll });
+        }
+        // Head turns faster than MAX_YAW_RATE are slowed down (a sequential matcher needs
+        // overlap between neighbouring frames), then smoothed again.
+        let mut yaws: Vec<f64> = samples.iter().map(|s| s.yaw).collect();
+        let max_step = MAX_YAW_RATE * DT;
+        for i in 1..yaws.len() {
+            let d = (yaws[i] - yaws[i - 1]).clamp(-max_step, max_step);
+            yaws[i] = yaws[i - 1] + d;
+        }
+        smooth_series(&mut yaws, 0.15);
+        for (s, y) in samples.iter_mut().zip(yaws) {
+            s.yaw = y;
         }
         Walk { t0, samples }
     }
