@@ -15,7 +15,7 @@ const DT: f64 = 0.02;
 /// Eye height above the floor (metres).
 const EYE: f64 = 1.58;
 /// Fastest head turn (radians per second).
-const MAX_YAW_RATE: f64 = 0.9;
+const MAX_YAW_RATE: f64 = 0.6;
 
 /// Camera pose from a position and yaw / pitch / roll (radians; world z up, yaw about z from
 /// the x axis, pitch positive up).
@@ -335,7 +335,7 @@ impl Walk {
                     let mut dy = v.y.atan2(v.x) - y;
                     dy = (dy + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
                     let target_pitch = v.z.atan2(v.xy().norm()).clamp(-0.9, 0.2);
-                    y += w * dy.clamp(-1.6, 1.6);
+                    y += w * dy.clamp(-0.9, 0.9);
                     pitch += w * (target_pitch - pitch);
                 }
             }
