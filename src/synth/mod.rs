@@ -285,9 +285,7 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
                 let shift = (b.center() - a.center()).norm();
                 let px = (angle + shift) * cam.focal();
                 let m = ((px / 1.5).ceil() as usize).clamp(4, 32);
-                (0..m)
-                    .map(|k| cpath.pose_at((f as f64 + 0.5 * (k as f64 / (m - 1) as f64 - 0.5)) / opts.fps))
-                    .collect()
+                (0..m).map(|k| cpath.pose_at((f as f64 + 0.5 * (k as f64 / (m - 1) as f64 - 0.5)) / opts.fps)).collect()
             } else {
                 vec![poses[f]]
             };
