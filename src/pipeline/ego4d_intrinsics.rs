@@ -21,6 +21,8 @@ pub enum IntrinsicsFileError {
     Format { path: PathBuf, msg: String },
     #[error("{path}: no scan {scan:?}; scans in the file: {available}")]
     NoScan { path: PathBuf, scan: String, available: String },
+    #[error("{path}: cannot read the frame size: {msg}")]
+    Frame { path: PathBuf, msg: String },
     #[error("{path}: scan {scan:?} has no intrinsics for {width}x{height}; it has: {available}")]
     NoResolution { path: PathBuf, scan: String, width: u32, height: u32, available: String },
 }
@@ -151,6 +153,48 @@ impl ScanIntrinsicsFile {
             available: res.keys().map(|(w, h)| format!("{w}x{h}")).collect::<Vec<_>>().join(", "),
         })
     }
+}
+
+/// A fixed RADIAL_FISHEYE camera for COLMAP from a `scan_to_intrinsics.json` entry: what
+/// `reconstruct --intrinsics FILE --scan UID` passes to the feature extractor and the mapper.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FixedCamera {
+    pub scan: String,
+    pub width: u32,
+    pub height: u32,
+    pub intrinsics: FisheyeIntrinsics,
+}
+
+impl FixedCamera {
+    /// `--ImageReader.*` options: one RADIAL_FISHEYE camera with exactly these parameters.
+    pub fn feature_extractor_options(&self) -> Vec<(String, String)> {
+        vec![
+            ("ImageReader.camera_model".into(), "RADIAL_FISHEYE".into()),
+            ("ImageReader.single_camera".into(), "1".into()),
+            ("ImageReader.camera_params".into(), self.intrinsics.colmap_params_arg()),
+        ]
+    }
+
+    /// `--Mapper.ba_refine_*` 0: the bundle adjustments keep the camera as given.
+    pub fn mapper_options(&self) -> Vec<(String, String)> {
+        FIXED_INTRINSICS_MAPPER_OPTIONS.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect()
+    }
+}
+
+/// The fixed camera for the frames in `images_dir`: the resolution is read from the first frame
+/// in name order (as Ego4D reads `color_0000000.jpg`), then looked up for `scan` in `file`.
+pub fn fixed_camera_for_images(file: &Path, scan: &str, images_dir: &Path) -> Result<FixedCamera, IntrinsicsFileError> {
+    let frame_err = |msg: String| IntrinsicsFileError::Frame { path: images_dir.to_path_buf(), msg };
+    let mut names: Vec<PathBuf> = std::fs::read_dir(images_dir)
+        .map_err(|source| IntrinsicsFileError::Io { path: images_dir.to_path_buf(), source })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().is_some_and(|n| crate::pipeline::frames::is_image_name(&n.to_string_lossy())))
+        .collect();
+    names.sort();
+    let first = names.first().ok_or_else(|| frame_err("no image files".into()))?;
+    let (width, height) = image::image_dimensions(first).map_err(|e| frame_err(format!("{}: {e}", first.display())))?;
+    let intrinsics = lookup(file, scan, width, height)?;
+    Ok(FixedCamera { scan: scan.to_string(), width, height, intrinsics })
 }
 
 /// Reads `path` and looks up `scan` at `width`×`height`.
