@@ -110,7 +110,8 @@ fn read_poses(base: &Path, clip: &str) -> Result<PoseTable, String> {
 
 /// The registered model(s) for the `sfm` depth source.
 fn read_models(dir: &Path) -> anyhow::Result<Vec<crate::colmap::model::Reconstruction>> {
-    anyhow::bail!("{}: reading COLMAP models needs the model reader (not in this build yet)", dir.display())
+    let models = crate::colmap::model::read_sparse(dir).with_context(|| format!("reading {}", dir.display()))?;
+    Ok(models.into_iter().map(|(_, r)| r).collect())
 }
 
 pub async fn run(args: Args) -> anyhow::Result<u8> {

@@ -65,13 +65,35 @@ impl DepthMap {
         let cx = |v: f64, hi: usize| (v.max(0.0).min(hi as f64)) as usize;
         let (c0, c1) = (cx(x1.floor(), self.width), cx(x2.ceil(), self.width));
         let (r0, r1) = (cx(y1.floor(), self.height), cx(y2.ceil(), self.height));
-        let mut vals: Vec<f64> = Vec::with_capacity((c1.saturating_sub(c0)) * (r1.saturating_sub(r0)));
-        for r in r0..r1 {
-            let row = &self.data[r * self.width..(r + 1) * self.width];
-            vals.extend(row[c0..c1].iter().filter(|d| d.is_finite() && **d > 0.0).map(|&d| d as f64));
+        if c0 >= c1 || r0 >= r1 {
+            return None;
         }
-        median(&mut vals)
+        // Finite positive f32 values order exactly as their bit patterns do as integers, so the
+        // selection runs on u32 (in a buffer reused between calls).
+        SCRATCH.with(|buf| {
+            let mut vals = buf.borrow_mut();
+            vals.clear();
+            for r in r0..r1 {
+                let row = &self.data[r * self.width + c0..r * self.width + c1];
+                vals.extend(row.iter().filter(|d| d.is_finite() && **d > 0.0).map(|d| d.to_bits()));
+            }
+            let n = vals.len();
+            if n == 0 {
+                return None;
+            }
+            let (lo_part, hi, _) = vals.select_nth_unstable(n / 2);
+            let hi = f32::from_bits(*hi) as f64;
+            if n % 2 == 1 {
+                return Some(hi);
+            }
+            let lo = f32::from_bits(*lo_part.iter().max().unwrap()) as f64;
+            Some((lo + hi) / 2.0)
+        })
     }
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// numpy's median: the middle value, or the mean of the two middle values.

@@ -89,14 +89,10 @@ pub fn read_cameras_txt(path: &Path) -> Result<Vec<Camera>, IntrinsicsError> {
     Ok(out)
 }
 
-/// The cameras of a COLMAP model folder (`cameras.txt`; binary models once the model reader
-/// is available).
+/// The cameras of a COLMAP model folder (binary or text).
 fn model_cameras(dir: &Path) -> Result<Vec<Camera>, IntrinsicsError> {
-    let txt = dir.join("cameras.txt");
-    if txt.exists() {
-        return read_cameras_txt(&txt);
-    }
-    Err(fmt_err(dir, "no cameras.txt in this model folder"))
+    let rec = crate::colmap::model::read_model(dir).map_err(|e| fmt_err(dir, e.to_string()))?;
+    Ok(rec.cameras.into_values().collect())
 }
 
 fn single(path: &Path, cams: Vec<Camera>) -> Result<Intrinsics, IntrinsicsError> {
