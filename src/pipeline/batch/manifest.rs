@@ -102,6 +102,8 @@ pub struct ClipFields {
     pub intrinsics: Option<PathBuf>,
     /// `localize --frame`.
     pub query_frame: Option<String>,
+    /// `localize --depth-source`.
+    pub depth_source: Option<String>,
     /// `evaluate --convention`.
     pub convention: Option<String>,
     pub stages: Option<Vec<Stage>>,
@@ -145,6 +147,7 @@ pub struct ClipSpec {
     pub depth: Option<PathBuf>,
     pub intrinsics: Option<PathBuf>,
     pub query_frame: Option<String>,
+    pub depth_source: Option<String>,
     pub convention: Option<String>,
     pub stages: Vec<Stage>,
 }
@@ -289,6 +292,7 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         depth: p(pick!(depth)),
         intrinsics: p(pick!(intrinsics)),
         query_frame: pick!(query_frame),
+        depth_source: pick!(depth_source),
         convention: pick!(convention),
         stages: Vec::new(),
     };
@@ -339,7 +343,6 @@ fn missing_inputs(c: &ClipSpec, st: Stage) -> Vec<&'static str> {
             for (name, v) in [
                 ("`annotations`", &c.annotations),
                 ("`tracks`", &c.tracks),
-                ("`depth`", &c.depth),
                 ("`intrinsics`", &c.intrinsics),
             ] {
                 if v.is_none() {
@@ -381,7 +384,6 @@ video = "/abs/b.mp4"
 profile = "egoloc"
 annotations = "ann.json"
 tracks = "t.json"
-depth = "d"
 intrinsics = "i.json"
 camera_params = [1.0, 2.5, 3]
 "#,

@@ -106,7 +106,12 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             a.extend([os("--annotations"), os(c.annotations.clone().unwrap_or_default())]);
             a.extend([os("--tracks"), os(c.tracks.clone().unwrap_or_default())]);
             a.extend([os("--poses"), os(register_dir(ws).join("poses.json"))]);
-            a.extend([os("--depth"), os(c.depth.clone().unwrap_or_default())]);
+            if let Some(d) = &c.depth {
+                a.extend([os("--depth"), os(d)]);
+            }
+            if let Some(d) = &c.depth_source {
+                a.extend([os("--depth-source"), os(d)]);
+            }
             a.extend([os("--intrinsics"), os(c.intrinsics.clone().unwrap_or_default())]);
             a.extend([os("--out"), os(predictions_path(ws))]);
             if let Some(f) = &c.query_frame {
