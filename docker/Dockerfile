@@ -22,7 +22,6 @@ COPY --from=builder /out/vq3d-colmap /usr/local/bin/vq3d-colmap
 COPY colmap-profiles/ /usr/local/share/vq3d-colmap/colmap-profiles/
 # Headless: COLMAP never needs a display with use_gpu 0; Qt must not look for one either.
 ENV QT_QPA_PLATFORM=offscreen \
-    VQ3D_PROFILES=/usr/local/share/vq3d-colmap/colmap-profiles \
     HOME=/home/vq3d
 RUN useradd --create-home --uid 1000 --user-group vq3d \
  && mkdir -p /work && chown vq3d:vq3d /work

@@ -50,7 +50,11 @@ impl Drop for Cluster {
                 let p = self.dir.path().join(log);
                 let text = std::fs::read_to_string(&p).unwrap_or_default();
                 let tail: Vec<&str> = text.lines().rev().take(20).collect();
-                eprintln!("--- {} (last lines)\n{}", p.display(), tail.into_iter().rev().collect::<Vec<_>>().join("\n"));
+                eprintln!(
+                    "--- {} (last lines)\n{}",
+                    p.display(),
+                    tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+                );
             }
         }
     }
@@ -225,7 +229,8 @@ fn slurm_array_and_afterany_summary() {
     assert_eq!(logs.iter().filter(|n| n.starts_with("vq3d-batch-")).count(), 2, "{logs:?}");
     assert!(logs.iter().any(|n| n.starts_with("vq3d-summary-")), "{logs:?}");
 
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let rows = s["clips"].as_array().unwrap();
     assert_eq!(rows.len(), 2, "{s:#}");
     for (i, r) in rows.iter().enumerate() {

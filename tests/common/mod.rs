@@ -170,9 +170,11 @@ pub const MATTERPORT_ARGS: &[&str] = &[
 /// The exhaustive reconstruction of the 35 Matterport renders (`fixtures` = [`fixtures`]'s dir).
 pub fn matterport_exhaustive(fixtures: &Path) -> PathBuf {
     reconstructed("matterport-exhaustive", &fixtures.join("matterport/unict_3dscan_001/images"), MATTERPORT_ARGS)
-/// A tiny synthetic clip for the batch, Slurm and benchmark runs (30 frames at 320×240, so
+}
+
+/// A tiny synthetic clip for the batch, Slurm and benchmark runs (24 frames at 320×240, so
 /// that COLMAP's `fast` profile takes seconds), made once per key.
 pub fn batch_clip(key: &str, seed: u64) -> PathBuf {
     let seed = seed.to_string();
-    synth_clip(key, &["--frames", "30", "--width", "320", "--height", "240", "--seed", &seed, "--queries", "2"])
+    synth_clip(key, &["--frames", "24", "--width", "320", "--height", "240", "--seed", &seed, "--queries", "2"])
 }

@@ -340,11 +340,9 @@ fn missing_inputs(c: &ClipSpec, st: Stage) -> Vec<&'static str> {
             }
         }
         Stage::Localize => {
-            for (name, v) in [
-                ("`annotations`", &c.annotations),
-                ("`tracks`", &c.tracks),
-                ("`intrinsics`", &c.intrinsics),
-            ] {
+            for (name, v) in
+                [("`annotations`", &c.annotations), ("`tracks`", &c.tracks), ("`intrinsics`", &c.intrinsics)]
+            {
                 if v.is_none() {
                     m.push(name);
                 }

@@ -1,8 +1,8 @@
 //! The real stages of a batch clip.
 //!
 //! `reconstruct` is called through the reconstruct library API in this process: it keeps its
-//! own resume manifest, runs COLMAP in per-stage process groups that it ends itself on
-//! cancellation, and writes `WS/logs/<stage>.log` and `WS/report.json`.
+//! own resume manifest, runs COLMAP in per-stage process groups that are killed when its future
+//! is dropped (the batch's cancellation), and writes `WS/logs/<stage>.log` and `WS/report.json`.
 //!
 //! `register`, `localize` and `evaluate` run as child processes of this same binary (the
 //! subcommands' command lines are the agreed contracts between their owners, unlike their
@@ -18,7 +18,9 @@ use std::path::{Path, PathBuf};
 use sha2::{Digest, Sha256};
 
 use super::{ClipInput, StageCtx, StageFailure, StageFuture, StageOutput, StageRunner};
+use crate::colmap::profile::Matcher;
 use crate::pipeline::batch::Stage;
+use crate::pipeline::reconstruct::ReconstructOptions;
 
 /// Runs the real pipeline stages.
 #[derive(Debug, Clone)]
@@ -168,7 +170,7 @@ impl StageRunner for PipelineRunner {
         let bin = self.bin.clone();
         Box::pin(async move {
             match stage {
-                Stage::Reconstruct => reconstruct(&bin, &ctx).await,
+                Stage::Reconstruct => reconstruct(&ctx).await,
                 Stage::Register => {
                     let dir = register_dir(&ctx.workspace);
                     if dir.exists() {
@@ -189,16 +191,73 @@ impl StageRunner for PipelineRunner {
     }
 }
 
-/// Reconstruct, as a child process of this binary (`reconstruct` subcommand).
-async fn reconstruct(bin: &Path, ctx: &StageCtx) -> Result<StageOutput, StageFailure> {
-    let mut out = run_child(bin, Stage::Reconstruct, ctx, None).await.map_err(|mut f| {
-        if let Some(l) = newest_colmap_log(&ctx.workspace) {
-            f.log = Some(l);
+/// The reconstruct options for a clip.
+pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String> {
+    let c = &ctx.clip;
+    let (video, images) = match &c.input {
+        ClipInput::Video(v) => (Some(v.clone()), None),
+        ClipInput::Images(d) => (None, Some(d.clone())),
+    };
+    let camera_params = match &c.camera_params {
+        None => None,
+        Some(text) => Some(
+            text.split(',')
+                .map(|x| x.trim().parse::<f64>().map_err(|_| format!("camera_params `{text}`: `{x}` is not a number")))
+                .collect::<Result<Vec<f64>, String>>()?,
+        ),
+    };
+    let matcher = match &c.matcher {
+        None => None,
+        Some(m) => Some(
+            <Matcher as clap::ValueEnum>::from_str(m, true)
+                .map_err(|_| format!("matcher `{m}`: expected `sequential` or `exhaustive`"))?,
+        ),
+    };
+    Ok(ReconstructOptions {
+        video,
+        images,
+        workspace: ctx.workspace.clone(),
+        profile: c.profile.clone(),
+        camera_model: c.camera_model.clone(),
+        camera_params,
+        threads: Some(ctx.threads),
+        stride: c.stride.map(|s| s as usize),
+        fps: c.fps,
+        max_image_size: c.max_image_size,
+        matcher,
+        timeout: c.timeout.map(std::time::Duration::from_secs_f64),
+        // No progress bars from concurrent clips; cancellation is the batch's: dropping the
+        // future kills the running COLMAP stage's process group.
+        progress: false,
+        handle_signals: false,
+        ..Default::default()
+    })
+}
+
+/// Reconstruct through the library, in this process.
+async fn reconstruct(ctx: &StageCtx) -> Result<StageOutput, StageFailure> {
+    let opts = reconstruct_options(ctx).map_err(|e| StageFailure::new(e, None))?;
+    match crate::pipeline::reconstruct::reconstruct(&opts).await {
+        Ok(report) => Ok(StageOutput {
+            reused: !report.stages.is_empty() && report.stages.iter().all(|s| s.reused),
+            log: Some(ctx.workspace.join(crate::pipeline::reconstruct::REPORT)),
+        }),
+        Err(e) => {
+            // The failing COLMAP stage's log, as the report names it.
+            let report = crate::pipeline::reconstruct::ReconstructReport::read(
+                &ctx.workspace.join(crate::pipeline::reconstruct::REPORT),
+            )
+            .ok();
+            let log = report
+                .as_ref()
+                .and_then(|r| {
+                    let failed = r.failed_stage.as_deref()?;
+                    r.stages.iter().find(|s| s.name == failed).map(|s| s.log.clone())
+                })
+                .or_else(|| newest_colmap_log(&ctx.workspace));
+            Err(StageFailure::new(format!("{e:#}"), log))
         }
-        f
-    })?;
-    out.reused = report_all_reused(&ctx.workspace.join("report.json"));
-    Ok(out)
+    }
 }
 
 /// The most recently written stage log of reconstruct (where a COLMAP failure is told).
@@ -214,20 +273,6 @@ fn newest_colmap_log(ws: &Path) -> Option<PathBuf> {
         .filter_map(|e| Some((e.metadata().ok()?.modified().ok()?, e.path())))
         .max()
         .map(|(_, p)| p)
-}
-
-/// True when reconstruct's report says every stage was reused.
-pub fn report_all_reused(report: &Path) -> bool {
-    let Some(v) = std::fs::read_to_string(report).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
-        return false;
-    };
-    let stages: Vec<&serde_json::Value> = match v.get("stages") {
-        Some(serde_json::Value::Array(a)) => a.iter().collect(),
-        Some(serde_json::Value::Object(o)) => o.values().collect(),
-        _ => return false,
-    };
-    !stages.is_empty() && stages.iter().all(|s| s.get("reused").and_then(|r| r.as_bool()) == Some(true))
 }
 
 /// Kills a child's process group when dropped before the child was reaped (cancellation).

@@ -15,6 +15,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use crate::pipeline::reconstruct::ReconstructReport;
+
 use super::{BATCH_MANIFEST, BatchManifestCopy, CLIP_RECORD, ClipRecord, Stage};
 
 /// VQ3D metrics of a clip, as `evaluate --json` prints them (percentages for succ/qwp).
@@ -134,7 +136,7 @@ fn row(ws: &Path, id: &str) -> SummaryRow {
         }
     }
     let done = |st: Stage| rec.as_ref().is_some_and(|r| r.stages.iter().any(|s| s.stage == st && s.error.is_none()));
-    if let Some(report) = read_json(&ws.join("report.json")) {
+    if let Ok(report) = ReconstructReport::read(&ws.join(crate::pipeline::reconstruct::REPORT)) {
         reconstruct_stats(&report, &mut r);
     }
     if (r.sub_models.is_none() || r.registered.is_none())
@@ -173,40 +175,21 @@ fn row(ws: &Path, id: &str) -> SummaryRow {
     r
 }
 
-fn num(v: &Value, keys: &[&str]) -> Option<f64> {
-    keys.iter().find_map(|k| v.get(*k).and_then(Value::as_f64))
-}
-
-/// Frames, registered frames, sub-models and stage timings from reconstruct's `report.json`.
-fn reconstruct_stats(report: &Value, r: &mut SummaryRow) {
-    let f = |keys: &[&str]| num(report, keys).map(|x| x as u64);
-    r.frames = f(&["frames", "num_frames", "total_frames", "images"]);
-    r.registered = f(&["registered_frames", "registered", "num_registered"]);
-    r.sub_models = f(&["sub_models", "num_models", "num_sub_models"]).or_else(|| {
-        report.get("models").or(report.get("sub_models")).and_then(Value::as_array).map(|a| a.len() as u64)
-    });
-    r.registered_fraction = num(report, &["registered_fraction", "fraction_registered", "posed_fraction"]);
-    if let Some(stages) = report.get("stages") {
-        let mut put = |name: &str, s: &Value| {
-            if let Some(sec) = num(s, &["seconds", "wall_seconds", "elapsed_seconds", "elapsed"]) {
-                r.seconds.insert(format!("reconstruct.{name}"), sec);
-            }
-        };
-        match stages {
-            Value::Array(a) => {
-                for s in a {
-                    if let Some(name) = s.get("name").or(s.get("stage")).and_then(Value::as_str) {
-                        put(name, s);
-                    }
-                }
-            }
-            Value::Object(o) => {
-                for (name, s) in o {
-                    put(name, s);
-                }
-            }
-            _ => {}
+/// Frames, registered frames, sub-models and COLMAP stage timings from reconstruct's report.
+fn reconstruct_stats(report: &ReconstructReport, r: &mut SummaryRow) {
+    if report.num_frames > 0 {
+        r.frames = Some(report.num_frames as u64);
+    }
+    if let Some(m) = &report.model {
+        r.registered = Some(m.registered_total as u64);
+        r.sub_models = Some(m.sub_models.len() as u64);
+        if m.num_frames > 0 {
+            r.frames = Some(m.num_frames as u64);
+            r.registered_fraction = Some(m.fraction_posed);
         }
+    }
+    for s in &report.stages {
+        r.seconds.insert(format!("reconstruct.{}", s.name), s.wall_s);
     }
 }
 
