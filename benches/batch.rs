@@ -86,7 +86,8 @@ fn main() {
     );
     for (name, dir) in [("j2t1", "j2t1"), ("j1t2", "j1t2")] {
         let s: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(work.path().join(dir).join("summary.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(work.path().join(dir).join("summary.json")).unwrap())
+                .unwrap();
         let fr: Vec<String> = s["clips"]
             .as_array()
             .unwrap()
