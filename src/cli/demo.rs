@@ -1,8 +1,41 @@
-//! `vq3d-colmap demo`: arguments (not built yet).
+//! `vq3d-colmap demo`: the method's result reproduced on a generated clip (see `crate::demo`).
+
+use std::path::PathBuf;
+
+use crate::demo::{DemoOptions, run_demo, table};
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Output folder (clip, COLMAP workspace, registrations, predictions, report.html).
+    #[arg(long, default_value = "vq3d-demo")]
+    pub out: PathBuf,
+    /// Frames in the generated clip (default: 90 with --quick, 200 without).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Smaller clip and fewer SIFT features: finishes in a few minutes on 2 cores.
+    #[arg(long)]
+    pub quick: bool,
+    /// Seed of the generated clip.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Print the results as JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
 
-pub async fn run(_args: Args) -> anyhow::Result<u8> {
-    anyhow::bail!("`demo` is not built yet")
+pub async fn run(args: Args) -> anyhow::Result<u8> {
+    let frames = args.frames.unwrap_or(if args.quick { 90 } else { 200 });
+    let opts = DemoOptions { out: args.out.clone(), frames, quick: args.quick, seed: args.seed };
+    let results = run_demo(&opts).await?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&results)?);
+    } else {
+        println!(
+            "\n{} frames, {} queries; COLMAP: {} sub-model(s), {} registered into the world frame, {} frames posed by COLMAP\n",
+            results.frames, results.queries, results.submodels, results.registered_submodels, results.colmap_registered_frames
+        );
+        print!("{}", table(&results));
+        println!("\nreport: {}", args.out.join("report.html").display());
+    }
+    Ok(0)
 }

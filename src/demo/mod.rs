@@ -1,0 +1,345 @@
+//! `vq3d-colmap demo`: the method's result reproduced on a generated clip, end to end.
+//!
+//! The demo is a script of this tool's own subcommands, run as child processes of the same
+//! binary so that every step is exactly what a user would type (each command line is printed
+//! and kept in the report): `synth` (a clip with tracking breaks, several queries and a
+//! simulated baseline covering ~15% of frames), `reconstruct` (the `egoloc` profile),
+//! `register` (with and without the baseline's filter), `localize` (last / mean / median
+//! frame) and `compare`. The predictions are then scored in-process by the same code as
+//! `evaluate` and laid out like the method's Table 1.
+
+mod report;
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use serde::Serialize;
+
+use crate::vq3d::annotations::AnnotationFile;
+use crate::vq3d::metrics::{self, Convention, Scores};
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    pub out: PathBuf,
+    pub frames: usize,
+    pub quick: bool,
+    pub seed: u64,
+}
+
+/// One row of the table: a pose source and a frame choice, scored.
+#[derive(Clone, Debug, Serialize)]
+pub struct DemoRow {
+    pub name: String,
+    pub frame_choice: String,
+    pub pose_source: String,
+    /// The `localize` output that was scored.
+    pub results: PathBuf,
+    pub scores: Scores,
+    /// Frames of the clip with a pose usable by this row.
+    pub posed_frames: usize,
+}
+
+/// Everything the demo measured; written as `DIR/results.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct DemoResults {
+    pub frames: usize,
+    pub width: usize,
+    pub height: usize,
+    pub queries: usize,
+    pub submodels: usize,
+    pub registered_submodels: usize,
+    pub colmap_registered_frames: usize,
+    pub convention: String,
+    pub rows: Vec<DemoRow>,
+    pub commands: Vec<String>,
+    pub seconds: f64,
+}
+
+struct Size {
+    frames: usize,
+    width: usize,
+    height: usize,
+    queries: usize,
+}
+
+fn size(opts: &DemoOptions) -> Size {
+    if opts.quick {
+        Size { frames: opts.frames, width: 320, height: 240, queries: 8 }
+    } else {
+        Size { frames: opts.frames, width: 480, height: 360, queries: 12 }
+    }
+}
+
+/// Runs the demo; returns the results (also written to `out/results.json`, `out/report.md`,
+/// `out/report.html`).
+pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
+    let start = Instant::now();
+    let sz = size(opts);
+    if sz.frames < 40 {
+        bail!("--frames must be at least 40 for a clip with two tracking breaks (got {})", sz.frames);
+    }
+    let out = &opts.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let exe = std::env::current_exe().context("locating the vq3d-colmap binary")?;
+    let mut script = Script { exe, commands: Vec::new(), logs: out.join("logs") };
+    std::fs::create_dir_all(&script.logs)?;
+
+    let clip = out.join("clip");
+    let ws = out.join("workspace");
+    let p = |x: &Path| x.display().to_string();
+
+    // 1. The clip: two breaks, so COLMAP makes several sub-models.
+    script
+        .run(
+            "synth",
+            &[
+                "synth", "--out", &p(&clip), "--frames", &sz.frames.to_string(), "--width", &sz.width.to_string(),
+                "--height", &sz.height.to_string(), "--breaks", "2", "--queries", &sz.queries.to_string(),
+                "--seed", &opts.seed.to_string(), "--baseline-coverage", "0.15",
+            ],
+        )
+        .await?;
+    let clip_json: serde_json::Value = read_json(&clip.join("clip.json"))?;
+    let cam = &clip_json["camera"];
+    let model = cam["model"].as_str().unwrap_or("PINHOLE").to_string();
+    let params: Vec<String> =
+        cam["params"].as_array().map(|a| a.iter().map(|v| v.to_string()).collect()).unwrap_or_default();
+
+    // 2. COLMAP on the video, with the method's mapper schedule.
+    let mut rec = vec![
+        "reconstruct".to_string(),
+        "--images".into(),
+        p(&clip.join("images")),
+        "--workspace".into(),
+        p(&ws),
+        "--profile".into(),
+        "egoloc".into(),
+        "--camera-model".into(),
+        model,
+    ];
+    if !params.is_empty() {
+        rec.extend(["--camera-params".into(), params.join(",")]);
+    }
+    if opts.quick {
+        // Fewer SIFT features keep matching and bundle adjustment inside the quick budget.
+        rec.extend([
+            "--colmap-option".into(),
+            "feature_extractor:SiftExtraction.max_num_features=1024".into(),
+            "--no-progress".into(),
+        ]);
+    }
+    script.run_owned("reconstruct", &rec).await?;
+
+    // 3. Every sub-model into the world frame of the baseline, with and without its filter.
+    let reg_good = out.join("registered");
+    let reg_all = out.join("registered_all");
+    let n = sz.frames.to_string();
+    for (dir, filter) in [(&reg_good, "good"), (&reg_all, "all")] {
+        script
+            .run(
+                "register",
+                &[
+                    "register", "--model", &p(&ws.join("sparse")), "--reference", &p(&clip.join("baseline")), "--out",
+                    &p(dir), "--reference-filter", filter, "--num-frames", &n,
+                ],
+            )
+            .await?;
+    }
+
+    // 4. Answers: last posed track frame, plus the mean / median variants.
+    struct Variant<'a> {
+        name: &'a str,
+        poses: PathBuf,
+        frame: &'a str,
+        source: &'a str,
+        all_poses: bool,
+    }
+    let variants = [
+        Variant {
+            name: "Baseline poses only",
+            poses: clip.join("baseline"),
+            frame: "last",
+            source: "baseline",
+            all_poses: false,
+        },
+        Variant {
+            name: "COLMAP + registration",
+            poses: reg_good.join("poses.json"),
+            frame: "last",
+            source: "COLMAP+reg",
+            all_poses: false,
+        },
+        Variant {
+            name: "COLMAP + registration, reference without filtering",
+            poses: reg_all.join("poses.json"),
+            frame: "last",
+            source: "COLMAP+reg (all ref.)",
+            all_poses: true,
+        },
+        Variant {
+            name: "COLMAP + registration, mean",
+            poses: reg_good.join("poses.json"),
+            frame: "mean",
+            source: "COLMAP+reg",
+            all_poses: false,
+        },
+        Variant {
+            name: "COLMAP + registration, median",
+            poses: reg_good.join("poses.json"),
+            frame: "median",
+            source: "COLMAP+reg",
+            all_poses: false,
+        },
+    ];
+    let mut rows = Vec::new();
+    for (i, v) in variants.iter().enumerate() {
+        let pred = out.join(format!("predictions_{i}_{}.json", v.frame));
+        let mut args = vec![
+            "localize".to_string(),
+            "--annotations".into(),
+            p(&clip.join("annotations.json")),
+            "--tracks".into(),
+            p(&clip.join("tracks.json")),
+            "--poses".into(),
+            p(&v.poses),
+            "--depth".into(),
+            p(&clip.join("depth")),
+            "--intrinsics".into(),
+            p(&clip.join("gt/sparse/0")),
+            "--frame".into(),
+            v.frame.into(),
+            "--out".into(),
+            p(&pred),
+        ];
+        if v.all_poses {
+            args.push("--all-poses".into());
+        }
+        script.run_owned("localize", &args).await?;
+        let file = AnnotationFile::read(&pred)?;
+        let ev = metrics::evaluate(&file, Convention::Ego4d)
+            .with_context(|| format!("scoring {}", pred.display()))?;
+        let table = crate::poses::PoseTable::read_any(&v.poses, None)
+            .with_context(|| format!("reading {}", v.poses.display()))?;
+        rows.push(DemoRow {
+            name: v.name.to_string(),
+            frame_choice: v.frame.to_string(),
+            pose_source: v.source.to_string(),
+            results: pred,
+            scores: ev.scores,
+            posed_frames: table.num_posed(!v.all_poses),
+        });
+    }
+
+    // 5. The registered trajectory against the truth (no alignment: this is the world frame).
+    let plot = out.join("trajectory.svg");
+    script
+        .run(
+            "compare",
+            &[
+                "compare", &p(&clip.join("gt/poses.json")), &p(&reg_good.join("poses.json")), "--align", "none",
+                "--plot", &p(&plot),
+            ],
+        )
+        .await?;
+
+    let registration: serde_json::Value = read_json(&reg_good.join("registration.json"))?;
+    let submodels = registration["num_submodels"].as_u64().unwrap_or(0) as usize;
+    let registered_submodels = registration["num_registered"].as_u64().unwrap_or(0) as usize;
+    let colmap_registered_frames = registration["frames_from_colmap"].as_u64().unwrap_or(0) as usize;
+    let results = DemoResults {
+        frames: sz.frames,
+        width: sz.width,
+        height: sz.height,
+        queries: rows.first().map_or(0, |r| r.scores.total),
+        submodels,
+        registered_submodels,
+        colmap_registered_frames,
+        convention: "ego4d".into(),
+        rows,
+        commands: script.commands.clone(),
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    crate::io_util::write_json_atomic(&out.join("results.json"), &results)
+        .with_context(|| format!("writing {}", out.join("results.json").display()))?;
+    report::write(out, &results, &clip, &reg_good, &plot)?;
+    Ok(results)
+}
+
+/// The markdown table, in the form of the method's Table 1.
+pub fn table(results: &DemoResults) -> String {
+    let f = |x: Option<f64>, d: usize| x.map_or("–".to_string(), |v| format!("{v:.d$}"));
+    let mut s = String::from(
+        "| | Succ (%) | Succ* (%) | L2 (m) | angle (rad) | QwP (%) | frame | poses |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in &results.rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.name,
+            f(r.scores.succ, 1),
+            f(r.scores.succ_star, 1),
+            f(r.scores.l2, 3),
+            f(r.scores.angle, 3),
+            f(r.scores.qwp, 1),
+            r.frame_choice,
+            r.pose_source
+        );
+    }
+    s
+}
+
+struct Script {
+    exe: PathBuf,
+    commands: Vec<String>,
+    logs: PathBuf,
+}
+
+impl Script {
+    async fn run(&mut self, step: &str, args: &[&str]) -> anyhow::Result<()> {
+        let owned: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        self.run_owned(step, &owned).await
+    }
+
+    /// Runs `vq3d-colmap ARGS`, its output going to `logs/<n>-<step>.log`; fails with the tail
+    /// of that log.
+    async fn run_owned(&mut self, step: &str, args: &[String]) -> anyhow::Result<()> {
+        let line = format!("vq3d-colmap {}", args.iter().map(|a| shell_quote(a)).collect::<Vec<_>>().join(" "));
+        eprintln!("$ {line}");
+        self.commands.push(line);
+        let log_path = self.logs.join(format!("{:02}-{step}.log", self.commands.len()));
+        let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
+        let started = Instant::now();
+        let status = tokio::process::Command::new(&self.exe)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .kill_on_drop(true)
+            .status()
+            .await
+            .with_context(|| format!("starting {}", self.exe.display()))?;
+        eprintln!("  {step}: {:.1} s", started.elapsed().as_secs_f64());
+        if !status.success() {
+            let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+            let tail: Vec<&str> = text.lines().rev().take(15).collect();
+            let tail: Vec<&str> = tail.into_iter().rev().collect();
+            bail!("demo step `{step}` failed ({status}); log {}:\n{}", log_path.display(), tail.join("\n"));
+        }
+        Ok(())
+    }
+}
+
+fn shell_quote(s: &str) -> String {
+    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./,=:".contains(c)) {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
