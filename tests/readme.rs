@@ -63,7 +63,10 @@ fn quick_start_is_what_ci_runs() {
     let qs: Vec<Block> = blocks(&text).into_iter().filter(|b| b.info == "sh quickstart").collect();
     assert_eq!(qs.len(), 2, "README.md must have exactly two quick-start blocks (install + demo, tests)");
     let install = commands(&qs[0].body).join(" && ");
-    assert!(install.contains("docker/install-deps.sh"), "first quick-start command must install dependencies: {install}");
+    assert!(
+        install.contains("docker/install-deps.sh"),
+        "first quick-start command must install dependencies: {install}"
+    );
     assert!(install.contains(" demo"), "first quick-start command must run the demo: {install}");
     let test_cmds = commands(&qs[1].body);
     assert_eq!(test_cmds.len(), 1, "the test quick start is one command");
@@ -73,7 +76,8 @@ fn quick_start_is_what_ci_runs() {
     // then runs the same test command.
     let readme_test = &test_cmds[0];
     let tail = readme_test.rsplit("&&").next().unwrap().trim();
-    let tail = tail.trim_start_matches("VQ3D_REQUIRE_COLMAP=1").trim().trim_start_matches("VQ3D_REQUIRE_FIXTURES=1").trim();
+    let tail =
+        tail.trim_start_matches("VQ3D_REQUIRE_COLMAP=1").trim().trim_start_matches("VQ3D_REQUIRE_FIXTURES=1").trim();
     assert!(ci_cmds.contains(&tail), ".ci/run must run the README's test command `{tail}`");
     assert!(readme_test.contains("docker/install-deps.sh"), "the test quick start must install what the tests need");
 }

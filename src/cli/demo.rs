@@ -32,7 +32,11 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
     } else {
         println!(
             "\n{} frames, {} queries; COLMAP: {} sub-model(s), {} registered into the world frame, {} frames posed by COLMAP\n",
-            results.frames, results.queries, results.submodels, results.registered_submodels, results.colmap_registered_frames
+            results.frames,
+            results.queries,
+            results.submodels,
+            results.registered_submodels,
+            results.colmap_registered_frames
         );
         print!("{}", table(&results));
         println!("\nreport: {}", args.out.join("report.html").display());

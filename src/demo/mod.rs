@@ -96,9 +96,23 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
         .run(
             "synth",
             &[
-                "synth", "--out", &p(&clip), "--frames", &sz.frames.to_string(), "--width", &sz.width.to_string(),
-                "--height", &sz.height.to_string(), "--breaks", "2", "--queries", &sz.queries.to_string(),
-                "--seed", &opts.seed.to_string(), "--baseline-coverage", "0.15",
+                "synth",
+                "--out",
+                &p(&clip),
+                "--frames",
+                &sz.frames.to_string(),
+                "--width",
+                &sz.width.to_string(),
+                "--height",
+                &sz.height.to_string(),
+                "--breaks",
+                "2",
+                "--queries",
+                &sz.queries.to_string(),
+                "--seed",
+                &opts.seed.to_string(),
+                "--baseline-coverage",
+                "0.15",
             ],
         )
         .await?;
@@ -142,8 +156,17 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
             .run(
                 "register",
                 &[
-                    "register", "--model", &p(&ws.join("sparse")), "--reference", &p(&clip.join("baseline")), "--out",
-                    &p(dir), "--reference-filter", filter, "--num-frames", &n,
+                    "register",
+                    "--model",
+                    &p(&ws.join("sparse")),
+                    "--reference",
+                    &p(&clip.join("baseline")),
+                    "--out",
+                    &p(dir),
+                    "--reference-filter",
+                    filter,
+                    "--num-frames",
+                    &n,
                 ],
             )
             .await?;
@@ -219,8 +242,7 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
         }
         script.run_owned("localize", &args).await?;
         let file = AnnotationFile::read(&pred)?;
-        let ev = metrics::evaluate(&file, Convention::Ego4d)
-            .with_context(|| format!("scoring {}", pred.display()))?;
+        let ev = metrics::evaluate(&file, Convention::Ego4d).with_context(|| format!("scoring {}", pred.display()))?;
         let table = crate::poses::PoseTable::read_any(&v.poses, None)
             .with_context(|| format!("reading {}", v.poses.display()))?;
         rows.push(DemoRow {
@@ -239,8 +261,13 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
         .run(
             "compare",
             &[
-                "compare", &p(&clip.join("gt/poses.json")), &p(&reg_good.join("poses.json")), "--align", "none",
-                "--plot", &p(&plot),
+                "compare",
+                &p(&clip.join("gt/poses.json")),
+                &p(&reg_good.join("poses.json")),
+                "--align",
+                "none",
+                "--plot",
+                &p(&plot),
             ],
         )
         .await?;

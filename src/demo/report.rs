@@ -65,7 +65,7 @@ pub fn write(out: &Path, results: &DemoResults, clip: &Path, registered: &Path, 
     for c in &results.commands {
         let _ = writeln!(html, "{}", escape(c));
     }
-    let _ = write!(html, "</pre></body></html>\n");
+    let _ = writeln!(html, "</pre></body></html>");
     crate::io_util::write_bytes_atomic(&out.join("report.html"), html.as_bytes()).context("writing report.html")?;
     Ok(())
 }
@@ -126,7 +126,8 @@ pub fn timeline_svg(frames: usize, baseline: &PoseTable, reg: &PoseTable) -> Str
     // Legend and frame axis.
     let mut lx = left;
     let mut legend = vec![("reference".to_string(), REFERENCE), ("rejected by filter".into(), "#f4a6a6")];
-    let mut subs: Vec<String> = reg.frames.iter().flatten().map(|p| p.source.clone()).filter(|s| s.starts_with("submodel")).collect();
+    let mut subs: Vec<String> =
+        reg.frames.iter().flatten().map(|p| p.source.clone()).filter(|s| s.starts_with("submodel")).collect();
     subs.sort();
     subs.dedup();
     for sname in subs {
