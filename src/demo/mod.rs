@@ -20,6 +20,13 @@ use serde::Serialize;
 use crate::vq3d::annotations::AnnotationFile;
 use crate::vq3d::metrics::{self, Convention, Scores};
 
+/// The demo scores with the method's authors' evaluator: it compares predictions and ground
+/// truth in one frame. Ego4D's eval.py compares world-frame predictions against the
+/// annotation centres turned by Rz(−90°), which makes correct answers fail depending on where
+/// the object sits relative to the origin (its Succ* of 62.5% vs 91.4% on the same fixture
+/// file); `vq3d-colmap evaluate --convention ego4d` on the demo's predictions shows that score.
+pub const CONVENTION: Convention = Convention::Egoloc;
+
 /// What to run.
 #[derive(Clone, Debug)]
 pub struct DemoOptions {
@@ -242,7 +249,7 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
         }
         script.run_owned("localize", &args).await?;
         let file = AnnotationFile::read(&pred)?;
-        let ev = metrics::evaluate(&file, Convention::Ego4d).with_context(|| format!("scoring {}", pred.display()))?;
+        let ev = metrics::evaluate(&file, CONVENTION).with_context(|| format!("scoring {}", pred.display()))?;
         let table = crate::poses::PoseTable::read_any(&v.poses, None)
             .with_context(|| format!("reading {}", v.poses.display()))?;
         rows.push(DemoRow {
@@ -284,7 +291,7 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
         submodels,
         registered_submodels,
         colmap_registered_frames,
-        convention: "ego4d".into(),
+        convention: CONVENTION.to_string(),
         rows,
         commands: script.commands.clone(),
         seconds: start.elapsed().as_secs_f64(),

@@ -28,7 +28,7 @@ pub fn write(out: &Path, results: &DemoResults, clip: &Path, registered: &Path, 
         md,
         "A synthetic {}-frame clip ({}×{}) with two tracking breaks and {} queries. COLMAP made {} sub-model(s); \
          {} were registered into the world frame through the simulated baseline, which poses {} frames ({} pass \
-         its filter). Scores use Ego4D's eval.py convention.\n",
+         its filter). Scores use the {} evaluator convention.\n",
         results.frames,
         results.width,
         results.height,
@@ -37,6 +37,7 @@ pub fn write(out: &Path, results: &DemoResults, clip: &Path, registered: &Path, 
         results.registered_submodels,
         baseline.num_posed(false),
         baseline.num_posed(true),
+        results.convention,
     );
     let _ = writeln!(md, "{table}");
     let _ = writeln!(md, "Frames with a pose, by source: ![timeline](timeline.svg)\n");
