@@ -72,12 +72,10 @@ fn quick_start_is_what_ci_runs() {
     assert_eq!(test_cmds.len(), 1, "the test quick start is one command");
     let ci = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(".ci/run")).unwrap();
     let ci_cmds: Vec<&str> = ci.lines().map(str::trim).filter(|l| !l.starts_with('#')).collect();
-    // The README's test command sets the two requirement variables that .ci/run exports and
-    // then runs the same test command.
+    // After installing, the README's test command is, verbatim, a line of .ci/run.
     let readme_test = &test_cmds[0];
     let tail = readme_test.rsplit("&&").next().unwrap().trim();
-    let tail =
-        tail.trim_start_matches("VQ3D_REQUIRE_COLMAP=1").trim().trim_start_matches("VQ3D_REQUIRE_FIXTURES=1").trim();
+    assert!(tail.contains("VQ3D_REQUIRE_COLMAP=1") && tail.contains("VQ3D_REQUIRE_FIXTURES=1"), "{tail}");
     assert!(ci_cmds.contains(&tail), ".ci/run must run the README's test command `{tail}`");
     assert!(readme_test.contains("docker/install-deps.sh"), "the test quick start must install what the tests need");
 }
