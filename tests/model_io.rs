@@ -109,7 +109,15 @@ fn bin_txt_bin_is_byte_identical_to_model_converter() {
     if !common::require_colmap("bin_txt_bin_is_byte_identical_to_model_converter") {
         return;
     }
-    let rec = random_reconstruction(&RandomModel { seed: 11, images: 40, points3d: 700, ..Default::default() });
+    // Enough images that COLMAP's normalization of each quaternion on reading *and* on writing
+    // shows (a single normalization differs from two in the last bit for a few % of them).
+    let rec = random_reconstruction(&RandomModel {
+        seed: 11,
+        images: 300,
+        points2d_per_image: 20,
+        points3d: 2000,
+        ..Default::default()
+    });
     let tmp = tempfile::tempdir().unwrap();
     for (k, order) in [ModelOrder::sorted(&rec), scrambled_order(&rec, 5)].into_iter().enumerate() {
         let m0 = tmp.path().join(format!("m0_{k}"));

@@ -150,20 +150,26 @@ impl<R: BufRead> BinReader<R> {
     }
 }
 
-/// Builds a large `BTreeMap` with densely packed nodes (sorted chunks appended), without the
-/// half-empty nodes that one-by-one insertion leaves or the full copy `collect` makes.
+/// Builds a large `BTreeMap` with densely packed nodes, without the half-empty nodes that
+/// one-by-one insertion leaves or the second full copy that `collect` makes: records are
+/// gathered in small sorted chunks, each bulk-built into a map, and maps of similar size are
+/// merged (`append`, which rebuilds full nodes and frees the old ones as it goes) like a binary
+/// counter, so each record is moved O(log(n / chunk)) times.
 pub(crate) struct MapBuilder<K: Ord, V> {
-    map: BTreeMap<K, V>,
+    levels: Vec<BTreeMap<K, V>>,
     chunk: Vec<(K, V)>,
     pushed: usize,
 }
 
 impl<K: Ord + Copy, V> MapBuilder<K, V> {
-    const CHUNK: usize = 1 << 16;
+    const CHUNK: usize = 1 << 13;
     pub(crate) fn new(expected: usize) -> Self {
-        MapBuilder { map: BTreeMap::new(), chunk: Vec::with_capacity(expected.min(Self::CHUNK)), pushed: 0 }
+        MapBuilder { levels: Vec::new(), chunk: Vec::with_capacity(expected.min(Self::CHUNK)), pushed: 0 }
     }
     pub(crate) fn push(&mut self, k: K, v: V) {
+        if self.chunk.capacity() == 0 {
+            self.chunk.reserve_exact(Self::CHUNK);
+        }
         self.chunk.push((k, v));
         self.pushed += 1;
         if self.chunk.len() >= Self::CHUNK {
@@ -171,14 +177,32 @@ impl<K: Ord + Copy, V> MapBuilder<K, V> {
         }
     }
     fn flush(&mut self) {
+        if self.chunk.is_empty() {
+            return;
+        }
         self.chunk.sort_unstable_by_key(|(k, _)| *k);
-        let mut small: BTreeMap<K, V> = self.chunk.drain(..).collect();
-        self.map.append(&mut small);
+        // `into_iter().collect()` on the taken Vec builds the map without copying the chunk.
+        let mut map: BTreeMap<K, V> = std::mem::take(&mut self.chunk).into_iter().collect();
+        while let Some(last) = self.levels.last_mut() {
+            if last.len() > 2 * map.len() {
+                break;
+            }
+            // Merge into the larger map (append rebuilds `self` from both).
+            let mut prev = self.levels.pop().unwrap();
+            prev.append(&mut map);
+            map = prev;
+        }
+        self.levels.push(map);
     }
     /// The map, or `Err(map)` when some key was pushed twice.
     pub(crate) fn finish(mut self) -> Result<BTreeMap<K, V>, BTreeMap<K, V>> {
         self.flush();
-        if self.map.len() == self.pushed { Ok(self.map) } else { Err(self.map) }
+        let mut map = self.levels.pop().unwrap_or_default();
+        while let Some(mut prev) = self.levels.pop() {
+            prev.append(&mut map);
+            map = prev;
+        }
+        if map.len() == self.pushed { Ok(map) } else { Err(map) }
     }
 }
 

@@ -78,26 +78,32 @@ impl ModelOrder {
     }
 }
 
-/// COLMAP's `(qw, qx, qy, qz), (tx, ty, tz)` to a rigid transform. The quaternion is normalized
-/// exactly as COLMAP 3.8 does when it reads a model (Eigen's vectorized `norm()`), so values
-/// round-trip bit for bit through COLMAP.
-pub fn qvec_to_rigid(q: [f64; 4], t: [f64; 3]) -> Result<Rigid3, String> {
+/// Normalizes a quaternion `(w, x, y, z)` exactly as COLMAP 3.8's `NormalizeQuaternion` does
+/// (Eigen's SSE2 `norm()`: `sqrt((w² + y²) + (x² + z²))`, then a division per coefficient).
+/// `None` for a zero or non-finite norm.
+pub fn normalize_qvec(q: [f64; 4]) -> Option<[f64; 4]> {
     let [w, x, y, z] = q;
+    let norm = ((w * w + y * y) + (x * x + z * z)).sqrt();
+    (norm != 0.0 && norm.is_finite()).then(|| [w / norm, x / norm, y / norm, z / norm])
+}
+
+/// COLMAP's `(qw, qx, qy, qz), (tx, ty, tz)` to a rigid transform. The quaternion is normalized
+/// as COLMAP 3.8 does when it reads a model, so values round-trip bit for bit through COLMAP.
+pub fn qvec_to_rigid(q: [f64; 4], t: [f64; 3]) -> Result<Rigid3, String> {
     if !q.iter().chain(t.iter()).all(|v| v.is_finite()) {
         return Err(format!("pose must be finite numbers, found q = {q:?}, t = {t:?}"));
     }
-    let norm = ((w * w + y * y) + (x * x + z * z)).sqrt();
-    if norm == 0.0 || !norm.is_finite() {
-        return Err(format!("quaternion {q:?} has no valid norm"));
-    }
-    let rotation = UnitQuaternion::new_unchecked(Quaternion::new(w / norm, x / norm, y / norm, z / norm));
+    let [w, x, y, z] = normalize_qvec(q).ok_or_else(|| format!("quaternion {q:?} has no valid norm"))?;
+    let rotation = UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z));
     Ok(Rigid3 { rotation, translation: Vector3::from(t) })
 }
 
-/// A rigid transform as COLMAP's `(qw, qx, qy, qz), (tx, ty, tz)`.
+/// A rigid transform as COLMAP's `(qw, qx, qy, qz), (tx, ty, tz)`, the quaternion normalized
+/// once more as COLMAP 3.8's writers do (so our read→write equals COLMAP's, bit for bit).
 pub fn rigid_to_qvec(r: &Rigid3) -> ([f64; 4], [f64; 3]) {
     let q = r.rotation.quaternion();
-    ([q.w, q.i, q.j, q.k], [r.translation.x, r.translation.y, r.translation.z])
+    let raw = [q.w, q.i, q.j, q.k];
+    (normalize_qvec(raw).unwrap_or(raw), [r.translation.x, r.translation.y, r.translation.z])
 }
 
 const NAMES: [&str; 3] = ["cameras", "images", "points3D"];
@@ -147,7 +153,7 @@ pub fn detect_format(dir: &Path) -> Result<ModelFormat, ModelError> {
 fn open(path: &Path) -> Result<(BufReader<File>, u64), ModelError> {
     let f = File::open(path).map_err(|e| ModelError::io(path, e))?;
     let len = f.metadata().map_err(|e| ModelError::io(path, e))?.len();
-    Ok((BufReader::with_capacity(1 << 20, f), len))
+    Ok((BufReader::with_capacity(1 << 16, f), len))
 }
 
 /// Reads the model in `dir` (binary or text, detected).
@@ -193,8 +199,35 @@ fn read_model_impl(dir: &Path, mut order: Option<&mut ModelOrder>) -> Result<Rec
     Ok(rec)
 }
 
+/// Membership of ids: a bitmap when the ids are dense enough (COLMAP's are), else the map.
+enum IdSet<'a, V> {
+    Bits(Vec<u64>),
+    Map(&'a std::collections::BTreeMap<u64, V>),
+}
+
+impl<'a, V> IdSet<'a, V> {
+    fn new(map: &'a std::collections::BTreeMap<u64, V>) -> Self {
+        match map.keys().next_back() {
+            Some(&max) if max <= 64 * map.len() as u64 + (1 << 20) => {
+                let mut bits = vec![0u64; (max / 64 + 1) as usize];
+                for &k in map.keys() {
+                    bits[(k / 64) as usize] |= 1 << (k % 64);
+                }
+                IdSet::Bits(bits)
+            }
+            _ => IdSet::Map(map),
+        }
+    }
+    fn contains(&self, k: u64) -> bool {
+        match self {
+            IdSet::Bits(b) => b.get((k / 64) as usize).is_some_and(|w| w & (1 << (k % 64)) != 0),
+            IdSet::Map(m) => m.contains_key(&k),
+        }
+    }
+}
+
 /// Cross-references: each image's camera exists; each track element names an existing image
-/// and 2D point; each 2D point's 3D point exists.
+/// and 2D point; each 2D point's 3D point exists. Linear time with cache-friendly lookups.
 fn check_references(rec: &Reconstruction, images_path: &Path, points_path: &Path) -> Result<(), ModelError> {
     let invalid = |path: &Path, record: String, message: String| ModelError::Invalid {
         path: path.to_path_buf(),
@@ -202,6 +235,7 @@ fn check_references(rec: &Reconstruction, images_path: &Path, points_path: &Path
         record,
         message,
     };
+    let points = IdSet::new(&rec.points3d);
     for im in rec.images.values() {
         if !rec.cameras.contains_key(&im.camera_id) {
             return Err(invalid(
@@ -212,7 +246,7 @@ fn check_references(rec: &Reconstruction, images_path: &Path, points_path: &Path
         }
         for (k, p) in im.points2d.iter().enumerate() {
             if let Some(pid) = p.point3d_id
-                && !rec.points3d.contains_key(&pid)
+                && !points.contains(pid)
             {
                 return Err(invalid(
                     images_path,
@@ -222,9 +256,13 @@ fn check_references(rec: &Reconstruction, images_path: &Path, points_path: &Path
             }
         }
     }
+    // Number of 2D points per image id, as a sorted table (binary search stays in cache).
+    let lens: Vec<(u32, usize)> = rec.images.values().map(|im| (im.id, im.points2d.len())).collect();
     for p in rec.points3d.values() {
         for t in &p.track {
-            let ok = rec.images.get(&t.image_id).is_some_and(|im| (t.point2d_idx as usize) < im.points2d.len());
+            let ok = lens
+                .binary_search_by_key(&t.image_id, |&(id, _)| id)
+                .is_ok_and(|i| (t.point2d_idx as usize) < lens[i].1);
             if !ok {
                 return Err(invalid(
                     points_path,
@@ -388,7 +426,6 @@ pub fn write_model(
             }
         };
     }
-    let stats = rec.stats();
     match format {
         ModelFormat::Binary => {
             write_file(&path("cameras"), |w| binary::write_cameras(w, records!(rec.cameras, cameras)))?;
@@ -396,6 +433,7 @@ pub fn write_model(
             write_file(&path("points3D"), |w| binary::write_points3d(w, records!(rec.points3d, points3d)))?;
         }
         ModelFormat::Text => {
+            let stats = rec.stats();
             write_file(&path("cameras"), |w| text::write_cameras(w, records!(rec.cameras, cameras)))?;
             write_file(&path("images"), |w| {
                 text::write_images(w, records!(rec.images, images), stats.mean_observations_per_image)
