@@ -93,7 +93,9 @@ fn docker_and_slurm_blocks_name_real_files_and_subcommands() {
                     assert!(root.join(word).exists(), "README.md line {}: {word} does not exist", b.line);
                 }
             }
-            if let Some(pos) = cmd.find("vq3d-colmap ") {
+            // `docker run … IMAGE SUBCOMMAND …`: the word after the last `vq3d-colmap` (the image
+            // or the binary) must be a subcommand; `docker build -t vq3d-colmap .` names no one.
+            if let Some(pos) = cmd.rfind("vq3d-colmap ").filter(|_| !cmd.starts_with("docker build")) {
                 let sub = cmd[pos + "vq3d-colmap ".len()..].split_whitespace().next().unwrap_or("");
                 let out = common::run_bin([sub, "--help"]);
                 assert!(out.status.success(), "README.md line {}: `{sub}` is not a subcommand", b.line);
