@@ -13,13 +13,18 @@ use vq3d_colmap::geometry::ransac::SplitMix64;
 use vq3d_colmap::geometry::{Rigid3, Sim3};
 use vq3d_colmap::poses::{FramePose, PoseTable};
 
-/// Ground-truth `cam_from_world` for `n` frames of a walk around a 6 m × 4 m room.
+/// Ground-truth `cam_from_world` for `n` frames of a walk around a 6 m × 4 m room (1.3 laps).
 pub fn trajectory(n: usize, seed: u64) -> Vec<Rigid3> {
+    trajectory_laps(n, seed, 1.3)
+}
+
+/// The same walk with `laps` laps (about 16 m each).
+pub fn trajectory_laps(n: usize, seed: u64, laps: f64) -> Vec<Rigid3> {
     let mut rng = SplitMix64::new(seed);
     let phase = rng.unit() * 6.0;
     (0..n)
         .map(|i| {
-            let t = i as f64 / n as f64 * std::f64::consts::TAU * 1.3 + phase;
+            let t = i as f64 / n as f64 * std::f64::consts::TAU * laps + phase;
             let c = Vector3::new(3.0 * t.cos() + 0.4 * (2.7 * t).sin(), 2.0 * t.sin(), 1.6 + 0.05 * (9.0 * t).sin());
             let fwd_dir = Vector3::new(-3.0 * t.sin(), 2.0 * t.cos(), 0.0).normalize();
             let yaw = 0.5 * (3.1 * t).sin();
