@@ -18,6 +18,9 @@ pub struct Args {
     /// Seed of the generated clip.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// Tracking breaks in the generated clip (each makes COLMAP start a new sub-model).
+    #[arg(long, default_value_t = 2)]
+    pub breaks: usize,
     /// Print the results as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -25,7 +28,7 @@ pub struct Args {
 
 pub async fn run(args: Args) -> anyhow::Result<u8> {
     let frames = args.frames.unwrap_or(if args.quick { 90 } else { 200 });
-    let opts = DemoOptions { out: args.out.clone(), frames, quick: args.quick, seed: args.seed };
+    let opts = DemoOptions { out: args.out.clone(), frames, quick: args.quick, seed: args.seed, breaks: args.breaks };
     let results = run_demo(&opts).await?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&results)?);

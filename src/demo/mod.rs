@@ -34,6 +34,8 @@ pub struct DemoOptions {
     pub frames: usize,
     pub quick: bool,
     pub seed: u64,
+    /// Tracking breaks in the clip (each makes COLMAP start a new sub-model).
+    pub breaks: usize,
 }
 
 /// One row of the table: a pose source and a frame choice, scored.
@@ -86,7 +88,7 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
     let start = Instant::now();
     let sz = size(opts);
     if sz.frames < 40 {
-        bail!("--frames must be at least 40 for a clip with two tracking breaks (got {})", sz.frames);
+        bail!("--frames must be at least 40 (got {})", sz.frames);
     }
     let out = &opts.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -113,7 +115,7 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
                 "--height",
                 &sz.height.to_string(),
                 "--breaks",
-                "2",
+                &opts.breaks.to_string(),
                 "--queries",
                 &sz.queries.to_string(),
                 "--seed",
