@@ -109,8 +109,10 @@ fn query_sets(ann: &serde_json::Value) -> Vec<(String, serde_json::Value)> {
     let mut out = Vec::new();
     for v in ann["videos"].as_array().unwrap() {
         for c in v["clips"].as_array().unwrap() {
+            // Ego4D's validation file has annotations without query sets (`{}`).
             for a in c["annotations"].as_array().unwrap() {
-                for (k, q) in a["query_sets"].as_object().unwrap() {
+                let Some(sets) = a.get("query_sets").and_then(|s| s.as_object()) else { continue };
+                for (k, q) in sets {
                     out.push((k.clone(), q.clone()));
                 }
             }
