@@ -251,8 +251,27 @@ fn sigint_during_mapper_kills_colmap_and_rerun_matches_uninterrupted() {
     assert_eq!(registered_per_model(&ws), registered_per_model(&cached));
 }
 
+/// Like `colmap_wrapper`, but every real stage (not the `-h` option checks) waits `delay_s`
+/// before it runs the real COLMAP, so a timeout lands inside the first stage however fast
+/// the machine is (with a bare 4 s timeout an idle machine finished feature extraction first).
+fn slow_colmap_wrapper(dir: &Path, delay_s: u32) -> PathBuf {
+    let real =
+        String::from_utf8(Command::new("sh").args(["-c", "command -v colmap"]).output().unwrap().stdout).unwrap();
+    let script = dir.join("slow-colmap");
+    std::fs::write(
+        &script,
+        format!(
+            "#!/bin/sh\ncase \"$*\" in *-h|*--help) ;; *) sleep {delay_s} ;; esac\nexec '{}' \"$@\"\n",
+            real.trim()
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    script
+}
+
 #[test]
-#[ignore = "failed in the end-of-session check on a clean clone (load from other tests; cause not investigated): see the closing note"]
 fn video_frames_then_timeout_kills_the_stage_and_leaves_no_database() {
     if !common::require_colmap("video_timeout") {
         return;
@@ -269,8 +288,11 @@ fn video_frames_then_timeout_kills_the_stage_and_leaves_no_database() {
         .unwrap();
     assert!(st.success());
     let ws = tmp.path().join("ws");
+    let slow = slow_colmap_wrapper(tmp.path(), 301);
     let out = common::run_bin([
         "reconstruct".as_ref(),
+        "--colmap".as_ref(),
+        slow.as_os_str(),
         "--video".as_ref(),
         video.as_os_str(),
         "--stride".as_ref(),
@@ -280,10 +302,13 @@ fn video_frames_then_timeout_kills_the_stage_and_leaves_no_database() {
         "--profile".as_ref(),
         "fast".as_ref(),
         "--timeout".as_ref(),
-        "4".as_ref(),
+        "20".as_ref(),
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(124), "{err}");
+    // The stage's whole process group is gone (the wrapper's shell and its `sleep 301`).
+    let left = Command::new("pgrep").args(["-f", "sleep 301"]).output().unwrap();
+    assert!(left.stdout.is_empty(), "left running: {}", String::from_utf8_lossy(&left.stdout));
     let frames: Value = serde_json::from_slice(&std::fs::read(ws.join("frames.json")).unwrap()).unwrap();
     let clip_frames: Vec<u64> =
         frames["frames"].as_array().unwrap().iter().map(|f| f["clip_frame"].as_u64().unwrap()).collect();
