@@ -34,6 +34,14 @@ pub struct ReconstructArgs {
     /// Camera parameters in COLMAP's order, comma-separated (e.g. f,cx,cy,k1,k2).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub camera_params: Option<Vec<f64>>,
+    /// Ego4D per-scan intrinsics, `scan_to_intrinsics.json` (`{scan_uid: {"('W', 'H')": {f, cx,
+    /// cy, k1, k2}}}`): one RADIAL_FISHEYE camera with the parameters of `--scan` at the frames'
+    /// resolution, kept fixed by the mapper.
+    #[arg(long, requires = "scan", conflicts_with = "camera_params", value_name = "FILE")]
+    pub intrinsics: Option<PathBuf>,
+    /// Scan uid to look up in `--intrinsics`.
+    #[arg(long, requires = "intrinsics", value_name = "UID")]
+    pub scan: Option<String>,
     /// Threads per COLMAP stage (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -93,6 +101,8 @@ impl ReconstructArgs {
             profile: self.profile.clone(),
             camera_model: self.camera_model.clone(),
             camera_params: self.camera_params.clone(),
+            intrinsics: self.intrinsics.clone(),
+            scan: self.scan.clone(),
             threads: self.threads,
             stride: self.stride,
             fps: self.fps,

@@ -23,6 +23,7 @@ use tokio::sync::watch;
 
 use crate::colmap::profile::{Matcher, Profile, ProfileError, get_option, set_option};
 use crate::colmap::runner::{self, CancelReason, Colmap, ProgressKind, RunnerError, StageCommand};
+use crate::pipeline::ego4d_intrinsics::{self, FixedCamera};
 use crate::pipeline::frames::FrameMap;
 use frames::{FRAMES_JSON, IMAGE_LIST};
 use manifest::{Fingerprint, Manifest, StageRecord};
@@ -47,6 +48,12 @@ pub struct ReconstructOptions {
     pub camera_model: Option<String>,
     /// Camera parameters in COLMAP's order for the model.
     pub camera_params: Option<Vec<f64>>,
+    /// Ego4D `scan_to_intrinsics.json` (`{scan_uid: {"('W', 'H')": {f, cx, cy, k1, k2}}}`):
+    /// with `scan`, one RADIAL_FISHEYE camera with exactly these parameters, kept fixed by the
+    /// mapper (exclusive with `camera_params`).
+    pub intrinsics: Option<PathBuf>,
+    /// The scan uid to look up in `intrinsics`.
+    pub scan: Option<String>,
     /// Threads per COLMAP stage (COLMAP's default: all cores).
     pub threads: Option<usize>,
     /// Use every `stride`-th frame.
@@ -84,6 +91,8 @@ impl Default for ReconstructOptions {
             profile: "egoloc".into(),
             camera_model: None,
             camera_params: None,
+            intrinsics: None,
+            scan: None,
             threads: None,
             stride: None,
             fps: None,
@@ -164,6 +173,12 @@ pub struct ReconstructReport {
     pub matcher: Option<Matcher>,
     pub colmap_version: String,
     pub colmap_banner: String,
+    /// The `scan_to_intrinsics.json` given with `--intrinsics`, and the fixed RADIAL_FISHEYE
+    /// camera taken from it for the frames' resolution.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intrinsics_file: Option<PathBuf>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fixed_camera: Option<FixedCamera>,
     /// Options translated for the installed COLMAP version.
     pub option_notes: Vec<String>,
     pub num_frames: usize,
@@ -306,7 +321,70 @@ fn check_inputs(opts: &ReconstructOptions) -> Result<(), ReconstructError> {
     {
         return bad(format!("vocabulary tree {} does not exist", v.display()));
     }
+    match (&opts.intrinsics, &opts.scan) {
+        (Some(f), None) => {
+            return bad(format!("--intrinsics {} needs --scan UID (the scan whose intrinsics to use)", f.display()));
+        }
+        (None, Some(s)) => return bad(format!("--scan {s} needs --intrinsics FILE (a scan_to_intrinsics.json)")),
+        (Some(f), Some(_)) => {
+            if opts.camera_params.is_some() {
+                return bad(format!(
+                    "give --camera-params or --intrinsics {} --scan, not both (both set the camera parameters)",
+                    f.display()
+                ));
+            }
+            if let Some(m) = &opts.camera_model
+                && !m.eq_ignore_ascii_case("RADIAL_FISHEYE")
+            {
+                return bad(format!(
+                    "--intrinsics {} sets a RADIAL_FISHEYE camera; --camera-model {m} contradicts it",
+                    f.display()
+                ));
+            }
+            for (t, k, _) in &opts.extra_options {
+                let k = k.trim_start_matches("--");
+                let fixed =
+                    matches!(k, "ImageReader.camera_model" | "ImageReader.camera_params" | "ImageReader.single_camera")
+                        || ego4d_intrinsics::FIXED_INTRINSICS_MAPPER_OPTIONS.iter().any(|(n, _)| *n == k);
+                if fixed {
+                    return bad(format!(
+                        "--colmap-option {t}:{k}=…: --intrinsics {} sets {k} itself (the camera is fixed)",
+                        f.display()
+                    ));
+                }
+            }
+        }
+        (None, None) => {}
+    }
     Ok(())
+}
+
+/// The fixed camera of `--intrinsics FILE --scan UID` for the frames' resolution: read from the
+/// first frame of an image folder, or probed from the video (and checked again on the first
+/// extracted frame). Runs before any COLMAP command.
+async fn resolve_fixed_camera(opts: &ReconstructOptions) -> Result<Option<FixedCamera>, ReconstructError> {
+    let (Some(file), Some(scan)) = (&opts.intrinsics, &opts.scan) else { return Ok(None) };
+    let input = |e: ego4d_intrinsics::IntrinsicsFileError| ReconstructError::Input(format!("--intrinsics: {e}"));
+    let cam = match (&opts.images, &opts.video) {
+        (Some(dir), _) => ego4d_intrinsics::fixed_camera_for_images(file, scan, dir).map_err(input)?,
+        (None, Some(video)) => {
+            let info = crate::pipeline::frames::probe(video)
+                .await
+                .map_err(|e| ReconstructError::Input(format!("--intrinsics: reading the frame size: {e}")))?;
+            let intrinsics = ego4d_intrinsics::lookup(file, scan, info.width, info.height).map_err(input)?;
+            FixedCamera { scan: scan.clone(), width: info.width, height: info.height, intrinsics }
+        }
+        (None, None) => unreachable!("checked before"),
+    };
+    tracing::info!(
+        "fixed RADIAL_FISHEYE camera of scan {} at {}x{} from {}: {}",
+        cam.scan,
+        cam.width,
+        cam.height,
+        file.display(),
+        cam.intrinsics.colmap_params_arg()
+    );
+    Ok(Some(cam))
 }
 
 /// Builds the option list of one COLMAP stage: profile, then overrides, then what
@@ -354,6 +432,9 @@ async fn run(
             )));
         }
     }
+    let fixed_camera = resolve_fixed_camera(opts).await?;
+    report.intrinsics_file = opts.intrinsics.as_deref().map(abs);
+    report.fixed_camera = fixed_camera.clone();
 
     let mut colmap = Colmap::detect(&opts.colmap).await?;
     report.colmap_version = colmap.version.to_string();
@@ -396,6 +477,9 @@ async fn run(
     if let Some(p) = &opts.camera_params {
         fx_fixed
             .push(("ImageReader.camera_params".into(), p.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")));
+    }
+    if let Some(cam) = &fixed_camera {
+        fx_fixed.extend(cam.feature_extractor_options());
     }
     if let Some(px) = opts.max_image_size {
         fx_fixed.push(("SiftExtraction.max_image_size".into(), px.to_string()));
@@ -446,6 +530,9 @@ async fn run(
     ];
     if let Some(t) = &threads {
         map_fixed.push(("Mapper.num_threads".into(), t.clone()));
+    }
+    if let Some(cam) = &fixed_camera {
+        map_fixed.extend(cam.mapper_options());
     }
     let map_opts = stage_options(&profile, opts, &["mapper"], map_fixed);
 
@@ -584,6 +671,21 @@ async fn run(
         (None, None) => unreachable!("checked above"),
     };
     report.num_frames = frame_map.frames.len();
+    if let (Some(cam), Some(first)) = (&fixed_camera, frame_map.frames.first()) {
+        // The video's probed size must be the size of the frames COLMAP reads.
+        let path = image_dir.join(&first.file);
+        let (w, h) = image::image_dimensions(&path)
+            .map_err(|e| ReconstructError::Input(format!("frame {}: {e}", path.display())))?;
+        if (w, h) != (cam.width, cam.height) {
+            return Err(ReconstructError::Input(format!(
+                "--intrinsics: frame {} is {w}x{h}, but the camera of scan {} was chosen for {}x{}",
+                path.display(),
+                cam.scan,
+                cam.width,
+                cam.height
+            )));
+        }
+    }
     let list: String = frame_map.frames.iter().map(|f| format!("{}\n", f.file)).collect();
     crate::io_util::write_bytes_atomic(&ws.join(IMAGE_LIST), list.as_bytes()).map_err(ws_err(&ws.join(IMAGE_LIST)))?;
     let mut input_fp = Fingerprint::new("input");
