@@ -288,3 +288,131 @@ fn bad_input_is_a_clear_error() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no frame is posed in both"));
     assert!(!plot.exists());
 }
+
+/// Copies a workspace's files so that `reconstruct` can run again in the copy.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.path().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
+}
+
+/// The reconstruct issue's accuracy figure three ways on the cached `fast` reconstruction of the
+/// canonical 60-frame clip (no COLMAP stage runs here: the rerun with `--ground-truth` reuses
+/// every stage): `reconstruct`'s own `report.json` `ground_truth.centre_rmse` (each sub-model
+/// aligned to `gt/sparse/0` by a similarity, reconstruction → truth, RMSE pooled over all frames,
+/// metres), the same computed here from `gt/poses.json` as tests/reconstruct_colmap.rs does,
+/// and `compare … --align sim3 --json`'s ATE RMSE.
+///
+/// `compare A B` aligns B into A and measures in A's units, so `compare CLIP/gt/sparse/0
+/// WS/sparse` is the same definition (truth ← reconstruction, metres) and must agree to 1e-6
+/// relative. `compare WS/sparse CLIP/gt/sparse/0` measures in the reconstruction's arbitrary
+/// units after the reverse fit (truth → reconstruction): divided by that fit's scale it is in
+/// metres, and agrees to 1e-3 (Umeyama's least squares is not symmetric, so the reverse fit is
+/// not exactly the inverse of the forward one).
+#[test]
+fn reconstruction_vs_ground_truth_agrees_with_reconstructs_own_figure() {
+    if !common::require_colmap("reconstruction_vs_ground_truth") {
+        return;
+    }
+    let clip = common::clip60();
+    let cached = common::clip60_fast();
+    let dir = tempfile::tempdir().unwrap();
+    let ws = dir.path().join("ws");
+    copy_dir(&cached, &ws);
+    let gt_model = clip.join("gt/sparse/0");
+    let out = common::run_ok([
+        "reconstruct".as_ref(),
+        "--images".as_ref(),
+        clip.join("images").as_os_str(),
+        "--workspace".as_ref(),
+        ws.as_os_str(),
+        "--profile".as_ref(),
+        "fast".as_ref(),
+        "--ground-truth".as_ref(),
+        gt_model.as_os_str(),
+        "--no-progress".as_ref(),
+        "--json".as_ref(),
+    ]);
+    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(r["stages"].as_array().unwrap().iter().all(|s| s["reused"] == true), "a COLMAP stage ran: {r}");
+    let on_disk: serde_json::Value = serde_json::from_slice(&std::fs::read(ws.join("report.json")).unwrap()).unwrap();
+    assert_eq!(on_disk["ground_truth"], r["ground_truth"]);
+    let g = &r["ground_truth"];
+    let own = g["centre_rmse"].as_f64().unwrap();
+    let matched = g["matched"].as_u64().unwrap() as usize;
+    assert_eq!(g["alignment"], "sim3 per sub-model");
+    assert!(matched >= 57, "{g}");
+
+    // The figure as tests/reconstruct_colmap.rs computes it (gt/poses.json, frame from name).
+    let gt = PoseTable::read_json(&clip.join("gt/poses.json")).unwrap();
+    let (mut sq, mut count) = (0.0, 0usize);
+    let sparse = vq3d_colmap::colmap::model::read_sparse(&ws.join("sparse")).unwrap();
+    for (_, rec) in &sparse {
+        let (mut src, mut dst) = (Vec::new(), Vec::new());
+        for im in rec.images.values() {
+            let f = vq3d_colmap::poses::frame_index_from_name(&im.name).unwrap();
+            src.push(im.cam_from_world.center());
+            dst.push(gt.pose(f, false).unwrap().center());
+        }
+        let (s, rot, t) = umeyama_reference(&src, &dst);
+        for (p, q) in src.iter().zip(&dst) {
+            sq += (s * rot * p + t - q).norm_squared();
+            count += 1;
+        }
+    }
+    let test_rmse = (sq / count as f64).sqrt();
+    assert_eq!(count, matched);
+    assert!((test_rmse - own).abs() <= 1e-6 * own, "report {own} vs test {test_rmse}");
+
+    // compare, truth first: the same definition.
+    let c = run_json(&[
+        "compare",
+        gt_model.to_str().unwrap(),
+        ws.join("sparse").to_str().unwrap(),
+        "--align",
+        "sim3",
+        "--json",
+    ]);
+    let ate = c["ate"]["rmse"].as_f64().unwrap();
+    assert_eq!(c["posed_in_both"].as_u64().unwrap() as usize, matched, "{c}");
+    assert_eq!(c["ate"]["count"].as_u64().unwrap() as usize, matched);
+    assert!((ate - own).abs() <= 1e-6 * own, "compare ATE {ate} vs reconstruct's {own}");
+
+    // compare, reconstruction first (units of the reconstruction): per sub-model ÷ its scale.
+    let c = run_json(&[
+        "compare",
+        ws.join("sparse").to_str().unwrap(),
+        gt_model.to_str().unwrap(),
+        "--align",
+        "sim3",
+        "--json",
+    ]);
+    let (mut sq_m, mut n) = (0.0, 0usize);
+    for grp in c["groups"].as_array().unwrap() {
+        let scale = grp["alignment"]["a_from_b"]["scale"].as_f64().unwrap();
+        let k = grp["ate"]["count"].as_u64().unwrap() as usize;
+        let rmse_m = grp["ate"]["rmse"].as_f64().unwrap() / scale;
+        sq_m += rmse_m * rmse_m * k as f64;
+        n += k;
+    }
+    assert_eq!(n, matched);
+    let reverse_m = (sq_m / n as f64).sqrt();
+    println!(
+        "clip60 fast vs ground truth over {matched} frames: reconstruct {own:.9} m ({:.4}% of the {:.3} m path), \
+         test {test_rmse:.9} m, compare truth-first {ate:.9} m (rel. diff {:.1e}), compare reconstruction-first \
+         {:.9} units = {reverse_m:.9} m (rel. diff {:.1e})",
+        100.0 * g["centre_rmse_fraction_of_path"].as_f64().unwrap(),
+        g["path_length"].as_f64().unwrap(),
+        (ate - own).abs() / own,
+        c["ate"]["rmse"].as_f64().unwrap(),
+        (reverse_m - own).abs() / own
+    );
+    assert!((reverse_m - own).abs() <= 1e-3 * own, "reverse compare {reverse_m} m vs reconstruct's {own} m");
+}

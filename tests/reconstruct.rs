@@ -51,3 +51,45 @@ fn profiles_lists_every_builtin_with_a_purpose() {
     let ego = common::run_ok(["profiles", "egoloc"]);
     assert!(ego.contains("--Mapper.ba_global_max_refinements 3"), "{ego}");
 }
+
+/// `--ground-truth` is read before anything runs: a missing path or too few poses stop the run
+/// naming it (COLMAP is not even looked for here).
+#[test]
+fn bad_ground_truth_fails_before_any_stage() {
+    let tmp = tempfile::tempdir().unwrap();
+    let images = tmp.path().join("images");
+    std::fs::create_dir_all(&images).unwrap();
+    std::fs::write(images.join("frame_000000.jpg"), b"not decoded before validation").unwrap();
+    let few = tmp.path().join("poses.json");
+    let mut t = vq3d_colmap::poses::PoseTable::with_len(2);
+    for i in 0..2 {
+        t.set(
+            i,
+            vq3d_colmap::poses::FramePose {
+                cam_from_world: vq3d_colmap::geometry::Rigid3::identity(),
+                good: true,
+                source: "ground_truth".into(),
+            },
+        );
+    }
+    t.write_json(&few).unwrap();
+    let ws = tmp.path().join("ws");
+    for (gt, want) in [(tmp.path().join("nonexistent").join("poses.json"), "nonexistent"), (few.clone(), "at least 3")]
+    {
+        let out = common::run_bin([
+            "reconstruct".as_ref(),
+            "--images".as_ref(),
+            images.as_os_str(),
+            "--workspace".as_ref(),
+            ws.as_os_str(),
+            "--colmap".as_ref(),
+            "/nonexistent/colmap".as_ref(),
+            "--ground-truth".as_ref(),
+            gt.as_os_str(),
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(err.contains("--ground-truth") && err.contains(want) && !err.contains("/nonexistent/colmap"), "{err}");
+        assert!(!ws.exists());
+    }
+}

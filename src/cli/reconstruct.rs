@@ -42,6 +42,11 @@ pub struct ReconstructArgs {
     /// Scan uid to look up in `--intrinsics`.
     #[arg(long, requires = "intrinsics", value_name = "UID")]
     pub scan: Option<String>,
+    /// Known poses to measure the result against (a COLMAP model or sparse/ folder such as a
+    /// synthetic clip's gt/sparse/0, or a poses file): report.json's `ground_truth` gets the
+    /// camera-centre RMSE after aligning each sub-model by a similarity.
+    #[arg(long, value_name = "PATH")]
+    pub ground_truth: Option<PathBuf>,
     /// Threads per COLMAP stage (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -103,6 +108,7 @@ impl ReconstructArgs {
             camera_params: self.camera_params.clone(),
             intrinsics: self.intrinsics.clone(),
             scan: self.scan.clone(),
+            ground_truth: self.ground_truth.clone(),
             threads: self.threads,
             stride: self.stride,
             fps: self.fps,
@@ -141,6 +147,18 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
                         subs.join(", "),
                         report.workspace.join(crate::pipeline::reconstruct::REPORT).display()
                     );
+                }
+                if let Some(g) = &report.ground_truth {
+                    match g.centre_rmse {
+                        Some(r) => println!(
+                            "ground truth {}: centre RMSE {r:.6} over {} frames ({:.3}% of the {:.3} path; sim3 per sub-model)",
+                            g.path.display(),
+                            g.matched,
+                            100.0 * g.centre_rmse_fraction_of_path.unwrap_or(f64::NAN),
+                            g.path_length
+                        ),
+                        None => println!("ground truth {}: no sub-model could be aligned", g.path.display()),
+                    }
                 }
             }
             Ok(0)

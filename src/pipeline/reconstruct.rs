@@ -11,6 +11,7 @@
 //! `frames.json`, `logs/<stage>.log`, `manifest.json`, `report.json`.
 
 pub mod frames;
+pub mod ground_truth;
 pub mod manifest;
 pub mod stats;
 
@@ -54,6 +55,10 @@ pub struct ReconstructOptions {
     pub intrinsics: Option<PathBuf>,
     /// The scan uid to look up in `intrinsics`.
     pub scan: Option<String>,
+    /// Known camera poses (a COLMAP model or `sparse/` folder, or a poses file): the report
+    /// gets the centre error after a similarity alignment of each sub-model
+    /// ([`ground_truth::GroundTruthStats`]).
+    pub ground_truth: Option<PathBuf>,
     /// Threads per COLMAP stage (COLMAP's default: all cores).
     pub threads: Option<usize>,
     /// Use every `stride`-th frame.
@@ -93,6 +98,7 @@ impl Default for ReconstructOptions {
             camera_params: None,
             intrinsics: None,
             scan: None,
+            ground_truth: None,
             threads: None,
             stride: None,
             fps: None,
@@ -189,6 +195,9 @@ pub struct ReconstructReport {
     pub children_wall_s: f64,
     pub database: Option<DatabaseStats>,
     pub model: Option<ModelStats>,
+    /// With `--ground-truth`: camera-centre error after aligning each sub-model to it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_truth: Option<ground_truth::GroundTruthStats>,
 }
 
 impl ReconstructReport {
@@ -435,6 +444,13 @@ async fn run(
     let fixed_camera = resolve_fixed_camera(opts).await?;
     report.intrinsics_file = opts.intrinsics.as_deref().map(abs);
     report.fixed_camera = fixed_camera.clone();
+    let gt = match &opts.ground_truth {
+        Some(p) => Some(
+            ground_truth::GroundTruth::read(&abs(p))
+                .map_err(|e| ReconstructError::Input(format!("--ground-truth: {e}")))?,
+        ),
+        None => None,
+    };
 
     let mut colmap = Colmap::detect(&opts.colmap).await?;
     report.colmap_version = colmap.version.to_string();
@@ -761,6 +777,20 @@ async fn run(
         stats::model_stats(&sparse, frame_map.frames.len())
             .map_err(|message| ReconstructError::Stage { stage: "mapper".into(), message })?,
     );
+    if let Some(gt) = &gt {
+        let g = ground_truth::compare_to_ground_truth(&sparse, &frame_map, gt)
+            .map_err(|e| ReconstructError::Input(format!("--ground-truth: {e}")))?;
+        if let Some(r) = g.centre_rmse {
+            tracing::info!(
+                "ground truth {}: centre RMSE {r:.6} over {} frames ({:.3}% of the {:.3} path)",
+                gt.path.display(),
+                g.matched,
+                100.0 * g.centre_rmse_fraction_of_path.unwrap_or(f64::NAN),
+                g.path_length
+            );
+        }
+        report.ground_truth = Some(g);
+    }
     Ok(())
 }
 
