@@ -368,13 +368,13 @@ fn sfm_points_give_the_depth() {
                 let uv = pinhole().project(&x_cam).unwrap();
                 assert!(uv.x > b[0] && uv.x < b[1]);
                 let xyz = p.inverse().transform_point(&x_cam);
-                img.points2d.push(Point2D { xy: uv, point3d_id: Some(next_point) });
+                img.points2d.push(Point2D::new(uv, Some(next_point)));
                 rec.points3d
                     .insert(next_point, Point3D { id: next_point, xyz, rgb: [0; 3], error: 0.1, track: vec![] });
                 next_point += 1;
             }
         }
-        img.points2d.push(Point2D { xy: Vector2::new(1.0, 1.0), point3d_id: None });
+        img.points2d.push(Point2D::new(Vector2::new(1.0, 1.0), None));
         rec.images.insert(img.id, img);
     }
     let sfm = std::sync::Arc::new(SfmIndex::new(&[rec]));

@@ -88,7 +88,7 @@ impl SfmIndex {
                 let obs: Vec<(Vector2<f64>, Vector3<f64>)> = img
                     .points2d
                     .iter()
-                    .filter_map(|p| p.point3d_id.and_then(|id| rec.points3d.get(&id)).map(|x| (p.xy, x.xyz)))
+                    .filter_map(|p| p.point3d().and_then(|id| rec.points3d.get(&id)).map(|x| (p.xy, x.xyz)))
                     .collect();
                 let better = frames.get(&f).is_none_or(|(_, o): &(Rigid3, Vec<_>)| o.len() < obs.len());
                 if better {

@@ -8,23 +8,32 @@
 //! - points3D: `u64 n`, then per point `u64 id, f64 x y z, u8 r g b, f64 error, u64 track_len,
 //!   (u32 image_id, u32 point2D_idx)[track_len]`.
 //!
-//! Readers stream through a `BufRead` whose total length is known, check every count against
-//! the bytes that remain before allocating, and report errors with the byte offset and record.
+//! Readers pull the file in large chunks into one buffer and parse records from byte slices
+//! (`from_le_bytes`); the total length is known, so every count is checked against the bytes
+//! that remain before anything is allocated, and errors give the byte offset and the record.
+//! Writers fill a large buffer with whole records and hand it to the file in big writes.
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, Read, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Vector2, Vector3};
 
-use super::{
-    Camera, INVALID_POINT3D_ID, Image, ModelError, Point2D, Point3D, TrackElement, qvec_to_rigid, rigid_to_qvec,
-};
+use super::{Camera, Image, ModelError, Point2D, Point3D, PointsCheck, TrackElement, qvec_to_rigid, rigid_to_qvec};
 use crate::colmap::camera_models::CameraModel;
+
+/// Bytes pulled from the file per read (the buffer grows beyond this only for a record that
+/// is larger, which the counts checked against the file length bound).
+const READ_CHUNK: usize = 1 << 20;
+/// Writers hand their buffer to the file once it holds this much.
+const WRITE_CHUNK: usize = 1 << 20;
 
 pub(crate) struct BinReader<R> {
     r: R,
-    pos: u64,
+    /// File bytes `base .. base + buf.len()`; `buf[at..]` is not parsed yet.
+    buf: Vec<u8>,
+    at: usize,
+    base: u64,
     len: u64,
     path: PathBuf,
     kind: &'static str,
@@ -32,9 +41,19 @@ pub(crate) struct BinReader<R> {
     id: Option<u64>,
 }
 
-impl<R: BufRead> BinReader<R> {
+impl<R: Read> BinReader<R> {
     pub(crate) fn new(r: R, len: u64, path: &Path) -> Self {
-        BinReader { r, pos: 0, len, path: path.to_path_buf(), kind: "header", index: None, id: None }
+        BinReader {
+            r,
+            buf: Vec::new(),
+            at: 0,
+            base: 0,
+            len,
+            path: path.to_path_buf(),
+            kind: "header",
+            index: None,
+            id: None,
+        }
     }
 
     fn record(&mut self, kind: &'static str, index: u64) {
@@ -43,6 +62,7 @@ impl<R: BufRead> BinReader<R> {
         self.id = None;
     }
 
+    #[cold]
     fn err(&self, at: u64, message: String) -> ModelError {
         let record = match (self.index, self.id) {
             (Some(i), Some(id)) => format!("{} #{i} (id {id})", self.kind),
@@ -52,47 +72,82 @@ impl<R: BufRead> BinReader<R> {
         ModelError::Invalid { path: self.path.clone(), location: format!("byte {at}"), record, message }
     }
 
-    fn remaining(&self) -> u64 {
-        self.len.saturating_sub(self.pos)
+    #[inline]
+    fn pos(&self) -> u64 {
+        self.base + self.at as u64
     }
 
-    fn fill(&mut self, buf: &mut [u8], what: &str) -> Result<(), ModelError> {
-        let n = buf.len() as u64;
-        if n > self.remaining() {
-            return Err(self.err(
-                self.pos,
-                format!("file ends at byte {}, expected {what} ({n} bytes) (truncated file?)", self.len),
-            ));
+    #[inline]
+    fn remaining(&self) -> u64 {
+        self.len.saturating_sub(self.pos())
+    }
+
+    #[cold]
+    fn truncated(&self, at: u64, what: &str, n: u64) -> ModelError {
+        self.err(at, format!("file ends at byte {}, expected {what} ({n} bytes) (truncated file?)", self.len))
+    }
+
+    /// The next `n` bytes of the file (consumed).
+    #[inline]
+    fn bytes(&mut self, n: usize, what: &str) -> Result<&[u8], ModelError> {
+        if self.buf.len() - self.at < n {
+            self.refill(n, what)?;
         }
-        if let Err(e) = self.r.read_exact(buf) {
-            return Err(self.err(self.pos, format!("cannot read {what}: {e}")));
+        let s = &self.buf[self.at..self.at + n];
+        self.at += n;
+        Ok(s)
+    }
+
+    /// Makes at least `n` unparsed bytes available in `buf` (reading a chunk or more).
+    #[cold]
+    #[inline(never)]
+    fn refill(&mut self, n: usize, what: &str) -> Result<(), ModelError> {
+        if n as u64 > self.remaining() {
+            return Err(self.truncated(self.pos(), what, n as u64));
         }
-        self.pos += n;
+        self.buf.drain(..self.at);
+        self.base += self.at as u64;
+        self.at = 0;
+        let have = self.buf.len();
+        // `n <= remaining = len - base`, so this is at least `n` and never past the end.
+        let want = (n.max(READ_CHUNK) as u64).min(self.len - self.base) as usize;
+        self.buf.resize(want, 0);
+        if let Err(e) = self.r.read_exact(&mut self.buf[have..]) {
+            self.buf.truncate(have);
+            return Err(self.err(self.pos(), format!("cannot read {what}: {e}")));
+        }
         Ok(())
     }
 
+    #[inline]
     fn array<const N: usize>(&mut self, what: &str) -> Result<[u8; N], ModelError> {
-        let mut b = [0u8; N];
-        self.fill(&mut b, what)?;
-        Ok(b)
+        Ok(self.bytes(N, what)?.try_into().unwrap())
     }
 
+    #[inline]
     fn u32(&mut self, what: &str) -> Result<u32, ModelError> {
         Ok(u32::from_le_bytes(self.array(what)?))
     }
+    #[inline]
     fn i32(&mut self, what: &str) -> Result<i32, ModelError> {
         Ok(i32::from_le_bytes(self.array(what)?))
     }
+    #[inline]
     fn u64(&mut self, what: &str) -> Result<u64, ModelError> {
         Ok(u64::from_le_bytes(self.array(what)?))
     }
+
+    /// `N` finite f64s. A truncation is reported at the first value that is cut.
+    #[inline]
     fn f64s<const N: usize>(&mut self, what: &str) -> Result<[f64; N], ModelError> {
-        let at = self.pos;
+        let at = self.pos();
+        if ((8 * N) as u64) > self.remaining() {
+            return Err(self.truncated(at + 8 * (self.remaining() / 8), what, 8));
+        }
+        let b = self.bytes(8 * N, what)?;
         let mut out = [0f64; N];
-        let mut b = [0u8; 8];
-        for v in out.iter_mut() {
-            self.fill(&mut b, what)?;
-            *v = f64::from_le_bytes(b);
+        for (v, c) in out.iter_mut().zip(b.chunks_exact(8)) {
+            *v = f64::from_le_bytes(c.try_into().unwrap());
         }
         if out.iter().any(|v| !v.is_finite()) {
             return Err(self.err(at, format!("{what} must be finite numbers, found {out:?}")));
@@ -101,8 +156,9 @@ impl<R: BufRead> BinReader<R> {
     }
 
     /// A record count, checked against the bytes left in the file (`min_size` per record).
+    #[inline]
     fn count(&mut self, what: &str, min_size: u64) -> Result<u64, ModelError> {
-        let at = self.pos;
+        let at = self.pos();
         let n = self.u64(what)?;
         let rem = self.remaining();
         if n.checked_mul(min_size).is_none_or(|b| b > rem) {
@@ -118,41 +174,49 @@ impl<R: BufRead> BinReader<R> {
     }
 
     fn name(&mut self) -> Result<String, ModelError> {
-        let at = self.pos;
-        let mut buf = Vec::new();
-        let limit = self.remaining();
-        let read = (&mut self.r).take(limit).read_until(0, &mut buf);
-        match read {
-            Err(e) => return Err(self.err(at, format!("cannot read the image name: {e}"))),
-            Ok(n) => self.pos += n as u64,
-        }
-        if buf.last() != Some(&0) {
-            return Err(self.err(at, "image name is not NUL-terminated (file ends inside the name)".into()));
-        }
-        buf.pop();
-        if buf.is_empty() {
+        let at = self.pos();
+        let mut searched = 0;
+        let end = loop {
+            let avail = &self.buf[self.at..];
+            if let Some(k) = avail[searched..].iter().position(|&c| c == 0) {
+                break searched + k;
+            }
+            searched = avail.len();
+            let rem = self.remaining();
+            if searched as u64 >= rem {
+                return Err(self.err(at, "image name is not NUL-terminated (file ends inside the name)".into()));
+            }
+            let want = (searched.saturating_mul(2).max(searched + 1) as u64).min(rem) as usize;
+            self.refill(want, "image name")?;
+        };
+        let raw = &self.buf[self.at..self.at + end];
+        self.at += end + 1;
+        if end == 0 {
             return Err(self.err(at, "empty image name".into()));
         }
-        String::from_utf8(buf).map_err(|_| self.err(at, "image name is not valid UTF-8".into()))
+        match std::str::from_utf8(raw) {
+            Ok(s) => Ok(s.to_owned()),
+            Err(_) => Err(self.err(at, "image name is not valid UTF-8".into())),
+        }
     }
 
     fn finish(&self) -> Result<(), ModelError> {
-        if self.pos != self.len { self.kind_end_err() } else { Ok(()) }
+        if self.pos() != self.len { self.kind_end_err() } else { Ok(()) }
     }
 
     fn kind_end_err(&self) -> Result<(), ModelError> {
         Err(ModelError::Invalid {
             path: self.path.clone(),
-            location: format!("byte {}", self.pos),
+            location: format!("byte {}", self.pos()),
             record: "end of file".into(),
-            message: format!("{} unexpected bytes after the last record", self.len - self.pos),
+            message: format!("{} unexpected bytes after the last record", self.len - self.pos()),
         })
     }
 }
 
 /// Builds a large `BTreeMap` with densely packed nodes, without the half-empty nodes that
 /// one-by-one insertion leaves or the second full copy that `collect` makes: records are
-/// gathered in small sorted chunks, each bulk-built into a map, and maps of similar size are
+/// gathered in sorted chunks, each bulk-built into a map, and maps of similar size are
 /// merged (`append`, which rebuilds full nodes and frees the old ones as it goes) like a binary
 /// counter, so each record is moved O(log(n / chunk)) times.
 pub(crate) struct MapBuilder<K: Ord, V> {
@@ -162,10 +226,11 @@ pub(crate) struct MapBuilder<K: Ord, V> {
 }
 
 impl<K: Ord + Copy, V> MapBuilder<K, V> {
-    const CHUNK: usize = 1 << 13;
+    const CHUNK: usize = 1 << 16;
     pub(crate) fn new(expected: usize) -> Self {
         MapBuilder { levels: Vec::new(), chunk: Vec::with_capacity(expected.min(Self::CHUNK)), pushed: 0 }
     }
+    #[inline]
     pub(crate) fn push(&mut self, k: K, v: V) {
         if self.chunk.capacity() == 0 {
             self.chunk.reserve_exact(Self::CHUNK);
@@ -180,7 +245,9 @@ impl<K: Ord + Copy, V> MapBuilder<K, V> {
         if self.chunk.is_empty() {
             return;
         }
-        self.chunk.sort_unstable_by_key(|(k, _)| *k);
+        if !self.chunk.is_sorted_by_key(|(k, _)| *k) {
+            self.chunk.sort_unstable_by_key(|(k, _)| *k);
+        }
         // `into_iter().collect()` on the taken Vec builds the map without copying the chunk.
         let mut map: BTreeMap<K, V> = std::mem::take(&mut self.chunk).into_iter().collect();
         while let Some(last) = self.levels.last_mut() {
@@ -206,7 +273,7 @@ impl<K: Ord + Copy, V> MapBuilder<K, V> {
     }
 }
 
-pub(crate) fn read_cameras<R: BufRead>(
+pub(crate) fn read_cameras<R: Read>(
     r: R,
     len: u64,
     path: &Path,
@@ -217,10 +284,10 @@ pub(crate) fn read_cameras<R: BufRead>(
     let mut cameras = BTreeMap::new();
     for i in 0..n {
         rd.record("camera", i);
-        let start = rd.pos;
+        let start = rd.pos();
         let id = rd.u32("camera id (u32)")?;
         rd.id = Some(id as u64);
-        let model_at = rd.pos;
+        let model_at = rd.pos();
         let model_id = rd.i32("camera model id (i32)")?;
         let model = CameraModel::from_id(model_id).ok_or_else(|| {
             rd.err(model_at, format!("unknown camera model id {model_id} (known: 0..={})", CameraModel::ALL.len() - 1))
@@ -244,7 +311,7 @@ pub(crate) fn read_cameras<R: BufRead>(
     Ok(cameras)
 }
 
-pub(crate) fn read_images<R: BufRead>(
+pub(crate) fn read_images<R: Read>(
     r: R,
     len: u64,
     path: &Path,
@@ -254,34 +321,36 @@ pub(crate) fn read_images<R: BufRead>(
     // id + qvec + tvec + camera id + 1-byte name + NUL + point count.
     let n = rd.count("number of images", 4 + 56 + 4 + 2 + 8)?;
     let mut images = BTreeMap::new();
-    let mut buf = Vec::new();
     for i in 0..n {
         rd.record("image", i);
-        let start = rd.pos;
+        let start = rd.pos();
         let id = rd.u32("image id (u32)")?;
         rd.id = Some(id as u64);
-        let q_at = rd.pos;
+        let q_at = rd.pos();
         let q = rd.f64s::<4>("quaternion qw qx qy qz (f64)")?;
         let t = rd.f64s::<3>("translation tx ty tz (f64)")?;
         let cam_from_world = qvec_to_rigid(q, t).map_err(|m| rd.err(q_at, m))?;
         let camera_id = rd.u32("camera id (u32)")?;
         let name = rd.name()?;
         let np = rd.count("number of 2D points", 24)? as usize;
-        let pts_at = rd.pos;
-        buf.resize(np * 24, 0);
-        rd.fill(&mut buf, "2D points (f64 x, f64 y, u64 point3D id)")?;
+        let pts_at = rd.pos();
+        let bytes = rd.bytes(np * 24, "2D points (f64 x, f64 y, u64 point3D id)")?;
         let mut points2d = Vec::with_capacity(np);
-        for (k, c) in buf.chunks_exact(24).enumerate() {
+        let mut bad = None;
+        for c in bytes.chunks_exact(24) {
             let x = f64::from_le_bytes(c[0..8].try_into().unwrap());
             let y = f64::from_le_bytes(c[8..16].try_into().unwrap());
-            let pid = u64::from_le_bytes(c[16..24].try_into().unwrap());
+            let point3d_id = u64::from_le_bytes(c[16..24].try_into().unwrap());
             if !(x.is_finite() && y.is_finite()) {
-                return Err(rd.err(
-                    pts_at + 24 * k as u64,
-                    format!("2D point {k}: coordinates must be finite, found ({x}, {y})"),
-                ));
+                bad = Some((points2d.len(), x, y));
+                break;
             }
-            points2d.push(Point2D { xy: Vector2::new(x, y), point3d_id: (pid != INVALID_POINT3D_ID).then_some(pid) });
+            points2d.push(Point2D { xy: Vector2::new(x, y), point3d_id });
+        }
+        if let Some((k, x, y)) = bad {
+            return Err(
+                rd.err(pts_at + 24 * k as u64, format!("2D point {k}: coordinates must be finite, found ({x}, {y})"))
+            );
         }
         if images.insert(id, Image { id, cam_from_world, camera_id, name, points2d }).is_some() {
             return Err(rd.err(start, format!("duplicate image id {id}")));
@@ -295,16 +364,19 @@ pub(crate) fn read_images<R: BufRead>(
     Ok(images)
 }
 
-pub(crate) fn read_points3d<R: BufRead>(
+pub(crate) fn read_points3d<R: Read>(
     r: R,
     len: u64,
     path: &Path,
     mut order: Option<&mut Vec<u64>>,
+    mut check: Option<&mut PointsCheck>,
 ) -> Result<BTreeMap<u64, Point3D>, ModelError> {
     let mut rd = BinReader::new(r, len, path);
     let n = rd.count("number of points", 8 + 24 + 3 + 8 + 8)?;
+    if let Some(c) = check.as_deref_mut() {
+        c.expect(n);
+    }
     let mut points = MapBuilder::new(n as usize);
-    let mut buf = Vec::new();
     for i in 0..n {
         rd.record("point3D", i);
         let id = rd.u64("point3D id (u64)")?;
@@ -313,15 +385,15 @@ pub(crate) fn read_points3d<R: BufRead>(
         let rgb = rd.array::<3>("color r g b (u8)")?;
         let [error] = rd.f64s::<1>("reprojection error (f64)")?;
         let nt = rd.count("track length", 8)? as usize;
-        buf.resize(nt * 8, 0);
-        rd.fill(&mut buf, "track (u32 image id, u32 point2D index)")?;
-        let track = buf
-            .chunks_exact(8)
-            .map(|c| TrackElement {
-                image_id: u32::from_le_bytes(c[0..4].try_into().unwrap()),
-                point2d_idx: u32::from_le_bytes(c[4..8].try_into().unwrap()),
-            })
-            .collect();
+        let bytes = rd.bytes(nt * 8, "track (u32 image id, u32 point2D index)")?;
+        let mut track = Vec::with_capacity(nt);
+        track.extend(bytes.chunks_exact(8).map(|c| TrackElement {
+            image_id: u32::from_le_bytes(c[0..4].try_into().unwrap()),
+            point2d_idx: u32::from_le_bytes(c[4..8].try_into().unwrap()),
+        }));
+        if let Some(c) = check.as_deref_mut() {
+            c.point(id, &track);
+        }
         points.push(id, Point3D { id, xyz: Vector3::from(xyz), rgb, error, track });
         if let Some(o) = order.as_deref_mut() {
             o.push(id);
@@ -337,72 +409,107 @@ pub(crate) fn read_points3d<R: BufRead>(
     })
 }
 
+/// Collects whole records in a large buffer and hands it to `w` in big writes.
+struct ChunkWriter<'w, W: Write> {
+    w: &'w mut W,
+    buf: Vec<u8>,
+}
+
+impl<'w, W: Write> ChunkWriter<'w, W> {
+    fn new(w: &'w mut W, total_hint: usize) -> Self {
+        ChunkWriter { w, buf: Vec::with_capacity(total_hint.min(WRITE_CHUNK) + 4096) }
+    }
+    /// Hands the buffer over once it is full enough.
+    #[inline]
+    fn record_done(&mut self) -> std::io::Result<()> {
+        if self.buf.len() >= WRITE_CHUNK {
+            self.w.write_all(&self.buf)?;
+            self.buf.clear();
+        }
+        Ok(())
+    }
+    fn finish(self) -> std::io::Result<()> {
+        self.w.write_all(&self.buf)
+    }
+}
+
 pub(crate) fn write_cameras<'a, W: Write>(
     w: &mut W,
     cams: impl ExactSizeIterator<Item = &'a Camera>,
 ) -> std::io::Result<()> {
-    w.write_all(&(cams.len() as u64).to_le_bytes())?;
+    let mut out = ChunkWriter::new(w, 8 + cams.len() * 64);
+    out.buf.extend_from_slice(&(cams.len() as u64).to_le_bytes());
     for c in cams {
-        w.write_all(&c.id.to_le_bytes())?;
-        w.write_all(&c.model.id().to_le_bytes())?;
-        w.write_all(&c.width.to_le_bytes())?;
-        w.write_all(&c.height.to_le_bytes())?;
+        let b = &mut out.buf;
+        b.extend_from_slice(&c.id.to_le_bytes());
+        b.extend_from_slice(&c.model.id().to_le_bytes());
+        b.extend_from_slice(&c.width.to_le_bytes());
+        b.extend_from_slice(&c.height.to_le_bytes());
         for p in &c.params {
-            w.write_all(&p.to_le_bytes())?;
+            b.extend_from_slice(&p.to_le_bytes());
         }
+        out.record_done()?;
     }
-    Ok(())
+    out.finish()
 }
 
 pub(crate) fn write_images<'a, W: Write>(
     w: &mut W,
     images: impl ExactSizeIterator<Item = &'a Image>,
 ) -> std::io::Result<()> {
-    w.write_all(&(images.len() as u64).to_le_bytes())?;
-    let mut buf = Vec::new();
+    let mut out = ChunkWriter::new(w, usize::MAX);
+    out.buf.extend_from_slice(&(images.len() as u64).to_le_bytes());
     for im in images {
-        buf.clear();
-        buf.extend_from_slice(&im.id.to_le_bytes());
+        let b = &mut out.buf;
+        b.reserve(4 + 56 + 4 + im.name.len() + 1 + 8 + 24 * im.points2d.len());
+        b.extend_from_slice(&im.id.to_le_bytes());
         let (q, t) = rigid_to_qvec(&im.cam_from_world);
         for v in q.iter().chain(t.iter()) {
-            buf.extend_from_slice(&v.to_le_bytes());
+            b.extend_from_slice(&v.to_le_bytes());
         }
-        buf.extend_from_slice(&im.camera_id.to_le_bytes());
-        buf.extend_from_slice(im.name.as_bytes());
-        buf.push(0);
-        buf.extend_from_slice(&(im.points2d.len() as u64).to_le_bytes());
+        b.extend_from_slice(&im.camera_id.to_le_bytes());
+        b.extend_from_slice(im.name.as_bytes());
+        b.push(0);
+        b.extend_from_slice(&(im.points2d.len() as u64).to_le_bytes());
         for p in &im.points2d {
-            buf.extend_from_slice(&p.xy.x.to_le_bytes());
-            buf.extend_from_slice(&p.xy.y.to_le_bytes());
-            buf.extend_from_slice(&p.point3d_id.unwrap_or(INVALID_POINT3D_ID).to_le_bytes());
+            let mut r = [0u8; 24];
+            r[0..8].copy_from_slice(&p.xy.x.to_le_bytes());
+            r[8..16].copy_from_slice(&p.xy.y.to_le_bytes());
+            r[16..24].copy_from_slice(&p.point3d_id.to_le_bytes());
+            b.extend_from_slice(&r);
         }
-        w.write_all(&buf)?;
+        out.record_done()?;
     }
-    Ok(())
+    out.finish()
 }
 
 pub(crate) fn write_points3d<'a, W: Write>(
     w: &mut W,
     points: impl ExactSizeIterator<Item = &'a Point3D>,
 ) -> std::io::Result<()> {
-    w.write_all(&(points.len() as u64).to_le_bytes())?;
-    let mut buf = Vec::with_capacity(128);
+    let mut out = ChunkWriter::new(w, usize::MAX);
+    out.buf.extend_from_slice(&(points.len() as u64).to_le_bytes());
     for p in points {
-        buf.clear();
-        buf.extend_from_slice(&p.id.to_le_bytes());
-        for v in p.xyz.iter() {
-            buf.extend_from_slice(&v.to_le_bytes());
-        }
-        buf.extend_from_slice(&p.rgb);
-        buf.extend_from_slice(&p.error.to_le_bytes());
-        buf.extend_from_slice(&(p.track.len() as u64).to_le_bytes());
+        let b = &mut out.buf;
+        let mut r = [0u8; 51];
+        r[0..8].copy_from_slice(&p.id.to_le_bytes());
+        r[8..16].copy_from_slice(&p.xyz.x.to_le_bytes());
+        r[16..24].copy_from_slice(&p.xyz.y.to_le_bytes());
+        r[24..32].copy_from_slice(&p.xyz.z.to_le_bytes());
+        r[32..35].copy_from_slice(&p.rgb);
+        r[35..43].copy_from_slice(&p.error.to_le_bytes());
+        r[43..51].copy_from_slice(&(p.track.len() as u64).to_le_bytes());
+        b.extend_from_slice(&r);
+        b.reserve(8 * p.track.len());
         for t in &p.track {
-            buf.extend_from_slice(&t.image_id.to_le_bytes());
-            buf.extend_from_slice(&t.point2d_idx.to_le_bytes());
+            let mut e = [0u8; 8];
+            e[0..4].copy_from_slice(&t.image_id.to_le_bytes());
+            e[4..8].copy_from_slice(&t.point2d_idx.to_le_bytes());
+            b.extend_from_slice(&e);
         }
-        w.write_all(&buf)?;
+        out.record_done()?;
     }
-    Ok(())
+    out.finish()
 }
 
 /// Parses a whole `cameras.bin` held in memory (for fuzzing and tests).
@@ -417,5 +524,5 @@ pub fn parse_images(bytes: &[u8]) -> Result<BTreeMap<u32, Image>, ModelError> {
 
 /// Parses a whole `points3D.bin` held in memory.
 pub fn parse_points3d(bytes: &[u8]) -> Result<BTreeMap<u64, Point3D>, ModelError> {
-    read_points3d(bytes, bytes.len() as u64, Path::new("points3D.bin"), None)
+    read_points3d(bytes, bytes.len() as u64, Path::new("points3D.bin"), None, None)
 }

@@ -150,9 +150,14 @@ pub fn detect_format(dir: &Path) -> Result<ModelFormat, ModelError> {
     })
 }
 
-fn open(path: &Path) -> Result<(BufReader<File>, u64), ModelError> {
+fn open_raw(path: &Path) -> Result<(File, u64), ModelError> {
     let f = File::open(path).map_err(|e| ModelError::io(path, e))?;
     let len = f.metadata().map_err(|e| ModelError::io(path, e))?.len();
+    Ok((f, len))
+}
+
+fn open(path: &Path) -> Result<(BufReader<File>, u64), ModelError> {
+    let (f, len) = open_raw(path)?;
     Ok((BufReader::with_capacity(1 << 16, f), len))
 }
 
@@ -173,16 +178,22 @@ fn read_model_impl(dir: &Path, mut order: Option<&mut ModelOrder>) -> Result<Rec
     let file = |n: &str| dir.join(format!("{n}.{}", format.ext()));
     let (cameras, images, points3d) = match format {
         ModelFormat::Binary => {
+            // The readers do their own large buffered reads: no `BufReader` in between.
             let p = file("cameras");
-            let (r, len) = open(&p)?;
+            let (r, len) = open_raw(&p)?;
             let cameras = binary::read_cameras(r, len, &p, order.as_deref_mut().map(|o| &mut o.cameras))?;
             let p = file("images");
-            let (r, len) = open(&p)?;
+            let (r, len) = open_raw(&p)?;
             let images = binary::read_images(r, len, &p, order.as_deref_mut().map(|o| &mut o.images))?;
             let p = file("points3D");
-            let (r, len) = open(&p)?;
-            let points = binary::read_points3d(r, len, &p, order.map(|o| &mut o.points3d))?;
-            (cameras, images, points)
+            let (r, len) = open_raw(&p)?;
+            // Tracks are checked against the images while their bytes are at hand, and the
+            // point ids gathered for the 2D points' check, instead of a second pass.
+            let mut check = PointsCheck::new(ImageLens::new(&images));
+            let points = binary::read_points3d(r, len, &p, order.map(|o| &mut o.points3d), Some(&mut check))?;
+            let rec = Reconstruction { cameras, images, points3d: points };
+            check_references(&rec, &file("images"), &file("points3D"), Some(check))?;
+            return Ok(rec);
         }
         ModelFormat::Text => {
             let p = file("cameras");
@@ -195,8 +206,48 @@ fn read_model_impl(dir: &Path, mut order: Option<&mut ModelOrder>) -> Result<Rec
         }
     };
     let rec = Reconstruction { cameras, images, points3d };
-    check_references(&rec, &file("images"), &file("points3D"))?;
+    check_references(&rec, &file("images"), &file("points3D"), None)?;
     Ok(rec)
+}
+
+/// Reference checks done by the binary points3D reader as it goes: each track element against
+/// the images (the failure with the smallest point id is kept, as a pass in id order would
+/// report it), and the set of point ids (a bitmap while they are dense).
+pub(crate) struct PointsCheck {
+    lens: ImageLens,
+    bad_track: Option<(u64, TrackElement)>,
+    bits: Vec<u64>,
+    bits_limit: u64,
+    all_in_bits: bool,
+}
+
+impl PointsCheck {
+    fn new(lens: ImageLens) -> Self {
+        PointsCheck { lens, bad_track: None, bits: Vec::new(), bits_limit: 0, all_in_bits: true }
+    }
+
+    /// The file declares `n` points (already checked against its length).
+    pub(crate) fn expect(&mut self, n: u64) {
+        self.bits_limit = n.saturating_mul(64).saturating_add(1 << 20);
+    }
+
+    #[inline]
+    pub(crate) fn point(&mut self, id: u64, track: &[TrackElement]) {
+        if id <= self.bits_limit {
+            let w = (id / 64) as usize;
+            if w >= self.bits.len() {
+                self.bits.resize(w + 1, 0);
+            }
+            self.bits[w] |= 1 << (id % 64);
+        } else {
+            self.all_in_bits = false;
+        }
+        if let Some(t) = track.iter().find(|t| !self.lens.has(t.image_id, t.point2d_idx))
+            && self.bad_track.is_none_or(|(min, _)| id < min)
+        {
+            self.bad_track = Some((id, *t));
+        }
+    }
 }
 
 /// Membership of ids: a bitmap when the ids are dense enough (COLMAP's are), else the map.
@@ -226,16 +277,69 @@ impl<'a, V> IdSet<'a, V> {
     }
 }
 
+/// Number of 2D points per image id: a table indexed by id when the ids are dense enough
+/// (COLMAP's are), else a sorted table (binary search stays in cache).
+enum ImageLens {
+    /// `table[id]` = number of 2D points + 1, 0 for no such image.
+    Dense(Vec<u64>),
+    Sorted(Vec<(u32, u64)>),
+}
+
+impl ImageLens {
+    fn new(images: &std::collections::BTreeMap<u32, Image>) -> Self {
+        match images.keys().next_back() {
+            Some(&max) if (max as u64) <= 16 * images.len() as u64 + 4096 => {
+                let mut table = vec![0u64; max as usize + 1];
+                for im in images.values() {
+                    table[im.id as usize] = im.points2d.len() as u64 + 1;
+                }
+                ImageLens::Dense(table)
+            }
+            _ => ImageLens::Sorted(images.values().map(|im| (im.id, im.points2d.len() as u64)).collect()),
+        }
+    }
+
+    #[inline]
+    fn has(&self, image_id: u32, point2d_idx: u32) -> bool {
+        match self {
+            ImageLens::Dense(t) => t.get(image_id as usize).is_some_and(|&n| (point2d_idx as u64) + 1 < n),
+            ImageLens::Sorted(v) => {
+                v.binary_search_by_key(&image_id, |&(id, _)| id).is_ok_and(|i| (point2d_idx as u64) < v[i].1)
+            }
+        }
+    }
+}
+
 /// Cross-references: each image's camera exists; each track element names an existing image
 /// and 2D point; each 2D point's 3D point exists. Linear time with cache-friendly lookups.
-fn check_references(rec: &Reconstruction, images_path: &Path, points_path: &Path) -> Result<(), ModelError> {
+/// `pre`: what the reader already checked and collected (see [`PointsCheck`]).
+fn check_references(
+    rec: &Reconstruction,
+    images_path: &Path,
+    points_path: &Path,
+    pre: Option<PointsCheck>,
+) -> Result<(), ModelError> {
     let invalid = |path: &Path, record: String, message: String| ModelError::Invalid {
         path: path.to_path_buf(),
         location: "after reading".into(),
         record,
         message,
     };
-    let points = IdSet::new(&rec.points3d);
+    let track_err = |id: u64, t: &TrackElement| {
+        invalid(
+            points_path,
+            format!("point3D id {id}"),
+            format!(
+                "track element (image {}, 2D point {}) does not exist in the images file",
+                t.image_id, t.point2d_idx
+            ),
+        )
+    };
+    let (points, bad_track) = match pre {
+        Some(c) if c.all_in_bits => (IdSet::Bits(c.bits), Some(c.bad_track)),
+        Some(c) => (IdSet::Map(&rec.points3d), Some(c.bad_track)),
+        None => (IdSet::new(&rec.points3d), None),
+    };
     for im in rec.images.values() {
         if !rec.cameras.contains_key(&im.camera_id) {
             return Err(invalid(
@@ -245,7 +349,7 @@ fn check_references(rec: &Reconstruction, images_path: &Path, points_path: &Path
             ));
         }
         for (k, p) in im.points2d.iter().enumerate() {
-            if let Some(pid) = p.point3d_id
+            if let Some(pid) = p.point3d()
                 && !points.contains(pid)
             {
                 return Err(invalid(
@@ -256,23 +360,16 @@ fn check_references(rec: &Reconstruction, images_path: &Path, points_path: &Path
             }
         }
     }
-    // Number of 2D points per image id, as a sorted table (binary search stays in cache).
-    let lens: Vec<(u32, usize)> = rec.images.values().map(|im| (im.id, im.points2d.len())).collect();
+    if let Some(bad) = bad_track {
+        return match bad {
+            Some((id, t)) => Err(track_err(id, &t)),
+            None => Ok(()),
+        };
+    }
+    let lens = ImageLens::new(&rec.images);
     for p in rec.points3d.values() {
-        for t in &p.track {
-            let ok = lens
-                .binary_search_by_key(&t.image_id, |&(id, _)| id)
-                .is_ok_and(|i| (t.point2d_idx as usize) < lens[i].1);
-            if !ok {
-                return Err(invalid(
-                    points_path,
-                    format!("point3D id {}", p.id),
-                    format!(
-                        "track element (image {}, 2D point {}) does not exist in the images file",
-                        t.image_id, t.point2d_idx
-                    ),
-                ));
-            }
+        if let Some(t) = p.track.iter().find(|t| !lens.has(t.image_id, t.point2d_idx)) {
+            return Err(track_err(p.id, t));
         }
     }
     Ok(())
@@ -350,9 +447,6 @@ fn validate_for_write(rec: &Reconstruction, dir: &Path, format: ModelFormat) -> 
         if let Some(k) = im.points2d.iter().position(|p| !(p.xy.x.is_finite() && p.xy.y.is_finite())) {
             return Err(bad("images", record(), format!("2D point {k} has non-finite coordinates")));
         }
-        if im.points2d.iter().any(|p| p.point3d_id == Some(INVALID_POINT3D_ID)) {
-            return Err(bad("images", record(), "a 2D point uses the reserved id u64::MAX (write None)".into()));
-        }
     }
     for (id, p) in &rec.points3d {
         if p.id != *id {
@@ -428,9 +522,20 @@ pub fn write_model(
     }
     match format {
         ModelFormat::Binary => {
-            write_file(&path("cameras"), |w| binary::write_cameras(w, records!(rec.cameras, cameras)))?;
-            write_file(&path("images"), |w| binary::write_images(w, records!(rec.images, images)))?;
-            write_file(&path("points3D"), |w| binary::write_points3d(w, records!(rec.points3d, points3d)))?;
+            // points3D.bin on a second thread (the files are independent and about equally big);
+            // errors are reported in file order.
+            let (first, points) = std::thread::scope(|s| {
+                let points = s.spawn(|| {
+                    write_file(&path("points3D"), |w| binary::write_points3d(w, records!(rec.points3d, points3d)))
+                });
+                let first = write_file(&path("cameras"), |w| binary::write_cameras(w, records!(rec.cameras, cameras)))
+                    .and_then(|()| {
+                        write_file(&path("images"), |w| binary::write_images(w, records!(rec.images, images)))
+                    });
+                (first, points.join())
+            });
+            first?;
+            points.unwrap_or_else(|p| std::panic::resume_unwind(p))?;
         }
         ModelFormat::Text => {
             let stats = rec.stats();

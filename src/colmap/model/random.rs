@@ -104,7 +104,7 @@ pub fn random_reconstruction(opts: &RandomModel) -> Reconstruction {
                 tracks[p].push(TrackElement { image_id: id, point2d_idx: j as u32 });
                 Some(point_ids[p])
             };
-            points2d.push(Point2D { xy: Vector2::new(rng.range(0.0, w), rng.range(0.0, h)), point3d_id });
+            points2d.push(Point2D::new(Vector2::new(rng.range(0.0, w), rng.range(0.0, h)), point3d_id));
         }
         rec.images
             .insert(id, Image { id, cam_from_world, camera_id, name: format!("frame_{:06}.jpg", k * 3), points2d });

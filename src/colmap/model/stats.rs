@@ -25,7 +25,7 @@ pub struct ModelStats {
 impl Reconstruction {
     /// Number of 2D points (of all images) that reference a 3D point.
     pub fn num_observations(&self) -> usize {
-        self.images.values().map(|im| im.points2d.iter().filter(|p| p.point3d_id.is_some()).count()).sum()
+        self.images.values().map(|im| im.points2d.iter().filter(|p| p.has_point3d()).count()).sum()
     }
 
     /// `model_analyzer`'s numbers.

@@ -11,7 +11,9 @@ use std::path::Path;
 use nalgebra::{Vector2, Vector3};
 
 use super::binary::MapBuilder;
-use super::{Camera, Image, ModelError, Point2D, Point3D, TrackElement, qvec_to_rigid, rigid_to_qvec};
+use super::{
+    Camera, INVALID_POINT3D_ID, Image, ModelError, Point2D, Point3D, TrackElement, qvec_to_rigid, rigid_to_qvec,
+};
 use crate::colmap::camera_models::CameraModel;
 
 /// Appends `v` formatted as C's `%.17g` (what `std::ostream` prints with `precision(17)`).
@@ -203,8 +205,8 @@ pub(crate) fn read_images<R: BufRead>(
                         },
                     };
                     let point3d_id = match pid {
-                        -1 => None,
-                        v if v >= 0 => Some(v as u64),
+                        -1 => INVALID_POINT3D_ID,
+                        v if v >= 0 => v as u64,
                         v => return Err(format!("POINT3D_ID of 2D point {k} is {v} (expected ≥ 0 or -1)")),
                     };
                     Ok(Point2D { xy: Vector2::new(x, y), point3d_id })
@@ -319,7 +321,7 @@ pub(crate) fn write_images<'a, W: Write>(
             push_g17(&mut s, p.xy.x);
             s.push(' ');
             push_g17(&mut s, p.xy.y);
-            match p.point3d_id {
+            match p.point3d() {
                 Some(id) => {
                     let _ = write!(s, " {id}");
                 }

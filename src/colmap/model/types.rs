@@ -21,11 +21,49 @@ pub struct Camera {
     pub params: Vec<f64>,
 }
 
+/// One 2D observation of an image. Stored the way COLMAP stores it (24 bytes, like a record of
+/// `images.bin`): the 3D point id is [`INVALID_POINT3D_ID`] for "no 3D point"; use
+/// [`Point2D::new`] / [`Point2D::point3d`] to work with it as an `Option`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Point2D {
     pub xy: Vector2<f64>,
-    /// `None` where COLMAP stores the invalid id.
-    pub point3d_id: Option<u64>,
+    /// The 3D point this observation belongs to, [`INVALID_POINT3D_ID`] for none (serialized as
+    /// `null`).
+    #[serde(with = "optional_point3d_id")]
+    pub point3d_id: u64,
+}
+
+impl Point2D {
+    /// An observation at `xy` of 3D point `point3d` (`None`: not triangulated).
+    pub fn new(xy: Vector2<f64>, point3d: Option<u64>) -> Self {
+        Point2D { xy, point3d_id: point3d.unwrap_or(INVALID_POINT3D_ID) }
+    }
+
+    /// The 3D point id, `None` for an observation without a 3D point.
+    #[inline]
+    pub fn point3d(&self) -> Option<u64> {
+        (self.point3d_id != INVALID_POINT3D_ID).then_some(self.point3d_id)
+    }
+
+    /// Whether this observation belongs to a 3D point.
+    #[inline]
+    pub fn has_point3d(&self) -> bool {
+        self.point3d_id != INVALID_POINT3D_ID
+    }
+}
+
+/// Serde for [`Point2D::point3d_id`]: `null` for [`INVALID_POINT3D_ID`], else the number.
+mod optional_point3d_id {
+    use super::INVALID_POINT3D_ID;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(id: &u64, s: S) -> Result<S::Ok, S::Error> {
+        (*id != INVALID_POINT3D_ID).then_some(*id).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+        Ok(Option::<u64>::deserialize(d)?.unwrap_or(INVALID_POINT3D_ID))
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
