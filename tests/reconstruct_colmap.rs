@@ -172,6 +172,18 @@ fn second_run_reuses_every_stage_and_runs_no_colmap_stage() {
     let calls = std::fs::read_to_string(&calls).unwrap();
     assert!(calls.lines().all(|l| l.trim_end().ends_with("-h")), "COLMAP ran more than `-h`:\n{calls}");
     assert_eq!(r["model"], report(&cached)["model"]);
+    // The database statistics (read through colmap::database) against plain SQL.
+    let db = rusqlite::Connection::open(ws.join("database.db")).unwrap();
+    let count = |sql: &str| db.query_row(sql, [], |row| row.get::<_, Option<i64>>(0)).unwrap().unwrap_or(0);
+    let d = &r["database"];
+    assert_eq!(d["images"], count("SELECT COUNT(*) FROM images"));
+    assert_eq!(d["cameras"], count("SELECT COUNT(*) FROM cameras"));
+    assert_eq!(d["keypoints"], count("SELECT SUM(rows) FROM keypoints"));
+    assert_eq!(d["min_keypoints_per_image"], count("SELECT MIN(rows) FROM keypoints"));
+    assert_eq!(d["matched_pairs"], count("SELECT COUNT(*) FROM matches WHERE rows > 0"));
+    assert_eq!(d["verified_pairs"], count("SELECT COUNT(*) FROM two_view_geometries WHERE rows > 0"));
+    assert_eq!(d["verified_matches"], count("SELECT SUM(rows) FROM two_view_geometries"));
+    assert_eq!(d["images_without_verified_pair"], 0);
 
     // A changed mapper option reruns the mapper only.
     args.extend(["--colmap-option".into(), "mapper:Mapper.min_num_matches=16".into()]);

@@ -13,12 +13,12 @@
 //!    in the `scan_to_intrinsics.json` layout so that it can be used directly.
 
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::time::Instant;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::colmap::runner::{self, Colmap, ProgressKind, RunnerError, StageCommand};
 use crate::io_util;
 use crate::pipeline::ego4d_intrinsics::{FisheyeIntrinsics, ScanIntrinsicsFile};
 use crate::pipeline::frames::{self, ExtractOptions};
@@ -35,8 +35,8 @@ pub enum IntrinsicsError {
     File(#[from] crate::pipeline::ego4d_intrinsics::IntrinsicsFileError),
     #[error("{0}")]
     Invalid(String),
-    #[error("colmap could not be started ({source}); is COLMAP installed and on PATH?")]
-    Spawn { source: std::io::Error },
+    #[error(transparent)]
+    Runner(#[from] RunnerError),
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> IntrinsicsError + '_ {
@@ -339,43 +339,58 @@ pub fn median_intrinsics(all: &[FisheyeIntrinsics]) -> Option<FisheyeIntrinsics>
 // ---------------------------------------------------------------------------------------------
 // COLMAP
 
+/// Runs one COLMAP command of a window through [`crate::colmap::runner`] (options checked
+/// against the installed binary and translated for its version; own process group; log with
+/// the command line). A COLMAP failure is the window's, not the run's: it comes back as the
+/// second value, with the tail of the log.
 async fn run_colmap(
-    opts: &IntrinsicsOptions,
+    colmap: &mut Colmap,
     stage: &str,
     args: Vec<String>,
+    wdir: &Path,
     logs: &Path,
-) -> Result<CommandRecord, IntrinsicsError> {
-    std::fs::create_dir_all(logs).map_err(io_err(logs))?;
+) -> Result<(CommandRecord, Option<String>), IntrinsicsError> {
+    let pairs: Vec<(String, String)> = args
+        .chunks(2)
+        .map(|kv| (kv[0].trim_start_matches("--").to_string(), kv.get(1).cloned().unwrap_or_default()))
+        .collect();
+    let (options, notes) = colmap.prepare(stage, &pairs).await?;
+    for n in notes {
+        tracing::info!("{n}");
+    }
+    let cmd = StageCommand {
+        stage: stage.into(),
+        command: stage.into(),
+        options,
+        extra_args: Vec::new(),
+        progress: ProgressKind::None,
+        total_images: 0,
+    };
     let log = logs.join(format!("{stage}.log"));
-    let file = std::fs::File::create(&log).map_err(io_err(&log))?;
-    let err_file = file.try_clone().map_err(io_err(&log))?;
-    let mut cmd = tokio::process::Command::new(&opts.colmap);
-    cmd.arg(stage).args(&args);
-    cmd.env("GLOG_log_dir", logs).env("QT_QPA_PLATFORM", "offscreen");
-    cmd.stdin(Stdio::null()).stdout(file).stderr(err_file).kill_on_drop(true);
-    #[cfg(unix)]
-    cmd.process_group(0);
-    let mut argv = vec![opts.colmap.display().to_string(), stage.to_string()];
-    argv.extend(args);
-    tracing::debug!("running {}", argv.join(" "));
+    let argv = cmd.argv(&colmap.program);
+    tracing::debug!("running {}", runner::shell_join(&argv));
+    let env = [("GLOG_log_dir".to_string(), logs.display().to_string())];
+    // Nothing cancels a window's command but dropping the future (which kills its group).
+    let (_keep, mut cancel) = tokio::sync::watch::channel(None);
+    let bar = indicatif::ProgressBar::hidden();
+    std::fs::create_dir_all(logs).map_err(io_err(logs))?;
     let t = Instant::now();
-    let status = cmd.status().await.map_err(|source| IntrinsicsError::Spawn { source })?;
-    Ok(CommandRecord { stage: stage.into(), argv, exit_code: status.code(), seconds: t.elapsed().as_secs_f64(), log })
-}
-
-fn log_tail(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    lines[lines.len().saturating_sub(4)..].join(" | ")
-}
-
-async fn colmap_version(colmap: &Path) -> Option<String> {
-    let out = tokio::process::Command::new(colmap).arg("-h").stdin(Stdio::null()).output().await.ok()?;
-    let text = String::from_utf8_lossy(&out.stdout);
-    text.lines().find(|l| l.contains("COLMAP")).map(|l| l.trim().to_string())
+    let (exit_code, failure) = match runner::run_stage(&colmap.program, &cmd, &env, wdir, &log, &bar, &mut cancel).await
+    {
+        Ok(run) => (run.exit_code, None),
+        Err(RunnerError::Failed { status, tail, .. }) => {
+            let lines: Vec<&str> = tail.lines().filter(|l| !l.trim().is_empty()).collect();
+            let code = status.strip_prefix("exit code ").and_then(|c| c.parse().ok());
+            (code, Some(format!("{status}: {}", lines[lines.len().saturating_sub(4)..].join(" | "))))
+        }
+        Err(e) => return Err(e.into()),
+    };
+    let rec = CommandRecord { stage: stage.into(), argv, exit_code, seconds: t.elapsed().as_secs_f64(), log };
+    Ok((rec, failure))
 }
 
 async fn run_window(
+    colmap: &mut Colmap,
     opts: &IntrinsicsOptions,
     images_dir: &Path,
     index: usize,
@@ -460,12 +475,10 @@ async fn run_window(
         opts.min_registered.min(files.len()).max(2).to_string(),
     ];
     for (stage, args) in [("feature_extractor", fe), (matcher, ma), ("mapper", mp)] {
-        let rec = run_colmap(opts, stage, args, &logs).await?;
-        let ok = rec.exit_code == Some(0);
-        let log = rec.log.clone();
+        let (rec, failure) = run_colmap(colmap, stage, args, &wdir, &logs).await?;
         est.commands.push(rec);
-        if !ok {
-            est.failure = Some(format!("{stage} failed: {}", log_tail(&log)));
+        if let Some(f) = failure {
+            est.failure = Some(format!("{stage} failed: {f}"));
             return Ok(est);
         }
     }
@@ -608,7 +621,13 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
             scores.iter().map(|s| s.laplacian_variance).fold(0.0, f64::max)
         )));
     }
-    let colmap_version = colmap_version(&opts.colmap).await;
+    // A dry run needs no COLMAP (its version is recorded when there is one).
+    let mut colmap = match Colmap::detect(&opts.colmap).await {
+        Ok(c) => Some(c),
+        Err(_) if opts.dry_run => None,
+        Err(e) => return Err(e.into()),
+    };
+    let colmap_version = colmap.as_ref().map(|c| c.version.banner.clone());
     let mut estimates = Vec::new();
     for (k, w) in windows.iter().enumerate() {
         let wfiles: Vec<String> = w.positions.iter().map(|&p| files[p].clone()).collect();
@@ -629,7 +648,8 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
                 commands: Vec::new(),
             }
         } else {
-            run_window(opts, &images_dir, k, &wfiles, width, height).await?
+            let colmap = colmap.as_mut().expect("detected unless a dry run");
+            run_window(colmap, opts, &images_dir, k, &wfiles, width, height).await?
         };
         est.mean_laplacian_variance = vars.iter().sum::<f64>() / vars.len() as f64;
         est.min_laplacian_variance = vars.iter().copied().fold(f64::INFINITY, f64::min);

@@ -5,18 +5,25 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-/// What feature extraction and matching put into `database.db`.
+/// What feature extraction and matching put into `database.db` (from
+/// [`crate::colmap::database::Database::stats`], under the report's field names).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct DatabaseStats {
     pub images: u64,
     pub cameras: u64,
     pub keypoints: u64,
     pub mean_keypoints_per_image: f64,
+    /// Fewest keypoints of an image (an image without a keypoints row counts as 0).
+    #[serde(default)]
+    pub min_keypoints_per_image: u64,
     /// Image pairs with raw matches.
     pub matched_pairs: u64,
     /// Image pairs with geometrically verified inlier matches.
     pub verified_pairs: u64,
     pub verified_matches: u64,
+    /// Images in no verified pair (they cannot be registered).
+    #[serde(default)]
+    pub images_without_verified_pair: u64,
 }
 
 /// One sub-model in `WS/sparse/<name>`.
@@ -40,23 +47,22 @@ pub struct ModelStats {
     pub fraction_posed: f64,
 }
 
-/// Counts from `database.db` (read-only).
+/// Counts from `database.db` (read-only, through [`crate::colmap::database`]).
 pub fn database_stats(path: &Path) -> Result<DatabaseStats, String> {
-    let err = |e: rusqlite::Error| format!("database {}: {e}", path.display());
-    let db = rusqlite::Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY).map_err(err)?;
-    let count = |sql: &str| -> Result<u64, String> {
-        db.query_row(sql, [], |r| r.get::<_, Option<i64>>(0)).map(|v| v.unwrap_or(0).max(0) as u64).map_err(err)
-    };
-    let images = count("SELECT COUNT(*) FROM images")?;
-    let keypoints = count("SELECT SUM(rows) FROM keypoints")?;
+    let db = crate::colmap::database::Database::open(path).map_err(|e| e.to_string())?;
+    let s = db.stats().map_err(|e| e.to_string())?;
+    let verified_matches =
+        db.two_view_geometry_counts().map_err(|e| e.to_string())?.iter().map(|p| p.rows as u64).sum();
     Ok(DatabaseStats {
-        images,
-        cameras: count("SELECT COUNT(*) FROM cameras")?,
-        keypoints,
-        mean_keypoints_per_image: if images > 0 { keypoints as f64 / images as f64 } else { 0.0 },
-        matched_pairs: count("SELECT COUNT(*) FROM matches WHERE rows > 0")?,
-        verified_pairs: count("SELECT COUNT(*) FROM two_view_geometries WHERE rows > 0")?,
-        verified_matches: count("SELECT SUM(rows) FROM two_view_geometries")?,
+        images: s.images as u64,
+        cameras: s.cameras as u64,
+        keypoints: s.keypoints_total,
+        mean_keypoints_per_image: s.keypoints_mean,
+        min_keypoints_per_image: s.keypoints_min,
+        matched_pairs: s.matched_pairs as u64,
+        verified_pairs: s.verified_pairs as u64,
+        verified_matches,
+        images_without_verified_pair: s.images_without_verified_pair as u64,
     })
 }
 
