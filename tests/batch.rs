@@ -238,3 +238,92 @@ fn bad_manifests_fail_with_exit_1_naming_the_problem() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no batch workspace"));
 }
+
+/// Every stage through `batch` on one synthetic clip (reconstruct with real COLMAP, register
+/// to the simulated baseline, localize, evaluate): the summary carries the registration and
+/// the VQ3D metrics, and they equal what the subcommands report when run on the same files;
+/// a rerun with `--resume` reuses all four stages.
+#[test]
+fn all_four_stages_fill_the_summary_with_the_vq3d_metrics() {
+    if !common::require_colmap("all_four_stages_fill_the_summary_with_the_vq3d_metrics") {
+        return;
+    }
+    let clip = common::synth_clip(
+        "batch_all_stages",
+        &[
+            "--frames",
+            "40",
+            "--width",
+            "320",
+            "--height",
+            "240",
+            "--seed",
+            "41",
+            "--queries",
+            "3",
+            "--baseline-coverage",
+            "0.3",
+        ],
+    );
+    let work = tempfile::Builder::new().prefix("vq3d-batch-all-").tempdir().unwrap();
+    let manifest = work.path().join("clips.toml");
+    let p = |rel: &str| clip.join(rel).display().to_string();
+    std::fs::write(
+        &manifest,
+        format!(
+            "out = \"out\"\n[defaults]\nprofile = \"fast\"\nconvention = \"egoloc\"\n\
+             stages = [\"reconstruct\", \"register\", \"localize\", \"evaluate\"]\n\
+             [[clip]]\nid = \"c1\"\nimages = \"{}\"\nreference = \"{}\"\nannotations = \"{}\"\n\
+             tracks = \"{}\"\ndepth = \"{}\"\nintrinsics = \"{}\"\n",
+            p("images"),
+            p("baseline"),
+            p("annotations.json"),
+            p("tracks.json"),
+            p("depth"),
+            p("gt/sparse/0"),
+        ),
+    )
+    .unwrap();
+    let out = work.path().join("out");
+    let run = |extra: &[&str]| {
+        let mut args: Vec<std::ffi::OsString> = vec!["batch".into(), manifest.clone().into()];
+        args.extend(extra.iter().map(Into::into));
+        let o = common::run_bin(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+        read_json(&out.join("summary.json")).expect("summary.json")
+    };
+    let summary = run(&["--jobs", "1", "--threads-per-job", "2"]);
+    let row = &summary["clips"][0];
+    assert_eq!(row["status"], "ok", "{row}");
+    assert_eq!(row["stages"], serde_json::json!(["reconstruct", "register", "localize", "evaluate"]));
+
+    // The registration as `register` wrote it, and the metrics as `evaluate` computes them now.
+    let ws = out.join("c1");
+    let reg = read_json(&ws.join("register/registration.json")).expect("registration.json");
+    assert!(reg["num_registered"].as_u64().unwrap() >= 1, "no sub-model registered: {reg}");
+    assert_eq!(row["world_posed"], reg["frames_posed"], "{row}");
+    let pred = ws.join("localize/predictions.json");
+    let ev = common::run_ok([
+        "evaluate".as_ref(),
+        "--results".as_ref(),
+        pred.as_os_str(),
+        "--convention".as_ref(),
+        "egoloc".as_ref(),
+        "--json".as_ref(),
+    ]);
+    let ev: Value = serde_json::from_str(&ev).unwrap();
+    let ev = ev.get("scores").unwrap_or(&ev);
+    let m = &row["vq3d"];
+    for k in ["total", "with_query_pose", "qwp", "succ", "succ_star"] {
+        assert_eq!(m[k].as_f64(), ev[k].as_f64(), "summary {k} vs evaluate: {m} / {ev}");
+    }
+    assert_eq!(m["total"].as_f64(), Some(3.0), "{m}");
+    assert!(m["qwp"].as_f64().unwrap() > 0.0, "COLMAP + registration posed no query frame: {m}");
+
+    // A rerun continues: nothing is redone.
+    let again = run(&["--resume"]);
+    let reused: Vec<&str> =
+        again["clips"][0]["reused"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert_eq!(reused, ["reconstruct", "register", "localize", "evaluate"], "{}", again["clips"][0]);
+    assert_eq!(again["clips"][0]["vq3d"], *m);
+}

@@ -17,7 +17,6 @@ fn num(v: &Value, key: &str) -> f64 {
 }
 
 #[test]
-#[ignore = "fails on the current synth clips: COLMAP + registration gets QwP 0 (query frames fall in parts COLMAP did not reconstruct or could not register); run with --ignored"]
 fn demo_quick_more_poses_answer_more_queries() {
     if !common::require_colmap("demo_quick_more_poses_answer_more_queries") {
         return;

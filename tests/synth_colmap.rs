@@ -1,65 +1,20 @@
 //! `synth` against real COLMAP 3.8 (CPU, small SIFT, sequential matching): a 60-frame 320×240
 //! clip registers in one model with camera centres within 1% of the path length after a
 //! similarity alignment; a clip with `--breaks 2` splits into several sub-models, none of which
-//! spans a break. COLMAP is driven directly (feature_extractor, sequential_matcher, mapper).
+//! spans a break. COLMAP runs through `vq3d-colmap reconstruct --profile fast`.
 
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use vq3d_colmap::colmap::model::{Reconstruction, read_sparse};
 use vq3d_colmap::poses::{PoseTable, frame_index_from_name};
 
-fn colmap(args: &[&str], log: &Path) {
-    let out = Command::new("colmap").args(args).output().expect("failed to start colmap");
-    std::fs::write(log, [&out.stdout[..], &out.stderr[..]].concat()).unwrap();
-    assert!(out.status.success(), "colmap {} failed ({}), see {}", args[0], out.status, log.display());
-}
-
-/// Runs extraction, sequential matching and the mapper on a clip (once per run per key).
+/// The clip reconstructed by real COLMAP through `vq3d-colmap reconstruct --profile fast`
+/// (1,536 SIFT features, sequential matching), in the cache the reconstruct tests share, so
+/// that CI runs COLMAP once per clip.
 fn reconstruct(key: &str, clip: &Path) -> (PathBuf, Vec<(String, Reconstruction)>) {
-    let clip = clip.to_path_buf();
-    let ws = common::cached(&format!("colmap-{key}"), |ws| {
-        let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(clip.join("clip.json")).unwrap()).unwrap();
-        let params: Vec<String> =
-            meta["camera"]["params"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap().to_string()).collect();
-        let db = ws.join("database.db");
-        let (db, images) = (db.to_str().unwrap(), clip.join("images"));
-        let images = images.to_str().unwrap();
-        let t = std::time::Instant::now();
-        colmap(
-            &[
-                "feature_extractor",
-                "--database_path",
-                db,
-                "--image_path",
-                images,
-                "--ImageReader.camera_model",
-                meta["camera"]["model"].as_str().unwrap(),
-                "--ImageReader.single_camera",
-                "1",
-                "--ImageReader.camera_params",
-                &params.join(","),
-                "--SiftExtraction.use_gpu",
-                "0",
-                "--SiftExtraction.max_num_features",
-                "2048",
-            ],
-            &ws.join("extract.log"),
-        );
-        let t1 = t.elapsed().as_secs_f64();
-        colmap(&["sequential_matcher", "--database_path", db, "--SiftMatching.use_gpu", "0"], &ws.join("match.log"));
-        let t2 = t.elapsed().as_secs_f64();
-        let sparse = ws.join("sparse");
-        std::fs::create_dir_all(&sparse).unwrap();
-        colmap(
-            &["mapper", "--database_path", db, "--image_path", images, "--output_path", sparse.to_str().unwrap()],
-            &ws.join("mapper.log"),
-        );
-        let t3 = t.elapsed().as_secs_f64();
-        eprintln!("{key}: COLMAP extract {t1:.1} s, match {:.1} s, mapper {:.1} s", t2 - t1, t3 - t2);
-    });
+    let ws = common::reconstructed(&format!("{key}-fast"), &clip.join("images"), common::CLIP60_FAST_ARGS);
     let models = read_sparse(&ws.join("sparse")).unwrap_or_default();
     (ws, models)
 }

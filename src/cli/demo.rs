@@ -9,7 +9,7 @@ pub struct Args {
     /// Output folder (clip, COLMAP workspace, registrations, predictions, report.html).
     #[arg(long, default_value = "vq3d-demo")]
     pub out: PathBuf,
-    /// Frames in the generated clip (default: 90 with --quick, 200 without).
+    /// Frames in the generated clip (default: 150 with --quick, 200 without).
     #[arg(long)]
     pub frames: Option<usize>,
     /// Smaller clip and fewer SIFT features: finishes in a few minutes on 2 cores.
@@ -27,7 +27,7 @@ pub struct Args {
 }
 
 pub async fn run(args: Args) -> anyhow::Result<u8> {
-    let frames = args.frames.unwrap_or(if args.quick { 90 } else { 200 });
+    let frames = args.frames.unwrap_or(if args.quick { 150 } else { 200 });
     let opts = DemoOptions { out: args.out.clone(), frames, quick: args.quick, seed: args.seed, breaks: args.breaks };
     let results = run_demo(&opts).await?;
     if args.json {

@@ -150,7 +150,7 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
         // Fewer SIFT features keep matching and bundle adjustment inside the quick budget.
         rec.extend([
             "--colmap-option".into(),
-            "feature_extractor:SiftExtraction.max_num_features=1024".into(),
+            "feature_extractor:SiftExtraction.max_num_features=768".into(),
             "--no-progress".into(),
         ]);
     }

@@ -1,6 +1,7 @@
 //! A simulated Matterport-matching baseline (Ego4D's VQ3D camera poses): only a fraction of
-//! the frames posed, in clustered runs, each pose with Gaussian noise, and some gross
-//! outliers of which some still pass the quality mask (as real ones do).
+//! the frames posed, in clustered runs spread over the parts between breaks, each pose with
+//! Gaussian noise, and some gross outliers of which some still pass the quality mask (as real
+//! ones do).
 
 use nalgebra::{Unit, UnitQuaternion, Vector3};
 
@@ -38,20 +39,44 @@ pub fn simulate(seed: u64, truth: &[Rigid3], eligible: &[bool], o: &BaselineOpti
     let mut rng = Rng::stream(seed, "baseline");
     let n = truth.len();
     let target = (o.coverage * n as f64).round() as usize;
-    let mut posed = vec![false; n];
-    let mut count = 0;
-    let mut guard = 0;
-    while count < target && guard < 100 * n + 100 {
-        guard += 1;
-        let len = 2 + rng.below(9);
-        let start = rng.below(n);
-        for f in start..(start + len).min(n) {
-            if count >= target {
-                break;
+    // The coverage is shared among the clip's parts between breaks in proportion to their
+    // length, so that every part has some posed frames (a scan-matching baseline poses frames
+    // wherever the view matches the scan, not only in one room); within a part, runs of 2–10
+    // frames at random places.
+    let mut parts: Vec<(usize, usize)> = Vec::new();
+    for f in 0..n {
+        if eligible[f] {
+            match parts.last_mut() {
+                Some((_, e)) if *e == f => *e = f + 1,
+                _ => parts.push((f, f + 1)),
             }
-            if eligible[f] && !posed[f] {
-                posed[f] = true;
-                count += 1;
+        }
+    }
+    let num_eligible: usize = parts.iter().map(|(s, e)| e - s).sum();
+    let mut posed = vec![false; n];
+    let mut assigned = 0;
+    for (k, &(s, e)) in parts.iter().enumerate() {
+        let quota = if k + 1 == parts.len() {
+            target.saturating_sub(assigned)
+        } else {
+            ((target * (e - s)) as f64 / num_eligible.max(1) as f64).round() as usize
+        }
+        .min(e - s);
+        assigned += quota;
+        let mut count = 0;
+        let mut guard = 0;
+        while count < quota && guard < 100 * (e - s) + 100 {
+            guard += 1;
+            let len = 2 + rng.below(9);
+            let start = s + rng.below(e - s);
+            for f in start..(start + len).min(e) {
+                if count >= quota {
+                    break;
+                }
+                if !posed[f] {
+                    posed[f] = true;
+                    count += 1;
+                }
             }
         }
     }

@@ -187,8 +187,12 @@ impl Walk {
         let mut knots: Vec<(f64, Vector3<f64>, bool)> = vec![(t0, way[0], true)];
         let mut t = t0;
         let mut pauses: Vec<(f64, f64)> = Vec::new();
-        if rng.chance(0.3) {
-            let d = rng.range(2.0, 3.0);
+        // Pauses are at most an eighth of a walk: standing still is a pure rotation, and a
+        // short room walk (a few seconds between breaks) that is mostly standing gives COLMAP
+        // no pair with parallax to start a model from.
+        let max_pause = 0.125 * (t1 - t0);
+        if rng.chance(0.3) && max_pause >= 2.0 {
+            let d = rng.range(2.0, 3.0).min(max_pause);
             pauses.push((t + 1.0, t + 1.0 + d));
             t += d;
             knots.push((t, way[0], true));
@@ -215,10 +219,10 @@ impl Walk {
             let dist = (next - cur).norm().max(0.3);
             let speed = rng.range(0.45, 0.8);
             t += dist / speed;
-            let pause = rng.chance(0.3);
+            let pause = rng.chance(0.3) && max_pause >= 1.0;
             knots.push((t, next, pause));
             if pause {
-                let d = rng.range(2.0, 3.5);
+                let d = rng.range(2.0, 3.5).min(max_pause);
                 pauses.push((t, t + d));
                 t += d;
                 knots.push((t, next, true));

@@ -181,11 +181,35 @@ impl Scene {
                     pos += width + rng.range(0.2, 1.0);
                 }
             }
+            // Free-standing pieces (shelf units, pillars, screens) away from the walls: without
+            // them a room is walls with furniture flush against them, nearly planar from the
+            // middle, and COLMAP finds no initial pair with enough parallax (every pair came out
+            // PLANAR_OR_PANORAMIC in the 27-frame rooms of a 90-frame clip with two breaks).
+            let free = 2 + rng.below(2);
+            let mut stands: Vec<[f64; 2]> = Vec::new();
+            for _ in 0..60 {
+                if stands.len() >= free {
+                    break;
+                }
+                let (w, d, height) = (rng.range(0.35, 0.8), rng.range(0.3, 0.5), rng.range(1.1, 2.1));
+                let (x, y) = (rng.range(min[0] + 1.3, max[0] - 1.3), rng.range(1.3, ly - 1.3));
+                let clear = |p: &[f64; 2]| ((p[0] - x).powi(2) + (p[1] - y).powi(2)).sqrt() > 1.8;
+                let off_walls = placed
+                    .iter()
+                    .all(|(c, h)| (c[0] - x).abs() > h[0] + w / 2.0 + 0.9 || (c[1] - y).abs() > h[1] + d / 2.0 + 0.9);
+                if stands.iter().all(clear) && off_walls {
+                    stands.push([x, y]);
+                    placed.push(([x, y, height / 2.0], [w / 2.0, d / 2.0, height / 2.0]));
+                }
+            }
             // Sometimes a free-standing table in the middle.
             if rng.chance(0.5) {
                 let c = [min[0] + lx / 2.0 + rng.range(-0.4, 0.4), ly / 2.0 + rng.range(-0.3, 0.3), 0.38];
                 let h = [rng.range(0.3, 0.5), rng.range(0.25, 0.4), 0.38];
-                placed.push((c, h));
+                let near = |p: &[f64; 2]| (p[0] - c[0]).abs() < h[0] + 1.0 && (p[1] - c[1]).abs() < h[1] + 1.0;
+                if !stands.iter().any(near) {
+                    placed.push((c, h));
+                }
             }
             for (c, h) in &placed {
                 let mut tex = [0; 6];
