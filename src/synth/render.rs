@@ -1,8 +1,10 @@
 //! Rendering one frame: exact ray casting through every pixel with the camera model's
-//! unprojection (a ray table computed once per camera), n×n supersampling for anti-aliasing,
-//! mip-mapped textures, optional motion blur (several exposures along the path), per-pixel
-//! z-depth and object ids from the ray through the pixel centre. Rays are culled per 16×16 tile
-//! against the boxes' bounding spheres.
+//! unprojection (a ray table computed once per camera), n×n supersampling for anti-aliasing
+//! where a pixel straddles an edge between surfaces (inside one surface the mip-mapped texture
+//! at the pixel's footprint already is the filtered colour), optional motion blur (several
+//! exposures along the path, one sample per pixel each at the sub-sample positions in turn),
+//! per-pixel z-depth and object ids from the ray through the pixel centre. Rays are culled per
+//! 16×16 tile against the boxes' bounding spheres.
 
 use nalgebra::{Vector2, Vector3};
 
@@ -149,49 +151,114 @@ pub fn render(scene: &Scene, table: &RayTable, exposures: &[Rigid3], room: Optio
         }
         return FrameImage { rgb, depth, ids };
     };
-    let mid = exposures.len() / 2;
-    let mut acc = vec![[0.0f32; 3]; w * h];
-    let mut cand: Vec<u16> = Vec::with_capacity(64);
     let tiles_y = h.div_ceil(TILE);
     let sub_w = w * ss;
+    let nsub = ss * ss;
+    let tiles: Vec<(usize, usize, usize, usize)> = (0..tiles_y)
+        .flat_map(|ty| (0..table.tiles_x).map(move |tx| (tx * TILE, ty * TILE)))
+        .map(|(x0, y0)| (x0, y0, (x0 + TILE).min(w), (y0 + TILE).min(h)))
+        .collect();
+    // Boxes that rays of each tile may hit (bounding spheres against the tile's cone).
+    let candidates = |cam: &Cam| -> Vec<Vec<u16>> {
+        table
+            .cones
+            .iter()
+            .map(|&(axis, half)| {
+                let mut c = Vec::new();
+                scene.boxes_in_cone(room, cam.o, unit(cam.dir(&axis)), half, &mut c);
+                c
+            })
+            .collect()
+    };
+    // The sub-samples of pixel (x, y), shaded and summed.
+    let supersample = |cam: &Cam, cand: &[u16], x: usize, y: usize| {
+        let mut c = [0.0f32; 3];
+        for sy in 0..ss {
+            let row = (y * ss + sy) * sub_w;
+            for sx in 0..ss {
+                let d = cam.dir(&table.sub[row + x * ss + sx]);
+                let s = scene.shade(&scene.raycast(room, cam.o, d, cand), table.footprint);
+                c[0] += s[0];
+                c[1] += s[1];
+                c[2] += s[2];
+            }
+        }
+        c
+    };
+    if let [pose] = exposures {
+        // A sharp frame. First the ray through every pixel centre (depth, ids, and the colour of
+        // pixels that lie inside one surface); then the pixels on an edge between surfaces
+        // (a neighbour's centre sees another face) get n×n sub-samples. Inside a surface the
+        // centre sample, with the mip level of the whole pixel's footprint, already is the
+        // average the sub-samples would give (the next mip level is their box filter).
+        let cam = Cam::new(pose);
+        let cands = candidates(&cam);
+        let mut hits = Vec::with_capacity(w * h);
+        hits.resize(w * h, None);
+        for (&(x0, y0, x1, y1), cand) in tiles.iter().zip(&cands) {
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let hit = scene.raycast(room, cam.o, cam.dir(&table.centre[y * w + x]), cand);
+                    depth[y * w + x] = hit.t;
+                    ids[y * w + x] = hit.object;
+                    hits[y * w + x] = Some(hit);
+                }
+            }
+        }
+        let hits: Vec<_> = hits.into_iter().map(|h| h.expect("every pixel is cast")).collect();
+        let pixel_footprint = table.footprint * ss as f32;
+        let inv = 1.0 / nsub as f32;
+        for (&(x0, y0, x1, y1), cand) in tiles.iter().zip(&cands) {
+            for y in y0..y1 {
+                let (ya, yb) = (y.saturating_sub(1), (y + 1).min(h - 1));
+                for x in x0..x1 {
+                    let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                    let hit = &hits[y * w + x];
+                    let surface = hit.surface();
+                    let edge = (ya..=yb).any(|ny| (xa..=xb).any(|nx| hits[ny * w + nx].surface() != surface));
+                    let c = if edge {
+                        supersample(&cam, cand, x, y).map(|v| v * inv)
+                    } else {
+                        scene.shade(hit, pixel_footprint)
+                    };
+                    let i = y * w + x;
+                    rgb[i * 3] = to_u8(c[0] * gain);
+                    rgb[i * 3 + 1] = to_u8(c[1] * gain);
+                    rgb[i * 3 + 2] = to_u8(c[2] * gain);
+                }
+            }
+        }
+        return FrameImage { rgb, depth, ids };
+    }
+    // Motion blur: the exposures along the path are averaged, one sample per pixel each, at
+    // the sub-sample positions in turn (so the exposures together are the supersampling);
+    // depth and ids from the middle exposure's pixel-centre rays.
+    let mid = exposures.len() / 2;
+    let mut acc = vec![[0.0f32; 3]; w * h];
     for (e, pose) in exposures.iter().enumerate() {
         let cam = Cam::new(pose);
-        for ty in 0..tiles_y {
-            for tx in 0..table.tiles_x {
-                let (axis, half) = table.cones[ty * table.tiles_x + tx];
-                scene.boxes_in_cone(room, cam.o, unit(cam.dir(&axis)), half, &mut cand);
-                let (x0, y0) = (tx * TILE, ty * TILE);
-                let (x1, y1) = ((x0 + TILE).min(w), (y0 + TILE).min(h));
-                for y in y0..y1 {
-                    for x in x0..x1 {
-                        let mut c = [0.0f32; 3];
-                        for sy in 0..ss {
-                            let row = (y * ss + sy) * sub_w;
-                            for sx in 0..ss {
-                                let d = cam.dir(&table.sub[row + x * ss + sx]);
-                                let hit = scene.raycast(room, cam.o, d, &cand);
-                                let s = scene.shade(&hit, table.footprint);
-                                c[0] += s[0];
-                                c[1] += s[1];
-                                c[2] += s[2];
-                            }
-                        }
-                        let a = &mut acc[y * w + x];
-                        a[0] += c[0];
-                        a[1] += c[1];
-                        a[2] += c[2];
-                        if e == mid {
-                            let d = cam.dir(&table.centre[y * w + x]);
-                            let hit = scene.raycast(room, cam.o, d, &cand);
-                            depth[y * w + x] = hit.t;
-                            ids[y * w + x] = hit.object;
-                        }
+        let cands = candidates(&cam);
+        let (sx, sy) = ((e % nsub) % ss, (e % nsub) / ss);
+        for (&(x0, y0, x1, y1), cand) in tiles.iter().zip(&cands) {
+            for y in y0..y1 {
+                let row = (y * ss + sy) * sub_w;
+                for x in x0..x1 {
+                    let d = cam.dir(&table.sub[row + x * ss + sx]);
+                    let s = scene.shade(&scene.raycast(room, cam.o, d, cand), table.footprint);
+                    let a = &mut acc[y * w + x];
+                    a[0] += s[0];
+                    a[1] += s[1];
+                    a[2] += s[2];
+                    if e == mid {
+                        let hit = scene.raycast(room, cam.o, cam.dir(&table.centre[y * w + x]), cand);
+                        depth[y * w + x] = hit.t;
+                        ids[y * w + x] = hit.object;
                     }
                 }
             }
         }
     }
-    let norm = gain / (ss * ss * exposures.len()) as f32;
+    let norm = gain / exposures.len() as f32;
     for (i, a) in acc.iter().enumerate() {
         rgb[i * 3] = to_u8(a[0] * norm);
         rgb[i * 3 + 1] = to_u8(a[1] * norm);

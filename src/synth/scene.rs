@@ -72,6 +72,14 @@ pub struct Hit {
     shade: f32,
 }
 
+impl Hit {
+    /// The surface hit: one id per face of every room and box (its texture).
+    #[inline]
+    pub fn surface(&self) -> u32 {
+        self.tex
+    }
+}
+
 const LIGHT: [f32; 3] = [0.37, 0.52, 0.77];
 
 const TITLES: [&str; 16] = [

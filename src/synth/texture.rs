@@ -46,17 +46,45 @@ fn smooth(t: f32) -> f32 {
     t * t * (3.0 - 2.0 * t)
 }
 
-/// Value noise in [0, 1) at (x, y) lattice units.
+/// `x.floor()` as an integer, without the libm call (x86-64's baseline has no `roundss`);
+/// equal to `x.floor() as i32` for every |x| < 2^31.
 #[inline]
-fn value_noise(seed: u32, x: f32, y: f32, octave: u32) -> f32 {
-    let xi = x.floor();
-    let yi = y.floor();
-    let (fx, fy) = (smooth(x - xi), smooth(y - yi));
-    let (xi, yi) = (xi as i32, yi as i32);
-    let a = hash3(seed, xi, yi, octave);
-    let b = hash3(seed, xi + 1, yi, octave);
-    let c = hash3(seed, xi, yi + 1, octave);
-    let d = hash3(seed, xi + 1, yi + 1, octave);
+fn floor_i(x: f32) -> i32 {
+    let i = x as i32;
+    if (i as f32) > x { i - 1 } else { i }
+}
+
+/// The hashed corner values of one lattice cell, kept while consecutive texels of a row stay in
+/// the same cell (the values are what [`hash3`] gives; only the recomputation is saved).
+#[derive(Clone, Copy)]
+struct Cell {
+    xi: i32,
+    yi: i32,
+    h: [f32; 4],
+}
+
+impl Cell {
+    const EMPTY: Cell = Cell { xi: i32::MIN, yi: i32::MIN, h: [0.0; 4] };
+}
+
+/// Value noise in [0, 1) at (x, y) lattice units; `cell` caches the last cell's corners.
+#[inline]
+fn value_noise(seed: u32, x: f32, y: f32, octave: u32, cell: &mut Cell) -> f32 {
+    let (xi, yi) = (floor_i(x), floor_i(y));
+    let (fx, fy) = (smooth(x - xi as f32), smooth(y - yi as f32));
+    if cell.xi != xi || cell.yi != yi {
+        *cell = Cell {
+            xi,
+            yi,
+            h: [
+                hash3(seed, xi, yi, octave),
+                hash3(seed, xi + 1, yi, octave),
+                hash3(seed, xi, yi + 1, octave),
+                hash3(seed, xi + 1, yi + 1, octave),
+            ],
+        };
+    }
+    let [a, b, c, d] = cell.h;
     let ab = a + (b - a) * fx;
     let cd = c + (d - c) * fx;
     ab + (cd - ab) * fy
@@ -68,15 +96,28 @@ struct Look {
     base: [f32; 3],
     alt: [f32; 3],
     /// Noise octaves: (scale in metres, amplitude).
-    octaves: Vec<(f32, f32)>,
+    octaves: [(f32, f32); 4],
     pattern: Pattern,
 }
 
 enum Pattern {
     None,
-    Stripes { period: f32, angle: f32, duty: f32, contrast: f32 },
-    Planks { width: f32, length: f32 },
-    Tiles { size: f32, grout: f32 },
+    /// `cos`, `sin`: of the stripes' angle.
+    Stripes {
+        period: f32,
+        cos: f32,
+        sin: f32,
+        duty: f32,
+        contrast: f32,
+    },
+    Planks {
+        width: f32,
+        length: f32,
+    },
+    Tiles {
+        size: f32,
+        grout: f32,
+    },
 }
 
 enum Shape {
@@ -135,13 +176,7 @@ impl Texture {
         let h = ((h_m as f32 * tpm).ceil() as usize).clamp(4, 16384);
         let look = Look::draw(kind, rng);
         let mut texels = vec![[0u8; 3]; w * h];
-        texels.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-            let vm = (y as f32 + 0.5) / tpm;
-            for (x, t) in row.iter_mut().enumerate() {
-                let um = (x as f32 + 0.5) / tpm;
-                *t = to_u8(look.colour(um, vm));
-            }
-        });
+        texels.par_chunks_mut(w).enumerate().for_each(|(y, row)| look.row(y, tpm, row));
         // Shapes with sharp edges: the corner-like structure SIFT keys on.
         let area = (w_m * h_m) as f32;
         let density = match kind {
@@ -232,7 +267,8 @@ impl Texture {
     #[inline]
     pub fn sample(&self, u: f32, v: f32, footprint_m: f32) -> [f32; 3] {
         let fp = (footprint_m * self.texels_per_m).max(1.0);
-        let level = (fp.log2().floor() as usize).min(self.levels.len() - 1);
+        // floor(log2(fp)) for fp ≥ 1: the float's exponent.
+        let level = (((fp.to_bits() >> 23) & 0xff) as usize).saturating_sub(127).min(self.levels.len() - 1);
         let (w, h, tex) = &self.levels[level];
         let scale = self.texels_per_m / (1u32 << level) as f32;
         let x = (u * scale - 0.5).clamp(0.0, (*w - 1) as f32);
@@ -280,43 +316,86 @@ impl Look {
             TexKind::Object => 0.5,
             _ => 0.6,
         };
-        let octaves = vec![(0.6, amp * 0.35), (0.2, amp * 0.3), (0.06, amp * 0.25), (0.02, amp * 0.2)];
+        let octaves = [(0.6, amp * 0.35), (0.2, amp * 0.3), (0.06, amp * 0.25), (0.02, amp * 0.2)];
         let pattern = match (kind, rng.below(3)) {
             (TexKind::Floor, 0) => Pattern::Tiles { size: rng.range(0.25, 0.6) as f32, grout: 0.012 },
             (TexKind::Floor, _) => {
                 Pattern::Planks { width: rng.range(0.1, 0.22) as f32, length: rng.range(0.8, 1.6) as f32 }
             }
-            (TexKind::Wall, 0) | (TexKind::Furniture, 0) | (TexKind::Object, _) => Pattern::Stripes {
-                period: rng.range(0.03, 0.25) as f32,
-                angle: rng.range(0.0, std::f64::consts::PI) as f32,
-                duty: rng.range(0.2, 0.6) as f32,
-                contrast: rng.range(0.2, 0.6) as f32,
-            },
+            (TexKind::Wall, 0) | (TexKind::Furniture, 0) | (TexKind::Object, _) => {
+                let period = rng.range(0.03, 0.25) as f32;
+                let angle = rng.range(0.0, std::f64::consts::PI) as f32;
+                Pattern::Stripes {
+                    period,
+                    cos: angle.cos(),
+                    sin: angle.sin(),
+                    duty: rng.range(0.2, 0.6) as f32,
+                    contrast: rng.range(0.2, 0.6) as f32,
+                }
+            }
             _ => Pattern::None,
         };
         Look { seed, base, alt, octaves, pattern }
     }
 
-    #[inline]
-    fn colour(&self, u: f32, v: f32) -> [f32; 3] {
-        let mut n = 0.0;
+    /// Texel row `y` of a texture with `tpm` texels per metre: the colour at each texel centre.
+    /// The noise octaves are summed a whole row at a time (the lattice row and its hashes stay
+    /// fixed along it), then the pattern is applied texel by texel; the arithmetic per texel is
+    /// that of evaluating each texel on its own.
+    fn row(&self, y: usize, tpm: f32, out: &mut [[u8; 3]]) {
+        let vm = (y as f32 + 0.5) / tpm;
+        let us: Vec<f32> = (0..out.len()).map(|x| (x as f32 + 0.5) / tpm).collect();
+        let mut noise = vec![0.0f32; out.len()];
         for (k, &(scale, amp)) in self.octaves.iter().enumerate() {
-            n += amp * (value_noise(self.seed, u / scale, v / scale, k as u32) - 0.5);
+            let yv = vm / scale;
+            let yi = floor_i(yv);
+            let fy = smooth(yv - yi as f32);
+            let mut cell = Cell::EMPTY;
+            for (n, &um) in noise.iter_mut().zip(&us) {
+                let xv = um / scale;
+                let xi = floor_i(xv);
+                let fx = smooth(xv - xi as f32);
+                if xi != cell.xi {
+                    cell = Cell {
+                        xi,
+                        yi,
+                        h: [
+                            hash3(self.seed, xi, yi, k as u32),
+                            hash3(self.seed, xi + 1, yi, k as u32),
+                            hash3(self.seed, xi, yi + 1, k as u32),
+                            hash3(self.seed, xi + 1, yi + 1, k as u32),
+                        ],
+                    };
+                }
+                let [a, b, c, d] = cell.h;
+                let ab = a + (b - a) * fx;
+                let cd = c + (d - c) * fx;
+                *n += amp * ((ab + (cd - ab) * fy) - 0.5);
+            }
         }
+        let mut grain = Cell::EMPTY;
+        for ((t, &um), &n) in out.iter_mut().zip(&us).zip(&noise) {
+            *t = to_u8(self.pattern_colour(um, vm, n, &mut grain));
+        }
+    }
+
+    /// The colour at (u, v) metres given the summed noise octaves `n` there.
+    #[inline]
+    fn pattern_colour(&self, u: f32, v: f32, n: f32, grain: &mut Cell) -> [f32; 3] {
         let mut mix = 0.0f32; // 0 = base, 1 = alt
         let mut shade = 1.0 + n;
         match self.pattern {
             Pattern::None => {}
-            Pattern::Stripes { period, angle, duty, contrast } => {
-                let s = (u * angle.cos() + v * angle.sin()) / period;
-                if s - s.floor() < duty {
+            Pattern::Stripes { period, cos, sin, duty, contrast } => {
+                let s = (u * cos + v * sin) / period;
+                if (s - floor_i(s) as f32) < duty {
                     mix = contrast;
                 }
             }
             Pattern::Planks { width, length } => {
-                let row = (v / width).floor();
+                let row = floor_i(v / width) as f32;
                 let off = hash3(self.seed, row as i32, 7, 99) * length;
-                let col = ((u + off) / length).floor();
+                let col = floor_i((u + off) / length) as f32;
                 let tone = hash3(self.seed, row as i32, col as i32, 98);
                 shade *= 0.75 + 0.5 * tone;
                 let fv = v / width - row;
@@ -325,19 +404,101 @@ impl Look {
                     shade *= 0.35;
                 }
                 // Grain along the plank.
-                shade *= 0.9 + 0.2 * value_noise(self.seed ^ 0x55, u / 0.08, v / 0.004, 9);
+                shade *= 0.9 + 0.2 * value_noise(self.seed ^ 0x55, u / 0.08, v / 0.004, 9, grain);
             }
             Pattern::Tiles { size, grout } => {
                 let (tu, tv) = (u / size, v / size);
-                let (fu, fv) = ((tu - tu.floor()) * size, (tv - tv.floor()) * size);
+                let (ftu, ftv) = (floor_i(tu), floor_i(tv));
+                let (fu, fv) = ((tu - ftu as f32) * size, (tv - ftv as f32) * size);
                 if fu < grout || fv < grout {
                     return [0.85, 0.85, 0.82];
                 }
-                let tone = hash3(self.seed, tu.floor() as i32, tv.floor() as i32, 97);
+                let tone = hash3(self.seed, ftu, ftv, 97);
                 mix = if tone < 0.3 { 0.7 } else { 0.0 };
                 shade *= 0.85 + 0.3 * tone;
             }
         }
         [0, 1, 2].map(|k| (self.base[k] * (1.0 - mix) + self.alt[k] * mix) * shade)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The texel colour evaluated on its own with libm's floor, as the generator first did.
+    fn reference_colour(look: &Look, u: f32, v: f32) -> [f32; 3] {
+        let noise = |seed: u32, x: f32, y: f32, octave: u32| {
+            let (xi, yi) = (x.floor(), y.floor());
+            let (fx, fy) = (smooth(x - xi), smooth(y - yi));
+            let (xi, yi) = (xi as i32, yi as i32);
+            let (a, b) = (hash3(seed, xi, yi, octave), hash3(seed, xi + 1, yi, octave));
+            let (c, d) = (hash3(seed, xi, yi + 1, octave), hash3(seed, xi + 1, yi + 1, octave));
+            let ab = a + (b - a) * fx;
+            let cd = c + (d - c) * fx;
+            ab + (cd - ab) * fy
+        };
+        let mut n = 0.0;
+        for (k, &(scale, amp)) in look.octaves.iter().enumerate() {
+            n += amp * (noise(look.seed, u / scale, v / scale, k as u32) - 0.5);
+        }
+        let mut mix = 0.0f32;
+        let mut shade = 1.0 + n;
+        match look.pattern {
+            Pattern::None => {}
+            Pattern::Stripes { period, cos, sin, duty, contrast } => {
+                let s = (u * cos + v * sin) / period;
+                if s - s.floor() < duty {
+                    mix = contrast;
+                }
+            }
+            Pattern::Planks { width, length } => {
+                let row = (v / width).floor();
+                let off = hash3(look.seed, row as i32, 7, 99) * length;
+                let col = ((u + off) / length).floor();
+                let tone = hash3(look.seed, row as i32, col as i32, 98);
+                shade *= 0.75 + 0.5 * tone;
+                if v / width - row < 0.06 || (u + off) / length - col < 0.01 {
+                    shade *= 0.35;
+                }
+                shade *= 0.9 + 0.2 * noise(look.seed ^ 0x55, u / 0.08, v / 0.004, 9);
+            }
+            Pattern::Tiles { size, grout } => {
+                let (tu, tv) = (u / size, v / size);
+                if (tu - tu.floor()) * size < grout || (tv - tv.floor()) * size < grout {
+                    return [0.85, 0.85, 0.82];
+                }
+                let tone = hash3(look.seed, tu.floor() as i32, tv.floor() as i32, 97);
+                mix = if tone < 0.3 { 0.7 } else { 0.0 };
+                shade *= 0.85 + 0.3 * tone;
+            }
+        }
+        [0, 1, 2].map(|k| (look.base[k] * (1.0 - mix) + look.alt[k] * mix) * shade)
+    }
+
+    #[test]
+    fn row_evaluation_equals_per_texel_evaluation() {
+        let mut rng = Rng::stream(3, "texture-test");
+        let kinds = [TexKind::Wall, TexKind::Floor, TexKind::Ceiling, TexKind::Furniture, TexKind::Object];
+        for round in 0..12 {
+            let look = Look::draw(kinds[round % kinds.len()], &mut rng);
+            let tpm = 150.0 + 20.0 * round as f32;
+            let mut row = vec![[0u8; 3]; 700];
+            for y in [0usize, 1, 17, 333, 901] {
+                look.row(y, tpm, &mut row);
+                let v = (y as f32 + 0.5) / tpm;
+                for (x, t) in row.iter().enumerate() {
+                    let u = (x as f32 + 0.5) / tpm;
+                    assert_eq!(*t, to_u8(reference_colour(&look, u, v)), "round {round}, texel ({x}, {y})");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn floor_i_is_floor() {
+        for x in [-3.5f32, -1.0, -0.25, -0.0, 0.0, 0.3, 1.0, 2.999, 1e6, -1e6, 123456.7] {
+            assert_eq!(floor_i(x), x.floor() as i32, "{x}");
+        }
     }
 }
