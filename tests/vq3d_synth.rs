@@ -22,7 +22,8 @@ const ARGS: &[&str] = &[
     "--height",
     "240",
     "--seed",
-    "4",
+    // A seed whose baseline poses some query frames but not all (the test wants a partial QwP).
+    "5",
     "--queries",
     "8",
     "--baseline-coverage",
@@ -32,7 +33,7 @@ const ARGS: &[&str] = &[
 ];
 
 fn clip() -> std::path::PathBuf {
-    common::synth_clip("vq3d-q8", ARGS)
+    common::synth_clip("vq3d-q8-s5", ARGS)
 }
 
 fn json(p: &Path) -> Value {

@@ -44,8 +44,8 @@ pub fn simulate(seed: u64, truth: &[Rigid3], eligible: &[bool], o: &BaselineOpti
     // wherever the view matches the scan, not only in one room); within a part, runs of 2–10
     // frames at random places.
     let mut parts: Vec<(usize, usize)> = Vec::new();
-    for f in 0..n {
-        if eligible[f] {
+    for (f, &ok) in eligible.iter().enumerate().take(n) {
+        if ok {
             match parts.last_mut() {
                 Some((_, e)) if *e == f => *e = f + 1,
                 _ => parts.push((f, f + 1)),
@@ -69,12 +69,12 @@ pub fn simulate(seed: u64, truth: &[Rigid3], eligible: &[bool], o: &BaselineOpti
             guard += 1;
             let len = 2 + rng.below(9);
             let start = s + rng.below(e - s);
-            for f in start..(start + len).min(e) {
+            for p in &mut posed[start..(start + len).min(e)] {
                 if count >= quota {
                     break;
                 }
-                if !posed[f] {
-                    posed[f] = true;
+                if !*p {
+                    *p = true;
                     count += 1;
                 }
             }
