@@ -12,7 +12,12 @@ where
 {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir)?;
-    let mut tmp = tempfile::Builder::new().prefix(".tmp-").tempfile_in(dir)?;
+    // tempfile creates 0600 files; outputs get the mode a plain `File::create` would (0666
+    // less the umask), so that a report written in a container is readable from the host.
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".tmp-")
+        .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
+        .tempfile_in(dir)?;
     {
         let mut w = std::io::BufWriter::new(tmp.as_file_mut());
         f(&mut w)?;
@@ -52,4 +57,20 @@ pub fn commit_dir(staging: &Path, final_dir: &Path) -> std::io::Result<()> {
         std::fs::remove_dir_all(final_dir)?;
     }
     std::fs::rename(staging, final_dir)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::os::unix::fs::PermissionsExt;
+
+    #[test]
+    fn atomic_writes_get_the_mode_of_a_plain_create() {
+        let d = tempfile::tempdir().unwrap();
+        let (a, b) = (d.path().join("a.json"), d.path().join("b.json"));
+        super::write_bytes_atomic(&a, b"{}").unwrap();
+        std::fs::write(&b, b"{}").unwrap();
+        let mode = |p: &std::path::Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&a), mode(&b));
+        assert_eq!(std::fs::read(&a).unwrap(), b"{}");
+    }
 }
