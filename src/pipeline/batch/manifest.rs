@@ -18,6 +18,8 @@
 //! tracks = "vq2d/kitchen_01.json"
 //! depth = "depth/kitchen_01"
 //! intrinsics = "scan_to_intrinsics.json"
+//! scan = "unict_Baker_32"               # reconstruct with that scan's fixed fisheye camera
+//! ground_truth = "gt/sparse/0"          # reconstruct --ground-truth: centre RMSE in the summary
 //! stages = ["reconstruct", "register", "localize", "evaluate"]
 //! ```
 
@@ -100,6 +102,11 @@ pub struct ClipFields {
     pub tracks: Option<PathBuf>,
     pub depth: Option<PathBuf>,
     pub intrinsics: Option<PathBuf>,
+    /// Scan uid in `intrinsics` (a `scan_to_intrinsics.json`): `reconstruct --intrinsics FILE
+    /// --scan UID`, the scan's RADIAL_FISHEYE camera fixed in the mapper.
+    pub scan: Option<String>,
+    /// Known poses for `reconstruct --ground-truth` (a COLMAP model, sparse/ folder or poses file).
+    pub ground_truth: Option<PathBuf>,
     /// `localize --frame`.
     pub query_frame: Option<String>,
     /// `localize --depth-source`.
@@ -146,6 +153,8 @@ pub struct ClipSpec {
     pub tracks: Option<PathBuf>,
     pub depth: Option<PathBuf>,
     pub intrinsics: Option<PathBuf>,
+    pub scan: Option<String>,
+    pub ground_truth: Option<PathBuf>,
     pub query_frame: Option<String>,
     pub depth_source: Option<String>,
     pub convention: Option<String>,
@@ -274,6 +283,26 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
     {
         return Err(format!("{who}: `timeout` must be a positive number of seconds, got {t}"));
     }
+    if let Some(scan) = pick!(scan) {
+        if scan.trim().is_empty() {
+            return Err(format!("{who}: `scan` is empty (expected a scan uid of the `intrinsics` file)"));
+        }
+        if pick!(intrinsics).is_none() {
+            return Err(format!(
+                "{who}: `scan = \"{scan}\"` needs an `intrinsics` file (a scan_to_intrinsics.json holding that scan)"
+            ));
+        }
+        if pick!(camera_params).is_some() {
+            return Err(format!(
+                "{who}: give `camera_params` or `scan` (with `intrinsics`), not both: both set the camera parameters"
+            ));
+        }
+        if let Some(m) = pick!(camera_model)
+            && !m.eq_ignore_ascii_case("RADIAL_FISHEYE")
+        {
+            return Err(format!("{who}: `scan` sets a RADIAL_FISHEYE camera; `camera_model = \"{m}\"` contradicts it"));
+        }
+    }
     let mut spec = ClipSpec {
         id: id.clone(),
         input,
@@ -291,6 +320,8 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         tracks: p(pick!(tracks)),
         depth: p(pick!(depth)),
         intrinsics: p(pick!(intrinsics)),
+        scan: pick!(scan),
+        ground_truth: p(pick!(ground_truth)),
         query_frame: pick!(query_frame),
         depth_source: pick!(depth_source),
         convention: pick!(convention),
@@ -435,9 +466,54 @@ camera_params = [1.0, 2.5, 3]
         assert!(e.contains("mapping"), "{e}");
         let e = parse_toml("").unwrap_err().to_string();
         assert!(e.contains("no clips"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nscna='s'\n").unwrap_err().to_string();
+        assert!(e.contains("scna") && e.contains("m.toml"), "{e}");
         let e = Manifest::parse("{\"clips\": [", true, Path::new("m.json")).unwrap_err().to_string();
         assert!(e.contains("not valid JSON"), "{e}");
         let e = Manifest::load(Path::new("/nonexistent/m.toml")).unwrap_err().to_string();
         assert!(e.contains("/nonexistent/m.toml"), "{e}");
+    }
+
+    #[test]
+    fn scan_and_ground_truth() {
+        let m = parse_toml(
+            r#"
+[defaults]
+intrinsics = "ego4d/scan_to_intrinsics.json"
+[[clip]]
+id = "a"
+images = "a/images"
+scan = "unict_Baker_32"
+ground_truth = "a/gt/sparse/0"
+[[clip]]
+id = "b"
+images = "b/images"
+"#,
+        )
+        .unwrap();
+        let a = &m.clips[0];
+        assert_eq!(a.scan.as_deref(), Some("unict_Baker_32"));
+        assert_eq!(a.intrinsics.as_deref(), Some(Path::new("/data/ego4d/scan_to_intrinsics.json")));
+        assert_eq!(a.ground_truth.as_deref(), Some(Path::new("/data/a/gt/sparse/0")));
+        assert_eq!((m.clips[1].scan.as_ref(), m.clips[1].ground_truth.as_ref()), (None, None));
+        // The scan in `defaults` applies to every clip, like any other key.
+        let m = parse_toml("[defaults]\nscan='s'\nintrinsics='i.json'\n[[clip]]\nid='a'\nimages='x'\n").unwrap();
+        assert_eq!(m.clips[0].scan.as_deref(), Some("s"));
+
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nscan='s'\n").unwrap_err().to_string();
+        assert!(e.contains("clip 0 (`a`)") && e.contains("needs an `intrinsics` file") && e.contains("m.toml"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nscan='s'\nintrinsics='i.json'\ncamera_params=[1,2,3,0,0]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("clip 0 (`a`)") && e.contains("`camera_params` or `scan`"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nscan='s'\nintrinsics='i.json'\ncamera_model='PINHOLE'\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("PINHOLE") && e.contains("contradicts"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nscan=''\nintrinsics='i.json'\n").unwrap_err().to_string();
+        assert!(e.contains("`scan` is empty"), "{e}");
+        // RADIAL_FISHEYE spelled out agrees with the scan's camera.
+        parse_toml("[[clip]]\nid='a'\nimages='x'\nscan='s'\nintrinsics='i.json'\ncamera_model='radial_fisheye'\n")
+            .unwrap();
     }
 }

@@ -75,6 +75,12 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(p) = &c.camera_params {
                 a.extend([os("--camera-params"), os(p)]);
             }
+            if let (Some(scan), Some(file)) = (&c.scan, &c.intrinsics) {
+                a.extend([os("--intrinsics"), os(file), os("--scan"), os(scan)]);
+            }
+            if let Some(g) = &c.ground_truth {
+                a.extend([os("--ground-truth"), os(g)]);
+            }
             if let Some(s) = c.stride {
                 a.extend([os("--stride"), os(s.to_string())]);
             }
@@ -115,6 +121,11 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
                 a.extend([os("--depth-source"), os(d)]);
             }
             a.extend([os("--intrinsics"), os(c.intrinsics.clone().unwrap_or_default())]);
+            // The scan itself comes from the annotations' `scan_uid`; with a fixed camera from
+            // `scan`, the resolution reconstruct found in the frames picks among the scan's.
+            if let Some((w, h)) = fixed_camera_resolution(c, ws) {
+                a.extend([os("--resolution"), os(format!("{w}x{h}"))]);
+            }
             a.extend([os("--out"), os(predictions_path(ws))]);
             if let Some(f) = &c.query_frame {
                 a.extend([os("--frame"), os(f)]);
@@ -129,6 +140,14 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
         }
     }
     a
+}
+
+/// The frame size of reconstruct's fixed camera (`WS/report.json`), when the clip has a `scan`.
+fn fixed_camera_resolution(c: &super::ClipSpec, ws: &Path) -> Option<(u32, u32)> {
+    c.scan.as_ref()?;
+    let report =
+        crate::pipeline::reconstruct::ReconstructReport::read(&ws.join(crate::pipeline::reconstruct::REPORT)).ok()?;
+    report.fixed_camera.map(|f| (f.width, f.height))
 }
 
 /// Size and modification time of an input, so that a replaced input file reruns its stage.
@@ -151,7 +170,12 @@ impl StageRunner for PipelineRunner {
         }
         let c = &ctx.clip;
         let inputs: Vec<&PathBuf> = match stage {
-            Stage::Reconstruct => vec![],
+            // Reconstruct's own manifest notices changed intrinsics; the stamps make the batch
+            // record tell a changed input too.
+            Stage::Reconstruct => {
+                let scan_file = c.scan.as_ref().and(c.intrinsics.as_ref());
+                scan_file.into_iter().chain(c.ground_truth.iter()).collect()
+            }
             Stage::Register => c.reference.iter().collect(),
             Stage::Localize => [&c.annotations, &c.tracks, &c.intrinsics].into_iter().flatten().collect(),
             Stage::Evaluate => vec![],
@@ -220,6 +244,9 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         profile: c.profile.clone(),
         camera_model: c.camera_model.clone(),
         camera_params,
+        intrinsics: c.scan.as_ref().and(c.intrinsics.clone()),
+        scan: c.scan.clone(),
+        ground_truth: c.ground_truth.clone(),
         threads: Some(ctx.threads),
         stride: c.stride.map(|s| s as usize),
         fps: c.fps,
@@ -346,4 +373,100 @@ async fn run_child(
             .map_err(|e| fail(format!("cannot write {}: {e}", dest.display())))?;
     }
     Ok(StageOutput { reused: false, log: Some(log) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::batch::Manifest;
+    use crate::pipeline::ego4d_intrinsics::{FisheyeIntrinsics, FixedCamera};
+
+    fn ctx(toml: &str, ws: &Path) -> StageCtx {
+        let m = Manifest::parse(toml, false, Path::new("/data/m.toml")).unwrap();
+        StageCtx { clip: m.clips[0].clone(), workspace: ws.to_owned(), threads: 2 }
+    }
+
+    fn strings(a: Vec<OsString>) -> Vec<String> {
+        a.into_iter().map(|s| s.to_string_lossy().into_owned()).collect()
+    }
+
+    /// The value after `flag`, if the flag is there.
+    fn value<'a>(a: &'a [String], flag: &str) -> Option<&'a str> {
+        a.iter().position(|x| x == flag).map(|i| a[i + 1].as_str())
+    }
+
+    const EGO4D: &str = r#"
+[[clip]]
+id = "c"
+video = "c.mp4"
+intrinsics = "scan_to_intrinsics.json"
+scan = "unict_Scooter mechanic_31"
+ground_truth = "gt/sparse/0"
+reference = "ref.json"
+annotations = "ann.json"
+tracks = "tracks.json"
+depth = "depth"
+"#;
+
+    #[test]
+    fn scan_and_ground_truth_reach_reconstruct() {
+        let d = tempfile::tempdir().unwrap();
+        let c = ctx(EGO4D, d.path());
+        let a = strings(child_args(Stage::Reconstruct, &c));
+        assert_eq!(value(&a, "--intrinsics"), Some("/data/scan_to_intrinsics.json"));
+        assert_eq!(value(&a, "--scan"), Some("unict_Scooter mechanic_31"));
+        assert_eq!(value(&a, "--ground-truth"), Some("/data/gt/sparse/0"));
+        assert!(!a.iter().any(|x| x == "--camera-params"), "{a:?}");
+        let o = reconstruct_options(&c).unwrap();
+        assert_eq!(o.intrinsics.as_deref(), Some(Path::new("/data/scan_to_intrinsics.json")));
+        assert_eq!(o.scan.as_deref(), Some("unict_Scooter mechanic_31"));
+        assert_eq!(o.ground_truth.as_deref(), Some(Path::new("/data/gt/sparse/0")));
+        assert_eq!(o.camera_params, None);
+
+        // Both are part of the reconstruct stage's fingerprint.
+        let r = PipelineRunner { bin: "vq3d-colmap".into() };
+        let fp = r.fingerprint(Stage::Reconstruct, &c);
+        let other_scan = ctx(&EGO4D.replace("Scooter mechanic_31", "Baker_32"), d.path());
+        let no_gt = ctx(&EGO4D.replace("ground_truth = \"gt/sparse/0\"\n", ""), d.path());
+        assert_ne!(fp, r.fingerprint(Stage::Reconstruct, &other_scan));
+        assert_ne!(fp, r.fingerprint(Stage::Reconstruct, &no_gt));
+        assert_eq!(fp, r.fingerprint(Stage::Reconstruct, &ctx(EGO4D, d.path())));
+    }
+
+    #[test]
+    fn intrinsics_without_scan_stay_with_localize() {
+        // A camera file for localize only: reconstruct estimates its own camera as before.
+        let d = tempfile::tempdir().unwrap();
+        let c = ctx(&EGO4D.replace("scan = \"unict_Scooter mechanic_31\"\n", ""), d.path());
+        let a = strings(child_args(Stage::Reconstruct, &c));
+        assert!(!a.iter().any(|x| x == "--intrinsics" || x == "--scan"), "{a:?}");
+        let o = reconstruct_options(&c).unwrap();
+        assert_eq!((o.intrinsics, o.scan), (None, None));
+        let l = strings(child_args(Stage::Localize, &c));
+        assert_eq!(value(&l, "--intrinsics"), Some("/data/scan_to_intrinsics.json"));
+        assert_eq!(value(&l, "--resolution"), None);
+    }
+
+    #[test]
+    fn localize_gets_the_fixed_cameras_resolution() {
+        let d = tempfile::tempdir().unwrap();
+        let c = ctx(EGO4D, d.path());
+        // Before reconstruct has run there is no report: no resolution.
+        let l = strings(child_args(Stage::Localize, &c));
+        assert_eq!(value(&l, "--intrinsics"), Some("/data/scan_to_intrinsics.json"));
+        assert_eq!(value(&l, "--resolution"), None);
+        let report = crate::pipeline::reconstruct::ReconstructReport {
+            fixed_camera: Some(FixedCamera {
+                scan: "unict_Scooter mechanic_31".into(),
+                width: 1440,
+                height: 1080,
+                intrinsics: FisheyeIntrinsics { f: 700.0, cx: 720.0, cy: 540.0, k1: 0.1, k2: 0.0 },
+            }),
+            ..Default::default()
+        };
+        crate::io_util::write_json_atomic(&d.path().join(crate::pipeline::reconstruct::REPORT), &report).unwrap();
+        let l = strings(child_args(Stage::Localize, &c));
+        assert_eq!(value(&l, "--resolution"), Some("1440x1080"));
+        assert_eq!(value(&l, "--poses"), Some(register_dir(d.path()).join("poses.json").to_str().unwrap()));
+    }
 }

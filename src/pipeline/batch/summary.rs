@@ -53,6 +53,13 @@ pub struct SummaryRow {
     /// reconstruct (`reconstruct.<stage>`, from its report).
     pub seconds: BTreeMap<String, f64>,
     pub total_seconds: Option<f64>,
+    /// With `ground_truth`: reconstruct's camera-centre RMSE after a similarity per sub-model
+    /// (in the ground truth's units, metres for synthetic clips and Ego4D) …
+    #[serde(default)]
+    pub gt_rmse_m: Option<f64>,
+    /// … and that RMSE in percent of the ground-truth path length.
+    #[serde(default)]
+    pub gt_rmse_pct_of_path: Option<f64>,
     pub vq3d: Option<Vq3dMetrics>,
 }
 
@@ -125,6 +132,8 @@ fn row(ws: &Path, id: &str) -> SummaryRow {
         world_posed: None,
         seconds: BTreeMap::new(),
         total_seconds: rec.as_ref().map(|r| r.seconds),
+        gt_rmse_m: None,
+        gt_rmse_pct_of_path: None,
         vq3d: None,
     };
     if let Some(rec) = &rec {
@@ -190,6 +199,10 @@ fn reconstruct_stats(report: &ReconstructReport, r: &mut SummaryRow) {
     }
     for s in &report.stages {
         r.seconds.insert(format!("reconstruct.{}", s.name), s.wall_s);
+    }
+    if let Some(g) = &report.ground_truth {
+        r.gt_rmse_m = g.centre_rmse;
+        r.gt_rmse_pct_of_path = g.centre_rmse_fraction_of_path.map(|f| 100.0 * f);
     }
 }
 
@@ -266,6 +279,8 @@ pub fn to_csv(s: &Summary) -> std::io::Result<String> {
         "registered_fraction",
         "sub_models",
         "world_posed",
+        "gt_rmse_m",
+        "gt_rmse_pct_of_path",
         "total_seconds",
     ]
     .iter()
@@ -291,6 +306,8 @@ pub fn to_csv(s: &Summary) -> std::io::Result<String> {
             opt(&r.registered_fraction),
             opt(&r.sub_models),
             opt(&r.world_posed),
+            opt(&r.gt_rmse_m),
+            opt(&r.gt_rmse_pct_of_path),
             opt(&r.total_seconds),
         ];
         rec.extend(secs.iter().map(|c| opt(&r.seconds.get(c))));
@@ -320,10 +337,20 @@ pub fn to_markdown(s: &Summary) -> String {
         s.failed,
         s.other
     );
-    let mut head = vec!["clip", "status", "frames", "registered", "fraction", "sub-models", "world-posed"]
-        .into_iter()
-        .map(String::from)
-        .collect::<Vec<_>>();
+    let mut head = vec![
+        "clip",
+        "status",
+        "frames",
+        "registered",
+        "fraction",
+        "sub-models",
+        "world-posed",
+        "GT RMSE (m)",
+        "GT RMSE % path",
+    ]
+    .into_iter()
+    .map(String::from)
+    .collect::<Vec<_>>();
     head.extend(secs.iter().map(|c| format!("{c} (s)")));
     head.extend(["QwP %", "Succ %", "Succ* %", "L2 (m)", "angle (rad)", "error"].iter().map(|x| x.to_string()));
     let _ = writeln!(o, "| {} |", head.join(" | "));
@@ -338,6 +365,8 @@ pub fn to_markdown(s: &Summary) -> String {
             fmt_f(r.registered_fraction, 3),
             opt(&r.sub_models),
             opt(&r.world_posed),
+            fmt_f(r.gt_rmse_m, 4),
+            fmt_f(r.gt_rmse_pct_of_path, 2),
         ];
         cells.extend(secs.iter().map(|c| fmt_f(r.seconds.get(c).copied(), 1)));
         cells.extend([fmt_f(m.qwp, 1), fmt_f(m.succ, 1), fmt_f(m.succ_star, 1), fmt_f(m.l2, 3), fmt_f(m.angle, 3)]);
@@ -369,6 +398,64 @@ mod tests {
         let v: Value =
             serde_json::from_str(r#"{"frames":[{"cam_from_world":[1]},{"cam_from_world":null},{"x":1}]}"#).unwrap();
         assert_eq!(posed_count(&v), Some(2));
+    }
+
+    #[test]
+    fn ground_truth_rmse_columns() {
+        use crate::pipeline::reconstruct::ground_truth::GroundTruthStats;
+        let d = tempfile::tempdir().unwrap();
+        for (id, gt) in [("with_gt", true), ("without", false)] {
+            let ws = d.path().join(id);
+            std::fs::create_dir_all(&ws).unwrap();
+            let report = ReconstructReport {
+                num_frames: 60,
+                ground_truth: gt.then(|| GroundTruthStats {
+                    path: "gt/sparse/0".into(),
+                    alignment: "sim3 per sub-model".into(),
+                    matched: 58,
+                    unmatched: 0,
+                    centre_rmse: Some(0.0123),
+                    centre_mean: Some(0.01),
+                    centre_max: Some(0.03),
+                    path_length: 4.1,
+                    centre_rmse_fraction_of_path: Some(0.0123 / 4.1),
+                    sub_models: vec![],
+                }),
+                ..Default::default()
+            };
+            crate::io_util::write_json_atomic(&ws.join(crate::pipeline::reconstruct::REPORT), &report).unwrap();
+            std::fs::write(ws.join(CLIP_RECORD), "not a record").unwrap();
+        }
+        let s = summarize(d.path()).unwrap();
+        assert_eq!(s.clips.iter().map(|r| r.id.as_str()).collect::<Vec<_>>(), ["with_gt", "without"]);
+        let r = &s.clips[0];
+        assert_eq!(r.frames, Some(60));
+        assert_eq!(r.gt_rmse_m, Some(0.0123));
+        assert!((r.gt_rmse_pct_of_path.unwrap() - 100.0 * 0.0123 / 4.1).abs() < 1e-12);
+        assert_eq!((s.clips[1].gt_rmse_m, s.clips[1].gt_rmse_pct_of_path), (None, None));
+
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["clips"][0]["gt_rmse_m"], 0.0123);
+        assert!(json["clips"][1]["gt_rmse_m"].is_null());
+
+        let csv = to_csv(&s).unwrap();
+        let mut rd = csv::Reader::from_reader(csv.as_bytes());
+        let head = rd.headers().unwrap().clone();
+        let col = |name: &str| head.iter().position(|h| h == name).unwrap_or_else(|| panic!("{name} in {head:?}"));
+        let rows: Vec<csv::StringRecord> = rd.records().map(|r| r.unwrap()).collect();
+        assert_eq!(&rows[0][col("gt_rmse_m")], "0.0123");
+        assert!((rows[0][col("gt_rmse_pct_of_path")].parse::<f64>().unwrap() - 0.3).abs() < 1e-3);
+        assert_eq!(&rows[1][col("gt_rmse_m")], "");
+
+        let md = to_markdown(&s);
+        let lines: Vec<&str> = md.lines().filter(|l| l.starts_with('|')).collect();
+        let cells = |l: &str| l.split(" | ").map(|c| c.trim_matches(['|', ' ']).to_string()).collect::<Vec<_>>();
+        let h = cells(lines[0]);
+        let k = h.iter().position(|c| c == "GT RMSE (m)").unwrap();
+        assert_eq!(h[k + 1], "GT RMSE % path");
+        let row0 = cells(lines[2]);
+        assert_eq!((row0[k].as_str(), row0[k + 1].as_str()), ("0.0123", "0.30"));
+        assert_eq!(cells(lines[3])[k], "");
     }
 
     #[test]
