@@ -88,35 +88,12 @@ impl ScanIntrinsicsFile {
             .map_err(|source| IntrinsicsFileError::Io { path: path.to_path_buf(), source })?;
         let root: serde_json::Value = serde_json::from_str(&text)
             .map_err(|source| IntrinsicsFileError::Json { path: path.to_path_buf(), source })?;
-        let fmt = |msg: String| IntrinsicsFileError::Format { path: path.to_path_buf(), msg };
-        let obj = root
-            .as_object()
-            .ok_or_else(|| fmt("expected an object {scan_uid: {\"('W', 'H')\": {f, cx, cy, k1, k2}}}".into()))?;
-        let mut scans = BTreeMap::new();
-        for (scan, res) in obj {
-            let res =
-                res.as_object().ok_or_else(|| fmt(format!("scan {scan:?}: expected an object of resolutions")))?;
-            let mut by_res = BTreeMap::new();
-            for (key, v) in res {
-                let (w, h) = parse_resolution_key(key).ok_or_else(|| {
-                    fmt(format!("scan {scan:?}: resolution key {key:?} is not like \"('1920', '1080')\""))
-                })?;
-                let num = |name: &str| -> Result<f64, IntrinsicsFileError> {
-                    let x = v.get(name).ok_or_else(|| fmt(format!("scan {scan:?} {key}: missing \"{name}\"")))?;
-                    // Ego4D's parser kept COLMAP's text, so numbers may come as strings.
-                    let n = x.as_f64().or_else(|| x.as_str().and_then(|s| s.trim().parse().ok()));
-                    n.filter(|n| n.is_finite())
-                        .ok_or_else(|| fmt(format!("scan {scan:?} {key}: \"{name}\" = {x} is not a finite number")))
-                };
-                let intr =
-                    FisheyeIntrinsics { f: num("f")?, cx: num("cx")?, cy: num("cy")?, k1: num("k1")?, k2: num("k2")? };
-                if intr.f <= 0.0 {
-                    return Err(fmt(format!("scan {scan:?} {key}: focal length {} must be > 0", intr.f)));
-                }
-                by_res.insert((w, h), intr);
-            }
-            scans.insert(scan.clone(), by_res);
-        }
+        let entries =
+            parse_scan_table(&root).map_err(|msg| IntrinsicsFileError::Format { path: path.to_path_buf(), msg })?;
+        let scans = entries
+            .into_iter()
+            .map(|(scan, res)| (scan, res.into_iter().map(|(wh, (intr, _model))| (wh, intr)).collect()))
+            .collect();
         Ok(ScanIntrinsicsFile { scans, path: path.to_path_buf() })
     }
 
@@ -153,6 +130,41 @@ impl ScanIntrinsicsFile {
             available: res.keys().map(|(w, h)| format!("{w}x{h}")).collect::<Vec<_>>().join(", "),
         })
     }
+}
+
+/// One scan table parsed: scan → (width, height) → (intrinsics, the entry's optional `"model"`
+/// name, which our synthetic clips write and Ego4D's files do not).
+pub type ScanTable = BTreeMap<String, BTreeMap<(u32, u32), (FisheyeIntrinsics, Option<String>)>>;
+
+/// The one parser of the `{scan_uid: {"('W', 'H')": {f, cx, cy, k1, k2}}}` layout (used by
+/// [`ScanIntrinsicsFile::read`] and by `localize`'s camera reader). Errors name the scan and key.
+pub fn parse_scan_table(root: &serde_json::Value) -> Result<ScanTable, String> {
+    let obj = root.as_object().ok_or("expected an object {scan_uid: {\"('W', 'H')\": {f, cx, cy, k1, k2}}}")?;
+    let mut scans = BTreeMap::new();
+    for (scan, res) in obj {
+        let res = res.as_object().ok_or_else(|| format!("scan {scan:?}: expected an object of resolutions"))?;
+        let mut by_res = BTreeMap::new();
+        for (key, v) in res {
+            let (w, h) = parse_resolution_key(key)
+                .ok_or_else(|| format!("scan {scan:?}: resolution key {key:?} is not like \"('1920', '1080')\""))?;
+            let num = |name: &str| -> Result<f64, String> {
+                let x = v.get(name).ok_or_else(|| format!("scan {scan:?} {key}: missing \"{name}\""))?;
+                // Ego4D's parser kept COLMAP's text, so numbers may come as strings.
+                let n = x.as_f64().or_else(|| x.as_str().and_then(|s| s.trim().parse().ok()));
+                n.filter(|n| n.is_finite())
+                    .ok_or_else(|| format!("scan {scan:?} {key}: \"{name}\" = {x} is not a finite number"))
+            };
+            let intr =
+                FisheyeIntrinsics { f: num("f")?, cx: num("cx")?, cy: num("cy")?, k1: num("k1")?, k2: num("k2")? };
+            if intr.f <= 0.0 {
+                return Err(format!("scan {scan:?} {key}: focal length {} must be > 0", intr.f));
+            }
+            let model = v.get("model").and_then(|m| m.as_str()).map(str::to_string);
+            by_res.insert((w, h), (intr, model));
+        }
+        scans.insert(scan.clone(), by_res);
+    }
+    Ok(scans)
 }
 
 /// A fixed RADIAL_FISHEYE camera for COLMAP from a `scan_to_intrinsics.json` entry: what

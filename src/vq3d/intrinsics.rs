@@ -1,7 +1,9 @@
 //! The camera that unprojects a box centre: a COLMAP camera (a model folder, `cameras.txt` /
 //! `cameras.bin`, or a JSON `Camera`), or Ego4D's per-scan intrinsics
 //! `{scan_uid: {"('W', 'H')": {f, cx, cy, k1, k2}}}` as a COLMAP `RADIAL_FISHEYE` camera
-//! (`PINHOLE` when the entry says `"model": "PINHOLE"`, as our synthetic clips do).
+//! (`PINHOLE` when the entry says `"model": "PINHOLE"`, as our synthetic clips do). The per-scan
+//! file is parsed by the same reader as `reconstruct --intrinsics`
+//! ([`crate::pipeline::ego4d_intrinsics::parse_scan_table`]).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -10,6 +12,7 @@ use serde_json::Value;
 
 use crate::colmap::camera_models::CameraModel;
 use crate::colmap::model::Camera;
+use crate::pipeline::ego4d_intrinsics::{FisheyeIntrinsics, parse_scan_table, resolution_key};
 
 #[derive(Debug, thiserror::Error)]
 pub enum IntrinsicsError {
@@ -32,28 +35,17 @@ pub enum Intrinsics {
     PerScan(BTreeMap<String, BTreeMap<(u64, u64), Camera>>),
 }
 
-/// Ego4D's `{f, cx, cy, k1, k2}` as a COLMAP camera of size `w × h`.
-pub fn ego4d_camera(e: &Value, w: u64, h: u64) -> Result<Camera, String> {
-    let n = |k: &str| e.get(k).and_then(Value::as_f64).ok_or_else(|| format!("'{k}': expected a number"));
-    let (f, cx, cy) = (n("f")?, n("cx")?, n("cy")?);
-    let model = e.get("model").and_then(Value::as_str).unwrap_or("RADIAL_FISHEYE");
+/// Ego4D's `{f, cx, cy, k1, k2}` (with the entry's optional `model`) as a COLMAP camera of
+/// size `w × h`.
+pub fn ego4d_camera(e: &FisheyeIntrinsics, model: Option<&str>, w: u64, h: u64) -> Result<Camera, String> {
+    let model = model.unwrap_or("RADIAL_FISHEYE");
     let (model, params) = match CameraModel::from_name(model) {
-        Some(CameraModel::Pinhole) => (CameraModel::Pinhole, vec![f, f, cx, cy]),
-        Some(CameraModel::SimplePinhole) => (CameraModel::SimplePinhole, vec![f, cx, cy]),
-        Some(CameraModel::RadialFisheye) => (CameraModel::RadialFisheye, vec![f, cx, cy, n("k1")?, n("k2")?]),
+        Some(CameraModel::Pinhole) => (CameraModel::Pinhole, vec![e.f, e.f, e.cx, e.cy]),
+        Some(CameraModel::SimplePinhole) => (CameraModel::SimplePinhole, vec![e.f, e.cx, e.cy]),
+        Some(CameraModel::RadialFisheye) => (CameraModel::RadialFisheye, e.colmap_params().to_vec()),
         _ => return Err(format!("model '{model}': expected RADIAL_FISHEYE or PINHOLE")),
     };
     Ok(Camera { id: 1, model, width: w, height: h, params })
-}
-
-fn parse_resolution(key: &str) -> Option<(u64, u64)> {
-    // "('1920', '1080')"
-    let digits: Vec<u64> =
-        key.split(|c: char| !c.is_ascii_digit()).filter(|s| !s.is_empty()).filter_map(|s| s.parse().ok()).collect();
-    match digits.as_slice() {
-        [w, h] => Some((*w, *h)),
-        _ => None,
-    }
 }
 
 /// Reads `cameras.txt` (COLMAP's text layout).
@@ -130,17 +122,16 @@ impl Intrinsics {
             }
             return Ok(Intrinsics::Single(c));
         }
-        let scans = v.as_object().ok_or("expected {scan_uid: {\"('W', 'H')\": {f, cx, cy, k1, k2}}}")?;
+        let scans = parse_scan_table(v)?;
         let mut out = BTreeMap::new();
         for (scan, res) in scans {
-            let res = res.as_object().ok_or_else(|| format!("{scan}: expected {{\"('W', 'H')\": {{...}}}}"))?;
             let mut by_res = BTreeMap::new();
-            for (k, e) in res {
-                let (w, h) =
-                    parse_resolution(k).ok_or_else(|| format!("{scan}: resolution key {k:?} is not ('W', 'H')"))?;
-                by_res.insert((w, h), ego4d_camera(e, w, h).map_err(|m| format!("{scan} {k}: {m}"))?);
+            for ((w, h), (intr, model)) in res {
+                let cam = ego4d_camera(&intr, model.as_deref(), w as u64, h as u64)
+                    .map_err(|m| format!("scan {scan:?} {}: {m}", resolution_key(w, h)))?;
+                by_res.insert((w as u64, h as u64), cam);
             }
-            out.insert(scan.clone(), by_res);
+            out.insert(scan, by_res);
         }
         if out.is_empty() {
             return Err("no scan in the intrinsics file".into());
@@ -168,5 +159,34 @@ impl Intrinsics {
             None if by_res.len() == 1 => Ok(by_res.values().next().unwrap()),
             None => Err(format!("several resolutions {:?}: pass --resolution WxH", by_res.keys().collect::<Vec<_>>())),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn per_scan_entries_through_the_shared_reader() {
+        let v: Value = serde_json::from_str(
+            r#"{"s": {"('320', '240')": {"f": 250, "cx": 160, "cy": 120, "k1": 0.0, "k2": 0.0, "model": "PINHOLE"},
+                      "('640', '480')": {"f": "500.5", "cx": 320, "cy": 240, "k1": 0.1, "k2": -0.01}}}"#,
+        )
+        .unwrap();
+        let i = Intrinsics::from_json(&v).unwrap();
+        let c = i.camera(Some("s"), Some((320, 240))).unwrap();
+        assert_eq!((c.model, c.params.clone()), (CameraModel::Pinhole, vec![250.0, 250.0, 160.0, 120.0]));
+        let c = i.camera(None, Some((640, 480))).unwrap();
+        assert_eq!((c.model, c.params.clone()), (CameraModel::RadialFisheye, vec![500.5, 320.0, 240.0, 0.1, -0.01]));
+        let e = i.camera(Some("s"), None).unwrap_err();
+        assert!(e.contains("several resolutions"), "{e}");
+        let bad: Value = serde_json::from_str(r#"{"s": {"('3', '2')": {"f": 1, "cx": 1, "cy": 1, "k1": 0}}}"#).unwrap();
+        let e = Intrinsics::from_json(&bad).unwrap_err();
+        assert!(e.contains("\"k2\"") && e.contains("\"s\""), "{e}");
+        let bad: Value = serde_json::from_str(
+            r#"{"s": {"('3', '2')": {"f": 1, "cx": 1, "cy": 1, "k1": 0, "k2": 0, "model": "FOV"}}}"#,
+        )
+        .unwrap();
+        assert!(Intrinsics::from_json(&bad).unwrap_err().contains("FOV"));
     }
 }
