@@ -128,7 +128,94 @@ fn sim3(corr: &[Correspondence], opts: &RegisterOptions) -> Estimate {
         }
         current = ok;
     }
+    if rots.is_none() {
+        // Centres only: the least-squares fit minimises the squared errors, so one badly placed
+        // inlier pulls every other centre; polish to the sum of distances instead.
+        let idx: Vec<usize> = (0..corr.len()).filter(|&i| is_inlier(&s, &corr[i], opts)).collect();
+        let ps: Vec<_> = idx.iter().map(|&i| src[i]).collect();
+        let pd: Vec<_> = idx.iter().map(|&i| dst[i]).collect();
+        s = l1_polish(&ps, &pd, s);
+    }
     Estimate { world_from_model: Some(s), failure: None, iterations: r.iterations }
+}
+
+/// The similarity that minimises the *sum* of centre distances `Σ |dst − T(src)|` (so their
+/// mean), by iteratively reweighted least squares from `start` (weighted Umeyama with weights
+/// `1 / residual`: each step is a majorise–minimise step, so the sum never increases; a step
+/// that would increase it is not taken). Never worse than `start` in that sum.
+pub fn l1_polish(src: &[Vector3<f64>], dst: &[Vector3<f64>], start: Sim3) -> Sim3 {
+    let cost = |s: &Sim3| -> f64 { src.iter().zip(dst).map(|(a, b)| (s.transform_point(a) - b).norm()).sum() };
+    let mut best = start;
+    let mut best_cost = cost(&best);
+    if src.len() < 3 || !best_cost.is_finite() {
+        return best;
+    }
+    for _ in 0..100 {
+        let res: Vec<f64> = src.iter().zip(dst).map(|(a, b)| (best.transform_point(a) - b).norm()).collect();
+        // Floor the residuals so that an exactly fitted centre does not take all the weight.
+        let floor = (best_cost / src.len() as f64 * 1e-6).max(1e-15);
+        let w: Vec<f64> = res.iter().map(|r| 1.0 / r.max(floor)).collect();
+        let Some(next) = weighted_umeyama(src, dst, &w) else { break };
+        let c = cost(&next);
+        if c.is_nan() || c >= best_cost {
+            break;
+        }
+        let gain = best_cost - c;
+        best = next;
+        best_cost = c;
+        if gain <= 1e-12 * best_cost {
+            break;
+        }
+    }
+    best
+}
+
+/// Closed-form weighted least-squares similarity `dst ≈ s·R·src + t` minimising
+/// `Σ w_i |dst_i − T(src_i)|²` (Umeyama with weighted means and covariance). `None` for fewer
+/// than 3 pairs, non-positive total weight or degenerate (collinear) sources.
+pub fn weighted_umeyama(src: &[Vector3<f64>], dst: &[Vector3<f64>], w: &[f64]) -> Option<Sim3> {
+    use nalgebra::{Matrix3, Rotation3};
+    if src.len() < 3 || src.len() != dst.len() || src.len() != w.len() {
+        return None;
+    }
+    let wsum: f64 = w.iter().sum();
+    if !(wsum > 0.0 && wsum.is_finite()) || w.iter().any(|x| x.is_nan() || *x < 0.0) {
+        return None;
+    }
+    let mu_s = src.iter().zip(w).map(|(p, wi)| p * *wi).sum::<Vector3<f64>>() / wsum;
+    let mu_d = dst.iter().zip(w).map(|(p, wi)| p * *wi).sum::<Vector3<f64>>() / wsum;
+    let mut cov = Matrix3::zeros();
+    let mut var_s = 0.0;
+    for ((s, d), wi) in src.iter().zip(dst).zip(w) {
+        let ds = s - mu_s;
+        cov += (d - mu_d) * ds.transpose() * *wi;
+        var_s += wi * ds.norm_squared();
+    }
+    cov /= wsum;
+    var_s /= wsum;
+    if var_s.is_nan() || var_s <= 1e-18 {
+        return None;
+    }
+    let svd = cov.svd(true, true);
+    let (u, v_t) = (svd.u?, svd.v_t?);
+    let mut sv = svd.singular_values;
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| sv[b].partial_cmp(&sv[a]).unwrap_or(std::cmp::Ordering::Equal));
+    if sv[order[1]] <= 1e-9 * sv[order[0]].max(1e-300) {
+        return None;
+    }
+    let mut s_mat = Matrix3::identity();
+    if (u.determinant() * v_t.determinant()) < 0.0 {
+        let k = order[2];
+        s_mat[(k, k)] = -1.0;
+        sv[k] = -sv[k];
+    }
+    let r = u * s_mat * v_t;
+    let scale = sv.sum() / var_s;
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+    let translation = mu_d - scale * (rotation * mu_s);
+    let s = Sim3 { scale, rotation, translation };
+    (s.scale.is_finite() && s.scale > 0.0 && s.translation.iter().all(|v| v.is_finite())).then_some(s)
 }
 
 fn rms(v: &[f64]) -> f64 {
@@ -174,5 +261,56 @@ fn best_frame(corr: &[Correspondence]) -> Estimate {
     match best {
         Some((_, s)) => Estimate { world_from_model: Some(s), failure: None, iterations: ts.len() },
         None => fail("no finite hypothesis".into(), ts.len()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sim(scale: f64) -> Sim3 {
+        Sim3 {
+            scale,
+            rotation: UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1),
+            translation: Vector3::new(1.0, -2.0, 0.5),
+        }
+    }
+
+    fn cloud() -> Vec<Vector3<f64>> {
+        (0..12).map(|i| Vector3::new((i % 4) as f64, (i / 4) as f64 * 0.7, ((i * 7) % 5) as f64 * 0.3)).collect()
+    }
+
+    #[test]
+    fn weighted_umeyama_recovers_an_exact_similarity_and_ignores_zero_weights() {
+        let t = sim(2.5);
+        let src = cloud();
+        let mut dst: Vec<_> = src.iter().map(|p| t.transform_point(p)).collect();
+        dst[3] += Vector3::new(5.0, 0.0, 0.0);
+        let mut w = vec![1.0; src.len()];
+        w[3] = 0.0;
+        let s = weighted_umeyama(&src, &dst, &w).unwrap();
+        assert!((s.scale - 2.5).abs() < 1e-9, "{}", s.scale);
+        assert!(s.rotation.angle_to(&t.rotation) < 1e-9);
+        assert!((s.translation - t.translation).norm() < 1e-9);
+        assert!(weighted_umeyama(&src, &dst, &vec![0.0; src.len()]).is_none());
+    }
+
+    #[test]
+    fn l1_polish_lowers_the_mean_error_of_a_fit_pulled_by_one_bad_centre() {
+        let t = sim(0.5);
+        let src = cloud();
+        let mut dst: Vec<_> = src.iter().map(|p| t.transform_point(p)).collect();
+        // Small noise everywhere, one centre off by far more.
+        for (i, d) in dst.iter_mut().enumerate() {
+            *d +=
+                Vector3::new(((i * 3) % 5) as f64 - 2.0, ((i * 5) % 7) as f64 - 3.0, ((i * 2) % 3) as f64 - 1.0) * 1e-3;
+        }
+        dst[5] += Vector3::new(0.05, -0.03, 0.02);
+        let mean = |s: &Sim3| src.iter().zip(&dst).map(|(a, b)| (s.transform_point(a) - b).norm()).sum::<f64>() / 12.0;
+        let ls = umeyama(&src, &dst, true).unwrap();
+        let l1 = l1_polish(&src, &dst, ls);
+        assert!(mean(&l1) < 0.8 * mean(&ls), "L1 {} vs least squares {}", mean(&l1), mean(&ls));
+        // The bad centre keeps (most of) its own error instead of spreading it.
+        assert!((l1.transform_point(&src[5]) - dst[5]).norm() > 0.05);
     }
 }

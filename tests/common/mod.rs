@@ -155,7 +155,11 @@ pub fn clip60_fast() -> PathBuf {
 
 /// The Matterport fixture's settings as measured by hand in the fixture README (exhaustive
 /// matcher, one SIMPLE_RADIAL camera, 1024 px), with SIFT capped at 4096 features per image
-/// so that exhaustive matching fits the CI budget on two cores.
+/// (≈ 6,200 keypoints with the second orientations, against ≈ 8,500 by default) so that
+/// exhaustive matching fits the CI budget on two cores. With that cap the default mapper
+/// registers 29 of 35 (the README's full-feature run: 30); the mapper's absolute-pose
+/// thresholds are relaxed (inlier ratio 0.25 → 0.1, inliers 30 → 15) so that images with
+/// hundreds of 2D–3D matches but few PnP inliers still register (32 of 35 here).
 pub const MATTERPORT_ARGS: &[&str] = &[
     "--profile",
     "exhaustive",
@@ -165,6 +169,10 @@ pub const MATTERPORT_ARGS: &[&str] = &[
     "1024",
     "--colmap-option",
     "feature_extractor:SiftExtraction.max_num_features=4096",
+    "--colmap-option",
+    "mapper:Mapper.abs_pose_min_inlier_ratio=0.1",
+    "--colmap-option",
+    "mapper:Mapper.abs_pose_min_num_inliers=15",
 ];
 
 /// The exhaustive reconstruction of the 35 Matterport renders (`fixtures` = [`fixtures`]'s dir).
