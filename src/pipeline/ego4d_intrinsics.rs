@@ -90,10 +90,25 @@ impl ScanIntrinsicsFile {
             .map_err(|source| IntrinsicsFileError::Json { path: path.to_path_buf(), source })?;
         let entries =
             parse_scan_table(&root).map_err(|msg| IntrinsicsFileError::Format { path: path.to_path_buf(), msg })?;
-        let scans = entries
-            .into_iter()
-            .map(|(scan, res)| (scan, res.into_iter().map(|(wh, (intr, _model))| (wh, intr)).collect()))
-            .collect();
+        // The layout is Ego4D's fisheye table; an entry that says it is another model (synth
+        // writes `"model": "PINHOLE"` for pinhole clips) must not become a RADIAL_FISHEYE camera.
+        let mut scans = BTreeMap::new();
+        for (scan, res) in entries {
+            let mut by_res = BTreeMap::new();
+            for ((w, h), (intr, model)) in res {
+                if let Some(m) = model.filter(|m| !m.eq_ignore_ascii_case("RADIAL_FISHEYE")) {
+                    return Err(IntrinsicsFileError::Format {
+                        path: path.to_path_buf(),
+                        msg: format!(
+                            "scan `{scan}`, resolution {w}x{h}: model {m}, but this file is read as RADIAL_FISHEYE \
+                             intrinsics (f, cx, cy, k1, k2); for a {m} camera pass --camera-model and --camera-params"
+                        ),
+                    });
+                }
+                by_res.insert((w, h), intr);
+            }
+            scans.insert(scan, by_res);
+        }
         Ok(ScanIntrinsicsFile { scans, path: path.to_path_buf() })
     }
 
@@ -244,6 +259,13 @@ mod tests {
         assert!(e.contains("\"k2\"") && e.contains("s.json"), "{e}");
         std::fs::write(&p, r#"{"scan": {"10 by 20": {"f": 1, "cx": 2, "cy": 3, "k1": 0.1, "k2": 0}}}"#).unwrap();
         assert!(ScanIntrinsicsFile::read(&p).unwrap_err().to_string().contains("resolution key"));
+        let pinhole =
+            r#"{"synth": {"('320', '240')": {"f": 192, "cx": 160, "cy": 120, "k1": 0, "k2": 0, "model": "PINHOLE"}}}"#;
+        std::fs::write(&p, pinhole).unwrap();
+        let e = ScanIntrinsicsFile::read(&p).unwrap_err().to_string();
+        assert!(e.contains("synth") && e.contains("320x240") && e.contains("model PINHOLE"), "{e}");
+        std::fs::write(&p, pinhole.replace("PINHOLE", "RADIAL_FISHEYE")).unwrap();
+        assert_eq!(ScanIntrinsicsFile::read(&p).unwrap().scans["synth"][&(320, 240)].f, 192.0);
         std::fs::write(&p, r#"{"scan": {"('10', '20')": {"f": "5.5", "cx": 2, "cy": 3, "k1": 0.1, "k2": 0}}}"#)
             .unwrap();
         let f = ScanIntrinsicsFile::read(&p).unwrap();

@@ -210,6 +210,9 @@ pub fn frame_name(i: usize) -> String {
     format!("frame_{i:06}.jpg")
 }
 
+/// The least image motion (pixels, over the exposure) of a frame listed as blurred.
+const MIN_BLUR_PX: f64 = 14.0;
+
 /// Generates a clip into `out` (replacing an earlier synth output there; refusing any other
 /// non-empty folder). Files are written into a staging folder and moved into place at the end.
 pub fn generate(opts: &SynthOptions, out: &Path) -> Result<SynthSummary, SynthError> {
@@ -267,6 +270,8 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
         blurred[f] = true;
     }
     let gains: Vec<f32> = (0..n).map(|_| (1.0 + opts.exposure_jitter * rng.range(-1.0, 1.0)) as f32).collect();
+    // The direction of a head jerk per blurred frame (see MIN_BLUR_PX below).
+    let jerk_dir: Vec<f64> = (0..n).map(|_| rng.range(0.0, std::f64::consts::TAU)).collect();
 
     let images_dir = dir.join("images");
     let depth_dir = dir.join("depth");
@@ -284,8 +289,22 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
                 let angle = crate::geometry::rotation_angle_deg(&(b.rotation * a.rotation.inverse())).to_radians();
                 let shift = (b.center() - a.center()).norm();
                 let px = (angle + shift) * cam.focal();
-                let m = ((px / 1.5).ceil() as usize).clamp(4, 32);
-                (0..m).map(|k| cpath.pose_at((f as f64 + 0.5 * (k as f64 / (m - 1) as f64 - 0.5)) / opts.fps)).collect()
+                // A blurred frame is a moment of fast head motion: where the walk itself moves
+                // the image less than MIN_BLUR_PX during the exposure (a pause, a slow step), a
+                // head jerk in a random direction adds the rest, so that every frame listed as
+                // blurred is visibly blurred.
+                let jerk = (MIN_BLUR_PX - px).max(0.0) / cam.focal();
+                let m = ((px.max(MIN_BLUR_PX) / 1.5).ceil() as usize).clamp(4, 32);
+                let axis =
+                    nalgebra::Unit::new_normalize(nalgebra::Vector3::new(jerk_dir[f].cos(), jerk_dir[f].sin(), 0.0));
+                (0..m)
+                    .map(|k| {
+                        let s = k as f64 / (m - 1) as f64 - 0.5;
+                        let p = cpath.pose_at((f as f64 + 0.5 * s) / opts.fps);
+                        let r = nalgebra::UnitQuaternion::from_axis_angle(&axis, jerk * s) * p.rotation;
+                        Rigid3::new(r, -(r * p.center()))
+                    })
+                    .collect()
             } else {
                 vec![poses[f]]
             };

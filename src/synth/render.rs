@@ -2,7 +2,7 @@
 //! unprojection (a ray table computed once per camera), n×n supersampling for anti-aliasing
 //! where a pixel straddles an edge between surfaces (inside one surface the mip-mapped texture
 //! at the pixel's footprint already is the filtered colour), optional motion blur (several
-//! exposures along the path, one sample per pixel each at the sub-sample positions in turn),
+//! exposures along the path, one prefiltered pixel-centre sample per pixel each),
 //! per-pixel z-depth and object ids from the ray through the pixel centre. Rays are culled per
 //! 16×16 tile against the boxes' bounding spheres.
 
@@ -230,27 +230,27 @@ pub fn render(scene: &Scene, table: &RayTable, exposures: &[Rigid3], room: Optio
         }
         return FrameImage { rgb, depth, ids };
     }
-    // Motion blur: the exposures along the path are averaged, one sample per pixel each, at
-    // the sub-sample positions in turn (so the exposures together are the supersampling);
-    // depth and ids from the middle exposure's pixel-centre rays.
+    // Motion blur: the exposures along the path are averaged, one pixel-centre ray per pixel
+    // each, shaded at the mip level of the whole pixel's footprint (a prefiltered sample, as
+    // inside a surface of a sharp frame); depth and ids from the middle exposure. Sampling the
+    // finer sub-sample mip level at rotating sub-sample positions instead left aliasing noise
+    // that made blurred frames score as sharp by the variance of the Laplacian.
     let mid = exposures.len() / 2;
+    let pixel_footprint = table.footprint * ss as f32;
     let mut acc = vec![[0.0f32; 3]; w * h];
     for (e, pose) in exposures.iter().enumerate() {
         let cam = Cam::new(pose);
         let cands = candidates(&cam);
-        let (sx, sy) = ((e % nsub) % ss, (e % nsub) / ss);
         for (&(x0, y0, x1, y1), cand) in tiles.iter().zip(&cands) {
             for y in y0..y1 {
-                let row = (y * ss + sy) * sub_w;
                 for x in x0..x1 {
-                    let d = cam.dir(&table.sub[row + x * ss + sx]);
-                    let s = scene.shade(&scene.raycast(room, cam.o, d, cand), table.footprint);
+                    let hit = scene.raycast(room, cam.o, cam.dir(&table.centre[y * w + x]), cand);
+                    let s = scene.shade(&hit, pixel_footprint);
                     let a = &mut acc[y * w + x];
                     a[0] += s[0];
                     a[1] += s[1];
                     a[2] += s[2];
                     if e == mid {
-                        let hit = scene.raycast(room, cam.o, cam.dir(&table.centre[y * w + x]), cand);
                         depth[y * w + x] = hit.t;
                         ids[y * w + x] = hit.object;
                     }
