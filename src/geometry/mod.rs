@@ -131,6 +131,45 @@ pub fn umeyama(src: &[Vector3<f64>], dst: &[Vector3<f64>], with_scale: bool) -> 
     }
     cov /= nf;
     var_s /= nf;
+    similarity_from_moments(&mu_s, &mu_d, &cov, var_s, with_scale)
+}
+
+/// Closed-form weighted least-squares similarity `dst ≈ s·R·src + t` minimising
+/// `Σ w_i |dst_i − T(src_i)|²` (Umeyama with weighted means and covariance). `None` for fewer
+/// than 3 pairs, negative or NaN weights, non-positive total weight, degenerate (collinear)
+/// sources or a non-finite result.
+pub fn umeyama_weighted(src: &[Vector3<f64>], dst: &[Vector3<f64>], w: &[f64]) -> Option<Sim3> {
+    if src.len() < 3 || src.len() != dst.len() || src.len() != w.len() {
+        return None;
+    }
+    let wsum: f64 = w.iter().sum();
+    if !(wsum > 0.0 && wsum.is_finite()) || w.iter().any(|x| x.is_nan() || *x < 0.0) {
+        return None;
+    }
+    let mu_s = src.iter().zip(w).map(|(p, wi)| p * *wi).sum::<Vector3<f64>>() / wsum;
+    let mu_d = dst.iter().zip(w).map(|(p, wi)| p * *wi).sum::<Vector3<f64>>() / wsum;
+    let mut cov = Matrix3::zeros();
+    let mut var_s = 0.0;
+    for ((s, d), wi) in src.iter().zip(dst).zip(w) {
+        let ds = s - mu_s;
+        cov += (d - mu_d) * ds.transpose() * *wi;
+        var_s += wi * ds.norm_squared();
+    }
+    cov /= wsum;
+    var_s /= wsum;
+    let s = similarity_from_moments(&mu_s, &mu_d, &cov, var_s, true)?;
+    (s.scale.is_finite() && s.scale > 0.0 && s.translation.iter().all(|v| v.is_finite())).then_some(s)
+}
+
+/// The similarity from the means, the cross-covariance `Σ (d − μd)(s − μs)ᵀ / n` and the source
+/// variance (the shared second half of [`umeyama`] and [`umeyama_weighted`]).
+fn similarity_from_moments(
+    mu_s: &Vector3<f64>,
+    mu_d: &Vector3<f64>,
+    cov: &Matrix3<f64>,
+    var_s: f64,
+    with_scale: bool,
+) -> Option<Sim3> {
     if var_s.is_nan() || var_s <= 1e-18 {
         return None;
     }

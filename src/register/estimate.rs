@@ -170,53 +170,8 @@ pub fn l1_polish(src: &[Vector3<f64>], dst: &[Vector3<f64>], start: Sim3) -> Sim
     best
 }
 
-/// Closed-form weighted least-squares similarity `dst ≈ s·R·src + t` minimising
-/// `Σ w_i |dst_i − T(src_i)|²` (Umeyama with weighted means and covariance). `None` for fewer
-/// than 3 pairs, non-positive total weight or degenerate (collinear) sources.
-pub fn weighted_umeyama(src: &[Vector3<f64>], dst: &[Vector3<f64>], w: &[f64]) -> Option<Sim3> {
-    use nalgebra::{Matrix3, Rotation3};
-    if src.len() < 3 || src.len() != dst.len() || src.len() != w.len() {
-        return None;
-    }
-    let wsum: f64 = w.iter().sum();
-    if !(wsum > 0.0 && wsum.is_finite()) || w.iter().any(|x| x.is_nan() || *x < 0.0) {
-        return None;
-    }
-    let mu_s = src.iter().zip(w).map(|(p, wi)| p * *wi).sum::<Vector3<f64>>() / wsum;
-    let mu_d = dst.iter().zip(w).map(|(p, wi)| p * *wi).sum::<Vector3<f64>>() / wsum;
-    let mut cov = Matrix3::zeros();
-    let mut var_s = 0.0;
-    for ((s, d), wi) in src.iter().zip(dst).zip(w) {
-        let ds = s - mu_s;
-        cov += (d - mu_d) * ds.transpose() * *wi;
-        var_s += wi * ds.norm_squared();
-    }
-    cov /= wsum;
-    var_s /= wsum;
-    if var_s.is_nan() || var_s <= 1e-18 {
-        return None;
-    }
-    let svd = cov.svd(true, true);
-    let (u, v_t) = (svd.u?, svd.v_t?);
-    let mut sv = svd.singular_values;
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&a, &b| sv[b].partial_cmp(&sv[a]).unwrap_or(std::cmp::Ordering::Equal));
-    if sv[order[1]] <= 1e-9 * sv[order[0]].max(1e-300) {
-        return None;
-    }
-    let mut s_mat = Matrix3::identity();
-    if (u.determinant() * v_t.determinant()) < 0.0 {
-        let k = order[2];
-        s_mat[(k, k)] = -1.0;
-        sv[k] = -sv[k];
-    }
-    let r = u * s_mat * v_t;
-    let scale = sv.sum() / var_s;
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    let translation = mu_d - scale * (rotation * mu_s);
-    let s = Sim3 { scale, rotation, translation };
-    (s.scale.is_finite() && s.scale > 0.0 && s.translation.iter().all(|v| v.is_finite())).then_some(s)
-}
+/// The weighted Umeyama fit lives with the unweighted one in `geometry`.
+pub use crate::geometry::umeyama_weighted as weighted_umeyama;
 
 fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
