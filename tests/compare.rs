@@ -353,6 +353,10 @@ fn reconstruction_vs_ground_truth_agrees_with_reconstructs_own_figure() {
     // The figure as tests/reconstruct_colmap.rs computes it (gt/poses.json, frame from name).
     let gt = PoseTable::read_json(&clip.join("gt/poses.json")).unwrap();
     let (mut sq, mut count) = (0.0, 0usize);
+    // What the reconstruction-first fit must give, in metres: Umeyama's residual is not symmetric,
+    // but exactly e_rev / s_rev = e_fwd / ρ per sub-model, with ρ² = 1 − e_fwd² / σ²_truth
+    // (σ²_truth: mean squared spread of the true centres about their mean).
+    let mut sq_reverse_expected = 0.0;
     let sparse = vq3d_colmap::colmap::model::read_sparse(&ws.join("sparse")).unwrap();
     for (_, rec) in &sparse {
         let (mut src, mut dst) = (Vec::new(), Vec::new());
@@ -362,10 +366,17 @@ fn reconstruction_vs_ground_truth_agrees_with_reconstructs_own_figure() {
             dst.push(gt.pose(f, false).unwrap().center());
         }
         let (s, rot, t) = umeyama_reference(&src, &dst);
+        let mut sq_group = 0.0;
         for (p, q) in src.iter().zip(&dst) {
-            sq += (s * rot * p + t - q).norm_squared();
-            count += 1;
+            sq_group += (s * rot * p + t - q).norm_squared();
         }
+        let k = src.len() as f64;
+        let mean = dst.iter().sum::<Vector3<f64>>() / k;
+        let spread = dst.iter().map(|q| (q - mean).norm_squared()).sum::<f64>() / k;
+        let rho_sq = 1.0 - sq_group / k / spread;
+        sq_reverse_expected += sq_group / rho_sq;
+        sq += sq_group;
+        count += src.len();
     }
     let test_rmse = (sq / count as f64).sqrt();
     assert_eq!(count, matched);
@@ -404,15 +415,19 @@ fn reconstruction_vs_ground_truth_agrees_with_reconstructs_own_figure() {
     }
     assert_eq!(n, matched);
     let reverse_m = (sq_m / n as f64).sqrt();
+    let reverse_expected = (sq_reverse_expected / count as f64).sqrt();
     println!(
         "clip60 fast vs ground truth over {matched} frames: reconstruct {own:.9} m ({:.4}% of the {:.3} m path), \
          test {test_rmse:.9} m, compare truth-first {ate:.9} m (rel. diff {:.1e}), compare reconstruction-first \
-         {:.9} units = {reverse_m:.9} m (rel. diff {:.1e})",
+         {:.9} units = {reverse_m:.9} m (expected {reverse_expected:.9} m from ρ, rel. diff {:.1e})",
         100.0 * g["centre_rmse_fraction_of_path"].as_f64().unwrap(),
         g["path_length"].as_f64().unwrap(),
         (ate - own).abs() / own,
         c["ate"]["rmse"].as_f64().unwrap(),
-        (reverse_m - own).abs() / own
+        (reverse_m - reverse_expected).abs() / reverse_expected
     );
-    assert!((reverse_m - own).abs() <= 1e-3 * own, "reverse compare {reverse_m} m vs reconstruct's {own} m");
+    assert!(
+        (reverse_m - reverse_expected).abs() <= 1e-6 * reverse_expected,
+        "reverse compare {reverse_m} m vs {reverse_expected} m expected from reconstruct's {own} m"
+    );
 }

@@ -304,24 +304,37 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
     Ok(results)
 }
 
+/// The columns of the method's Table 1 (the first is the row's name).
+pub(crate) const TABLE_HEADER: [&str; 8] =
+    ["", "Succ (%)", "Succ* (%)", "L2 (m)", "angle (rad)", "QwP (%)", "frame", "poses"];
+
+/// Each row's cells under [`TABLE_HEADER`], formatted once for the Markdown and the HTML table.
+pub(crate) fn table_cells(results: &DemoResults) -> Vec<[String; 8]> {
+    let f = |x: Option<f64>, d: usize| x.map_or("–".to_string(), |v| format!("{v:.d$}"));
+    results
+        .rows
+        .iter()
+        .map(|r| {
+            [
+                r.name.clone(),
+                f(r.scores.succ, 1),
+                f(r.scores.succ_star, 1),
+                f(r.scores.l2, 3),
+                f(r.scores.angle, 3),
+                f(r.scores.qwp, 1),
+                r.frame_choice.clone(),
+                r.pose_source.clone(),
+            ]
+        })
+        .collect()
+}
+
 /// The markdown table, in the form of the method's Table 1.
 pub fn table(results: &DemoResults) -> String {
-    let f = |x: Option<f64>, d: usize| x.map_or("–".to_string(), |v| format!("{v:.d$}"));
-    let mut s = String::from(
-        "| | Succ (%) | Succ* (%) | L2 (m) | angle (rad) | QwP (%) | frame | poses |\n|---|---|---|---|---|---|---|---|\n",
-    );
-    for r in &results.rows {
-        s += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            r.name,
-            f(r.scores.succ, 1),
-            f(r.scores.succ_star, 1),
-            f(r.scores.l2, 3),
-            f(r.scores.angle, 3),
-            f(r.scores.qwp, 1),
-            r.frame_choice,
-            r.pose_source
-        );
+    let line = |cells: &[&str]| format!("| {} |\n", cells.join(" | "));
+    let mut s = line(&TABLE_HEADER) + "|---|---|---|---|---|---|---|---|\n";
+    for row in table_cells(results) {
+        s += &line(&row.iter().map(String::as_str).collect::<Vec<_>>());
     }
     s
 }
@@ -378,4 +391,60 @@ fn shell_quote(s: &str) -> String {
 fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn results() -> DemoResults {
+        let scores = |succ: Option<f64>| Scores {
+            total: 8,
+            with_estimate: 1,
+            with_query_pose: 1,
+            l2: Some(0.5),
+            angle: None,
+            angle_clamped: None,
+            succ_star: succ,
+            succ,
+            qwp: Some(12.5),
+        };
+        let row = |name: &str, succ| DemoRow {
+            name: name.into(),
+            frame_choice: "last".into(),
+            pose_source: "baseline <filtered>".into(),
+            results: PathBuf::from("r.json"),
+            scores: scores(succ),
+            posed_frames: 3,
+        };
+        DemoResults {
+            frames: 10,
+            width: 320,
+            height: 240,
+            queries: 8,
+            submodels: 1,
+            registered_submodels: 1,
+            colmap_registered_frames: 9,
+            convention: "egoloc".into(),
+            rows: vec![row("Baseline poses only", Some(12.5)), row("COLMAP + registration", None)],
+            commands: vec![],
+            seconds: 1.0,
+        }
+    }
+
+    #[test]
+    fn markdown_and_html_tables_carry_the_same_cells() {
+        let r = results();
+        let md = table(&r);
+        let lines: Vec<&str> = md.lines().collect();
+        assert_eq!(lines.len(), 4, "{md}");
+        assert_eq!(lines[0], "|  | Succ (%) | Succ* (%) | L2 (m) | angle (rad) | QwP (%) | frame | poses |");
+        assert_eq!(lines[2], "| Baseline poses only | 12.5 | 12.5 | 0.500 | – | 12.5 | last | baseline <filtered> |");
+        assert_eq!(lines[3], "| COLMAP + registration | – | – | 0.500 | – | 12.5 | last | baseline <filtered> |");
+        let html = report::table_html(&r);
+        assert_eq!(html.matches("<tr>").count(), 3);
+        assert_eq!(html.matches("<td>").count(), 16);
+        assert!(html.contains("<td>baseline &lt;filtered&gt;</td>"), "{html}");
+        assert!(html.contains("<th>Succ* (%)</th>"));
+    }
 }

@@ -71,25 +71,18 @@ pub fn write(out: &Path, results: &DemoResults, clip: &Path, registered: &Path, 
     Ok(())
 }
 
-fn table_html(results: &DemoResults) -> String {
-    let f = |x: Option<f64>, d: usize| x.map_or("–".to_string(), |v| format!("{v:.d$}"));
-    let mut s = String::from(
-        "<table><tr><th></th><th>Succ (%)</th><th>Succ* (%)</th><th>L2 (m)</th><th>angle (rad)</th>\
-         <th>QwP (%)</th><th>frame</th><th>poses</th></tr>",
-    );
-    for r in &results.rows {
-        let _ = write!(
-            s,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            escape(&r.name),
-            f(r.scores.succ, 1),
-            f(r.scores.succ_star, 1),
-            f(r.scores.l2, 3),
-            f(r.scores.angle, 3),
-            f(r.scores.qwp, 1),
-            r.frame_choice,
-            escape(&r.pose_source)
-        );
+pub(super) fn table_html(results: &DemoResults) -> String {
+    let mut s = String::from("<table><tr>");
+    for h in super::TABLE_HEADER {
+        let _ = write!(s, "<th>{}</th>", escape(h));
+    }
+    s += "</tr>";
+    for row in super::table_cells(results) {
+        s += "<tr>";
+        for cell in &row {
+            let _ = write!(s, "<td>{}</td>", escape(cell));
+        }
+        s += "</tr>";
     }
     s + "</table>"
 }
