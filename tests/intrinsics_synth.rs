@@ -117,8 +117,14 @@ fn intrinsics_skip_blurred_frames_and_recover_the_fisheye() {
     for w in &report.windows {
         if let Some(i) = w.intrinsics {
             println!(
-                "window {}: {} registered, f {:.3} k1 {:.5} k2 {:.5} used {}",
-                w.index, w.registered, i.f, i.k1, i.k2, w.used
+                "window {}: {} registered, f {:.3} k1 {:.5} k2 {:.5} used {} {}",
+                w.index,
+                w.registered,
+                i.f,
+                i.k1,
+                i.k2,
+                w.used,
+                w.failure.as_deref().unwrap_or("")
             );
         }
     }

@@ -59,6 +59,10 @@ pub struct Args {
     /// A window counts when its mean reprojection error is at most this × the best window's.
     #[arg(long, default_value_t = 2.0)]
     pub max_error_ratio: f64,
+    /// With three or more windows left, a window counts when its f is within this fraction of
+    /// their median f.
+    #[arg(long, default_value_t = 0.25)]
+    pub max_focal_deviation: f64,
     #[arg(long, value_enum, default_value_t = WindowMatcher::Exhaustive)]
     pub matcher: WindowMatcher,
     /// SiftExtraction.max_image_size.
@@ -101,6 +105,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
     o.min_registered = args.min_registered;
     o.min_points = args.min_points;
     o.max_error_ratio = args.max_error_ratio;
+    o.max_focal_deviation = args.max_focal_deviation;
     o.matcher = args.matcher;
     o.max_image_size = args.max_image_size;
     o.max_num_features = args.max_num_features;

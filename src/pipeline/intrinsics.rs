@@ -225,6 +225,10 @@ pub struct IntrinsicsOptions {
     /// self-calibration went wrong (too little parallax for f and k1, k2 to separate) explains
     /// its own matches markedly worse than a well-conditioned one.
     pub max_error_ratio: f64,
+    /// …and, when at least three windows are left, its f is within this fraction of their
+    /// median f: one self-calibration can converge far off (f 2.5× the truth was seen) with a
+    /// reprojection error as good as the others'.
+    pub max_focal_deviation: f64,
     pub matcher: WindowMatcher,
     pub max_image_size: Option<u32>,
     pub max_num_features: Option<u32>,
@@ -253,6 +257,7 @@ impl IntrinsicsOptions {
             min_registered: 5,
             min_points: 50,
             max_error_ratio: 2.0,
+            max_focal_deviation: 0.25,
             matcher: WindowMatcher::Exhaustive,
             max_image_size: None,
             max_num_features: None,
@@ -515,9 +520,15 @@ async fn run_window(
 }
 
 /// Marks the windows whose estimate goes into the median: a camera, enough registered frames
-/// (already checked), at least `min_points` 3D points, and a mean reprojection error at most
-/// `max_error_ratio` × the best such window's.
-pub fn select_used(estimates: &mut [WindowEstimate], min_points: usize, max_error_ratio: f64) {
+/// (already checked), at least `min_points` 3D points, a mean reprojection error at most
+/// `max_error_ratio` × the best such window's, and (with three or more windows left) an f
+/// within `max_focal_deviation` of the median f of those windows.
+pub fn select_used(
+    estimates: &mut [WindowEstimate],
+    min_points: usize,
+    max_error_ratio: f64,
+    max_focal_deviation: f64,
+) {
     for e in estimates.iter_mut() {
         e.used = e.failure.is_none() && e.intrinsics.is_some();
         if e.used && e.points3d < min_points {
@@ -534,6 +545,22 @@ pub fn select_used(estimates: &mut [WindowEstimate], min_points: usize, max_erro
                 e.used = false;
                 e.failure = Some(format!(
                     "mean reprojection error {err:.3} px > {max_error_ratio} × the best window's {best:.3} px"
+                ));
+            }
+        }
+    }
+    let focals: Vec<f64> = estimates.iter().filter(|e| e.used).filter_map(|e| e.intrinsics.map(|i| i.f)).collect();
+    if focals.len() >= 3 {
+        let m = median(focals);
+        for e in estimates.iter_mut().filter(|e| e.used) {
+            let f = e.intrinsics.map_or(f64::NAN, |i| i.f);
+            let off = (f - m).abs() / m;
+            if !(off <= max_focal_deviation) {
+                e.used = false;
+                e.failure = Some(format!(
+                    "f {f:.2} is {:.0}% from the windows' median f {m:.2} (allowed {:.0}%)",
+                    100.0 * off,
+                    100.0 * max_focal_deviation
                 ));
             }
         }
@@ -557,6 +584,12 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
     }
     if !(opts.max_error_ratio.is_finite() && opts.max_error_ratio >= 1.0) {
         return Err(IntrinsicsError::Invalid(format!("max error ratio {} must be ≥ 1", opts.max_error_ratio)));
+    }
+    if !(opts.max_focal_deviation.is_finite() && opts.max_focal_deviation > 0.0) {
+        return Err(IntrinsicsError::Invalid(format!(
+            "max focal deviation {} must be a positive fraction",
+            opts.max_focal_deviation
+        )));
     }
     if !(opts.threshold.is_finite() && opts.threshold >= 0.0) {
         return Err(IntrinsicsError::Invalid(format!("threshold {} must be a number ≥ 0", opts.threshold)));
@@ -667,7 +700,7 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
         }
         estimates.push(est);
     }
-    select_used(&mut estimates, opts.min_points, opts.max_error_ratio);
+    select_used(&mut estimates, opts.min_points, opts.max_error_ratio, opts.max_focal_deviation);
     let used: Vec<FisheyeIntrinsics> = estimates.iter().filter(|e| e.used).filter_map(|e| e.intrinsics).collect();
     let report = IntrinsicsReport {
         scan: opts.scan.clone(),
@@ -738,10 +771,20 @@ mod tests {
             commands: vec![],
         };
         let mut e = vec![w(158.0, 600, 0.15), w(337.0, 600, 0.55), w(166.0, 3, 1e-5), w(159.0, 900, 0.18)];
-        select_used(&mut e, 50, 2.0);
+        select_used(&mut e, 50, 2.0, 0.25);
         assert_eq!(e.iter().map(|e| e.used).collect::<Vec<_>>(), [true, false, false, true]);
         assert!(e[1].failure.as_ref().unwrap().contains("reprojection"));
         assert!(e[2].failure.as_ref().unwrap().contains("3D points"));
+
+        // A window that converged far off with a good error: out once three windows are left,
+        // kept with only two (no majority to tell which is off).
+        let mut e = vec![w(158.0, 600, 0.15), w(398.0, 600, 0.16), w(160.0, 700, 0.17), w(157.0, 900, 0.18)];
+        select_used(&mut e, 50, 2.0, 0.25);
+        assert_eq!(e.iter().map(|e| e.used).collect::<Vec<_>>(), [true, false, true, true]);
+        assert!(e[1].failure.as_ref().unwrap().contains("from the windows' median f 159.00"), "{:?}", e[1].failure);
+        let mut two = vec![w(158.0, 600, 0.15), w(398.0, 600, 0.16)];
+        select_used(&mut two, 50, 2.0, 0.25);
+        assert!(two.iter().all(|e| e.used));
     }
 
     #[test]
