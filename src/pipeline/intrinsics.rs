@@ -555,7 +555,7 @@ pub fn select_used(
         for e in estimates.iter_mut().filter(|e| e.used) {
             let f = e.intrinsics.map_or(f64::NAN, |i| i.f);
             let off = (f - m).abs() / m;
-            if !(off <= max_focal_deviation) {
+            if off.is_nan() || off > max_focal_deviation {
                 e.used = false;
                 e.failure = Some(format!(
                     "f {f:.2} is {:.0}% from the windows' median f {m:.2} (allowed {:.0}%)",
