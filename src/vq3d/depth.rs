@@ -68,16 +68,24 @@ impl DepthMap {
         if c0 >= c1 || r0 >= r1 {
             return None;
         }
-        // Finite positive f32 values order exactly as their bit patterns do as integers, so the
-        // selection runs on u32 (in a buffer reused between calls).
+        // Finite positive f32 values order exactly as their bit patterns do as integers
+        // (0 < bits < +inf's), so the selection runs on u32, in a buffer reused between calls.
+        // Invalid values (0, negative, inf, NaN) become u32::MAX instead of being filtered out:
+        // the copy stays branch-free, and they sort after every valid value, so the k-th
+        // smallest of the buffer is the k-th smallest valid value for every k < n.
+        const INF: u32 = 0x7f80_0000;
         SCRATCH.with(|buf| {
             let mut vals = buf.borrow_mut();
             vals.clear();
+            let mut n = 0usize;
             for r in r0..r1 {
                 let row = &self.data[r * self.width + c0..r * self.width + c1];
-                vals.extend(row.iter().filter(|d| d.is_finite() && **d > 0.0).map(|d| d.to_bits()));
+                vals.extend(row.iter().map(|d| {
+                    let b = d.to_bits();
+                    if b.wrapping_sub(1) < INF - 1 { b } else { u32::MAX }
+                }));
+                n += row.iter().filter(|d| d.to_bits().wrapping_sub(1) < INF - 1).count();
             }
-            let n = vals.len();
             if n == 0 {
                 return None;
             }
@@ -291,5 +299,28 @@ mod tests {
         assert_eq!(d.box_median(0.0, 3.0, 0.0, 1.0), Some(2.0));
         assert_eq!(d.box_median(-5.0, 2.5, 0.0, 1.0), Some(2.0));
         assert_eq!(d.box_median(4.0, 9.0, 0.0, 1.0), None);
+    }
+
+    #[test]
+    fn box_median_skips_invalid_depths_like_a_filtered_median() {
+        let bad = [0.0, -0.0, -1.5, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN];
+        let mut seed = 12345u64;
+        for case in 0..300 {
+            let (w, h) = (1 + case % 9, 1 + case % 7);
+            let data: Vec<f32> = (0..w * h)
+                .map(|_| {
+                    seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                    let r = (seed >> 33) as usize;
+                    if r % 4 == 0 {
+                        bad[r % bad.len()]
+                    } else {
+                        f32::MIN_POSITIVE * (1 + r % 3) as f32 + (r % 1000) as f32
+                    }
+                })
+                .collect();
+            let m = DepthMap { width: w, height: h, data: data.clone() };
+            let mut valid: Vec<f64> = data.iter().filter(|d| d.is_finite() && **d > 0.0).map(|&d| d as f64).collect();
+            assert_eq!(m.box_median(0.0, w as f64, 0.0, h as f64), median(&mut valid), "case {case}: {data:?}");
+        }
     }
 }
