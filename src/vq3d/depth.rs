@@ -311,7 +311,7 @@ mod tests {
                 .map(|_| {
                     seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                     let r = (seed >> 33) as usize;
-                    if r % 4 == 0 {
+                    if r.is_multiple_of(4) {
                         bad[r % bad.len()]
                     } else {
                         f32::MIN_POSITIVE * (1 + r % 3) as f32 + (r % 1000) as f32
