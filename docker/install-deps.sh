@@ -18,7 +18,8 @@ fi
 
 missing=()
 for p in "${want[@]}"; do
-  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+  status=$(dpkg-query -W -f='${Status}' "$p" 2>/dev/null || true)
+  if [[ "$status" != *"install ok installed"* ]]; then
     missing+=("$p")
   fi
 done
@@ -31,5 +32,9 @@ if ((${#missing[@]})); then
 else
   echo "install-deps: all packages present"
 fi
-colmap -h 2>&1 | head -n 1
-ffmpeg -hide_banner -version | head -n 1
+# First lines only, taken from captured output: piping into `head` lets the writer die of
+# SIGPIPE, which `pipefail` turns into a failed install (it did, once, in a CI run).
+banner=$(colmap -h 2>&1)
+echo "${banner%%$'\n'*}"
+banner=$(ffmpeg -hide_banner -version 2>&1)
+echo "${banner%%$'\n'*}"
