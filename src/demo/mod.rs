@@ -331,10 +331,9 @@ pub(crate) fn table_cells(results: &DemoResults) -> Vec<[String; 8]> {
 
 /// The markdown table, in the form of the method's Table 1.
 pub fn table(results: &DemoResults) -> String {
-    let line = |cells: &[&str]| format!("| {} |\n", cells.join(" | "));
-    let mut s = line(&TABLE_HEADER) + "|---|---|---|---|---|---|---|---|\n";
+    let mut s = format!("| {} |\n|---|---|---|---|---|---|---|---|\n", TABLE_HEADER.join(" | "));
     for row in table_cells(results) {
-        s += &line(&row.iter().map(String::as_str).collect::<Vec<_>>());
+        s += &format!("| {} |\n", row.join(" | "));
     }
     s
 }

@@ -77,15 +77,15 @@ impl DepthMap {
         SCRATCH.with(|buf| {
             let mut vals = buf.borrow_mut();
             vals.clear();
-            let mut n = 0usize;
             for r in r0..r1 {
                 let row = &self.data[r * self.width + c0..r * self.width + c1];
                 vals.extend(row.iter().map(|d| {
                     let b = d.to_bits();
                     if b.wrapping_sub(1) < INF - 1 { b } else { u32::MAX }
                 }));
-                n += row.iter().filter(|d| d.to_bits().wrapping_sub(1) < INF - 1).count();
             }
+            // u32::MAX is a NaN's pattern, never a valid depth: it marks exactly the invalid ones.
+            let n = vals.len() - vals.iter().filter(|&&b| b == u32::MAX).count();
             if n == 0 {
                 return None;
             }
