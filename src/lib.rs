@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod io_util;
 pub mod pipeline;
 pub mod poses;
+pub mod process;
 pub mod register;
 pub mod report;
 pub mod synth;

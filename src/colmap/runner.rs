@@ -6,14 +6,12 @@
 //! future being dropped) ends COLMAP and anything it started. Its stdout and stderr go to a
 //! per-stage log file; progress is parsed from COLMAP's own stdout lines into an indicatif bar.
 
-use std::collections::{BTreeSet, HashMap, VecDeque};
+use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
-use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
-use tokio::sync::watch;
+
+use crate::process::{self, Cancel, CancelReason};
 
 /// What went wrong while talking to COLMAP.
 #[derive(Debug, thiserror::Error)]
@@ -45,26 +43,6 @@ pub enum RunnerError {
     #[error("{0}")]
     Io(#[from] std::io::Error),
 }
-
-/// Why a run was stopped from outside.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CancelReason {
-    Interrupt,
-    Timeout,
-}
-
-impl std::fmt::Display for CancelReason {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            CancelReason::Interrupt => "Ctrl-C / SIGINT",
-            CancelReason::Timeout => "timeout",
-        })
-    }
-}
-
-/// A cancellation signal shared by the stages of one run: `None` while running.
-pub type Cancel = watch::Receiver<Option<CancelReason>>;
 
 /// The installed COLMAP's version, from the first line of `colmap -h`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -275,13 +253,14 @@ impl Colmap {
 }
 
 async fn help_output(program: &Path, command: Option<&str>) -> Result<String, RunnerError> {
-    let mut cmd = tokio::process::Command::new(program);
+    let mut spec = process::Spec::new(program);
     if let Some(c) = command {
-        cmd.arg(c);
+        spec = spec.arg(c);
     }
-    cmd.arg("-h").env("QT_QPA_PLATFORM", "offscreen").stdin(Stdio::null()).kill_on_drop(true);
-    let out =
-        cmd.output().await.map_err(|source| RunnerError::Spawn { program: program.display().to_string(), source })?;
+    let out = process::output(spec.arg("-h")).await.map_err(|e| match e {
+        process::ProcessError::Spawn { program, source } => RunnerError::Spawn { program, source },
+        other => RunnerError::Io(std::io::Error::other(other.to_string())),
+    })?;
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }
 
@@ -371,29 +350,6 @@ pub struct StageRun {
     pub wall_s: f64,
 }
 
-/// Kills the whole process group of a child unless disarmed (the child ended normally).
-struct GroupGuard {
-    pgid: i32,
-    armed: bool,
-}
-
-impl GroupGuard {
-    fn signal(&self, sig: i32) {
-        // SAFETY: plain syscall; a negative pid addresses the process group.
-        unsafe {
-            libc::kill(-self.pgid, sig);
-        }
-    }
-}
-
-impl Drop for GroupGuard {
-    fn drop(&mut self) {
-        if self.armed {
-            self.signal(libc::SIGKILL);
-        }
-    }
-}
-
 /// A progress bar for a stage, hidden when `show` is false.
 pub fn stage_bar(multi: Option<&indicatif::MultiProgress>, stage: &str) -> indicatif::ProgressBar {
     let Some(multi) = multi else {
@@ -408,9 +364,9 @@ pub fn stage_bar(multi: Option<&indicatif::MultiProgress>, stage: &str) -> indic
     bar
 }
 
-/// Runs one stage: the child in its own process group, stdout+stderr into `log`, progress
-/// into `bar`. Stops (killing the group) when `cancel` fires; a non-zero exit is an error
-/// carrying the tail of the log.
+/// Runs one stage: the child in its own process group (see [`crate::process`]), stdout+stderr
+/// into `log`, progress into `bar`. Stops (killing the group) when `cancel` fires; a non-zero
+/// exit is an error carrying the tail of the log.
 pub async fn run_stage(
     program: &Path,
     stage: &StageCommand,
@@ -420,157 +376,35 @@ pub async fn run_stage(
     bar: &indicatif::ProgressBar,
     cancel: &mut Cancel,
 ) -> Result<StageRun, RunnerError> {
-    let log_err = |source| RunnerError::Log { stage: stage.stage.clone(), path: log.to_path_buf(), source };
-    if let Some(dir) = log.parent() {
-        tokio::fs::create_dir_all(dir).await.map_err(log_err)?;
-    }
-    let mut logf = tokio::fs::File::create(log).await.map_err(log_err)?;
     let argv = stage.argv(program);
-    let mut cmd = tokio::process::Command::new(program);
-    cmd.args(&argv[1..]);
-    cmd.current_dir(cwd)
-        .env("QT_QPA_PLATFORM", "offscreen")
-        .envs(env.iter().map(|(k, v)| (k.as_str(), v.as_str())))
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .process_group(0)
-        .kill_on_drop(true);
-    if let Some(r) = *cancel.borrow() {
-        return Err(RunnerError::Cancelled { stage: stage.stage.clone(), reason: r });
+    let mut spec = process::Spec::new(program).args(&argv[1..]).cwd(cwd).log(log);
+    for (k, v) in env {
+        spec = spec.env(k, v);
     }
-    let start = Instant::now();
-    let mut child =
-        cmd.spawn().map_err(|source| RunnerError::Spawn { program: program.display().to_string(), source })?;
-    let pid = child.id().unwrap_or(0);
-    let mut guard = GroupGuard { pgid: pid as i32, armed: pid != 0 };
-    let header = format!("# stage {} pid {pid}\n# {}\n", stage.stage, shell_join(&argv));
-    logf.write_all(header.as_bytes()).await.map_err(log_err)?;
-
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(bool, String)>();
-    let stdout = child.stdout.take().map(|s| {
-        let tx = tx.clone();
-        tokio::spawn(async move {
-            let mut lines = BufReader::new(s).lines();
-            while let Ok(Some(l)) = lines.next_line().await {
-                if tx.send((false, l)).is_err() {
-                    break;
-                }
-            }
-        })
-    });
-    let stderr = child.stderr.take().map(|s| {
-        let tx = tx.clone();
-        tokio::spawn(async move {
-            let mut lines = BufReader::new(s).lines();
-            while let Ok(Some(l)) = lines.next_line().await {
-                if tx.send((true, l)).is_err() {
-                    break;
-                }
-            }
-        })
-    });
-    drop(tx);
-
-    let mut tail: VecDeque<String> = VecDeque::with_capacity(41);
-    let mut status = None;
-    let mut cancelled = None;
-    let mut lines_open = true;
-    let mut cancel_live = true;
-    let handle = |is_err: bool, line: String, tail: &mut VecDeque<String>| {
-        if !is_err && let Some((pos, len)) = parse_progress(stage.progress, &line, stage.total_images) {
+    let on_line = |which: process::Stream, line: &str| {
+        if which == process::Stream::Stdout
+            && let Some((pos, len)) = parse_progress(stage.progress, line, stage.total_images)
+        {
             bar.set_length(len);
             bar.set_position(pos);
         }
-        if tail.len() == 40 {
-            tail.pop_front();
-        }
-        tail.push_back(line);
     };
-    while status.is_none() || lines_open {
-        tokio::select! {
-            msg = rx.recv(), if lines_open => match msg {
-                Some((is_err, line)) => {
-                    let mut bytes = line.clone().into_bytes();
-                    bytes.push(b'\n');
-                    logf.write_all(&bytes).await.map_err(log_err)?;
-                    handle(is_err, line, &mut tail);
-                }
-                None => lines_open = false,
-            },
-            st = child.wait(), if status.is_none() => {
-                let st = st?;
-                // The leader is gone: anything it left in the group goes too.
-                guard.signal(libc::SIGKILL);
-                guard.armed = false;
-                status = Some(st);
-            }
-            changed = cancel.changed(), if cancelled.is_none() && status.is_none() && cancel_live => {
-                match changed {
-                    Ok(()) => {
-                        let reason = *cancel.borrow();
-                        if let Some(r) = reason {
-                            cancelled = Some(r);
-                            guard.signal(libc::SIGTERM);
-                            if tokio::time::timeout(Duration::from_secs(2), child.wait()).await.is_err() {
-                                guard.signal(libc::SIGKILL);
-                                let _ = child.wait().await;
-                            }
-                            guard.signal(libc::SIGKILL);
-                            guard.armed = false;
-                            break;
-                        }
-                    }
-                    // Sender gone: nothing can cancel this stage any more.
-                    Err(_) => cancel_live = false,
-                }
-            }
-        }
-    }
-    for h in [stdout, stderr].into_iter().flatten() {
-        h.abort();
-    }
-    let wall_s = start.elapsed().as_secs_f64();
-    if let Some(reason) = cancelled {
-        let _ = logf.write_all(format!("# interrupted: {reason}\n").as_bytes()).await;
-        let _ = logf.flush().await;
-        return Err(RunnerError::Cancelled { stage: stage.stage.clone(), reason });
-    }
-    let status = status.expect("loop ends with a status");
-    let _ = logf.write_all(format!("# exit: {status} after {wall_s:.2} s\n").as_bytes()).await;
-    logf.flush().await.map_err(log_err)?;
-    if !status.success() {
+    let name = || stage.stage.clone();
+    let done = process::run(&spec, Some(cancel), on_line).await.map_err(|e| match e {
+        process::ProcessError::Spawn { program, source } => RunnerError::Spawn { program, source },
+        process::ProcessError::Log { path, source } => RunnerError::Log { stage: name(), path, source },
+        process::ProcessError::Cancelled { reason, .. } => RunnerError::Cancelled { stage: name(), reason },
+        process::ProcessError::Wait { source, .. } => RunnerError::Io(source),
+    })?;
+    if !done.success() {
         return Err(RunnerError::Failed {
-            stage: stage.stage.clone(),
-            status: describe_status(&status),
+            stage: name(),
+            status: done.describe_status(),
             log: log.to_path_buf(),
-            tail: tail.into_iter().rev().take(20).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n"),
+            tail: done.tail_text(20),
         });
     }
-    Ok(StageRun { pid, exit_code: status.code(), wall_s })
-}
-
-fn describe_status(st: &std::process::ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (st.code(), st.signal()) {
-        (Some(c), _) => format!("exit code {c}"),
-        (None, Some(s)) => format!("killed by signal {s}"),
-        _ => st.to_string(),
-    }
-}
-
-/// Joins arguments into one shell-readable line (quoting only where needed).
-pub fn shell_join(argv: &[String]) -> String {
-    argv.iter()
-        .map(|a| {
-            if !a.is_empty() && a.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+".contains(c)) {
-                a.clone()
-            } else {
-                format!("'{}'", a.replace('\'', r"'\''"))
-            }
-        })
-        .collect::<Vec<_>>()
-        .join(" ")
+    Ok(StageRun { pid: done.pid, exit_code: done.status.code(), wall_s: done.wall_s })
 }
 
 #[cfg(test)]

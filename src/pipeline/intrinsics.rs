@@ -373,7 +373,7 @@ async fn run_colmap(
     };
     let log = logs.join(format!("{stage}.log"));
     let argv = cmd.argv(&colmap.program);
-    tracing::debug!("running {}", runner::shell_join(&argv));
+    tracing::debug!("running {}", crate::process::shell_join(&argv));
     let env = [("GLOG_log_dir".to_string(), logs.display().to_string())];
     // Nothing cancels a window's command but dropping the future (which kills its group).
     let (_keep, mut cancel) = tokio::sync::watch::channel(None);

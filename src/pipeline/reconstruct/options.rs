@@ -1,0 +1,236 @@
+//! The options of `reconstruct`, one typed struct shared by the CLI, batch manifests and the
+//! demo, and their validation (everything that can be checked before COLMAP is asked anything).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use super::ReconstructError;
+use crate::colmap::profile::Matcher;
+use crate::pipeline::ego4d_intrinsics::{self, FixedCamera};
+
+/// Everything `reconstruct` needs. Build with `..Default::default()`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ReconstructOptions {
+    /// A video to cut into frames (exclusive with `images`).
+    pub video: Option<PathBuf>,
+    /// A folder of frames, used in place (exclusive with `video`).
+    pub images: Option<PathBuf>,
+    pub workspace: PathBuf,
+    /// Built-in profile name or path to a profile TOML.
+    pub profile: String,
+    /// COLMAP camera model name (`PINHOLE`, `RADIAL_FISHEYE`, …); one camera for all frames.
+    pub camera_model: Option<String>,
+    /// Camera parameters in COLMAP's order for the model.
+    pub camera_params: Option<Vec<f64>>,
+    /// Ego4D `scan_to_intrinsics.json` (`{scan_uid: {"('W', 'H')": {f, cx, cy, k1, k2}}}`):
+    /// with `scan`, one RADIAL_FISHEYE camera with exactly these parameters, kept fixed by the
+    /// mapper (exclusive with `camera_params`).
+    pub intrinsics: Option<PathBuf>,
+    /// The scan uid to look up in `intrinsics`.
+    pub scan: Option<String>,
+    /// Known camera poses (a COLMAP model or `sparse/` folder, or a poses file): the report
+    /// gets the centre error after a similarity alignment of each sub-model
+    /// ([`ground_truth::GroundTruthStats`]).
+    pub ground_truth: Option<PathBuf>,
+    /// Threads per COLMAP stage (COLMAP's default: all cores).
+    pub threads: Option<usize>,
+    /// Use every `stride`-th frame.
+    pub stride: Option<usize>,
+    /// Use frames at about this rate (video: from its frame rate; exclusive with `stride`).
+    pub fps: Option<f64>,
+    /// Longest image side for SIFT.
+    pub max_image_size: Option<u32>,
+    /// Overrides the profile's matcher.
+    pub matcher: Option<Matcher>,
+    /// Vocabulary tree for the sequential matcher's loop detection (off without one).
+    pub vocab_tree: Option<PathBuf>,
+    /// Stop the whole run after this long (kills the running COLMAP stage).
+    pub timeout: Option<Duration>,
+    /// More COLMAP options, applied after the profile: (stage table, option, value); the stage
+    /// table is one of `feature_extractor`, `matching`, `sequential_matcher`, `exhaustive_matcher`,
+    /// `mapper`.
+    pub extra_options: Vec<(String, String, String)>,
+    /// The COLMAP executable.
+    pub colmap: PathBuf,
+    pub ffmpeg: PathBuf,
+    pub ffprobe: PathBuf,
+    /// Draw progress bars (only ever on a terminal).
+    pub progress: bool,
+    /// Stop cleanly on Ctrl-C / SIGTERM (kills the running stage, exits with an error).
+    pub handle_signals: bool,
+}
+
+impl Default for ReconstructOptions {
+    fn default() -> Self {
+        Self {
+            video: None,
+            images: None,
+            workspace: PathBuf::from("workspace"),
+            profile: "egoloc".into(),
+            camera_model: None,
+            camera_params: None,
+            intrinsics: None,
+            scan: None,
+            ground_truth: None,
+            threads: None,
+            stride: None,
+            fps: None,
+            max_image_size: None,
+            matcher: None,
+            vocab_tree: None,
+            timeout: None,
+            extra_options: Vec::new(),
+            colmap: PathBuf::from("colmap"),
+            ffmpeg: PathBuf::from("ffmpeg"),
+            ffprobe: PathBuf::from("ffprobe"),
+            progress: true,
+            handle_signals: true,
+        }
+    }
+}
+
+/// Checks the options on their own, before anything runs or touches the workspace.
+pub fn validate(opts: &ReconstructOptions) -> Result<(), ReconstructError> {
+    let bad = |m: String| Err(ReconstructError::Input(m));
+    match (&opts.video, &opts.images) {
+        (Some(_), Some(_)) => return bad("give either a video or an image folder, not both".into()),
+        (None, None) => return bad("give a video (--video FILE) or an image folder (--images DIR)".into()),
+        (Some(v), None) if !v.is_file() => return bad(format!("video {} does not exist", v.display())),
+        (None, Some(d)) if !d.is_dir() => return bad(format!("image folder {} does not exist", d.display())),
+        _ => {}
+    }
+    if opts.stride.is_some() && opts.fps.is_some() {
+        return bad("give --stride or --fps, not both".into());
+    }
+    if opts.stride == Some(0) {
+        return bad("--stride must be at least 1".into());
+    }
+    if let Some(f) = opts.fps
+        && !(f.is_finite() && f > 0.0)
+    {
+        return bad(format!("--fps must be a positive number, not {f}"));
+    }
+    if opts.fps.is_some() && opts.video.is_none() {
+        return bad("--fps needs a video (an image folder has no frame rate: use --stride)".into());
+    }
+    if opts.threads == Some(0) {
+        return bad("--threads must be at least 1".into());
+    }
+    if let Some(m) = &opts.camera_model {
+        let Some(model) = crate::colmap::camera_models::CameraModel::from_name(m) else {
+            let names: Vec<_> = crate::colmap::camera_models::CameraModel::ALL.iter().map(|m| m.name()).collect();
+            return bad(format!("unknown camera model `{m}` (COLMAP's models: {})", names.join(", ")));
+        };
+        if let Some(p) = &opts.camera_params
+            && p.len() != model.num_params()
+        {
+            return bad(format!(
+                "camera model {} takes {} parameters, --camera-params gave {}",
+                model.name(),
+                model.num_params(),
+                p.len()
+            ));
+        }
+    } else if opts.camera_params.is_some() {
+        return bad("--camera-params needs --camera-model (the parameter order depends on the model)".into());
+    }
+    if let Some(v) = &opts.vocab_tree
+        && !v.is_file()
+    {
+        return bad(format!("vocabulary tree {} does not exist", v.display()));
+    }
+    match (&opts.intrinsics, &opts.scan) {
+        (Some(f), None) => {
+            return bad(format!("--intrinsics {} needs --scan UID (the scan whose intrinsics to use)", f.display()));
+        }
+        (None, Some(s)) => return bad(format!("--scan {s} needs --intrinsics FILE (a scan_to_intrinsics.json)")),
+        (Some(f), Some(_)) => {
+            if opts.camera_params.is_some() {
+                return bad(format!(
+                    "give --camera-params or --intrinsics {} --scan, not both (both set the camera parameters)",
+                    f.display()
+                ));
+            }
+            if let Some(m) = &opts.camera_model
+                && !m.eq_ignore_ascii_case("RADIAL_FISHEYE")
+            {
+                return bad(format!(
+                    "--intrinsics {} sets a RADIAL_FISHEYE camera; --camera-model {m} contradicts it",
+                    f.display()
+                ));
+            }
+            for (t, k, _) in &opts.extra_options {
+                let k = k.trim_start_matches("--");
+                let fixed =
+                    matches!(k, "ImageReader.camera_model" | "ImageReader.camera_params" | "ImageReader.single_camera")
+                        || ego4d_intrinsics::FIXED_INTRINSICS_MAPPER_OPTIONS.iter().any(|(n, _)| *n == k);
+                if fixed {
+                    return bad(format!(
+                        "--colmap-option {t}:{k}=…: --intrinsics {} sets {k} itself (the camera is fixed)",
+                        f.display()
+                    ));
+                }
+            }
+        }
+        (None, None) => {}
+    }
+    Ok(())
+}
+
+/// The fixed camera of `--intrinsics FILE --scan UID` for the frames' resolution: read from the
+/// first frame of an image folder, or probed from the video (and checked again on the first
+/// extracted frame). Runs before any COLMAP command.
+pub(super) async fn resolve_fixed_camera(opts: &ReconstructOptions) -> Result<Option<FixedCamera>, ReconstructError> {
+    let (Some(file), Some(scan)) = (&opts.intrinsics, &opts.scan) else { return Ok(None) };
+    let input = |e: ego4d_intrinsics::IntrinsicsFileError| ReconstructError::Input(format!("--intrinsics: {e}"));
+    let cam = match (&opts.images, &opts.video) {
+        (Some(dir), _) => ego4d_intrinsics::fixed_camera_for_images(file, scan, dir).map_err(input)?,
+        (None, Some(video)) => {
+            let info = crate::pipeline::frames::probe(video)
+                .await
+                .map_err(|e| ReconstructError::Input(format!("--intrinsics: reading the frame size: {e}")))?;
+            let intrinsics = ego4d_intrinsics::lookup(file, scan, info.width, info.height).map_err(input)?;
+            FixedCamera { scan: scan.clone(), width: info.width, height: info.height, intrinsics }
+        }
+        (None, None) => unreachable!("checked before"),
+    };
+    tracing::info!(
+        "fixed RADIAL_FISHEYE camera of scan {} at {}x{} from {}: {}",
+        cam.scan,
+        cam.width,
+        cam.height,
+        file.display(),
+        cam.intrinsics.colmap_params_arg()
+    );
+    Ok(Some(cam))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn input_errors_name_the_problem() {
+        let o = ReconstructOptions { images: Some("/nonexistent/frames".into()), ..Default::default() };
+        assert!(validate(&o).unwrap_err().to_string().contains("/nonexistent/frames"));
+        let d = tempfile::tempdir().unwrap();
+        let o = ReconstructOptions {
+            images: Some(d.path().into()),
+            camera_model: Some("PINHOLE".into()),
+            camera_params: Some(vec![1.0, 2.0]),
+            ..Default::default()
+        };
+        assert!(validate(&o).unwrap_err().to_string().contains("takes 4 parameters"));
+        let o = ReconstructOptions {
+            images: Some(d.path().into()),
+            camera_model: Some("PINHOL".into()),
+            ..Default::default()
+        };
+        assert!(validate(&o).unwrap_err().to_string().contains("unknown camera model `PINHOL`"));
+        let o =
+            ReconstructOptions { images: Some(d.path().into()), stride: Some(2), fps: Some(5.0), ..Default::default() };
+        assert!(validate(&o).is_err());
+    }
+}

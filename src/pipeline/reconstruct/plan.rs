@@ -1,0 +1,346 @@
+//! Options → plan: the pure part of `reconstruct`. From the validated options, the profile and
+//! what is known of the installed COLMAP, build each COLMAP stage's option list and, once the
+//! frames are known, the stage commands with their chained fingerprints. Nothing here runs a
+//! process or touches the workspace, so all of it is unit-tested without COLMAP.
+
+use std::path::{Path, PathBuf};
+
+use super::manifest::Fingerprint;
+use super::options::ReconstructOptions;
+use super::{DATABASE, ReconstructError, SPARSE, STAGING};
+use crate::colmap::profile::{Matcher, Profile, get_option, set_option};
+use crate::colmap::runner::{ProgressKind, StageCommand};
+use crate::pipeline::ego4d_intrinsics::FixedCamera;
+use crate::pipeline::reconstruct::frames::IMAGE_LIST;
+
+/// Where everything of one workspace lives.
+#[derive(Clone, Debug)]
+pub struct Paths {
+    pub ws: PathBuf,
+    pub staging: PathBuf,
+    pub logs: PathBuf,
+    pub db: PathBuf,
+    pub sparse: PathBuf,
+    /// The database as the running stage writes it, moved to `db` when the stage succeeds.
+    pub stage_db: PathBuf,
+    /// The mapper's output, moved to `sparse` when it succeeds.
+    pub stage_sparse: PathBuf,
+    pub image_dir: PathBuf,
+    pub image_list: PathBuf,
+}
+
+impl Paths {
+    pub fn new(ws: &Path, opts: &ReconstructOptions) -> Self {
+        let staging = ws.join(STAGING);
+        Self {
+            ws: ws.to_path_buf(),
+            logs: ws.join("logs"),
+            db: ws.join(DATABASE),
+            sparse: ws.join(SPARSE),
+            stage_db: staging.join(DATABASE),
+            stage_sparse: staging.join(SPARSE),
+            staging,
+            image_dir: match (&opts.images, &opts.video) {
+                (Some(d), _) => abs(d),
+                _ => ws.join("images"),
+            },
+            image_list: ws.join(IMAGE_LIST),
+        }
+    }
+}
+
+pub fn abs(p: &Path) -> PathBuf {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+/// The option lists of the three COLMAP stages, before validation against the binary.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageOptions {
+    pub matcher: Matcher,
+    pub feature_extractor: Vec<(String, String)>,
+    pub matching: Vec<(String, String)>,
+    pub mapper: Vec<(String, String)>,
+}
+
+/// Builds every stage's option list: profile, then `--colmap-option` overrides, then what
+/// `reconstruct` itself must set (paths, threads, the camera, CPU-only SIFT on a build without
+/// CUDA).
+pub fn stage_options(
+    opts: &ReconstructOptions,
+    profile: &Profile,
+    cuda: bool,
+    paths: &Paths,
+    fixed_camera: Option<&FixedCamera>,
+) -> Result<StageOptions, ReconstructError> {
+    let matcher = opts.matcher.unwrap_or(profile.matcher);
+    let s = |p: &Path| p.display().to_string();
+    let gpu = |name: &str, table_opts: &[(String, String)]| -> Option<(String, String)> {
+        // On a build without CUDA, GPU SIFT aborts without a display: always CPU there.
+        if !cuda || get_option(table_opts, name).is_none() { Some((name.to_string(), "0".into())) } else { None }
+    };
+    let threads = opts.threads.map(|t| t.to_string());
+
+    let mut fx = vec![
+        ("database_path".to_string(), s(&paths.stage_db)),
+        ("image_path".to_string(), s(&paths.image_dir)),
+        ("image_list_path".to_string(), s(&paths.image_list)),
+        ("ImageReader.single_camera".to_string(), "1".to_string()),
+    ];
+    if let Some(m) = &opts.camera_model {
+        fx.push(("ImageReader.camera_model".into(), m.to_ascii_uppercase()));
+    }
+    if let Some(p) = &opts.camera_params {
+        fx.push(("ImageReader.camera_params".into(), p.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")));
+    }
+    if let Some(cam) = fixed_camera {
+        fx.extend(cam.feature_extractor_options());
+    }
+    if let Some(px) = opts.max_image_size {
+        fx.push(("SiftExtraction.max_image_size".into(), px.to_string()));
+    }
+    if let Some(t) = &threads {
+        fx.push(("SiftExtraction.num_threads".into(), t.clone()));
+    }
+    fx.extend(gpu("SiftExtraction.use_gpu", profile.stage("feature_extractor")));
+
+    let mtable = matcher_table(matcher);
+    let mut m = vec![("database_path".to_string(), s(&paths.stage_db))];
+    if let Some(t) = &threads {
+        m.push(("SiftMatching.num_threads".into(), t.clone()));
+    }
+    let mut m_probe = profile.stage("matching").to_vec();
+    m_probe.extend(profile.stage(mtable).iter().cloned());
+    m.extend(gpu("SiftMatching.use_gpu", &m_probe));
+    if matcher == Matcher::Sequential {
+        match &opts.vocab_tree {
+            Some(v) => {
+                m.push(("SequentialMatching.loop_detection".into(), "1".into()));
+                m.push(("SequentialMatching.vocab_tree_path".into(), s(&abs(v))));
+            }
+            None => {
+                let asked =
+                    get_option(profile.stage(mtable), "SequentialMatching.loop_detection").is_some_and(|v| v != "0");
+                let has_tree = get_option(profile.stage(mtable), "SequentialMatching.vocab_tree_path")
+                    .is_some_and(|v| !v.is_empty());
+                if asked && !has_tree {
+                    return Err(ReconstructError::Input(format!(
+                        "profile {}: SequentialMatching.loop_detection needs a vocabulary tree (--vocab-tree FILE or SequentialMatching.vocab_tree_path); without one COLMAP aborts after matching",
+                        profile.name
+                    )));
+                }
+            }
+        }
+    }
+
+    let mut map = vec![
+        ("database_path".to_string(), s(&paths.db)),
+        ("image_path".to_string(), s(&paths.image_dir)),
+        ("output_path".to_string(), s(&paths.stage_sparse)),
+    ];
+    if let Some(t) = &threads {
+        map.push(("Mapper.num_threads".into(), t.clone()));
+    }
+    if let Some(cam) = fixed_camera {
+        map.extend(cam.mapper_options());
+    }
+    Ok(StageOptions {
+        matcher,
+        feature_extractor: merged(profile, opts, &["feature_extractor"], fx),
+        matching: merged(profile, opts, &["matching", mtable], m),
+        mapper: merged(profile, opts, &["mapper"], map),
+    })
+}
+
+/// The profile table that holds a matcher's own options.
+pub fn matcher_table(m: Matcher) -> &'static str {
+    match m {
+        Matcher::Sequential => "sequential_matcher",
+        Matcher::Exhaustive => "exhaustive_matcher",
+    }
+}
+
+/// One stage's options: the profile's tables, then overrides, then `fixed`.
+fn merged(
+    profile: &Profile,
+    opts: &ReconstructOptions,
+    tables: &[&str],
+    fixed: Vec<(String, String)>,
+) -> Vec<(String, String)> {
+    let mut o: Vec<(String, String)> = Vec::new();
+    for t in tables {
+        for (k, v) in profile.stage(t) {
+            set_option(&mut o, k, v.clone());
+        }
+    }
+    for (t, k, v) in &opts.extra_options {
+        if tables.contains(&t.as_str()) {
+            set_option(&mut o, k.trim_start_matches("--"), v.clone());
+        }
+    }
+    for (k, v) in fixed {
+        set_option(&mut o, &k, v);
+    }
+    o
+}
+
+/// A stage ready to run: the command plus its fingerprint.
+#[derive(Clone, Debug)]
+pub struct Planned {
+    pub name: &'static str,
+    pub program: PathBuf,
+    pub cmd: StageCommand,
+    pub fingerprint: String,
+}
+
+/// The COLMAP stages in order, with fingerprints chained from `input_fp` (the frames), for
+/// option lists already validated against the binary.
+pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_frames: u64) -> Vec<Planned> {
+    let mk = |stage: &str, command: &str, options: Vec<(String, String)>, progress| StageCommand {
+        stage: stage.into(),
+        command: command.into(),
+        options,
+        extra_args: Vec::new(),
+        progress,
+        total_images: num_frames,
+    };
+    let stages = [
+        (
+            "feature_extractor",
+            mk("feature_extractor", "feature_extractor", opts.feature_extractor, ProgressKind::Files),
+        ),
+        ("matcher", mk("matcher", opts.matcher.command(), opts.matching, ProgressKind::Matching)),
+        ("mapper", mk("mapper", "mapper", opts.mapper, ProgressKind::Registering)),
+    ];
+    let mut prev = input_fp.to_string();
+    stages
+        .into_iter()
+        .map(|(name, cmd)| {
+            let fingerprint = stage_fingerprint(&prev, &cmd);
+            prev = fingerprint.clone();
+            Planned { name, program: program.to_path_buf(), cmd, fingerprint }
+        })
+        .collect()
+}
+
+/// Option names left out of fingerprints: paths (the content they point to is fingerprinted
+/// instead) and settings that do not change results.
+fn fingerprinted(name: &str) -> bool {
+    !matches!(
+        name,
+        "database_path"
+            | "image_path"
+            | "output_path"
+            | "image_list_path"
+            | "input_path"
+            | "log_to_stderr"
+            | "log_level"
+    ) && !name.ends_with(".num_threads")
+        && !name.ends_with(".use_gpu")
+        && !name.ends_with(".gpu_index")
+}
+
+pub fn stage_fingerprint(prev: &str, cmd: &StageCommand) -> String {
+    let mut f = Fingerprint::new(&cmd.stage);
+    f.field(prev).field(&cmd.command);
+    let mut opts: Vec<_> = cmd.options.iter().filter(|(k, _)| fingerprinted(k)).collect();
+    opts.sort();
+    for (k, v) in opts {
+        f.field(k).field(v);
+    }
+    f.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fingerprints_ignore_paths_and_threads_but_not_options() {
+        let mk = |opts: &[(&str, &str)]| StageCommand {
+            stage: "mapper".into(),
+            command: "mapper".into(),
+            options: opts.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect(),
+            extra_args: vec![],
+            progress: ProgressKind::None,
+            total_images: 0,
+        };
+        let a = stage_fingerprint(
+            "x",
+            &mk(&[("database_path", "/a"), ("Mapper.num_threads", "1"), ("Mapper.ba_global_max_refinements", "3")]),
+        );
+        let b = stage_fingerprint("x", &mk(&[("Mapper.ba_global_max_refinements", "3"), ("database_path", "/b")]));
+        let c = stage_fingerprint("x", &mk(&[("Mapper.ba_global_max_refinements", "2")]));
+        let d = stage_fingerprint("y", &mk(&[("Mapper.ba_global_max_refinements", "3")]));
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        assert_ne!(a, d);
+    }
+
+    fn plan(opts: &ReconstructOptions, cuda: bool) -> StageOptions {
+        let profile = Profile::load(&opts.profile).unwrap();
+        let paths = Paths::new(Path::new("/ws"), opts);
+        stage_options(opts, &profile, cuda, &paths, None).unwrap()
+    }
+
+    #[test]
+    fn the_plan_puts_paths_threads_camera_and_overrides_in_the_right_stages() {
+        let opts = ReconstructOptions {
+            images: Some("/frames".into()),
+            profile: "egoloc".into(),
+            camera_model: Some("pinhole".into()),
+            threads: Some(3),
+            max_image_size: Some(640),
+            extra_options: vec![("mapper".into(), "Mapper.min_num_matches".into(), "20".into())],
+            ..Default::default()
+        };
+        let p = plan(&opts, false);
+        let get = |o: &[(String, String)], k: &str| get_option(o, k).map(str::to_string);
+        assert_eq!(get(&p.feature_extractor, "database_path").as_deref(), Some("/ws/.staging/database.db"));
+        assert_eq!(get(&p.feature_extractor, "image_path").as_deref(), Some("/frames"));
+        assert_eq!(get(&p.feature_extractor, "ImageReader.camera_model").as_deref(), Some("PINHOLE"));
+        assert_eq!(get(&p.feature_extractor, "SiftExtraction.max_image_size").as_deref(), Some("640"));
+        assert_eq!(get(&p.feature_extractor, "SiftExtraction.use_gpu").as_deref(), Some("0"));
+        assert_eq!(get(&p.matching, "SiftMatching.num_threads").as_deref(), Some("3"));
+        // The mapper reads the committed database and writes into staging.
+        assert_eq!(get(&p.mapper, "database_path").as_deref(), Some("/ws/database.db"));
+        assert_eq!(get(&p.mapper, "output_path").as_deref(), Some("/ws/.staging/sparse"));
+        assert_eq!(get(&p.mapper, "Mapper.min_num_matches").as_deref(), Some("20"));
+        assert_eq!(get(&p.mapper, "Mapper.ba_global_max_refinements").as_deref(), Some("3"));
+        assert_eq!(get(&p.feature_extractor, "Mapper.min_num_matches"), None);
+        assert_eq!(p.matcher, Matcher::Sequential);
+    }
+
+    #[test]
+    fn fingerprints_chain_through_the_stages() {
+        let opts = ReconstructOptions { images: Some("/frames".into()), ..Default::default() };
+        let a = colmap_stages(Path::new("colmap"), plan(&opts, false), "in", 10);
+        assert_eq!(a.iter().map(|p| p.name).collect::<Vec<_>>(), ["feature_extractor", "matcher", "mapper"]);
+        let mut changed = plan(&opts, false);
+        set_option(&mut changed.feature_extractor, "SiftExtraction.max_num_features", "100".to_string());
+        let b = colmap_stages(Path::new("colmap"), changed, "in", 10);
+        // A changed extraction option changes every later fingerprint too.
+        for (x, y) in a.iter().zip(&b) {
+            assert_ne!(x.fingerprint, y.fingerprint, "{}", x.name);
+        }
+        let c = colmap_stages(Path::new("/other/colmap"), plan(&opts, false), "in", 99);
+        for (x, y) in a.iter().zip(&c) {
+            assert_eq!(x.fingerprint, y.fingerprint, "the program path and frame count are not results");
+        }
+    }
+
+    #[test]
+    fn loop_detection_without_a_tree_is_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let prof = d.path().join("p.toml");
+        std::fs::write(
+            &prof,
+            "description = \"\"\nmatcher = \"sequential\"\n[sequential_matcher]\nSequentialMatching.loop_detection = 1\n",
+        )
+        .unwrap();
+        let opts =
+            ReconstructOptions { images: Some("/f".into()), profile: prof.display().to_string(), ..Default::default() };
+        let profile = Profile::load(&opts.profile).unwrap();
+        let e = stage_options(&opts, &profile, false, &Paths::new(Path::new("/ws"), &opts), None).unwrap_err();
+        assert!(e.to_string().contains("needs a vocabulary tree"), "{e}");
+    }
+}

@@ -1,0 +1,68 @@
+//! `WS/report.json`: what a reconstruction ran, how long each stage took, and what came out.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::ground_truth;
+use super::stats::{DatabaseStats, ModelStats};
+use crate::colmap::profile::Matcher;
+use crate::pipeline::ego4d_intrinsics::FixedCamera;
+
+/// One stage in `report.json`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageReport {
+    pub name: String,
+    /// The program's subcommand (`feature_extractor`, …; `ffmpeg` for frames).
+    pub command: String,
+    pub command_line: String,
+    /// True when the manifest showed the stage finished with the same fingerprint, so it did
+    /// not run; `wall_s` and `exit_code` are then those of the run that produced it.
+    pub reused: bool,
+    pub wall_s: f64,
+    pub exit_code: Option<i32>,
+    pub log: PathBuf,
+    pub fingerprint: String,
+}
+
+/// `WS/report.json`: what ran, how long it took, and what came out.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ReconstructReport {
+    /// `ok`, `failed`, `interrupted` or `timeout`.
+    pub status: String,
+    pub error: Option<String>,
+    /// Stage that failed or was interrupted.
+    pub failed_stage: Option<String>,
+    pub workspace: PathBuf,
+    pub profile: String,
+    pub profile_description: String,
+    pub matcher: Option<Matcher>,
+    pub colmap_version: String,
+    pub colmap_banner: String,
+    /// The `scan_to_intrinsics.json` given with `--intrinsics`, and the fixed RADIAL_FISHEYE
+    /// camera taken from it for the frames' resolution.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intrinsics_file: Option<PathBuf>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fixed_camera: Option<FixedCamera>,
+    /// Options translated for the installed COLMAP version.
+    pub option_notes: Vec<String>,
+    pub num_frames: usize,
+    pub stages: Vec<StageReport>,
+    /// Wall time of this call.
+    pub total_wall_s: f64,
+    /// Sum of the wall times of the child processes that ran in this call.
+    pub children_wall_s: f64,
+    pub database: Option<DatabaseStats>,
+    pub model: Option<ModelStats>,
+    /// With `--ground-truth`: camera-centre error after aligning each sub-model to it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_truth: Option<ground_truth::GroundTruthStats>,
+}
+
+impl ReconstructReport {
+    pub fn read(path: &Path) -> Result<Self, String> {
+        let b = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        serde_json::from_slice(&b).map_err(|e| format!("{}: not a reconstruct report: {e}", path.display()))
+    }
+}

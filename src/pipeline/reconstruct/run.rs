@@ -1,0 +1,336 @@
+//! Plan → run: prepares a reconstruction (options checked, COLMAP asked for its option lists
+//! once), then runs the frames stage and the COLMAP stages one after the other, skipping those
+//! the manifest shows finished, each into staging and committed only when it succeeded.
+
+use std::io::IsTerminal;
+use std::path::Path;
+use std::time::Instant;
+
+use super::frames::{self, FRAMES_JSON};
+use super::manifest::{Fingerprint, Manifest};
+use super::plan::{self, Paths, Planned, StageOptions, abs};
+use super::record::{Finished, invalidate_from, push_reused, record_finished};
+use super::report::ReconstructReport;
+use super::{ReconstructError, ground_truth, options, stats, ws_err};
+use crate::colmap::profile::{Profile, STAGE_TABLES};
+use crate::colmap::runner::{self, Colmap, RunnerError};
+use crate::pipeline::ego4d_intrinsics::FixedCamera;
+use crate::pipeline::frames::FrameMap;
+use crate::process::{self, Cancel, CancelSource};
+
+use super::options::ReconstructOptions;
+
+/// Everything checked and resolved before the workspace is touched.
+struct Prepared {
+    paths: Paths,
+    stages: StageOptions,
+    colmap: Colmap,
+    fixed_camera: Option<FixedCamera>,
+    ground_truth: Option<ground_truth::GroundTruth>,
+}
+
+/// Validates the options, loads the profile, resolves the camera and the ground truth, and
+/// checks every stage's options against the installed COLMAP.
+async fn prepare(
+    opts: &ReconstructOptions,
+    ws: &Path,
+    report: &mut ReconstructReport,
+) -> Result<Prepared, ReconstructError> {
+    options::validate(opts)?;
+    let profile = Profile::load(&opts.profile)?;
+    report.profile = profile.name.clone();
+    report.profile_description = profile.description.clone();
+    for (t, _, _) in &opts.extra_options {
+        if !STAGE_TABLES.contains(&t.as_str()) {
+            return Err(ReconstructError::Input(format!(
+                "extra option for unknown stage `{t}` (stages: {})",
+                STAGE_TABLES.join(", ")
+            )));
+        }
+    }
+    let fixed_camera = options::resolve_fixed_camera(opts).await?;
+    report.intrinsics_file = opts.intrinsics.as_deref().map(abs);
+    report.fixed_camera = fixed_camera.clone();
+    let ground_truth = match &opts.ground_truth {
+        Some(p) => Some(
+            ground_truth::GroundTruth::read(&abs(p))
+                .map_err(|e| ReconstructError::Input(format!("--ground-truth: {e}")))?,
+        ),
+        None => None,
+    };
+    let mut colmap = Colmap::detect(&opts.colmap).await?;
+    report.colmap_version = colmap.version.to_string();
+    report.colmap_banner = colmap.version.banner.clone();
+
+    let paths = Paths::new(ws, opts);
+    let mut stages = plan::stage_options(opts, &profile, colmap.version.cuda, &paths, fixed_camera.as_ref())?;
+    report.matcher = Some(stages.matcher);
+    let mut notes = Vec::new();
+    for (command, list) in [
+        ("feature_extractor", &mut stages.feature_extractor),
+        (stages.matcher.command(), &mut stages.matching),
+        ("mapper", &mut stages.mapper),
+    ] {
+        let (checked, n) = colmap.prepare(command, list).await?;
+        *list = checked;
+        notes.extend(n);
+    }
+    for n in &notes {
+        tracing::info!("{n}");
+    }
+    report.option_notes = notes;
+    Ok(Prepared { paths, stages, colmap, fixed_camera, ground_truth })
+}
+
+/// The run itself; `reconstruct` wraps it with the report.
+pub(super) async fn run(
+    opts: &ReconstructOptions,
+    ws: &Path,
+    report: &mut ReconstructReport,
+    start: Instant,
+) -> Result<(), ReconstructError> {
+    let prep = prepare(opts, ws, report).await?;
+    let paths = &prep.paths;
+
+    // Everything is valid: set up the workspace.
+    std::fs::create_dir_all(&paths.logs).map_err(ws_err(&paths.logs))?;
+    if paths.staging.exists() {
+        std::fs::remove_dir_all(&paths.staging).map_err(ws_err(&paths.staging))?;
+    }
+    std::fs::create_dir_all(&paths.staging).map_err(ws_err(&paths.staging))?;
+
+    // Cancellation: Ctrl-C / SIGTERM / SIGHUP and the timeout feed one channel.
+    let (mut source, mut cancel) = CancelSource::new();
+    if opts.handle_signals {
+        source.on_signals();
+    }
+    if let Some(t) = opts.timeout {
+        source.with_timeout(t.saturating_sub(start.elapsed()));
+    }
+
+    let mut manifest = Manifest::load(ws);
+    manifest.version = 1;
+    let frame_map = frames_stage(opts, paths, &mut cancel, report, &mut manifest).await?;
+    report.num_frames = frame_map.frames.len();
+    check_frame_size(paths, &frame_map, prep.fixed_camera.as_ref())?;
+    let list: String = frame_map.frames.iter().map(|f| format!("{}\n", f.file)).collect();
+    crate::io_util::write_bytes_atomic(&paths.image_list, list.as_bytes()).map_err(ws_err(&paths.image_list))?;
+    let mut input_fp = Fingerprint::new("input");
+    frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
+
+    let plan =
+        plan::colmap_stages(&prep.colmap.program, prep.stages, &input_fp.finish(), frame_map.frames.len() as u64);
+    colmap_stages(opts, &plan, paths, &mut cancel, report, &mut manifest).await?;
+    drop(source);
+    let _ = std::fs::remove_dir_all(&paths.staging);
+    results(paths, &frame_map, prep.ground_truth.as_ref(), report)
+}
+
+/// Stage 0: the frames (ffmpeg for a video; a map of the folder for images).
+async fn frames_stage(
+    opts: &ReconstructOptions,
+    paths: &Paths,
+    cancel: &mut Cancel,
+    report: &mut ReconstructReport,
+    manifest: &mut Manifest,
+) -> Result<FrameMap, ReconstructError> {
+    let stride = opts.stride.unwrap_or(1);
+    let frames_json = paths.ws.join(FRAMES_JSON);
+    let Some(video) = &opts.video else {
+        let map = frames::map_image_folder(&paths.image_dir, stride).map_err(ReconstructError::Input)?;
+        map.write(&frames_json).map_err(|e| ReconstructError::Input(e.to_string()))?;
+        return Ok(map);
+    };
+    let video = abs(video);
+    let md =
+        std::fs::metadata(&video).map_err(|e| ReconstructError::Input(format!("video {}: {e}", video.display())))?;
+    let stride = match opts.fps {
+        Some(f) => {
+            let info =
+                crate::pipeline::frames::probe(&video).await.map_err(|e| ReconstructError::Input(e.to_string()))?;
+            ((info.fps / f).round() as usize).max(1)
+        }
+        None => stride,
+    };
+    let mut fp = Fingerprint::new("frames");
+    fp.field(&video.display().to_string())
+        .field(&md.len().to_string())
+        .field(&frames::mtime_ns(&md).to_string())
+        .field(&stride.to_string());
+    let fingerprint = fp.finish();
+    let done = manifest.is_done("frames", &fingerprint) && paths.image_dir.is_dir();
+    if let Some(map) = done.then(|| FrameMap::read(&frames_json).ok()).flatten() {
+        push_reused(report, manifest, "frames", "ffmpeg", &paths.logs, &fingerprint);
+        return Ok(map);
+    }
+    invalidate_from(manifest, &paths.ws, 0)?;
+    let mut eo = crate::pipeline::frames::ExtractOptions::new(&video, &paths.image_dir);
+    eo.frames_json = Some(frames_json.clone());
+    eo.stride = stride as u64;
+    let command_line =
+        format!("ffmpeg: every {stride}. decoded frame of {} into {}", video.display(), paths.image_dir.display());
+    tracing::info!("frames: {command_line}");
+    report.failed_stage = Some("frames".into());
+    let t0 = Instant::now();
+    let res = tokio::select! {
+        r = crate::pipeline::frames::extract(&eo) => r,
+        reason = process::wait_cancelled(cancel) => {
+            return Err(RunnerError::Cancelled { stage: "frames".into(), reason }.into());
+        }
+    };
+    let map = res.map_err(|e| ReconstructError::Stage { stage: "frames".into(), message: e.to_string() })?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    let log = paths.logs.join("frames.log");
+    let text = format!("# {command_line}\n# {} frames in {wall_s:.2} s\n", map.frames.len());
+    crate::io_util::write_bytes_atomic(&log, text.as_bytes()).map_err(ws_err(&log))?;
+    report.children_wall_s += wall_s;
+    let rec = Finished {
+        name: "frames",
+        command: "ffmpeg".into(),
+        command_line,
+        fingerprint,
+        wall_s,
+        exit_code: Some(0),
+        log,
+    };
+    record_finished(rec, &paths.ws, report, manifest)?;
+    Ok(map)
+}
+
+/// With a fixed camera, the frames COLMAP reads must have the size the camera was chosen for
+/// (a video's size was probed; the extracted frames are the truth).
+fn check_frame_size(paths: &Paths, map: &FrameMap, cam: Option<&FixedCamera>) -> Result<(), ReconstructError> {
+    let (Some(cam), Some(first)) = (cam, map.frames.first()) else { return Ok(()) };
+    let path = paths.image_dir.join(&first.file);
+    let (w, h) = image::image_dimensions(&path)
+        .map_err(|e| ReconstructError::Input(format!("frame {}: {e}", path.display())))?;
+    if (w, h) != (cam.width, cam.height) {
+        return Err(ReconstructError::Input(format!(
+            "--intrinsics: frame {} is {w}x{h}, but the camera of scan {} was chosen for {}x{}",
+            path.display(),
+            cam.scan,
+            cam.width,
+            cam.height
+        )));
+    }
+    Ok(())
+}
+
+/// The COLMAP stages: a stage is reused while it and all before it are finished with the same
+/// fingerprint and its output exists; from the first that is not, every stage runs.
+async fn colmap_stages(
+    opts: &ReconstructOptions,
+    plan: &[Planned],
+    paths: &Paths,
+    cancel: &mut Cancel,
+    report: &mut ReconstructReport,
+    manifest: &mut Manifest,
+) -> Result<(), ReconstructError> {
+    let multi = (opts.progress && std::io::stderr().is_terminal()).then(indicatif::MultiProgress::new);
+    let env = vec![("GLOG_log_dir".to_string(), paths.logs.display().to_string())];
+    let mut rerun = false;
+    for (i, p) in plan.iter().enumerate() {
+        let output_ok = if p.name == "mapper" { paths.sparse.is_dir() } else { paths.db.is_file() };
+        if !rerun && manifest.is_done(p.name, &p.fingerprint) && output_ok {
+            push_reused(report, manifest, p.name, &p.cmd.command, &paths.logs, &p.fingerprint);
+            continue;
+        }
+        rerun = true;
+        invalidate_from(manifest, &paths.ws, i + 1)?;
+        let stage_err = |message| ReconstructError::Stage { stage: p.name.into(), message };
+        match p.name {
+            "feature_extractor" => {
+                let _ = std::fs::remove_file(&paths.stage_db);
+            }
+            "matcher" => {
+                std::fs::copy(&paths.db, &paths.stage_db).map_err(ws_err(&paths.stage_db))?;
+                clear_matches(&paths.stage_db).map_err(stage_err)?;
+            }
+            _ => {
+                let _ = std::fs::remove_dir_all(&paths.stage_sparse);
+                std::fs::create_dir_all(&paths.stage_sparse).map_err(ws_err(&paths.stage_sparse))?;
+            }
+        }
+        let log = paths.logs.join(format!("{}.log", p.name));
+        let command_line = process::shell_join(&p.cmd.argv(&p.program));
+        tracing::info!("{}: running {}", p.name, command_line);
+        let bar = runner::stage_bar(multi.as_ref(), p.name);
+        report.failed_stage = Some(p.name.to_string());
+        let run = runner::run_stage(&p.program, &p.cmd, &env, &paths.ws, &log, &bar, cancel).await;
+        bar.finish_and_clear();
+        let run = run?;
+        report.children_wall_s += run.wall_s;
+        commit(p.name, paths).map_err(stage_err)?;
+        let rec = Finished {
+            name: p.name,
+            command: p.cmd.command.clone(),
+            command_line,
+            fingerprint: p.fingerprint.clone(),
+            wall_s: run.wall_s,
+            exit_code: run.exit_code,
+            log,
+        };
+        record_finished(rec, &paths.ws, report, manifest)?;
+    }
+    Ok(())
+}
+
+/// Moves a finished stage's output from staging into the workspace.
+fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
+    if stage != "mapper" {
+        return std::fs::rename(&paths.stage_db, &paths.db)
+            .map_err(|e| format!("moving the database into {}: {e}", paths.db.display()));
+    }
+    if !has_model(&paths.stage_sparse) {
+        return Err("the mapper exited normally but wrote no model".into());
+    }
+    crate::io_util::commit_dir(&paths.stage_sparse, &paths.sparse)
+        .map_err(|e| format!("moving the model into {}: {e}", paths.sparse.display()))
+}
+
+fn has_model(sparse: &Path) -> bool {
+    std::fs::read_dir(sparse)
+        .map(|rd| rd.flatten().any(|e| e.path().join("images.bin").is_file() || e.path().join("images.txt").is_file()))
+        .unwrap_or(false)
+}
+
+fn clear_matches(db: &Path) -> Result<(), String> {
+    let c = rusqlite::Connection::open(db).map_err(|e| format!("{}: {e}", db.display()))?;
+    c.execute_batch("DELETE FROM matches; DELETE FROM two_view_geometries;")
+        .map_err(|e| format!("{}: clearing old matches: {e}", db.display()))
+}
+
+/// Database and model statistics, and the ground-truth comparison, into the report.
+fn results(
+    paths: &Paths,
+    frame_map: &FrameMap,
+    gt: Option<&ground_truth::GroundTruth>,
+    report: &mut ReconstructReport,
+) -> Result<(), ReconstructError> {
+    report.database = match stats::database_stats(&paths.db) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            tracing::warn!("database statistics: {e}");
+            None
+        }
+    };
+    report.model = Some(
+        stats::model_stats(&paths.sparse, frame_map.frames.len())
+            .map_err(|message| ReconstructError::Stage { stage: "mapper".into(), message })?,
+    );
+    if let Some(gt) = gt {
+        let g = ground_truth::compare_to_ground_truth(&paths.sparse, frame_map, gt)
+            .map_err(|e| ReconstructError::Input(format!("--ground-truth: {e}")))?;
+        if let Some(r) = g.centre_rmse {
+            tracing::info!(
+                "ground truth {}: centre RMSE {r:.6} over {} frames ({:.3}% of the {:.3} path)",
+                gt.path.display(),
+                g.matched,
+                100.0 * g.centre_rmse_fraction_of_path.unwrap_or(f64::NAN),
+                g.path_length
+            );
+        }
+        report.ground_truth = Some(g);
+    }
+    Ok(())
+}
