@@ -15,10 +15,10 @@ pub struct Args {
     #[arg(required_unless_present = "summarize")]
     pub manifest: Option<PathBuf>,
     /// Clips processed at the same time [default: cores / threads-per-job, else 1].
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = super::values::count)]
     pub jobs: Option<usize>,
     /// Threads for each clip's stages [default: cores / jobs].
-    #[arg(long, value_name = "T")]
+    #[arg(long, value_name = "T", value_parser = super::values::count)]
     pub threads_per_job: Option<usize>,
     /// Run only the clip at this 0-based position (one task of a scheduler array).
     #[arg(long, value_name = "I")]

@@ -28,7 +28,7 @@ pub struct Args {
     #[arg(long)]
     pub video_fps: Option<u32>,
     /// Keep every K-th clip frame (files keep their clip frame numbers).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub stride: u64,
     /// File name pattern, one %0Nd for the clip frame.
     #[arg(long, default_value = frames::EGO4D_PATTERN)]

@@ -28,11 +28,11 @@ pub struct Args {
     #[arg(long)]
     pub scan: Option<String>,
     /// A frame is sharp when its variance of the Laplacian is above this (Ego4D: 100).
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, value_parser = super::values::non_negative)]
     pub threshold: f64,
     /// …and at least this fraction of the median variance of its neighbours (0 = Ego4D's rule,
     /// the absolute threshold alone).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = super::values::non_negative)]
     pub relative_threshold: f64,
     /// Neighbours on each side for that median.
     #[arg(long, default_value_t = 10)]
@@ -72,7 +72,7 @@ pub struct Args {
     #[arg(long)]
     pub max_num_features: Option<u32>,
     /// Threads for COLMAP (default: all).
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::count)]
     pub threads: Option<usize>,
     /// Starting focal length in pixels (default: COLMAP's 1.2·max(W, H)).
     #[arg(long)]

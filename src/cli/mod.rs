@@ -15,6 +15,7 @@ pub mod profiles;
 pub mod reconstruct;
 pub mod register;
 pub mod synth;
+pub mod values;
 
 #[derive(Parser, Debug)]
 #[command(

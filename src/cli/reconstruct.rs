@@ -48,13 +48,13 @@ pub struct ReconstructArgs {
     #[arg(long, value_name = "PATH")]
     pub ground_truth: Option<PathBuf>,
     /// Threads per COLMAP stage (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::count)]
     pub threads: Option<usize>,
     /// Use every K-th frame.
-    #[arg(long, conflicts_with = "fps")]
+    #[arg(long, conflicts_with = "fps", value_parser = super::values::stride)]
     pub stride: Option<usize>,
     /// Use frames at about this rate (video only).
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::fps)]
     pub fps: Option<f64>,
     /// Longest image side for SIFT (overrides the profile).
     #[arg(long)]
@@ -66,8 +66,8 @@ pub struct ReconstructArgs {
     #[arg(long)]
     pub vocab_tree: Option<PathBuf>,
     /// Stop after this many seconds (kills the running COLMAP stage; exit code 124).
-    #[arg(long)]
-    pub timeout: Option<f64>,
+    #[arg(long, value_parser = super::values::timeout, value_name = "SECONDS")]
+    pub timeout: Option<Duration>,
     /// Extra COLMAP option for one stage: STAGE:Section.option=VALUE (e.g.
     /// mapper:Mapper.min_num_matches=20). Repeatable.
     #[arg(long = "colmap-option", value_name = "STAGE:NAME=VALUE")]
@@ -94,11 +94,7 @@ pub fn parse_colmap_option(s: &str) -> anyhow::Result<(String, String, String)> 
 
 impl ReconstructArgs {
     pub fn to_options(&self) -> anyhow::Result<ReconstructOptions> {
-        let timeout = match self.timeout {
-            Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
-            Some(t) => anyhow::bail!("--timeout must be a positive number of seconds, not {t}"),
-            None => None,
-        };
+        let timeout = self.timeout;
         Ok(ReconstructOptions {
             video: self.video.clone(),
             images: self.images.clone(),

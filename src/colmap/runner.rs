@@ -377,7 +377,7 @@ pub async fn run_stage(
     cancel: &mut Cancel,
 ) -> Result<StageRun, RunnerError> {
     let argv = stage.argv(program);
-    let mut spec = process::Spec::new(program).args(&argv[1..]).cwd(cwd).log(log);
+    let mut spec = process::Spec::new(program).args(&argv[1..]).cwd(cwd).log(log).label(&stage.stage);
     for (k, v) in env {
         spec = spec.env(k, v);
     }

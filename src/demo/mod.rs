@@ -11,12 +11,12 @@
 mod report;
 
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
 use serde::Serialize;
 
+use crate::process::Spec;
 use crate::vq3d::annotations::AnnotationFile;
 use crate::vq3d::metrics::{self, Convention, Scores};
 
@@ -353,37 +353,24 @@ impl Script {
     /// Runs `vq3d-colmap ARGS`, its output going to `logs/<n>-<step>.log`; fails with the tail
     /// of that log.
     async fn run_owned(&mut self, step: &str, args: &[String]) -> anyhow::Result<()> {
-        let line = format!("vq3d-colmap {}", args.iter().map(|a| shell_quote(a)).collect::<Vec<_>>().join(" "));
+        let line = format!("vq3d-colmap {}", args.iter().map(|a| crate::process::shell_quote(a)).collect::<Vec<_>>().join(" "));
         eprintln!("$ {line}");
         self.commands.push(line);
         let log_path = self.logs.join(format!("{:02}-{step}.log", self.commands.len()));
-        let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
-        let started = Instant::now();
-        let status = tokio::process::Command::new(&self.exe)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(log.try_clone()?)
-            .stderr(log)
-            .kill_on_drop(true)
-            .status()
+        let spec = Spec::new(&self.exe).args(args).log(&log_path).orchestrator_child();
+        let done = crate::process::run(&spec, None, |_, _| {})
             .await
-            .with_context(|| format!("starting {}", self.exe.display()))?;
-        eprintln!("  {step}: {:.1} s", started.elapsed().as_secs_f64());
-        if !status.success() {
-            let text = std::fs::read_to_string(&log_path).unwrap_or_default();
-            let tail: Vec<&str> = text.lines().rev().take(15).collect();
-            let tail: Vec<&str> = tail.into_iter().rev().collect();
-            bail!("demo step `{step}` failed ({status}); log {}:\n{}", log_path.display(), tail.join("\n"));
+            .with_context(|| format!("running {}", self.exe.display()))?;
+        eprintln!("  {step}: {:.1} s", done.wall_s);
+        if !done.success() {
+            bail!(
+                "demo step `{step}` failed ({}); log {}:\n{}",
+                done.describe_status(),
+                log_path.display(),
+                crate::process::file_tail(&log_path, 15)
+            );
         }
         Ok(())
-    }
-}
-
-fn shell_quote(s: &str) -> String {
-    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./,=:".contains(c)) {
-        s.to_string()
-    } else {
-        format!("'{}'", s.replace('\'', "'\\''"))
     }
 }
 

@@ -337,6 +337,18 @@ async fn run_clip<R: StageRunner>(runner: Arc<R>, ctx: StageCtx, resume: bool) -
         rec.error = Some(format!("cannot create workspace {}: {e}", ws.display()));
         return rec;
     }
+    // One run per workspace (a requeued Slurm task overlapping its first attempt, two batches
+    // over one output folder): the workspace and its record stay the holder's.
+    let _lock = match crate::pipeline::lock::lock_workspace(&ws, "batch clip") {
+        Ok(l) => l,
+        Err(e) => {
+            rec.status = ClipStatus::Failed;
+            rec.failed_stage = ctx.clip.stages.first().copied();
+            rec.error = Some(e.to_string());
+            tracing::error!("{}: {e}", ctx.clip.id);
+            return rec;
+        }
+    };
     save_or_warn(&rec, &ws);
     tracing::info!("{}: started ({} threads)", ctx.clip.id, ctx.threads);
     let mut chain_reused = true;

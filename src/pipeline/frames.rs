@@ -13,12 +13,11 @@
 //! The result is a [`FrameMap`]: file name ↔ clip frame ↔ video frame, written as `frames.json`.
 
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 
 use serde::{Deserialize, Serialize};
-use tokio::io::AsyncReadExt;
 
 use crate::io_util;
+use crate::process::{self, Spec};
 
 /// Ego4D's file name pattern for clip frames.
 pub const EGO4D_PATTERN: &str = "color_%07d.jpg";
@@ -404,22 +403,18 @@ pub async fn probe(video: &Path) -> Result<VideoInfo, FramesError> {
             source: std::io::Error::new(std::io::ErrorKind::NotFound, "video file not found"),
         });
     }
-    let out = tokio::process::Command::new("ffprobe")
+    let spec = Spec::new("ffprobe")
         .args(["-v", "error", "-select_streams", "v:0", "-show_entries"])
         .arg("stream=width,height,avg_frame_rate,r_frame_rate,nb_frames,duration")
         .args(["-of", "json"])
-        .arg(video)
-        .stdin(Stdio::null())
-        .kill_on_drop(true)
-        .output()
-        .await
-        .map_err(|source| FramesError::Spawn { program: "ffprobe".into(), source })?;
-    if !out.status.success() {
+        .arg(video);
+    let out = process::output(spec).await.map_err(|e| spawn_err("ffprobe", e))?;
+    if !out.success() {
         return Err(FramesError::Failed {
             program: "ffprobe".into(),
             input: video.to_path_buf(),
-            status: out.status.to_string(),
-            tail: tail_of(&String::from_utf8_lossy(&out.stderr)),
+            status: out.describe_status(),
+            tail: out.tail_text(8),
         });
     }
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
@@ -444,11 +439,6 @@ pub async fn probe(video: &Path) -> Result<VideoInfo, FramesError> {
         nb_frames: get_u("nb_frames"),
         duration_s: s.get("duration").and_then(|x| x.as_str()).and_then(|t| t.parse().ok()),
     })
-}
-
-fn tail_of(text: &str) -> String {
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    lines[lines.len().saturating_sub(8)..].join("\n")
 }
 
 /// Whether the video is a clip or a canonical video.
@@ -529,7 +519,7 @@ pub fn resolve_kind(opts: &ExtractOptions, info: &VideoInfo) -> Result<SourceKin
 }
 
 async fn ffmpeg_major() -> Option<u32> {
-    let out = tokio::process::Command::new("ffmpeg").arg("-version").stdin(Stdio::null()).output().await.ok()?;
+    let out = process::output(Spec::new("ffmpeg").arg("-version")).await.ok()?;
     let text = String::from_utf8_lossy(&out.stdout);
     let v = text.split_whitespace().nth(2)?;
     let digits: String = v.trim_start_matches('n').chars().take_while(|c| c.is_ascii_digit()).collect();
@@ -590,41 +580,42 @@ async fn run_ffmpeg(
     count: Option<u64>,
     staging: &Path,
 ) -> Result<(), FramesError> {
-    let mut cmd = tokio::process::Command::new("ffmpeg");
-    cmd.args(["-nostdin", "-hide_banner", "-loglevel", "error", "-i"]).arg(&opts.video);
-    cmd.args(["-map", "0:v:0"]);
+    let mut spec = Spec::new("ffmpeg").args(["-nostdin", "-hide_banner", "-loglevel", "error", "-i"]).arg(&opts.video);
+    spec = spec.args(["-map", "0:v:0"]);
     if let Some(s) = select {
-        cmd.args(["-vf", s]);
+        spec = spec.args(["-vf", s]);
     }
     // Every selected decoded frame becomes one file: no duplication or dropping by timestamps.
     if ffmpeg_major().await.is_some_and(|m| m >= 5) {
-        cmd.args(["-fps_mode", "passthrough"]);
+        spec = spec.args(["-fps_mode", "passthrough"]);
     } else {
-        cmd.args(["-vsync", "0"]);
+        spec = spec.args(["-vsync", "0"]);
     }
     if let Some(n) = count {
-        cmd.arg("-frames:v").arg(n.to_string());
+        spec = spec.arg("-frames:v").arg(n.to_string());
     }
-    cmd.arg("-q:v").arg(opts.jpeg_quality.to_string());
-    cmd.args(["-start_number", "0", "-f", "image2"]).arg(staging.join("%09d.jpg"));
-    cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::piped()).kill_on_drop(true);
-    #[cfg(unix)]
-    cmd.process_group(0);
-    tracing::debug!("running {:?}", cmd.as_std());
-    let mut child = cmd.spawn().map_err(|source| FramesError::Spawn { program: "ffmpeg".into(), source })?;
-    let mut stderr = child.stderr.take().expect("piped");
-    let mut err_text = Vec::new();
-    let (status, _) = tokio::join!(child.wait(), stderr.read_to_end(&mut err_text));
-    let status = status.map_err(|source| FramesError::Spawn { program: "ffmpeg".into(), source })?;
-    if !status.success() {
+    spec = spec.arg("-q:v").arg(opts.jpeg_quality.to_string());
+    spec = spec.args(["-start_number", "0", "-f", "image2"]).arg(staging.join("%09d.jpg"));
+    tracing::debug!("running {}", spec.command_line());
+    let done = process::run(&spec, None, |_, _| {}).await.map_err(|e| spawn_err("ffmpeg", e))?;
+    if !done.success() {
         return Err(FramesError::Failed {
             program: "ffmpeg".into(),
             input: opts.video.clone(),
-            status: status.to_string(),
-            tail: tail_of(&String::from_utf8_lossy(&err_text)),
+            status: done.describe_status(),
+            tail: done.tail_text(8),
         });
     }
     Ok(())
+}
+
+/// A child that could not be run (or waited for) as a frames error.
+fn spawn_err(program: &str, e: process::ProcessError) -> FramesError {
+    let source = match e {
+        process::ProcessError::Spawn { source, .. } | process::ProcessError::Wait { source, .. } => source,
+        other => std::io::Error::other(other.to_string()),
+    };
+    FramesError::Spawn { program: program.into(), source }
 }
 
 /// Renames the sequential ffmpeg output to clip-frame names and builds the map.

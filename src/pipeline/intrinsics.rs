@@ -594,7 +594,8 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
     if !(opts.threshold.is_finite() && opts.threshold >= 0.0) {
         return Err(IntrinsicsError::Invalid(format!("threshold {} must be a number ≥ 0", opts.threshold)));
     }
-    std::fs::create_dir_all(&opts.workspace).map_err(io_err(&opts.workspace))?;
+    let _lock = crate::pipeline::lock::lock_workspace(&opts.workspace, "intrinsics")
+        .map_err(|e| IntrinsicsError::Invalid(e.to_string()))?;
     let (images_dir, files) = match (&opts.video, &opts.images) {
         (Some(v), None) => {
             let dir = opts.workspace.join("images");

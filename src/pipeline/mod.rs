@@ -4,4 +4,6 @@ pub mod batch;
 pub mod ego4d_intrinsics;
 pub mod frames;
 pub mod intrinsics;
+pub mod limits;
+pub mod lock;
 pub mod reconstruct;

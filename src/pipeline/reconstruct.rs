@@ -14,6 +14,7 @@
 //! Workspace layout: `database.db`, `sparse/0..n/`, `images/` (video only), `image_list.txt`,
 //! `frames.json`, `logs/<stage>.log`, `manifest.json`, `report.json`.
 
+mod checks;
 pub mod frames;
 pub mod ground_truth;
 pub mod manifest;
@@ -51,6 +52,9 @@ pub enum ReconstructError {
     Stage { stage: String, message: String },
     #[error("workspace {}: {source}", path.display())]
     Workspace { path: PathBuf, source: std::io::Error },
+    /// Another run holds the workspace: nothing of it was touched.
+    #[error(transparent)]
+    Locked(crate::pipeline::lock::LockError),
 }
 
 impl ReconstructError {
@@ -81,7 +85,13 @@ pub async fn reconstruct(opts: &ReconstructOptions) -> Result<ReconstructReport,
     let start = Instant::now();
     let ws = plan::abs(&opts.workspace);
     let mut report = ReconstructReport { workspace: ws.clone(), profile: opts.profile.clone(), ..Default::default() };
-    let result = run::run(opts, &ws, &mut report, start).await;
+    let mut lock = None;
+    let result = run::run(opts, &ws, &mut report, start, &mut lock).await;
+    if lock.is_none() && !(opts.caller_holds_lock && ws.is_dir()) {
+        // Refused before the workspace was ours (invalid options, or another run holds it):
+        // its staging and report belong to someone else, or do not exist.
+        return result.map(|()| report);
+    }
     // Whatever an interrupted or failed stage left half-done goes.
     let _ = std::fs::remove_dir_all(ws.join(STAGING));
     report.total_wall_s = start.elapsed().as_secs_f64();
@@ -99,9 +109,7 @@ pub async fn reconstruct(opts: &ReconstructOptions) -> Result<ReconstructReport,
             }
         }
     }
-    // A report is written only into a workspace that exists (validation errors come before it).
-    if ws.is_dir() {
-        crate::io_util::write_json_atomic(&ws.join(REPORT), &report).map_err(ws_err(&ws.join(REPORT)))?;
-    }
+    crate::io_util::write_json_atomic(&ws.join(REPORT), &report).map_err(ws_err(&ws.join(REPORT)))?;
+    drop(lock);
     result.map(|()| report)
 }

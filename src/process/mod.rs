@@ -87,6 +87,8 @@ pub struct Spec {
     pub death_signal: i32,
     /// How many of the last lines to keep for [`Finished::tail`].
     pub tail_lines: usize,
+    /// Names the child in its log's header (`# stage NAME pid N`).
+    pub label: Option<String>,
 }
 
 impl Spec {
@@ -103,6 +105,7 @@ impl Spec {
             grace: Duration::from_secs(2),
             death_signal: libc::SIGKILL,
             tail_lines: 40,
+            label: None,
         }
     }
 
@@ -132,6 +135,11 @@ impl Spec {
 
     pub fn log(mut self, path: impl Into<PathBuf>) -> Self {
         self.log = Some(path.into());
+        self
+    }
+
+    pub fn label(mut self, name: impl Into<String>) -> Self {
+        self.label = Some(name.into());
         self
     }
 
@@ -302,7 +310,8 @@ pub async fn run(
     let mut child = command(spec).spawn().map_err(|source| ProcessError::Spawn { program: program.clone(), source })?;
     let pid = child.id().unwrap_or(0);
     let mut guard = GroupGuard { pgid: pid as i32, armed: pid != 0 };
-    write_log(&mut log, &format!("# pid {pid}\n# {}\n", spec.command_line())).await?;
+    let label = spec.label.as_ref().map(|l| format!("stage {l} ")).unwrap_or_default();
+    write_log(&mut log, &format!("# {label}pid {pid}\n# {}\n", spec.command_line())).await?;
 
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
     let mut readers = Vec::new();

@@ -496,6 +496,13 @@ pub fn localize_annotations(
         for k in PREDICTION_KEYS {
             q.remove(k);
         }
+        // The authors' evaluator reads `scan_uid` from every query set, as their result files
+        // carry it there; Ego4D's files have it only on the video.
+        if let Some(s) = scan
+            && !q.contains_key("scan_uid")
+        {
+            q.insert("scan_uid".into(), json!(s));
+        }
         if !cache.contains_key(&key.clip_uid) {
             let d = clip_data(&key.clip_uid, scan)?;
             cache.insert(key.clip_uid.clone(), d);

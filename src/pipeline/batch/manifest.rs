@@ -273,15 +273,11 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
     if stride == Some(0) {
         return Err(format!("{who}: `stride` must be at least 1"));
     }
-    if let Some(f) = fps
-        && !(f.is_finite() && f > 0.0)
-    {
-        return Err(format!("{who}: `fps` must be a positive number, got {f}"));
+    if let Some(f) = fps {
+        crate::pipeline::limits::check_fps(f).map_err(|e| format!("{who}: `fps` {e}"))?;
     }
-    if let Some(t) = pick!(timeout)
-        && !(t.is_finite() && t > 0.0)
-    {
-        return Err(format!("{who}: `timeout` must be a positive number of seconds, got {t}"));
+    if let Some(t) = pick!(timeout) {
+        crate::pipeline::limits::timeout_from_secs(t).map_err(|e| format!("{who}: `timeout` {e}"))?;
     }
     if let Some(scan) = pick!(scan) {
         if scan.trim().is_empty() {

@@ -21,6 +21,7 @@ use super::{ClipInput, StageCtx, StageFailure, StageFuture, StageOutput, StageRu
 use crate::colmap::profile::Matcher;
 use crate::pipeline::batch::Stage;
 use crate::pipeline::reconstruct::ReconstructOptions;
+use crate::process::Spec;
 
 /// Runs the real pipeline stages.
 #[derive(Debug, Clone)]
@@ -252,11 +253,12 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         fps: c.fps,
         max_image_size: c.max_image_size,
         matcher,
-        timeout: c.timeout.map(std::time::Duration::from_secs_f64),
+        timeout: c.timeout.map(crate::pipeline::limits::timeout_from_secs).transpose().map_err(|e| format!("timeout {e}"))?,
         // No progress bars from concurrent clips; cancellation is the batch's: dropping the
         // future kills the running COLMAP stage's process group.
         progress: false,
         handle_signals: false,
+        caller_holds_lock: true,
         ..Default::default()
     })
 }
@@ -302,31 +304,14 @@ fn newest_colmap_log(ws: &Path) -> Option<PathBuf> {
         .map(|(_, p)| p)
 }
 
-/// Kills a child's process group when dropped before the child was reaped (cancellation).
-struct GroupGuard {
-    pgid: Option<i32>,
-}
-
-impl Drop for GroupGuard {
-    fn drop(&mut self) {
-        if let Some(pgid) = self.pgid {
-            // SIGINT first: a child `vq3d-colmap` ends its own COLMAP process groups on it.
-            unsafe {
-                libc::kill(-pgid, libc::SIGINT);
-            }
-        }
-    }
-}
-
 /// Last `n` lines of a log, for error messages.
 pub fn log_tail(p: &Path, n: usize) -> String {
-    let text = std::fs::read_to_string(p).unwrap_or_default();
-    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
-    lines[lines.len().saturating_sub(n)..].join("\n")
+    crate::process::file_tail(p, n)
 }
 
 /// Runs `bin <stage args>` with stdout+stderr in `WS/logs/batch-<stage>.log` (or stdout into
-/// `stdout_json`, which must be JSON and is written atomically).
+/// `stdout_json`, which must be JSON and is written atomically). Dropping the future (the
+/// batch's cancellation) kills the child's process group.
 async fn run_child(
     bin: &Path,
     stage: Stage,
@@ -335,39 +320,22 @@ async fn run_child(
 ) -> Result<StageOutput, StageFailure> {
     let log = ctx.log_path(&format!("batch-{stage}"));
     let fail = |e: String| StageFailure::new(e, Some(log.clone()));
-    let file = std::fs::File::create(&log).map_err(|e| fail(format!("cannot create log {}: {e}", log.display())))?;
-    let err_file = file.try_clone().map_err(|e| fail(format!("cannot open log {}: {e}", log.display())))?;
-    let args = child_args(stage, ctx);
-    {
-        use std::io::Write;
-        let mut f = &file;
-        let shown: Vec<String> = args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
-        let _ = writeln!(f, "$ {} {}", bin.display(), shown.join(" "));
-    }
-    let mut cmd = tokio::process::Command::new(bin);
-    cmd.args(&args)
-        .stdin(std::process::Stdio::null())
-        .stderr(std::process::Stdio::from(err_file))
+    let mut spec = Spec::new(bin)
+        .args(child_args(stage, ctx))
         .env("RAYON_NUM_THREADS", ctx.threads.to_string())
         .env("OMP_NUM_THREADS", ctx.threads.to_string())
-        .env("QT_QPA_PLATFORM", "offscreen")
-        .process_group(0);
+        .log(&log)
+        .orchestrator_child();
     if stdout_json.is_some() {
-        cmd.stdout(std::process::Stdio::piped());
-    } else {
-        cmd.stdout(std::process::Stdio::from(file));
+        spec = spec.capture_stdout();
     }
-    let child = cmd.spawn().map_err(|e| fail(format!("cannot start {}: {e}", bin.display())))?;
-    let mut guard = GroupGuard { pgid: child.id().map(|p| p as i32) };
-    let output = child.wait_with_output().await;
-    guard.pgid = None;
-    let output = output.map_err(|e| fail(format!("waiting for `{stage}`: {e}")))?;
-    if !output.status.success() {
+    let done = crate::process::run(&spec, None, |_, _| {}).await.map_err(|e| fail(e.to_string()))?;
+    if !done.success() {
         let tail = log_tail(&log, 6);
-        return Err(fail(format!("`vq3d-colmap {stage}` failed ({}): {tail}", output.status)));
+        return Err(fail(format!("`vq3d-colmap {stage}` failed ({}): {tail}", done.describe_status())));
     }
     if let Some(dest) = stdout_json {
-        let v: serde_json::Value = serde_json::from_slice(&output.stdout)
+        let v: serde_json::Value = serde_json::from_slice(&done.stdout)
             .map_err(|e| fail(format!("`vq3d-colmap {stage} --json` printed no JSON object: {e}")))?;
         crate::io_util::write_json_atomic(&dest, &v)
             .map_err(|e| fail(format!("cannot write {}: {e}", dest.display())))?;

@@ -60,6 +60,10 @@ pub struct ReconstructOptions {
     pub progress: bool,
     /// Stop cleanly on Ctrl-C / SIGTERM (kills the running stage, exits with an error).
     pub handle_signals: bool,
+    /// The caller already holds the workspace lock (a batch clip locks its workspace for all
+    /// of its stages); otherwise `reconstruct` takes it.
+    #[serde(skip)]
+    pub caller_holds_lock: bool,
 }
 
 impl Default for ReconstructOptions {
@@ -87,6 +91,7 @@ impl Default for ReconstructOptions {
             ffprobe: PathBuf::from("ffprobe"),
             progress: true,
             handle_signals: true,
+            caller_holds_lock: false,
         }
     }
 }

@@ -47,6 +47,9 @@ pub struct ReconstructReport {
     pub fixed_camera: Option<FixedCamera>,
     /// Options translated for the installed COLMAP version.
     pub option_notes: Vec<String>,
+    /// What the stage checks found that did not stop the run (frames COLMAP could not read).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     pub num_frames: usize,
     pub stages: Vec<StageReport>,
     /// Wall time of this call.

@@ -11,11 +11,12 @@ use super::manifest::{Fingerprint, Manifest};
 use super::plan::{self, Paths, Planned, StageOptions, abs};
 use super::record::{Finished, invalidate_from, push_reused, record_finished};
 use super::report::ReconstructReport;
-use super::{ReconstructError, ground_truth, options, stats, ws_err};
+use super::{ReconstructError, checks, ground_truth, options, stats, ws_err};
 use crate::colmap::profile::{Profile, STAGE_TABLES};
 use crate::colmap::runner::{self, Colmap, RunnerError};
 use crate::pipeline::ego4d_intrinsics::FixedCamera;
 use crate::pipeline::frames::FrameMap;
+use crate::pipeline::lock::{WorkspaceLock, lock_workspace};
 use crate::process::{self, Cancel, CancelSource};
 
 use super::options::ReconstructOptions;
@@ -88,9 +89,22 @@ pub(super) async fn run(
     ws: &Path,
     report: &mut ReconstructReport,
     start: Instant,
+    lock: &mut Option<WorkspaceLock>,
 ) -> Result<(), ReconstructError> {
-    let prep = prepare(opts, ws, report).await?;
+    let prep = match prepare(opts, ws, report).await {
+        Ok(p) => p,
+        Err(e) => {
+            // An existing workspace still gets a report saying why, unless another run has it.
+            if ws.is_dir() && !opts.caller_holds_lock {
+                *lock = lock_workspace(ws, "reconstruct").ok();
+            }
+            return Err(e);
+        }
+    };
     let paths = &prep.paths;
+    if !opts.caller_holds_lock {
+        *lock = Some(lock_workspace(ws, "reconstruct").map_err(ReconstructError::Locked)?);
+    }
 
     // Everything is valid: set up the workspace.
     std::fs::create_dir_all(&paths.logs).map_err(ws_err(&paths.logs))?;
@@ -260,6 +274,17 @@ async fn colmap_stages(
         bar.finish_and_clear();
         let run = run?;
         report.children_wall_s += run.wall_s;
+        match p.name {
+            "feature_extractor" => {
+                let w = checks::after_features(&paths.stage_db, p.cmd.total_images as usize, &log).map_err(stage_err)?;
+                for w in &w {
+                    tracing::warn!("{w}");
+                }
+                report.warnings.extend(w);
+            }
+            "matcher" => checks::after_matching(&paths.stage_db).map_err(stage_err)?,
+            _ => {}
+        }
         commit(p.name, paths).map_err(stage_err)?;
         let rec = Finished {
             name: p.name,
