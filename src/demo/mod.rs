@@ -353,7 +353,10 @@ impl Script {
     /// Runs `vq3d-colmap ARGS`, its output going to `logs/<n>-<step>.log`; fails with the tail
     /// of that log.
     async fn run_owned(&mut self, step: &str, args: &[String]) -> anyhow::Result<()> {
-        let line = format!("vq3d-colmap {}", args.iter().map(|a| crate::process::shell_quote(a)).collect::<Vec<_>>().join(" "));
+        let line = format!(
+            "vq3d-colmap {}",
+            args.iter().map(|a| crate::process::shell_quote(a)).collect::<Vec<_>>().join(" ")
+        );
         eprintln!("$ {line}");
         self.commands.push(line);
         let log_path = self.logs.join(format!("{:02}-{step}.log", self.commands.len()));

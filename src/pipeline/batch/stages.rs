@@ -253,7 +253,11 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         fps: c.fps,
         max_image_size: c.max_image_size,
         matcher,
-        timeout: c.timeout.map(crate::pipeline::limits::timeout_from_secs).transpose().map_err(|e| format!("timeout {e}"))?,
+        timeout: c
+            .timeout
+            .map(crate::pipeline::limits::timeout_from_secs)
+            .transpose()
+            .map_err(|e| format!("timeout {e}"))?,
         // No progress bars from concurrent clips; cancellation is the batch's: dropping the
         // future kills the running COLMAP stage's process group.
         progress: false,

@@ -100,7 +100,10 @@ mod tests {
         let log = "Processed file [1/3]\n  Name:            frame_000001.jpg\n  ERROR: Failed to read image file format.\nProcessed file [2/3]\n  Name:            frame_000002.jpg\n  Dimensions:      320 x 240\n  Features:        812\nProcessed file [3/3]\n  Name: b.jpg\n  ERROR: Single camera specified, but images have different dimensions.\n";
         let r = refused_files(log);
         assert_eq!(r.len(), 2);
-        assert_eq!(r[0], Refused { name: "frame_000001.jpg".into(), reason: "Failed to read image file format".into() });
+        assert_eq!(
+            r[0],
+            Refused { name: "frame_000001.jpg".into(), reason: "Failed to read image file format".into() }
+        );
         assert!(r[1].reason.contains("different dimensions"));
     }
 }

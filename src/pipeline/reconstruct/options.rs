@@ -103,6 +103,9 @@ pub fn validate(opts: &ReconstructOptions) -> Result<(), ReconstructError> {
         (Some(_), Some(_)) => return bad("give either a video or an image folder, not both".into()),
         (None, None) => return bad("give a video (--video FILE) or an image folder (--images DIR)".into()),
         (Some(v), None) if !v.is_file() => return bad(format!("video {} does not exist", v.display())),
+        (Some(v), None) if std::fs::metadata(v).is_ok_and(|m| m.len() == 0) => {
+            return bad(format!("video {} is empty (0 bytes)", v.display()));
+        }
         (None, Some(d)) if !d.is_dir() => return bad(format!("image folder {} does not exist", d.display())),
         _ => {}
     }

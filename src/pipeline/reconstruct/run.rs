@@ -276,7 +276,8 @@ async fn colmap_stages(
         report.children_wall_s += run.wall_s;
         match p.name {
             "feature_extractor" => {
-                let w = checks::after_features(&paths.stage_db, p.cmd.total_images as usize, &log).map_err(stage_err)?;
+                let w =
+                    checks::after_features(&paths.stage_db, p.cmd.total_images as usize, &log).map_err(stage_err)?;
                 for w in &w {
                     tracing::warn!("{w}");
                 }
