@@ -493,7 +493,7 @@ mod tests {
         // The grandchild was in the group: it is gone (or a zombie about to be reaped by init).
         let alive = || {
             std::fs::read_to_string(format!("/proc/{pid}/stat"))
-                .map(|s| !s.split_whitespace().nth(2).is_some_and(|st| st == "Z"))
+                .map(|s| s.split_whitespace().nth(2).is_none_or(|st| st != "Z"))
                 .unwrap_or(false)
         };
         for _ in 0..100 {
