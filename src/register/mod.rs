@@ -34,7 +34,7 @@ use crate::poses::{FramePose, PoseTable};
 /// The minimum number of inlier frames for a sub-model to count as registered.
 pub const MIN_INLIERS: usize = 3;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// Robust similarity (RANSAC + Umeyama + rotation check); estimates scale.

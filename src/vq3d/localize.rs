@@ -24,7 +24,7 @@ use crate::colmap::model::{Camera, Reconstruction};
 use crate::geometry::Rigid3;
 use crate::poses::PoseTable;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum FrameChoice {
     Last,
@@ -33,7 +33,7 @@ pub enum FrameChoice {
     Weighted,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum DepthSource {
     Map,

@@ -24,7 +24,7 @@ use serde::Serialize;
 
 use super::annotations::{AnnotationError, AnnotationFile, QueryKey, QuerySet, box3, rz_90_4, vec3};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Convention {
     Ego4d,

@@ -28,6 +28,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::colmap::profile::Matcher;
+use crate::register::Method;
+use crate::vq3d::localize::{DepthSource, FrameChoice};
+use crate::vq3d::metrics::Convention;
+
 /// The pipeline stages a batch can run for a clip, in their only possible order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -91,13 +96,13 @@ pub struct ClipFields {
     pub stride: Option<u32>,
     pub fps: Option<f64>,
     pub max_image_size: Option<u32>,
-    pub matcher: Option<String>,
+    pub matcher: Option<Matcher>,
     /// Seconds for the whole reconstruction of this clip.
     pub timeout: Option<f64>,
     /// Reference poses (ours, EgoLoc JSON, or the folder of the Ego4D npy pair).
     pub reference: Option<PathBuf>,
     /// `register --method`.
-    pub register_method: Option<String>,
+    pub register_method: Option<Method>,
     pub annotations: Option<PathBuf>,
     pub tracks: Option<PathBuf>,
     pub depth: Option<PathBuf>,
@@ -108,11 +113,11 @@ pub struct ClipFields {
     /// Known poses for `reconstruct --ground-truth` (a COLMAP model, sparse/ folder or poses file).
     pub ground_truth: Option<PathBuf>,
     /// `localize --frame`.
-    pub query_frame: Option<String>,
+    pub query_frame: Option<FrameChoice>,
     /// `localize --depth-source`.
-    pub depth_source: Option<String>,
+    pub depth_source: Option<DepthSource>,
     /// `evaluate --convention`.
-    pub convention: Option<String>,
+    pub convention: Option<Convention>,
     pub stages: Option<Vec<Stage>>,
 }
 
@@ -145,19 +150,19 @@ pub struct ClipSpec {
     pub stride: Option<u32>,
     pub fps: Option<f64>,
     pub max_image_size: Option<u32>,
-    pub matcher: Option<String>,
+    pub matcher: Option<Matcher>,
     pub timeout: Option<f64>,
     pub reference: Option<PathBuf>,
-    pub register_method: Option<String>,
+    pub register_method: Option<Method>,
     pub annotations: Option<PathBuf>,
     pub tracks: Option<PathBuf>,
     pub depth: Option<PathBuf>,
     pub intrinsics: Option<PathBuf>,
     pub scan: Option<String>,
     pub ground_truth: Option<PathBuf>,
-    pub query_frame: Option<String>,
-    pub depth_source: Option<String>,
-    pub convention: Option<String>,
+    pub query_frame: Option<FrameChoice>,
+    pub depth_source: Option<DepthSource>,
+    pub convention: Option<Convention>,
     pub stages: Vec<Stage>,
 }
 
@@ -390,6 +395,27 @@ mod tests {
 
     fn parse_toml(s: &str) -> Result<Manifest, ManifestError> {
         Manifest::parse(s, false, Path::new("/data/m.toml"))
+    }
+
+    #[test]
+    fn misspelled_choices_fail_when_the_manifest_is_read_not_when_the_stage_runs() {
+        for (field, bad) in [
+            ("matcher", "sequentail"),
+            ("register_method", "sim"),
+            ("query_frame", "final"),
+            ("depth_source", "lidar"),
+            ("convention", "ego"),
+        ] {
+            let text = format!("[[clip]]\nid = \"a\"\nimages = \"f\"\n{field} = \"{bad}\"\n");
+            let e = parse_toml(&text).unwrap_err().to_string();
+            assert!(e.contains(bad) && e.contains("unknown variant"), "{field}: {e}");
+        }
+        let ok = parse_toml(
+            "[[clip]]\nid = \"a\"\nimages = \"f\"\nregister_method = \"rigid-rotavg\"\nquery_frame = \"median\"\n",
+        )
+        .unwrap();
+        assert_eq!(ok.clips[0].register_method, Some(Method::RigidRotavg));
+        assert_eq!(ok.clips[0].query_frame, Some(FrameChoice::Median));
     }
 
     #[test]

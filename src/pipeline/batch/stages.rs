@@ -18,7 +18,6 @@ use std::path::{Path, PathBuf};
 use sha2::{Digest, Sha256};
 
 use super::{ClipInput, StageCtx, StageFailure, StageFuture, StageOutput, StageRunner};
-use crate::colmap::profile::Matcher;
 use crate::pipeline::batch::Stage;
 use crate::pipeline::reconstruct::ReconstructOptions;
 use crate::process::Spec;
@@ -56,6 +55,12 @@ fn os(s: impl Into<OsString>) -> OsString {
     s.into()
 }
 
+/// An option value as the subcommand's command line spells it (clap's name of the variant),
+/// so that the child's arguments come from the same typed values its parser produces.
+fn cli(v: impl clap::ValueEnum) -> OsString {
+    v.to_possible_value().map(|p| p.get_name().to_string()).unwrap_or_default().into()
+}
+
 /// Command-line arguments of a child stage.
 fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
     let c = &ctx.clip;
@@ -91,8 +96,8 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(m) = c.max_image_size {
                 a.extend([os("--max-image-size"), os(m.to_string())]);
             }
-            if let Some(m) = &c.matcher {
-                a.extend([os("--matcher"), os(m)]);
+            if let Some(m) = c.matcher {
+                a.extend([os("--matcher"), cli(m)]);
             }
             if let Some(t) = c.timeout {
                 a.extend([os("--timeout"), os(t.to_string())]);
@@ -106,8 +111,8 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if ws.join("frames.json").exists() {
                 a.extend([os("--frames"), os(ws.join("frames.json"))]);
             }
-            if let Some(m) = &c.register_method {
-                a.extend([os("--method"), os(m)]);
+            if let Some(m) = c.register_method {
+                a.extend([os("--method"), cli(m)]);
             }
         }
         Stage::Localize => {
@@ -118,8 +123,8 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(d) = &c.depth {
                 a.extend([os("--depth"), os(d)]);
             }
-            if let Some(d) = &c.depth_source {
-                a.extend([os("--depth-source"), os(d)]);
+            if let Some(d) = c.depth_source {
+                a.extend([os("--depth-source"), cli(d)]);
             }
             a.extend([os("--intrinsics"), os(c.intrinsics.clone().unwrap_or_default())]);
             // The scan itself comes from the annotations' `scan_uid`; with a fixed camera from
@@ -128,15 +133,15 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
                 a.extend([os("--resolution"), os(format!("{w}x{h}"))]);
             }
             a.extend([os("--out"), os(predictions_path(ws))]);
-            if let Some(f) = &c.query_frame {
-                a.extend([os("--frame"), os(f)]);
+            if let Some(f) = c.query_frame {
+                a.extend([os("--frame"), cli(f)]);
             }
         }
         Stage::Evaluate => {
             a.push(os("evaluate"));
             a.extend([os("--results"), os(predictions_path(ws)), os("--json")]);
-            if let Some(cv) = &c.convention {
-                a.extend([os("--convention"), os(cv)]);
+            if let Some(cv) = c.convention {
+                a.extend([os("--convention"), cli(cv)]);
             }
         }
     }
@@ -231,13 +236,6 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
                 .collect::<Result<Vec<f64>, String>>()?,
         ),
     };
-    let matcher = match &c.matcher {
-        None => None,
-        Some(m) => Some(
-            <Matcher as clap::ValueEnum>::from_str(m, true)
-                .map_err(|_| format!("matcher `{m}`: expected `sequential` or `exhaustive`"))?,
-        ),
-    };
     Ok(ReconstructOptions {
         video,
         images,
@@ -252,7 +250,7 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         stride: c.stride.map(|s| s as usize),
         fps: c.fps,
         max_image_size: c.max_image_size,
-        matcher,
+        matcher: c.matcher,
         timeout: c
             .timeout
             .map(crate::pipeline::limits::timeout_from_secs)
