@@ -120,6 +120,72 @@ impl ReconstructArgs {
     }
 }
 
+/// The command line that [`ReconstructArgs::to_options`] turns back into `opts`: how `demo` (and
+/// anyone starting a child `vq3d-colmap reconstruct`) writes it, from the typed options rather
+/// than by hand. Settings with no command-line flag (`handle_signals`, the ffmpeg paths) keep
+/// the child's defaults.
+pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
+    use std::ffi::OsString;
+    let mut a: Vec<OsString> = vec!["reconstruct".into()];
+    let mut flag = |name: &str, v: OsString| {
+        a.push(format!("--{name}").into());
+        a.push(v);
+    };
+    if let Some(v) = &opts.video {
+        flag("video", v.into());
+    }
+    if let Some(d) = &opts.images {
+        flag("images", d.into());
+    }
+    flag("workspace", opts.workspace.clone().into());
+    flag("profile", opts.profile.clone().into());
+    if let Some(m) = &opts.camera_model {
+        flag("camera-model", m.into());
+    }
+    if let Some(p) = &opts.camera_params {
+        flag("camera-params", p.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",").into());
+    }
+    if let Some(f) = &opts.intrinsics {
+        flag("intrinsics", f.into());
+    }
+    if let Some(s) = &opts.scan {
+        flag("scan", s.into());
+    }
+    if let Some(g) = &opts.ground_truth {
+        flag("ground-truth", g.into());
+    }
+    if let Some(t) = opts.threads {
+        flag("threads", t.to_string().into());
+    }
+    if let Some(s) = opts.stride {
+        flag("stride", s.to_string().into());
+    }
+    if let Some(f) = opts.fps {
+        flag("fps", f.to_string().into());
+    }
+    if let Some(m) = opts.max_image_size {
+        flag("max-image-size", m.to_string().into());
+    }
+    if let Some(m) = opts.matcher {
+        let name = clap::ValueEnum::to_possible_value(&m).map(|p| p.get_name().to_string()).unwrap_or_default();
+        flag("matcher", name.into());
+    }
+    if let Some(v) = &opts.vocab_tree {
+        flag("vocab-tree", v.into());
+    }
+    if let Some(t) = opts.timeout {
+        flag("timeout", t.as_secs_f64().to_string().into());
+    }
+    for (stage, name, value) in &opts.extra_options {
+        flag("colmap-option", format!("{stage}:{name}={value}").into());
+    }
+    flag("colmap", opts.colmap.clone().into());
+    if !opts.progress {
+        a.push("--no-progress".into());
+    }
+    a
+}
+
 pub async fn run(args: Args) -> anyhow::Result<u8> {
     let args = args.args;
     let opts = args.to_options()?;
@@ -163,5 +229,55 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
             eprintln!("error: {e}");
             Ok(e.exit_code())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(subcommand)]
+        cmd: Cmd,
+    }
+
+    #[derive(clap::Subcommand)]
+    enum Cmd {
+        Reconstruct(Args),
+    }
+
+    #[test]
+    fn the_generated_command_line_parses_back_to_the_same_options() {
+        let opts = ReconstructOptions {
+            images: Some("/clips/a b/images".into()),
+            workspace: "/ws".into(),
+            profile: "fast".into(),
+            camera_model: Some("PINHOLE".into()),
+            camera_params: Some(vec![320.5, 160.0, 120.0, -0.25]),
+            ground_truth: Some("/gt/sparse/0".into()),
+            threads: Some(3),
+            stride: Some(2),
+            max_image_size: Some(640),
+            matcher: Some(crate::colmap::profile::Matcher::Exhaustive),
+            timeout: Some(Duration::from_millis(12_500)),
+            extra_options: vec![("mapper".into(), "Mapper.min_num_matches".into(), "20".into())],
+            progress: false,
+            ..Default::default()
+        };
+        let mut argv = vec![std::ffi::OsString::from("vq3d-colmap")];
+        argv.extend(to_cli_args(&opts));
+        let Cmd::Reconstruct(a) = Cli::try_parse_from(argv).unwrap().cmd;
+        let back = a.args.to_options().unwrap();
+        assert_eq!(serde_json::to_value(&back).unwrap(), serde_json::to_value(&opts).unwrap());
+        let video = ReconstructOptions { video: Some("/v.mp4".into()), images: None, fps: Some(2.5), ..opts };
+        let mut argv = vec![std::ffi::OsString::from("vq3d-colmap")];
+        argv.extend(to_cli_args(&ReconstructOptions { stride: None, ..video.clone() }));
+        let Cmd::Reconstruct(a) = Cli::try_parse_from(argv).unwrap().cmd;
+        assert_eq!(
+            serde_json::to_value(a.args.to_options().unwrap()).unwrap(),
+            serde_json::to_value(ReconstructOptions { stride: None, ..video }).unwrap()
+        );
     }
 }

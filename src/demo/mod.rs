@@ -16,8 +16,10 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use serde::Serialize;
 
+use crate::pipeline::reconstruct::ReconstructOptions;
 use crate::process::Spec;
 use crate::vq3d::annotations::AnnotationFile;
+use crate::vq3d::localize::FrameChoice;
 use crate::vq3d::metrics::{self, Convention, Scores};
 
 /// The demo scores with the method's authors' evaluator: it compares predictions and ground
@@ -82,6 +84,20 @@ fn size(opts: &DemoOptions) -> Size {
     }
 }
 
+/// Where a demo run puts things.
+struct Layout {
+    out: PathBuf,
+    clip: PathBuf,
+    ws: PathBuf,
+    reg_good: PathBuf,
+    reg_all: PathBuf,
+    plot: PathBuf,
+}
+
+fn p(x: &Path) -> String {
+    x.display().to_string()
+}
+
 /// Runs the demo; returns the results (also written to `out/results.json`, `out/report.md`,
 /// `out/report.html`).
 pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
@@ -95,157 +111,134 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
     let exe = std::env::current_exe().context("locating the vq3d-colmap binary")?;
     let mut script = Script { exe, commands: Vec::new(), logs: out.join("logs") };
     std::fs::create_dir_all(&script.logs)?;
+    let l = Layout {
+        out: out.clone(),
+        clip: out.join("clip"),
+        ws: out.join("workspace"),
+        reg_good: out.join("registered"),
+        reg_all: out.join("registered_all"),
+        plot: out.join("trajectory.svg"),
+    };
 
-    let clip = out.join("clip");
-    let ws = out.join("workspace");
-    let p = |x: &Path| x.display().to_string();
-
-    // 1. The clip: two breaks, so COLMAP makes several sub-models.
-    script
-        .run(
-            "synth",
-            &[
-                "synth",
-                "--out",
-                &p(&clip),
-                "--frames",
-                &sz.frames.to_string(),
-                "--width",
-                &sz.width.to_string(),
-                "--height",
-                &sz.height.to_string(),
-                "--breaks",
-                &opts.breaks.to_string(),
-                "--queries",
-                &sz.queries.to_string(),
-                "--seed",
-                &opts.seed.to_string(),
-                "--baseline-coverage",
-                "0.15",
-            ],
-        )
-        .await?;
-    let clip_json: serde_json::Value = read_json(&clip.join("clip.json"))?;
-    let cam = &clip_json["camera"];
-    let model = cam["model"].as_str().unwrap_or("PINHOLE").to_string();
-    let params: Vec<String> =
-        cam["params"].as_array().map(|a| a.iter().map(|v| v.to_string()).collect()).unwrap_or_default();
-
-    // 2. COLMAP on the video, with the method's mapper schedule.
-    let mut rec = vec![
-        "reconstruct".to_string(),
-        "--images".into(),
-        p(&clip.join("images")),
-        "--workspace".into(),
-        p(&ws),
-        "--profile".into(),
-        "egoloc".into(),
-        "--camera-model".into(),
-        model,
-    ];
-    if !params.is_empty() {
-        rec.extend(["--camera-params".into(), params.join(",")]);
+    make_clip(&mut script, opts, &sz, &l).await?;
+    reconstruct_clip(&mut script, opts, &l).await?;
+    // Every sub-model into the world frame of the baseline, with and without its filter.
+    let n = sz.frames.to_string();
+    for (dir, filter) in [(&l.reg_good, "good"), (&l.reg_all, "all")] {
+        let args = ["register", "--model", &p(&l.ws.join("sparse")), "--reference", &p(&l.clip.join("baseline"))];
+        let more = ["--out", &p(dir), "--reference-filter", filter, "--num-frames", &n];
+        script.run("register", &[&args[..], &more[..]].concat()).await?;
     }
+    let rows = answer_queries(&mut script, &l).await?;
+    // The registered trajectory against the truth (no alignment: this is the world frame).
+    let gt = p(&l.clip.join("gt/poses.json"));
+    let reg = p(&l.reg_good.join("poses.json"));
+    script.run("compare", &["compare", &gt, &reg, "--align", "none", "--plot", &p(&l.plot)]).await?;
+
+    let registration: serde_json::Value = read_json(&l.reg_good.join("registration.json"))?;
+    let results = DemoResults {
+        frames: sz.frames,
+        width: sz.width,
+        height: sz.height,
+        queries: rows.first().map_or(0, |r| r.scores.total),
+        submodels: registration["num_submodels"].as_u64().unwrap_or(0) as usize,
+        registered_submodels: registration["num_registered"].as_u64().unwrap_or(0) as usize,
+        colmap_registered_frames: registration["frames_from_colmap"].as_u64().unwrap_or(0) as usize,
+        convention: CONVENTION.to_string(),
+        rows,
+        commands: script.commands.clone(),
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    crate::io_util::write_json_atomic(&out.join("results.json"), &results)
+        .with_context(|| format!("writing {}", out.join("results.json").display()))?;
+    report::write(out, &results, &l.clip, &l.reg_good, &l.plot)?;
+    Ok(results)
+}
+
+/// 1. The clip: with breaks, so COLMAP makes several sub-models.
+async fn make_clip(script: &mut Script, opts: &DemoOptions, sz: &Size, l: &Layout) -> anyhow::Result<()> {
+    let (frames, width, height) = (sz.frames.to_string(), sz.width.to_string(), sz.height.to_string());
+    let (breaks, queries, seed) = (opts.breaks.to_string(), sz.queries.to_string(), opts.seed.to_string());
+    let args = [
+        "synth",
+        "--out",
+        &p(&l.clip),
+        "--frames",
+        &frames,
+        "--width",
+        &width,
+        "--height",
+        &height,
+        "--breaks",
+        &breaks,
+        "--queries",
+        &queries,
+        "--seed",
+        &seed,
+        "--baseline-coverage",
+        "0.15",
+    ];
+    script.run("synth", &args).await
+}
+
+/// 2. COLMAP on the video, with the method's mapper schedule; the command line comes from the
+/// typed options.
+async fn reconstruct_clip(script: &mut Script, opts: &DemoOptions, l: &Layout) -> anyhow::Result<()> {
+    let clip_json: serde_json::Value = read_json(&l.clip.join("clip.json"))?;
+    let cam = &clip_json["camera"];
+    let params: Vec<f64> =
+        cam["params"].as_array().map(|a| a.iter().filter_map(|v| v.as_f64()).collect()).unwrap_or_default();
+    let mut rec = ReconstructOptions {
+        images: Some(l.clip.join("images")),
+        workspace: l.ws.clone(),
+        profile: "egoloc".into(),
+        camera_model: Some(cam["model"].as_str().unwrap_or("PINHOLE").to_string()),
+        camera_params: (!params.is_empty()).then_some(params),
+        ..Default::default()
+    };
     if opts.quick {
         // Fewer SIFT features keep matching and bundle adjustment inside the quick budget.
-        rec.extend([
-            "--colmap-option".into(),
-            "feature_extractor:SiftExtraction.max_num_features=768".into(),
-            "--no-progress".into(),
-        ]);
+        rec.extra_options.push(("feature_extractor".into(), "SiftExtraction.max_num_features".into(), "768".into()));
+        rec.progress = false;
     }
-    script.run_owned("reconstruct", &rec).await?;
+    let args: Vec<String> =
+        crate::cli::reconstruct::to_cli_args(&rec).iter().map(|a| a.to_string_lossy().into_owned()).collect();
+    script.run_owned("reconstruct", &args).await
+}
 
-    // 3. Every sub-model into the world frame of the baseline, with and without its filter.
-    let reg_good = out.join("registered");
-    let reg_all = out.join("registered_all");
-    let n = sz.frames.to_string();
-    for (dir, filter) in [(&reg_good, "good"), (&reg_all, "all")] {
-        script
-            .run(
-                "register",
-                &[
-                    "register",
-                    "--model",
-                    &p(&ws.join("sparse")),
-                    "--reference",
-                    &p(&clip.join("baseline")),
-                    "--out",
-                    &p(dir),
-                    "--reference-filter",
-                    filter,
-                    "--num-frames",
-                    &n,
-                ],
-            )
-            .await?;
-    }
-
-    // 4. Answers: last posed track frame, plus the mean / median variants.
+/// 3. Answers: last posed track frame, plus the mean / median variants, each scored.
+async fn answer_queries(script: &mut Script, l: &Layout) -> anyhow::Result<Vec<DemoRow>> {
     struct Variant<'a> {
         name: &'a str,
         poses: PathBuf,
-        frame: &'a str,
+        frame: FrameChoice,
         source: &'a str,
         all_poses: bool,
     }
+    let v = |name, poses: PathBuf, frame, source, all_poses| Variant { name, poses, frame, source, all_poses };
+    let good = l.reg_good.join("poses.json");
     let variants = [
-        Variant {
-            name: "Baseline poses only",
-            poses: clip.join("baseline"),
-            frame: "last",
-            source: "baseline",
-            all_poses: false,
-        },
-        Variant {
-            name: "COLMAP + registration",
-            poses: reg_good.join("poses.json"),
-            frame: "last",
-            source: "COLMAP+reg",
-            all_poses: false,
-        },
-        Variant {
-            name: "COLMAP + registration, reference without filtering",
-            poses: reg_all.join("poses.json"),
-            frame: "last",
-            source: "COLMAP+reg (all ref.)",
-            all_poses: true,
-        },
-        Variant {
-            name: "COLMAP + registration, mean",
-            poses: reg_good.join("poses.json"),
-            frame: "mean",
-            source: "COLMAP+reg",
-            all_poses: false,
-        },
-        Variant {
-            name: "COLMAP + registration, median",
-            poses: reg_good.join("poses.json"),
-            frame: "median",
-            source: "COLMAP+reg",
-            all_poses: false,
-        },
+        v("Baseline poses only", l.clip.join("baseline"), FrameChoice::Last, "baseline", false),
+        v("COLMAP + registration", good.clone(), FrameChoice::Last, "COLMAP+reg", false),
+        v(
+            "COLMAP + registration, reference without filtering",
+            l.reg_all.join("poses.json"),
+            FrameChoice::Last,
+            "COLMAP+reg (all ref.)",
+            true,
+        ),
+        v("COLMAP + registration, mean", good.clone(), FrameChoice::Mean, "COLMAP+reg", false),
+        v("COLMAP + registration, median", good, FrameChoice::Median, "COLMAP+reg", false),
     ];
     let mut rows = Vec::new();
     for (i, v) in variants.iter().enumerate() {
-        let pred = out.join(format!("predictions_{i}_{}.json", v.frame));
-        let mut args = vec![
-            "localize".to_string(),
-            "--annotations".into(),
-            p(&clip.join("annotations.json")),
-            "--tracks".into(),
-            p(&clip.join("tracks.json")),
-            "--poses".into(),
-            p(&v.poses),
-            "--depth".into(),
-            p(&clip.join("depth")),
-            "--intrinsics".into(),
-            p(&clip.join("gt/sparse/0")),
-            "--frame".into(),
-            v.frame.into(),
-            "--out".into(),
-            p(&pred),
-        ];
+        let frame = clap::ValueEnum::to_possible_value(&v.frame).map(|x| x.get_name().to_string()).unwrap_or_default();
+        let pred = l.out.join(format!("predictions_{i}_{frame}.json"));
+        let mut args: Vec<String> = ["localize", "--annotations"].map(String::from).to_vec();
+        args.extend([p(&l.clip.join("annotations.json")), "--tracks".into(), p(&l.clip.join("tracks.json"))]);
+        args.extend(["--poses".into(), p(&v.poses), "--depth".into(), p(&l.clip.join("depth"))]);
+        args.extend(["--intrinsics".into(), p(&l.clip.join("gt/sparse/0")), "--frame".into(), frame.clone()]);
+        args.extend(["--out".into(), p(&pred)]);
         if v.all_poses {
             args.push("--all-poses".into());
         }
@@ -256,52 +249,14 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
             .with_context(|| format!("reading {}", v.poses.display()))?;
         rows.push(DemoRow {
             name: v.name.to_string(),
-            frame_choice: v.frame.to_string(),
+            frame_choice: frame,
             pose_source: v.source.to_string(),
             results: pred,
             scores: ev.scores,
             posed_frames: table.num_posed(!v.all_poses),
         });
     }
-
-    // 5. The registered trajectory against the truth (no alignment: this is the world frame).
-    let plot = out.join("trajectory.svg");
-    script
-        .run(
-            "compare",
-            &[
-                "compare",
-                &p(&clip.join("gt/poses.json")),
-                &p(&reg_good.join("poses.json")),
-                "--align",
-                "none",
-                "--plot",
-                &p(&plot),
-            ],
-        )
-        .await?;
-
-    let registration: serde_json::Value = read_json(&reg_good.join("registration.json"))?;
-    let submodels = registration["num_submodels"].as_u64().unwrap_or(0) as usize;
-    let registered_submodels = registration["num_registered"].as_u64().unwrap_or(0) as usize;
-    let colmap_registered_frames = registration["frames_from_colmap"].as_u64().unwrap_or(0) as usize;
-    let results = DemoResults {
-        frames: sz.frames,
-        width: sz.width,
-        height: sz.height,
-        queries: rows.first().map_or(0, |r| r.scores.total),
-        submodels,
-        registered_submodels,
-        colmap_registered_frames,
-        convention: CONVENTION.to_string(),
-        rows,
-        commands: script.commands.clone(),
-        seconds: start.elapsed().as_secs_f64(),
-    };
-    crate::io_util::write_json_atomic(&out.join("results.json"), &results)
-        .with_context(|| format!("writing {}", out.join("results.json").display()))?;
-    report::write(out, &results, &clip, &reg_good, &plot)?;
-    Ok(results)
+    Ok(rows)
 }
 
 /// The columns of the method's Table 1 (the first is the row's name).
