@@ -1,5 +1,6 @@
 //! `vq3d-colmap inspect PATH [--json]`: summarise a COLMAP model folder, a `sparse/` folder (one
 //! row per sub-model) or a `database.db`, with the definitions `colmap model_analyzer` uses.
+//! Models in COLMAP 3.8's and in COLMAP ≥ 3.12's layout (rigs, frames) are both read.
 
 use std::path::{Path, PathBuf};
 
@@ -7,7 +8,7 @@ use anyhow::Context;
 use serde::Serialize;
 
 use crate::colmap::database::{Database, DatabaseStats};
-use crate::colmap::model::{self, ModelError, ModelStats};
+use crate::colmap::model::{self, ModelStats};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -68,7 +69,6 @@ pub fn inspect(path: &Path) -> anyhow::Result<Report> {
             };
             Ok(Report::Model { path: path.to_path_buf(), format: format.into(), stats: rec.stats() })
         }
-        Err(e @ ModelError::Unsupported { .. }) => Err(e.into()),
         Err(_) => {
             let models = model::read_sparse(path)?
                 .into_iter()
@@ -80,8 +80,13 @@ pub fn inspect(path: &Path) -> anyhow::Result<Report> {
 }
 
 fn print_model(s: &ModelStats) {
-    // The lines and formatting of `colmap model_analyzer`.
+    // The lines and formatting of `colmap model_analyzer` (3.8), and for a newer model its
+    // rigs and frames.
     println!("Cameras: {}", s.cameras);
+    if s.layout == model::ModelLayout::Colmap312 {
+        println!("Rigs: {}", s.rigs);
+        println!("Frames: {}", s.frames);
+    }
     println!("Images: {}", s.images);
     println!("Registered images: {}", s.registered_images);
     println!("Points: {}", s.points);
@@ -99,7 +104,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
     }
     match &report {
         Report::Model { path, format, stats } => {
-            println!("Model: {} ({format})", path.display());
+            println!("Model: {} ({format}, COLMAP {} layout)", path.display(), stats.layout);
             print_model(stats);
         }
         Report::Sparse { path, models } => {

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 
 pub mod batch;
 pub mod compare;
+pub mod convert;
 pub mod demo;
 pub mod evaluate;
 pub mod frames;
@@ -35,6 +36,8 @@ pub struct Cli {
 pub enum Command {
     /// Summarise a COLMAP model, a sparse/ folder of sub-models, or a database.db.
     Inspect(inspect::Args),
+    /// Rewrite a COLMAP model as .bin or .txt, in COLMAP 3.8's or ≥ 3.12's layout.
+    Convert(convert::Args),
     /// Generate a synthetic egocentric clip with exact ground truth.
     Synth(synth::Args),
     /// Run COLMAP (features, sequential matching, mapper) on a video or a folder of frames.
@@ -62,6 +65,7 @@ pub enum Command {
 pub async fn run(cli: Cli) -> anyhow::Result<u8> {
     match cli.command {
         Command::Inspect(a) => inspect::run(a).await,
+        Command::Convert(a) => convert::run(a).await,
         Command::Synth(a) => synth::run(a).await,
         Command::Reconstruct(a) => reconstruct::run(a).await,
         Command::Profiles(a) => profiles::run(a).await,

@@ -45,6 +45,11 @@ pub struct Args {
     /// Print registration.json to stdout instead of the summary table.
     #[arg(long)]
     pub json: bool,
+    /// Files of the registered models in models/: `3.8` (cameras, images, points3D; what COLMAP
+    /// 3.8–3.11 read) or `3.12` (plus rigs and frames; COLMAP ≥ 3.12, 4.x, pycolmap). Default:
+    /// the layout each model was read in.
+    #[arg(long, value_parser = super::convert::parse_layout)]
+    pub write_format: Option<crate::colmap::model::ModelLayout>,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<u8> {
@@ -67,7 +72,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
     };
     let reg = register::register(&models, &reference, &frames, &opts)?;
     let clip = args.clip_uid.clone().or_else(|| reference.clip_uid.clone()).unwrap_or_else(|| "clip".into());
-    register::write_outputs(&reg, &models, &args.out, &clip)?;
+    register::write_outputs_as(&reg, &models, &args.out, &clip, args.write_format)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&reg)?);
     } else {

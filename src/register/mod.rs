@@ -428,16 +428,10 @@ pub fn register(
     })
 }
 
-/// A copy of `rec` moved into the world frame by `world_from_model` (poses and points).
+/// A copy of `rec` moved into the world frame by `world_from_model` (poses and points, and the
+/// frames and rigs of a COLMAP ≥ 3.12 model).
 pub fn transform_reconstruction(rec: &Reconstruction, world_from_model: &Sim3) -> Reconstruction {
-    let mut out = rec.clone();
-    for im in out.images.values_mut() {
-        im.cam_from_world = world_from_model.transform_cam_from(&im.cam_from_world);
-    }
-    for p in out.points3d.values_mut() {
-        p.xyz = world_from_model.transform_point(&p.xyz);
-    }
-    out
+    rec.transformed(world_from_model)
 }
 
 /// File names inside the output folder.
@@ -455,6 +449,18 @@ pub fn write_outputs(
     out: &Path,
     clip_uid: &str,
 ) -> anyhow::Result<()> {
+    write_outputs_as(reg, models, out, clip_uid, None)
+}
+
+/// [`write_outputs`], with the models written in `layout` (COLMAP 3.8's or ≥ 3.12's files;
+/// `None`: each in the layout it was read in).
+pub fn write_outputs_as(
+    reg: &Registration,
+    models: &[(String, Reconstruction)],
+    out: &Path,
+    clip_uid: &str,
+    layout: Option<crate::colmap::model::ModelLayout>,
+) -> anyhow::Result<()> {
     use anyhow::Context;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let models_dir = out.join(OUT_MODELS);
@@ -462,7 +468,10 @@ pub fn write_outputs(
         let (true, Some(s)) = (res.registered, res.world_from_model) else { continue };
         let dst = models_dir.join(&res.name);
         let staging = crate::io_util::staging_dir(&dst).with_context(|| format!("staging {}", dst.display()))?;
-        let moved = transform_reconstruction(rec, &s);
+        let mut moved = transform_reconstruction(rec, &s);
+        if let Some(l) = layout {
+            moved = moved.to_layout(l);
+        }
         let written = crate::colmap::model::write_model_bin(&moved, &staging)
             .with_context(|| format!("writing the registered model {}", dst.display()));
         if let Err(e) = written {

@@ -17,9 +17,6 @@ pub enum ModelError {
     /// The folder holds no (complete) COLMAP model.
     #[error("{}: {message}", path.display())]
     NotAModel { path: PathBuf, message: String },
-    /// A model in a layout this crate does not read (e.g. written by COLMAP ≥ 3.12).
-    #[error("{}: {message}", path.display())]
-    Unsupported { path: PathBuf, message: String },
     /// The reconstruction given to a writer cannot be written in this format.
     #[error("cannot write {}: {record}: {message}", path.display())]
     Unwritable { path: PathBuf, record: String, message: String },

@@ -1,6 +1,11 @@
-//! COLMAP's sparse model (cameras, images, points3D) as plain Rust values, and its readers and
-//! writers for the `.bin` and `.txt` layouts. A `sparse/` folder with sub-models `0`, `1`, … is
-//! read as a list of [`Reconstruction`]s.
+//! COLMAP's sparse model (cameras, images, points3D, and COLMAP ≥ 3.12's rigs and frames) as
+//! plain Rust values, and its readers and writers for the `.bin` and `.txt` files. A `sparse/`
+//! folder with sub-models `0`, `1`, … is read as a list of [`Reconstruction`]s.
+//!
+//! Both generations of the files are read and written natively, detected per folder: COLMAP
+//! 3.8–3.11's (no `rigs`/`frames` files) and COLMAP ≥ 3.12's (4.x and pycolmap included), which
+//! add `rigs` and `frames`. A model remembers its [`ModelLayout`] and is written in it unless
+//! converted with [`Reconstruction::to_layout`]; see `docs/colmap-versions.md`.
 //!
 //! Readers never trust a count before checking it against the bytes left in the file, never
 //! panic on bad input, and reject NaN/infinite numbers, unknown camera models, duplicate ids
@@ -10,11 +15,14 @@
 //! Writers validate the whole reconstruction first, then write each file atomically
 //! (temporary file + rename), so a failure never leaves a half-written file. Records are
 //! written in id order, or in a given [`ModelOrder`] — [`ModelOrder::colmap38_after_reading`]
-//! gives the order COLMAP 3.8 itself would write, for byte-identical conversions.
+//! gives the order COLMAP 3.8 itself would write, for byte-identical conversions. COLMAP ≥ 3.12
+//! writes rigs, cameras, frames and points by id and images frame by frame, which is what the
+//! writers do for that layout without an order.
 
 pub mod binary;
 mod error;
 pub mod fuzzing;
+mod layout;
 pub mod order;
 pub mod random;
 mod stats;
@@ -67,6 +75,18 @@ impl ModelOrder {
         }
     }
 
+    /// The order in which COLMAP ≥ 3.12 writes a model: cameras and points by id, images frame
+    /// by frame (frames by id, each frame's images in its data order), which for a model it
+    /// read is also the order it writes again.
+    pub fn colmap312(rec: &Reconstruction) -> Self {
+        let mut images: Vec<u32> = rec.frames.values().flat_map(|f| f.image_ids()).collect();
+        if images.len() != rec.images.len() {
+            // Not every image in a frame (the writers refuse such a model): ids ascending.
+            images = rec.images.keys().copied().collect();
+        }
+        ModelOrder { images, ..ModelOrder::sorted(rec) }
+    }
+
     /// The order in which COLMAP 3.8 (libstdc++ build) writes a model it read in `self`'s order.
     pub fn colmap38_after_reading(&self) -> Self {
         let widen = |v: &[u32]| v.iter().map(|&x| x as u64).collect::<Vec<_>>();
@@ -106,22 +126,70 @@ pub fn rigid_to_qvec(r: &Rigid3) -> ([f64; 4], [f64; 3]) {
     (normalize_qvec(raw).unwrap_or(raw), [r.translation.x, r.translation.y, r.translation.z])
 }
 
-const NAMES: [&str; 3] = ["cameras", "images", "points3D"];
+/// How far from 1 a stored quaternion's norm may be and still be kept as stored (COLMAP ≥ 3.12
+/// keeps them; its own are unit to a few ulps). Beyond it the quaternion is normalized, since
+/// the rest of this crate uses it as a rotation.
+const RAW_QUATERNION_NORM_TOLERANCE: f64 = 1e-6;
 
-/// Which layout `dir` holds (binary preferred when both are complete, as COLMAP does).
-pub fn detect_format(dir: &Path) -> Result<ModelFormat, ModelError> {
-    for newer in ["rigs.bin", "frames.bin", "rigs.txt", "frames.txt"] {
-        if dir.join(newer).exists() {
-            return Err(ModelError::Unsupported {
-                path: dir.to_path_buf(),
-                message: format!(
-                    "{newer} present: this model was written by COLMAP 3.12 or newer, whose rigs and frames \
-                     (multi-camera rigs, frame poses) are not supported; export it with COLMAP ≤ 3.11 \
-                     or a single-camera pipeline (this crate reads the layout of COLMAP 3.8–3.11)"
-                ),
-            });
+/// A pose read from a file of `layout`: COLMAP 3.8 normalizes the quaternion, COLMAP ≥ 3.12
+/// keeps the stored coefficients (bit for bit, so a round trip writes the same bytes).
+pub fn qvec_to_pose(q: [f64; 4], t: [f64; 3], layout: ModelLayout) -> Result<Rigid3, String> {
+    if layout == ModelLayout::Colmap38 {
+        return qvec_to_rigid(q, t);
+    }
+    if !q.iter().chain(t.iter()).all(|v| v.is_finite()) {
+        return Err(format!("pose must be finite numbers, found q = {q:?}, t = {t:?}"));
+    }
+    let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if norm == 0.0 || !norm.is_finite() {
+        return Err(format!("quaternion {q:?} has no valid norm"));
+    }
+    if (norm - 1.0).abs() > RAW_QUATERNION_NORM_TOLERANCE {
+        return qvec_to_rigid(q, t);
+    }
+    let [w, x, y, z] = q;
+    Ok(Rigid3 { rotation: UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z)), translation: Vector3::from(t) })
+}
+
+/// A pose as written into a file of `layout` (see [`qvec_to_pose`]).
+pub fn pose_to_qvec(r: &Rigid3, layout: ModelLayout) -> ([f64; 4], [f64; 3]) {
+    match layout {
+        ModelLayout::Colmap38 => rigid_to_qvec(r),
+        ModelLayout::Colmap312 => {
+            let q = r.rotation.quaternion();
+            ([q.w, q.i, q.j, q.k], [r.translation.x, r.translation.y, r.translation.z])
         }
     }
+}
+
+const NAMES: [&str; 3] = ["cameras", "images", "points3D"];
+/// The files COLMAP ≥ 3.12 adds.
+const NEWER_NAMES: [&str; 2] = ["rigs", "frames"];
+
+/// Which generation of files `dir` holds in `format`: COLMAP ≥ 3.12's when its `rigs` and
+/// `frames` files (with the extension of `format`) are there, 3.8's when neither is; one without
+/// the other is an error (COLMAP itself cannot read its images then).
+pub fn detect_layout(dir: &Path, format: ModelFormat) -> Result<ModelLayout, ModelError> {
+    let [rigs, frames] = NEWER_NAMES.map(|n| dir.join(format!("{n}.{}", format.ext())).is_file());
+    match (rigs, frames) {
+        (true, true) => Ok(ModelLayout::Colmap312),
+        (false, false) => Ok(ModelLayout::Colmap38),
+        (has_rigs, _) => {
+            let (have, miss) = if has_rigs { ("rigs", "frames") } else { ("frames", "rigs") };
+            Err(ModelError::NotAModel {
+                path: dir.to_path_buf(),
+                message: format!(
+                    "incomplete COLMAP ≥ 3.12 model: {have}.{ext} is present but {miss}.{ext} is missing \
+                     (a model of COLMAP 3.12 or newer has both; one of COLMAP 3.8–3.11 has neither)",
+                    ext = format.ext()
+                ),
+            })
+        }
+    }
+}
+
+/// Which files `dir` holds (binary preferred when both are complete, as COLMAP does).
+pub fn detect_format(dir: &Path) -> Result<ModelFormat, ModelError> {
     let complete = |f: ModelFormat| NAMES.iter().all(|n| dir.join(format!("{n}.{}", f.ext())).is_file());
     if complete(ModelFormat::Binary) {
         return Ok(ModelFormat::Binary);
@@ -175,7 +243,25 @@ pub fn read_model_ordered(dir: &Path) -> Result<(Reconstruction, ModelOrder), Mo
 
 fn read_model_impl(dir: &Path, mut order: Option<&mut ModelOrder>) -> Result<Reconstruction, ModelError> {
     let format = detect_format(dir)?;
+    let layout = detect_layout(dir, format)?;
     let file = |n: &str| dir.join(format!("{n}.{}", format.ext()));
+    let (rigs, frames) = match (layout, format) {
+        (ModelLayout::Colmap38, _) => Default::default(),
+        (ModelLayout::Colmap312, ModelFormat::Binary) => {
+            let p = file("rigs");
+            let (r, len) = open_raw(&p)?;
+            let rigs = binary::read_rigs(r, len, &p)?;
+            let p = file("frames");
+            let (r, len) = open_raw(&p)?;
+            (rigs, binary::read_frames(r, len, &p)?)
+        }
+        (ModelLayout::Colmap312, ModelFormat::Text) => {
+            let p = file("rigs");
+            let rigs = text::read_rigs(open(&p)?.0, &p)?;
+            let p = file("frames");
+            (rigs, text::read_frames(open(&p)?.0, &p)?)
+        }
+    };
     let (cameras, images, points3d) = match format {
         ModelFormat::Binary => {
             // The readers do their own large buffered reads: no `BufReader` in between.
@@ -184,29 +270,31 @@ fn read_model_impl(dir: &Path, mut order: Option<&mut ModelOrder>) -> Result<Rec
             let cameras = binary::read_cameras(r, len, &p, order.as_deref_mut().map(|o| &mut o.cameras))?;
             let p = file("images");
             let (r, len) = open_raw(&p)?;
-            let images = binary::read_images(r, len, &p, order.as_deref_mut().map(|o| &mut o.images))?;
+            let images = binary::read_images(r, len, &p, layout, order.as_deref_mut().map(|o| &mut o.images))?;
             let p = file("points3D");
             let (r, len) = open_raw(&p)?;
             // Tracks are checked against the images while their bytes are at hand, and the
             // point ids gathered for the 2D points' check, instead of a second pass.
             let mut check = PointsCheck::new(ImageLens::new(&images));
             let points = binary::read_points3d(r, len, &p, order.map(|o| &mut o.points3d), Some(&mut check))?;
-            let rec = Reconstruction { cameras, images, points3d: points };
+            let mut rec = Reconstruction { cameras, images, points3d: points, layout, rigs, frames };
             check_references(&rec, &file("images"), &file("points3D"), Some(check))?;
+            layout::check_rigs_and_frames(&mut rec, &file("rigs"), &file("frames"), &file("images"))?;
             return Ok(rec);
         }
         ModelFormat::Text => {
             let p = file("cameras");
             let cameras = text::read_cameras(open(&p)?.0, &p, order.as_deref_mut().map(|o| &mut o.cameras))?;
             let p = file("images");
-            let images = text::read_images(open(&p)?.0, &p, order.as_deref_mut().map(|o| &mut o.images))?;
+            let images = text::read_images(open(&p)?.0, &p, layout, order.as_deref_mut().map(|o| &mut o.images))?;
             let p = file("points3D");
             let points = text::read_points3d(open(&p)?.0, &p, order.map(|o| &mut o.points3d))?;
             (cameras, images, points)
         }
     };
-    let rec = Reconstruction { cameras, images, points3d };
+    let mut rec = Reconstruction { cameras, images, points3d, layout, rigs, frames };
     check_references(&rec, &file("images"), &file("points3D"), None)?;
+    layout::check_rigs_and_frames(&mut rec, &file("rigs"), &file("frames"), &file("images"))?;
     Ok(rec)
 }
 
@@ -379,10 +467,8 @@ fn check_references(
 /// folder); a `sparse/` folder gives its numbered sub-models `0`, `1`, … in numeric order.
 pub fn read_sparse(dir: &Path) -> Result<Vec<(String, Reconstruction)>, ModelError> {
     let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| ".".into());
-    match detect_format(dir) {
-        Ok(_) => return Ok(vec![(name, read_model(dir)?)]),
-        Err(e @ ModelError::Unsupported { .. }) => return Err(e),
-        Err(_) => {}
+    if detect_format(dir).is_ok() {
+        return Ok(vec![(name, read_model(dir)?)]);
     }
     let mut subs: Vec<(u64, String, PathBuf)> = Vec::new();
     let entries = std::fs::read_dir(dir).map_err(|e| ModelError::io(dir, e))?;
@@ -499,7 +585,9 @@ pub fn write_model_txt(rec: &Reconstruction, dir: &Path) -> Result<(), ModelErro
     write_model(rec, dir, ModelFormat::Text, None)
 }
 
-/// Writes `rec` in `format`, records in `order` (ids ascending when `None`).
+/// Writes `rec` in `format` and in its own [`Reconstruction::layout`], records in `order` (when
+/// `None`: ids ascending, and for COLMAP ≥ 3.12's layout images frame by frame as that version
+/// writes them). Rigs and frames are always written by id, as COLMAP does.
 pub fn write_model(
     rec: &Reconstruction,
     dir: &Path,
@@ -507,9 +595,22 @@ pub fn write_model(
     order: Option<&ModelOrder>,
 ) -> Result<(), ModelError> {
     validate_for_write(rec, dir, format)?;
+    let layout = rec.layout;
+    if layout == ModelLayout::Colmap312 {
+        layout::check_for_write(rec, dir, format.ext())?;
+    }
     if let Some(o) = order {
         check_order(rec, o, dir)?;
     }
+    let default_order;
+    let order = match (order, layout) {
+        (Some(o), _) => Some(o),
+        (None, ModelLayout::Colmap38) => None,
+        (None, ModelLayout::Colmap312) => {
+            default_order = ModelOrder::colmap312(rec);
+            Some(&default_order)
+        }
+    };
     std::fs::create_dir_all(dir).map_err(|e| ModelError::io(dir, e))?;
     let path = |n: &str| dir.join(format!("{n}.{}", format.ext()));
     macro_rules! records {
@@ -522,6 +623,10 @@ pub fn write_model(
     }
     match format {
         ModelFormat::Binary => {
+            if layout == ModelLayout::Colmap312 {
+                write_file(&path("rigs"), |w| binary::write_rigs(w, rec.rigs.values()))?;
+                write_file(&path("frames"), |w| binary::write_frames(w, rec.frames.values()))?;
+            }
             // points3D.bin on a second thread (the files are independent and about equally big);
             // errors are reported in file order.
             let (first, points) = std::thread::scope(|s| {
@@ -530,7 +635,7 @@ pub fn write_model(
                 });
                 let first = write_file(&path("cameras"), |w| binary::write_cameras(w, records!(rec.cameras, cameras)))
                     .and_then(|()| {
-                        write_file(&path("images"), |w| binary::write_images(w, records!(rec.images, images)))
+                        write_file(&path("images"), |w| binary::write_images(w, records!(rec.images, images), layout))
                     });
                 (first, points.join())
             });
@@ -539,13 +644,28 @@ pub fn write_model(
         }
         ModelFormat::Text => {
             let stats = rec.stats();
+            if layout == ModelLayout::Colmap312 {
+                write_file(&path("rigs"), |w| text::write_rigs(w, rec.rigs.values()))?;
+            }
             write_file(&path("cameras"), |w| text::write_cameras(w, records!(rec.cameras, cameras)))?;
+            if layout == ModelLayout::Colmap312 {
+                write_file(&path("frames"), |w| text::write_frames(w, rec.frames.values()))?;
+            }
             write_file(&path("images"), |w| {
-                text::write_images(w, records!(rec.images, images), stats.mean_observations_per_image)
+                text::write_images(w, records!(rec.images, images), stats.mean_observations_per_image, layout)
             })?;
             write_file(&path("points3D"), |w| {
                 text::write_points3d(w, records!(rec.points3d, points3d), stats.mean_track_length)
             })?;
+        }
+    }
+    if layout == ModelLayout::Colmap38 {
+        // A folder that held a COLMAP ≥ 3.12 model would otherwise be read as one again.
+        for n in NEWER_NAMES {
+            let p = path(n);
+            if p.is_file() {
+                std::fs::remove_file(&p).map_err(|e| ModelError::io(&p, e))?;
+            }
         }
     }
     Ok(())

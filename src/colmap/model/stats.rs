@@ -1,13 +1,19 @@
-//! Summary numbers of a reconstruction, defined as `colmap model_analyzer` (3.8) defines them.
+//! Summary numbers of a reconstruction, defined as `colmap model_analyzer` (3.8) defines them,
+//! plus the layout and the number of rigs and frames of a COLMAP ≥ 3.12 model.
 
 use serde::Serialize;
 
-use super::Reconstruction;
+use super::{ModelLayout, Reconstruction};
 
 /// What `colmap model_analyzer` prints for a model.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ModelStats {
+    /// The generation of COLMAP files the model is in (`3.8` or `3.12`).
+    pub layout: ModelLayout,
     pub cameras: usize,
+    /// Rigs and frames (0 for a model in COLMAP 3.8's layout).
+    pub rigs: usize,
+    pub frames: usize,
     pub images: usize,
     /// Every image stored in a model file is registered (COLMAP writes only registered ones).
     pub registered_images: usize,
@@ -36,7 +42,10 @@ impl Reconstruction {
         let (sum, n) =
             self.points3d.values().filter(|p| p.error != -1.0).fold((0.0, 0usize), |(s, n), p| (s + p.error, n + 1));
         ModelStats {
+            layout: self.layout,
             cameras: self.cameras.len(),
+            rigs: self.rigs.len(),
+            frames: self.frames.len(),
             images,
             registered_images: images,
             points,

@@ -1,9 +1,12 @@
 //! COLMAP's text model layout (`cameras.txt`, `images.txt`, `points3D.txt`), written exactly as
 //! COLMAP 3.8's `model_converter --output_type TXT` writes it: the same header comments, numbers
 //! printed like C++ streams with `precision(17)` (`%.17g`), `-1` for "no 3D point", and the
-//! same trailing-space quirks.
+//! same trailing-space quirks. COLMAP ≥ 3.12's `rigs.txt` and `frames.txt` are read and written
+//! as that version's `Reconstruction::WriteText` does; its `images.txt` differs from 3.8's only
+//! in a trailing space after each non-empty line of 2D points and in keeping quaternions as
+//! stored (see [`super::ModelLayout`]).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::io::{BufRead, Write};
 use std::path::Path;
@@ -12,7 +15,8 @@ use nalgebra::{Vector2, Vector3};
 
 use super::binary::MapBuilder;
 use super::{
-    Camera, INVALID_POINT3D_ID, Image, ModelError, Point2D, Point3D, TrackElement, qvec_to_rigid, rigid_to_qvec,
+    Camera, DataId, Frame, INVALID_POINT3D_ID, Image, ModelError, ModelLayout, Point2D, Point3D, Rig, SensorId,
+    SensorType, TrackElement, pose_to_qvec, qvec_to_pose,
 };
 use crate::colmap::camera_models::CameraModel;
 
@@ -155,6 +159,7 @@ pub(crate) fn read_cameras<R: BufRead>(
 pub(crate) fn read_images<R: BufRead>(
     r: R,
     path: &Path,
+    layout: ModelLayout,
     mut order: Option<&mut Vec<u32>>,
 ) -> Result<BTreeMap<u32, Image>, ModelError> {
     let mut lines = Lines { r, path, line: String::new(), number: 0 };
@@ -178,7 +183,7 @@ pub(crate) fn read_images<R: BufRead>(
             if t.next().is_some() {
                 return Err("more than 10 fields (an image name cannot contain spaces in images.txt)".to_string());
             }
-            let rigid = qvec_to_rigid(q, tr)?;
+            let rigid = qvec_to_pose(q, tr, layout)?;
             Ok((id, rigid, camera_id, name))
         })()
         .map_err(|m: String| lines.err(&rec, m))?;
@@ -298,6 +303,7 @@ pub(crate) fn write_images<'a, W: Write>(
     w: &mut W,
     images: impl ExactSizeIterator<Item = &'a Image>,
     mean_observations: f64,
+    layout: ModelLayout,
 ) -> std::io::Result<()> {
     let mut s = String::new();
     s.push_str("# Image list with two lines of data per image:\n");
@@ -308,7 +314,7 @@ pub(crate) fn write_images<'a, W: Write>(
     s.push('\n');
     for im in images {
         let _ = write!(s, "{}", im.id);
-        let (q, t) = rigid_to_qvec(&im.cam_from_world);
+        let (q, t) = pose_to_qvec(&im.cam_from_world, layout);
         for v in q.iter().chain(t.iter()) {
             s.push(' ');
             push_g17(&mut s, *v);
@@ -327,6 +333,11 @@ pub(crate) fn write_images<'a, W: Write>(
                 }
                 None => s.push_str(" -1"),
             }
+        }
+        // COLMAP ≥ 3.12 ends each value with a space and then only moves the stream's write
+        // position back over the last one, which leaves it in the output.
+        if layout == ModelLayout::Colmap312 && !im.points2d.is_empty() {
+            s.push(' ');
         }
         s.push('\n');
         if s.len() > 1 << 16 {
@@ -379,9 +390,174 @@ pub fn parse_cameras(bytes: &[u8]) -> Result<BTreeMap<u32, Camera>, ModelError> 
     read_cameras(bytes, Path::new("cameras.txt"), None)
 }
 
-/// Parses a whole `images.txt` held in memory.
+/// Parses a whole `images.txt` held in memory (COLMAP 3.8's handling of quaternions).
 pub fn parse_images(bytes: &[u8]) -> Result<BTreeMap<u32, Image>, ModelError> {
-    read_images(bytes, Path::new("images.txt"), None)
+    read_images(bytes, Path::new("images.txt"), ModelLayout::Colmap38, None)
+}
+
+/// Parses a whole `rigs.txt` held in memory.
+pub fn parse_rigs(bytes: &[u8]) -> Result<BTreeMap<u32, Rig>, ModelError> {
+    read_rigs(bytes, Path::new("rigs.txt"))
+}
+
+/// Parses a whole `frames.txt` held in memory.
+pub fn parse_frames(bytes: &[u8]) -> Result<BTreeMap<u32, Frame>, ModelError> {
+    read_frames(bytes, Path::new("frames.txt"))
+}
+
+fn parse_sensor<'t>(t: &mut impl Iterator<Item = &'t str>, what: &str) -> Result<SensorId, String> {
+    let name = t.next().ok_or_else(|| format!("line ends before the {what} type"))?;
+    let kind = SensorType::from_name(name)
+        .ok_or_else(|| format!("unknown {what} type {name:?} (expected CAMERA, IMU or INVALID)"))?;
+    let id: u32 = parse(t.next(), &format!("{what} id (integer)"))?;
+    Ok(SensorId { kind, id })
+}
+
+fn parse_pose<'t>(t: &mut impl Iterator<Item = &'t str>, what: &str) -> Result<crate::geometry::Rigid3, String> {
+    let mut v = [0.0; 7];
+    for (k, n) in ["QW", "QX", "QY", "QZ", "TX", "TY", "TZ"].iter().enumerate() {
+        v[k] = parse_f64(t.next(), &format!("{n} of {what}"))?;
+    }
+    qvec_to_pose([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]], ModelLayout::Colmap312)
+}
+
+pub(crate) fn read_rigs<R: BufRead>(r: R, path: &Path) -> Result<BTreeMap<u32, Rig>, ModelError> {
+    let mut lines = Lines { r, path, line: String::new(), number: 0 };
+    let mut rigs = BTreeMap::new();
+    let mut index = 0u64;
+    while lines.next_data()? {
+        let rec = format!("rig #{index}");
+        let rig = (|| {
+            let mut t = lines.line.split_ascii_whitespace();
+            let id: u32 = parse(t.next(), "rig id (integer)")?;
+            let n: u64 = parse(t.next(), "number of sensors (integer)")?;
+            let ref_sensor = if n > 0 { Some(parse_sensor(&mut t, "reference sensor")?) } else { None };
+            let mut sensors = BTreeMap::new();
+            for k in 1..n {
+                let s = parse_sensor(&mut t, &format!("sensor {k}"))?;
+                let pose = match t.next() {
+                    Some("0") => None,
+                    Some("1") => Some(parse_pose(&mut t, &format!("sensor {k}'s sensor_from_rig"))?),
+                    Some(v) => return Err(format!("HAS_POSE of sensor {k} must be 0 or 1, found {v:?}")),
+                    None => return Err(format!("line ends before HAS_POSE of sensor {k} (of {n} sensors)")),
+                };
+                if ref_sensor == Some(s) || sensors.insert(s, pose).is_some() {
+                    return Err(format!("sensor {} {} listed twice", s.kind.name(), s.id));
+                }
+            }
+            if t.next().is_some() {
+                return Err(format!("more fields than the {n} sensors need"));
+            }
+            Ok(Rig { id, ref_sensor, sensors })
+        })()
+        .map_err(|m: String| lines.err(&rec, m))?;
+        let id = rig.id;
+        if rigs.insert(id, rig).is_some() {
+            return Err(lines.err(&rec, format!("duplicate rig id {id}")));
+        }
+        index += 1;
+    }
+    Ok(rigs)
+}
+
+pub(crate) fn read_frames<R: BufRead>(r: R, path: &Path) -> Result<BTreeMap<u32, Frame>, ModelError> {
+    let mut lines = Lines { r, path, line: String::new(), number: 0 };
+    let mut frames = BTreeMap::new();
+    let mut index = 0u64;
+    while lines.next_data()? {
+        let rec = format!("frame #{index}");
+        let frame = (|| {
+            let mut t = lines.line.split_ascii_whitespace();
+            let id: u32 = parse(t.next(), "frame id (integer)")?;
+            let rig_id: u32 = parse(t.next(), "rig id (integer)")?;
+            let rig_from_world = parse_pose(&mut t, "rig_from_world")?;
+            let n: u32 = parse(t.next(), "number of data ids (integer)")?;
+            let mut data_ids = BTreeSet::new();
+            for k in 0..n {
+                let sensor = parse_sensor(&mut t, &format!("data id {k}'s sensor"))?;
+                let id: u64 = parse(t.next(), &format!("DATA_ID of data id {k}"))?;
+                if !data_ids.insert(DataId { sensor, id }) {
+                    return Err(format!("data id {k} ({} {} {id}) listed twice", sensor.kind.name(), sensor.id));
+                }
+            }
+            if t.next().is_some() {
+                return Err(format!("more fields than the {n} data ids need"));
+            }
+            Ok(Frame { id, rig_id, rig_from_world, data_ids })
+        })()
+        .map_err(|m: String| lines.err(&rec, m))?;
+        let id = frame.id;
+        if frames.insert(id, frame).is_some() {
+            return Err(lines.err(&rec, format!("duplicate frame id {id}")));
+        }
+        index += 1;
+    }
+    Ok(frames)
+}
+
+fn push_pose(s: &mut String, pose: &crate::geometry::Rigid3) {
+    let (q, t) = pose_to_qvec(pose, ModelLayout::Colmap312);
+    for (k, v) in q.iter().chain(t.iter()).enumerate() {
+        if k > 0 {
+            s.push(' ');
+        }
+        push_g17(s, *v);
+    }
+}
+
+pub(crate) fn write_rigs<'a, W: Write>(w: &mut W, rigs: impl ExactSizeIterator<Item = &'a Rig>) -> std::io::Result<()> {
+    let mut s = String::new();
+    s.push_str("# Rig calib list with one line of data per calib:\n");
+    s.push_str(
+        "#   RIG_ID, NUM_SENSORS, REF_SENSOR_TYPE, REF_SENSOR_ID, SENSORS[] as (SENSOR_TYPE, SENSOR_ID, HAS_POSE, \
+         [QW, QX, QY, QZ, TX, TY, TZ])\n",
+    );
+    let _ = writeln!(s, "# Number of rigs: {}", rigs.len());
+    for rig in rigs {
+        let _ = write!(s, "{} {}", rig.id, rig.num_sensors());
+        if let Some(r) = &rig.ref_sensor {
+            let _ = write!(s, " {} {}", r.kind.name(), r.id);
+        }
+        for (sensor, pose) in &rig.sensors {
+            let _ = write!(s, " {} {} ", sensor.kind.name(), sensor.id);
+            match pose {
+                Some(p) => {
+                    s.push_str("1 ");
+                    push_pose(&mut s, p);
+                }
+                None => s.push('0'),
+            }
+        }
+        s.push('\n');
+    }
+    w.write_all(s.as_bytes())
+}
+
+pub(crate) fn write_frames<'a, W: Write>(
+    w: &mut W,
+    frames: impl ExactSizeIterator<Item = &'a Frame>,
+) -> std::io::Result<()> {
+    let mut s = String::new();
+    s.push_str("# Frame list with one line of data per frame:\n");
+    s.push_str(
+        "#   FRAME_ID, RIG_ID, RIG_FROM_WORLD[QW, QX, QY, QZ, TX, TY, TZ], NUM_DATA_IDS, DATA_IDS[] as \
+         (SENSOR_TYPE, SENSOR_ID, DATA_ID)\n",
+    );
+    let _ = writeln!(s, "# Number of frames: {}", frames.len());
+    for f in frames {
+        let _ = write!(s, "{} {} ", f.id, f.rig_id);
+        push_pose(&mut s, &f.rig_from_world);
+        let _ = write!(s, " {}", f.data_ids.len());
+        for d in &f.data_ids {
+            let _ = write!(s, " {} {} {}", d.sensor.kind.name(), d.sensor.id, d.id);
+        }
+        s.push('\n');
+        if s.len() > 1 << 16 {
+            w.write_all(s.as_bytes())?;
+            s.clear();
+        }
+    }
+    w.write_all(s.as_bytes())
 }
 
 /// Parses a whole `points3D.txt` held in memory.

@@ -1,0 +1,243 @@
+//! COLMAP ≥ 3.12's rigs and frames beside the images: the checks its readers and writers make
+//! (every image in exactly one frame, under its own camera; every frame's rig and every rig's
+//! cameras present), image poses derived from frames, conversion between the two layouts
+//! (the 3.8 → 3.12 direction exactly as COLMAP converts a legacy model on reading: one rig per
+//! camera, one frame per image, ids kept), and moving a model by a similarity with its frames.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use super::{DataId, Frame, Image, ModelError, ModelLayout, Reconstruction, Rig, SensorId, SensorType};
+use crate::geometry::{Rigid3, Sim3};
+
+/// How close an image's stored pose must be to the one its frame and rig give for the stored
+/// bits to be kept (COLMAP writes the product itself; its rounding need not equal ours).
+const POSE_TOLERANCE: f64 = 1e-9;
+
+fn close(a: &Rigid3, b: &Rigid3) -> bool {
+    let (qa, qb) = (a.rotation.coords, b.rotation.coords);
+    let dq = (qa - qb).amax().min((qa + qb).amax());
+    let scale = 1.0 + a.translation.amax().max(b.translation.amax());
+    dq <= POSE_TOLERANCE && (a.translation - b.translation).amax() <= POSE_TOLERANCE * scale
+}
+
+/// The pose COLMAP ≥ 3.12 gives `im`: its frame's `rig_from_world`, preceded by the camera's
+/// `sensor_from_rig` unless the camera is the rig's reference sensor. `None` when the frame,
+/// the rig or a needed `sensor_from_rig` is missing.
+fn pose_from_frame(rig: &Rig, frame: &Frame, camera_id: u32) -> Option<Rigid3> {
+    let sensor = SensorId::camera(camera_id);
+    if rig.ref_sensor == Some(sensor) {
+        return Some(frame.rig_from_world);
+    }
+    let sensor_from_rig = rig.sensors.get(&sensor)?.as_ref()?;
+    Some(sensor_from_rig.compose(&frame.rig_from_world))
+}
+
+/// Image id → frame id, for frames that list the image as a camera's data. `Err` names an
+/// image listed by two frames.
+fn image_frames(frames: &BTreeMap<u32, Frame>) -> Result<BTreeMap<u32, u32>, (u32, u32, u32)> {
+    let mut of = BTreeMap::new();
+    for f in frames.values() {
+        for image_id in f.image_ids() {
+            if let Some(other) = of.insert(image_id, f.id) {
+                return Err((image_id, other, f.id));
+            }
+        }
+    }
+    Ok(of)
+}
+
+/// The consistency COLMAP ≥ 3.12 requires, as messages naming the file and record. Used by the
+/// reader (paths of the files read) and the writer.
+fn check(rec: &Reconstruction, rigs_path: &Path, frames_path: &Path, images_path: &Path) -> Result<(), ModelError> {
+    let invalid = |path: &Path, record: String, message: String| ModelError::Invalid {
+        path: path.to_path_buf(),
+        location: "after reading".into(),
+        record,
+        message,
+    };
+    for rig in rec.rigs.values() {
+        for s in rig.ref_sensor.iter().chain(rig.sensors.keys()) {
+            if s.kind == SensorType::Camera && !rec.cameras.contains_key(&s.id) {
+                return Err(invalid(
+                    rigs_path,
+                    format!("rig id {}", rig.id),
+                    format!("sensor CAMERA {} is not in the cameras file", s.id),
+                ));
+            }
+        }
+    }
+    for f in rec.frames.values() {
+        let record = || format!("frame id {}", f.id);
+        let Some(rig) = rec.rigs.get(&f.rig_id) else {
+            return Err(invalid(frames_path, record(), format!("rig id {} is not in the rigs file", f.rig_id)));
+        };
+        for d in &f.data_ids {
+            match d.sensor.kind {
+                SensorType::Camera => {
+                    if !rig.has_sensor(&d.sensor) {
+                        return Err(invalid(
+                            frames_path,
+                            record(),
+                            format!("data of CAMERA {}, which is not a sensor of rig {}", d.sensor.id, rig.id),
+                        ));
+                    }
+                    let Some(im) = u32::try_from(d.id).ok().and_then(|id| rec.images.get(&id)) else {
+                        return Err(invalid(
+                            frames_path,
+                            record(),
+                            format!("image id {} is not in the images file", d.id),
+                        ));
+                    };
+                    if im.camera_id != d.sensor.id {
+                        return Err(invalid(
+                            frames_path,
+                            record(),
+                            format!(
+                                "lists image {} ({}) as data of CAMERA {}, but the image's camera is {}",
+                                im.id, im.name, d.sensor.id, im.camera_id
+                            ),
+                        ));
+                    }
+                }
+                SensorType::Imu => {}
+                SensorType::Invalid => {
+                    return Err(invalid(frames_path, record(), "data of an INVALID sensor".into()));
+                }
+            }
+        }
+    }
+    let of = image_frames(&rec.frames).map_err(|(image, a, b)| {
+        invalid(frames_path, format!("frame id {b}"), format!("image {image} is already in frame {a}"))
+    })?;
+    if let Some(im) = rec.images.values().find(|im| !of.contains_key(&im.id)) {
+        return Err(invalid(
+            images_path,
+            format!("image id {} ({})", im.id, im.name),
+            "is in no frame of the frames file (COLMAP ≥ 3.12 poses every image through a frame)".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Reader's check of a COLMAP ≥ 3.12 model, and the image poses made what COLMAP reads: the
+/// frame's, when the stored one differs from it by more than rounding.
+pub(super) fn check_rigs_and_frames(
+    rec: &mut Reconstruction,
+    rigs_path: &Path,
+    frames_path: &Path,
+    images_path: &Path,
+) -> Result<(), ModelError> {
+    if rec.layout != ModelLayout::Colmap312 {
+        return Ok(());
+    }
+    check(rec, rigs_path, frames_path, images_path)?;
+    let of = image_frames(&rec.frames).unwrap_or_default();
+    for im in rec.images.values_mut() {
+        let frame = &rec.frames[&of[&im.id]];
+        if let Some(p) = pose_from_frame(&rec.rigs[&frame.rig_id], frame, im.camera_id)
+            && !close(&p, &im.cam_from_world)
+        {
+            im.cam_from_world = p;
+        }
+    }
+    Ok(())
+}
+
+/// Writer's check of a model in COLMAP ≥ 3.12's layout: consistent rigs and frames, and image
+/// poses equal to their frames' (else COLMAP would read other poses than the images file says).
+pub(super) fn check_for_write(rec: &Reconstruction, dir: &Path, ext: &str) -> Result<(), ModelError> {
+    let path = |n: &str| dir.join(format!("{n}.{ext}"));
+    let unwritable = |e: ModelError| match e {
+        ModelError::Invalid { path, record, message, .. } => ModelError::Unwritable {
+            path,
+            record,
+            message: format!("{message} (Reconstruction::to_layout(3.12) adds trivial rigs and frames)"),
+        },
+        e => e,
+    };
+    check(rec, &path("rigs"), &path("frames"), &path("images")).map_err(unwritable)?;
+    let of = image_frames(&rec.frames).unwrap_or_default();
+    for im in rec.images.values() {
+        let frame = &rec.frames[&of[&im.id]];
+        if let Some(p) = pose_from_frame(&rec.rigs[&frame.rig_id], frame, im.camera_id)
+            && !close(&p, &im.cam_from_world)
+        {
+            return Err(ModelError::Unwritable {
+                path: path("images"),
+                record: format!("image id {} ({})", im.id, im.name),
+                message: format!("its pose differs from the one frame {} and rig {} give", frame.id, frame.rig_id),
+            });
+        }
+    }
+    Ok(())
+}
+
+impl Reconstruction {
+    /// This model in `layout`. To COLMAP ≥ 3.12's: a 3.8 model gets what COLMAP gives it on
+    /// reading (rig `c` with camera `c` as reference sensor for each camera, frame `i` of that
+    /// rig with image `i` and its pose for each image). To 3.8's: rigs and frames are dropped,
+    /// images keep their poses. A model already in `layout` is returned unchanged.
+    pub fn to_layout(&self, layout: ModelLayout) -> Reconstruction {
+        let mut out = self.clone();
+        if layout == self.layout {
+            return out;
+        }
+        out.layout = layout;
+        match layout {
+            ModelLayout::Colmap38 => {
+                out.rigs.clear();
+                out.frames.clear();
+            }
+            ModelLayout::Colmap312 => {
+                out.rigs = self
+                    .cameras
+                    .keys()
+                    .map(|&c| (c, Rig { id: c, ref_sensor: Some(SensorId::camera(c)), sensors: BTreeMap::new() }))
+                    .collect();
+                out.frames = self.images.values().map(|im| (im.id, trivial_frame(im))).collect();
+            }
+        }
+        out
+    }
+
+    /// A copy moved into another frame of reference, `world_from_model` (images, points, and
+    /// for COLMAP ≥ 3.12's layout frames and the rigs' `sensor_from_rig`, whose translations
+    /// scale). Image poses of such a model are then taken from their frames, so that they stay
+    /// consistent with them bit for bit.
+    pub fn transformed(&self, world_from_model: &Sim3) -> Reconstruction {
+        let mut out = self.clone();
+        for im in out.images.values_mut() {
+            im.cam_from_world = world_from_model.transform_cam_from(&im.cam_from_world);
+        }
+        for p in out.points3d.values_mut() {
+            p.xyz = world_from_model.transform_point(&p.xyz);
+        }
+        for f in out.frames.values_mut() {
+            f.rig_from_world = world_from_model.transform_cam_from(&f.rig_from_world);
+        }
+        for rig in out.rigs.values_mut() {
+            for p in rig.sensors.values_mut().flatten() {
+                p.translation *= world_from_model.scale;
+            }
+        }
+        if let Ok(of) = image_frames(&out.frames) {
+            for im in out.images.values_mut() {
+                let Some(frame) = of.get(&im.id).map(|f| &out.frames[f]) else { continue };
+                if let Some(p) = out.rigs.get(&frame.rig_id).and_then(|r| pose_from_frame(r, frame, im.camera_id)) {
+                    im.cam_from_world = p;
+                }
+            }
+        }
+        out
+    }
+}
+
+fn trivial_frame(im: &Image) -> Frame {
+    Frame {
+        id: im.id,
+        rig_id: im.camera_id,
+        rig_from_world: im.cam_from_world,
+        data_ids: BTreeSet::from([DataId { sensor: SensorId::camera(im.camera_id), id: im.id as u64 }]),
+    }
+}
