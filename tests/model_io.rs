@@ -1,6 +1,7 @@
 //! Sparse model I/O: round trips, agreement with COLMAP 3.8's own tools (`model_converter`,
 //! `model_analyzer`), byte-identical conversions, and bad input (truncation at every byte,
-//! impossible counts, unknown models, NUL-less names, NaN, COLMAP ≥ 3.12 layouts).
+//! impossible counts, unknown models, NUL-less names, NaN, a half COLMAP ≥ 3.12 layout). COLMAP
+//! ≥ 3.12's layout itself: tests/model_io_v312.rs and tests/model_pycolmap.rs.
 
 mod common;
 
@@ -314,12 +315,15 @@ fn folders_sparse_lists_and_newer_colmap_layouts() {
     std::fs::remove_file(sparse.join("2/points3D.bin")).unwrap();
     let e = msg(read_model(&sparse.join("2")).unwrap_err());
     assert!(e.contains("incomplete COLMAP model") && e.contains("cameras.bin"), "{e}");
-    // COLMAP ≥ 3.12 writes rigs.bin and frames.bin.
+    // COLMAP ≥ 3.12 writes rigs.bin and frames.bin: the folder is then read in that layout (see
+    // tests/model_io_v312.rs), which needs both files and every image in a frame.
     std::fs::write(sparse.join("0/rigs.bin"), 0u64.to_le_bytes()).unwrap();
-    std::fs::write(sparse.join("0/frames.bin"), 0u64.to_le_bytes()).unwrap();
     for e in [msg(read_model(&sparse.join("0")).unwrap_err()), msg(read_sparse(&sparse).unwrap_err())] {
-        assert!(e.contains("COLMAP 3.12 or newer") && e.contains("rigs") && e.contains("not supported"), "{e}");
+        assert!(e.contains("incomplete COLMAP ≥ 3.12 model") && e.contains("frames.bin is missing"), "{e}");
     }
+    std::fs::write(sparse.join("0/frames.bin"), 0u64.to_le_bytes()).unwrap();
+    let e = msg(read_model(&sparse.join("0")).unwrap_err());
+    assert!(e.contains("images.bin") && e.contains("is in no frame"), "{e}");
 }
 
 #[test]

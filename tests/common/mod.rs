@@ -186,3 +186,42 @@ pub fn batch_clip(key: &str, seed: u64) -> PathBuf {
     let seed = seed.to_string();
     synth_clip(key, &["--frames", "24", "--width", "320", "--height", "240", "--seed", &seed, "--queries", "2"])
 }
+
+/// The Python interpreter of the pycolmap environment `docker/install-deps.sh` makes
+/// (`VQ3D_PYCOLMAP_PYTHON`, default `/opt/vq3d-colmap/pycolmap-venv/bin/python`), when it can
+/// import pycolmap. When it cannot: panics under `VQ3D_REQUIRE_COLMAP=1`, otherwise prints a
+/// notice and returns None so the caller can skip.
+pub fn require_pycolmap(test: &str) -> Option<PathBuf> {
+    let py = std::env::var_os("VQ3D_PYCOLMAP_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/opt/vq3d-colmap/pycolmap-venv/bin/python"));
+    let ok = Command::new(&py)
+        .args(["-c", "import pycolmap; print(pycolmap.__version__)"])
+        .output()
+        .is_ok_and(|o| o.status.success() && !o.stdout.is_empty());
+    if !ok {
+        assert!(
+            !required("VQ3D_REQUIRE_COLMAP"),
+            "{test}: pycolmap is required (VQ3D_REQUIRE_COLMAP=1) but {} cannot import it \
+             (run docker/install-deps.sh, or set VQ3D_PYCOLMAP_PYTHON)",
+            py.display()
+        );
+        eprintln!("SKIP {test}: pycolmap not importable by {}", py.display());
+        return None;
+    }
+    Some(py)
+}
+
+/// Runs `script` with the pycolmap interpreter `py` and `args`; panics with its stderr unless
+/// it succeeds; returns stdout.
+pub fn run_python(py: &Path, script: &str, args: &[&Path]) -> String {
+    let out = Command::new(py).arg("-c").arg(script).args(args).output().expect("start python");
+    assert!(
+        out.status.success(),
+        "python script failed ({}):\n{}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}

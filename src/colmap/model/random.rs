@@ -1,8 +1,14 @@
-//! Seeded random reconstructions with consistent tracks, for tests and benchmarks.
+//! Seeded random reconstructions with consistent tracks, for tests and benchmarks; also one in
+//! COLMAP ≥ 3.12's layout with a real multi-camera rig.
+
+use std::collections::{BTreeMap, BTreeSet};
 
 use nalgebra::{Quaternion, Vector2, Vector3};
 
-use super::{Camera, Image, Point2D, Point3D, Reconstruction, TrackElement, qvec_to_rigid};
+use super::{
+    Camera, DataId, Frame, Image, ModelLayout, Point2D, Point3D, Reconstruction, Rig, SensorId, SensorType,
+    TrackElement, qvec_to_rigid,
+};
 use crate::colmap::camera_models::CameraModel;
 
 /// A small deterministic generator (SplitMix64).
@@ -116,5 +122,48 @@ pub fn random_reconstruction(opts: &RandomModel) -> Reconstruction {
         let rgb = [rng.below(256) as u8, rng.below(256) as u8, rng.below(256) as u8];
         rec.points3d.insert(id, Point3D { id, xyz, rgb, error, track });
     }
+    rec
+}
+
+/// A [`random_reconstruction`] in COLMAP ≥ 3.12's layout whose cameras form one rig: the
+/// first camera is the reference sensor, each other camera has a random `sensor_from_rig`, and
+/// an IMU without a pose rides along. Images are grouped into frames of one image per camera
+/// (in id order); each non-reference image's pose is its camera's `sensor_from_rig` times the
+/// frame's `rig_from_world`, as COLMAP computes it.
+pub fn random_rig_reconstruction(opts: &RandomModel) -> Reconstruction {
+    let mut rec = random_reconstruction(opts).to_layout(ModelLayout::Colmap312);
+    let mut rng = SplitMix64(opts.seed ^ 0x51_6d_7a);
+    let cams: Vec<u32> = rec.cameras.keys().copied().collect();
+    let Some(&ref_cam) = cams.first() else { return rec };
+    let mut sensors = BTreeMap::new();
+    for &c in &cams[1..] {
+        let q = [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)];
+        let pose = qvec_to_rigid(q, [rng.range(-0.2, 0.2), rng.range(-0.2, 0.2), rng.range(-0.2, 0.2)])
+            .expect("random quaternion");
+        sensors.insert(SensorId::camera(c), Some(pose));
+    }
+    sensors.insert(SensorId { kind: SensorType::Imu, id: 1 }, None);
+    let rig = Rig { id: ref_cam, ref_sensor: Some(SensorId::camera(ref_cam)), sensors };
+    let ids: Vec<u32> = rec.images.keys().copied().collect();
+    let mut frames = BTreeMap::new();
+    // `random_reconstruction` gives image k camera k mod n, so each chunk has distinct cameras.
+    for chunk in ids.chunks(cams.len()) {
+        let head = &rec.images[&chunk[0]];
+        if head.camera_id != ref_cam {
+            continue;
+        }
+        let rig_from_world = head.cam_from_world;
+        let mut data_ids = BTreeSet::new();
+        for id in chunk {
+            let im = rec.images.get_mut(id).unwrap();
+            if let Some(Some(sensor_from_rig)) = rig.sensors.get(&SensorId::camera(im.camera_id)) {
+                im.cam_from_world = sensor_from_rig.compose(&rig_from_world);
+            }
+            data_ids.insert(DataId { sensor: SensorId::camera(im.camera_id), id: *id as u64 });
+        }
+        frames.insert(chunk[0], Frame { id: chunk[0], rig_id: rig.id, rig_from_world, data_ids });
+    }
+    rec.rigs = BTreeMap::from([(rig.id, rig)]);
+    rec.frames = frames;
     rec
 }
