@@ -21,6 +21,43 @@ fn close(a: &Rigid3, b: &Rigid3) -> bool {
     dq <= POSE_TOLERANCE && (a.translation - b.translation).amax() <= POSE_TOLERANCE * scale
 }
 
+/// `c_from_b ∘ b_from_a` computed as COLMAP's `Rigid3d operator*` computes it with Eigen
+/// (x86-64: the SSE2 quaternion product, `normalized()`, `_transformVector`), operation for
+/// operation, so that a pose derived here has the bits COLMAP writes.
+pub fn colmap_compose(c_from_b: &Rigid3, b_from_a: &Rigid3) -> Rigid3 {
+    let a = c_from_b.rotation.quaternion();
+    let b = b_from_a.rotation.quaternion();
+    let (ax, ay, az, aw) = (a.i, a.j, a.k, a.w);
+    let (bx, by, bz, bw) = (b.i, b.j, b.k, b.w);
+    // Eigen's `quat_product` for double on SSE2, in its order of operations.
+    let x = (aw * bx + ay * bz) - (az * by - ax * bw);
+    let y = (aw * by + ay * bw) + (az * bx - ax * bz);
+    let z = (aw * bz - ay * bx) + (az * bw + ax * by);
+    let w = (aw * bw - ay * by) - (az * bz + ax * bx);
+    // `normalized()`: the packet sum (x² + z²) + (y² + w²), then one division per coefficient.
+    let q = match super::normalize_qvec([w, x, y, z]) {
+        Some([w, x, y, z]) => nalgebra::Quaternion::new(w, x, y, z),
+        None => nalgebra::Quaternion::new(w, x, y, z),
+    };
+    // `q * v` = v + w·uv + vec × uv with uv = 2 (vec × v), for the unnormalized product's
+    // left factor `c_from_b.rotation`.
+    let v = b_from_a.translation;
+    let cross =
+        |p: [f64; 3], q: [f64; 3]| [p[1] * q[2] - p[2] * q[1], p[2] * q[0] - p[0] * q[2], p[0] * q[1] - p[1] * q[0]];
+    let vec = [ax, ay, az];
+    let mut uv = cross(vec, [v.x, v.y, v.z]);
+    for u in &mut uv {
+        *u += *u;
+    }
+    let c2 = cross(vec, uv);
+    let t = c_from_b.translation;
+    let rotated = [0, 1, 2].map(|i| (v[i] + aw * uv[i]) + c2[i]);
+    Rigid3 {
+        rotation: nalgebra::UnitQuaternion::new_unchecked(q),
+        translation: nalgebra::Vector3::new(t.x + rotated[0], t.y + rotated[1], t.z + rotated[2]),
+    }
+}
+
 /// The pose COLMAP ≥ 3.12 gives `im`: its frame's `rig_from_world`, preceded by the camera's
 /// `sensor_from_rig` unless the camera is the rig's reference sensor. `None` when the frame,
 /// the rig or a needed `sensor_from_rig` is missing.
@@ -30,7 +67,7 @@ fn pose_from_frame(rig: &Rig, frame: &Frame, camera_id: u32) -> Option<Rigid3> {
         return Some(frame.rig_from_world);
     }
     let sensor_from_rig = rig.sensors.get(&sensor)?.as_ref()?;
-    Some(sensor_from_rig.compose(&frame.rig_from_world))
+    Some(colmap_compose(sensor_from_rig, &frame.rig_from_world))
 }
 
 /// Image id → frame id, for frames that list the image as a camera's data. `Err` names an

@@ -23,6 +23,7 @@ pub mod binary;
 mod error;
 pub mod fuzzing;
 mod layout;
+pub use layout::colmap_compose;
 pub mod order;
 pub mod random;
 mod stats;

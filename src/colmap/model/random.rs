@@ -157,7 +157,7 @@ pub fn random_rig_reconstruction(opts: &RandomModel) -> Reconstruction {
         for id in chunk {
             let im = rec.images.get_mut(id).unwrap();
             if let Some(Some(sensor_from_rig)) = rig.sensors.get(&SensorId::camera(im.camera_id)) {
-                im.cam_from_world = sensor_from_rig.compose(&rig_from_world);
+                im.cam_from_world = super::colmap_compose(sensor_from_rig, &rig_from_world);
             }
             data_ids.insert(DataId { sensor: SensorId::camera(im.camera_id), id: *id as u64 });
         }
