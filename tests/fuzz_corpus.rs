@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use vq3d_colmap::colmap::database::pair_id;
 use vq3d_colmap::colmap::model::fuzzing::{TARGETS, run_target};
-use vq3d_colmap::colmap::model::random::{RandomModel, random_reconstruction};
+use vq3d_colmap::colmap::model::random::{RandomModel, random_reconstruction, random_rig_reconstruction};
 use vq3d_colmap::colmap::model::{write_model_bin, write_model_txt};
 
 fn corpus() -> PathBuf {
@@ -44,7 +44,7 @@ fn corpus_replays_without_panics() {
         }
         assert!(ok >= 1 && bad >= 2, "{target}: {ok} valid and {bad} invalid seeds");
     }
-    assert!(total >= 21);
+    assert!(total >= 33);
 }
 
 fn write(target: &str, name: &str, data: &[u8]) {
@@ -69,6 +69,12 @@ fn regenerate_corpus() {
     let tmp = tempfile::tempdir().unwrap();
     write_model_bin(&rec, tmp.path()).unwrap();
     write_model_txt(&rec, tmp.path()).unwrap();
+    // COLMAP ≥ 3.12's rigs and frames: a two-camera rig with an IMU (written beside the model
+    // above; only the rigs and frames files are taken from it).
+    let rig = random_rig_reconstruction(&RandomModel { seed: 9, cameras: 2, images: 4, ..Default::default() });
+    let rig_dir = tmp.path().join("rig");
+    write_model_bin(&rig, &rig_dir).unwrap();
+    write_model_txt(&rig, &rig_dir).unwrap();
     for (target, file) in [
         ("model_bin_cameras", "cameras.bin"),
         ("model_bin_images", "images.bin"),
@@ -76,6 +82,10 @@ fn regenerate_corpus() {
         ("model_txt_cameras", "cameras.txt"),
         ("model_txt_images", "images.txt"),
         ("model_txt_points3d", "points3D.txt"),
+        ("model_bin_rigs", "rig/rigs.bin"),
+        ("model_bin_frames", "rig/frames.bin"),
+        ("model_txt_rigs", "rig/rigs.txt"),
+        ("model_txt_frames", "rig/frames.txt"),
     ] {
         let b = std::fs::read(tmp.path().join(file)).unwrap();
         write(target, "ok-valid", &b);

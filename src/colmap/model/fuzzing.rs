@@ -5,13 +5,17 @@
 use super::{binary, text};
 
 /// Names of the fuzz targets (one per reader), as in `fuzz/fuzz_targets/<name>.rs`.
-pub const TARGETS: [&str; 7] = [
+pub const TARGETS: [&str; 11] = [
     "model_bin_cameras",
     "model_bin_images",
     "model_bin_points3d",
+    "model_bin_rigs",
+    "model_bin_frames",
     "model_txt_cameras",
     "model_txt_images",
     "model_txt_points3d",
+    "model_txt_rigs",
+    "model_txt_frames",
     "database",
 ];
 
@@ -23,6 +27,10 @@ pub fn run_target(name: &str, data: &[u8]) -> Result<usize, String> {
         "model_bin_cameras" => binary::parse_cameras(data).map(|m| m.len()).map_err(|e| s(&e)),
         "model_bin_images" => binary::parse_images(data).map(|m| m.len()).map_err(|e| s(&e)),
         "model_bin_points3d" => binary::parse_points3d(data).map(|m| m.len()).map_err(|e| s(&e)),
+        "model_bin_rigs" => binary::parse_rigs(data).map(|m| m.len()).map_err(|e| s(&e)),
+        "model_bin_frames" => binary::parse_frames(data).map(|m| m.len()).map_err(|e| s(&e)),
+        "model_txt_rigs" => text::parse_rigs(data).map(|m| m.len()).map_err(|e| s(&e)),
+        "model_txt_frames" => text::parse_frames(data).map(|m| m.len()).map_err(|e| s(&e)),
         "model_txt_cameras" => text::parse_cameras(data).map(|m| m.len()).map_err(|e| s(&e)),
         "model_txt_images" => text::parse_images(data).map(|m| m.len()).map_err(|e| s(&e)),
         "model_txt_points3d" => text::parse_points3d(data).map(|m| m.len()).map_err(|e| s(&e)),
