@@ -249,3 +249,34 @@ fn writer_refuses_images_without_a_frame_before_writing() {
     assert!(e.contains("cannot write") && e.contains("images.txt") && e.contains("no frame"), "{e}");
     assert!(!tmp.path().join("rigs.txt").exists() && !tmp.path().join("cameras.txt").exists());
 }
+
+#[test]
+fn convert_fails_cleanly_and_writes_nothing_on_bad_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (src, out) = (tmp.path().join("m"), tmp.path().join("out"));
+    write_model_bin(&tiny_rig(), &src).unwrap();
+    let b = std::fs::read(src.join("rigs.bin")).unwrap();
+    std::fs::write(src.join("rigs.bin"), &b[..b.len() - 2]).unwrap();
+    let o = common::run_bin(["convert".as_ref(), src.as_os_str(), out.as_os_str()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("rigs.bin") && err.contains("rig #0") && !err.contains("panicked"), "{err}");
+    assert!(!out.exists(), "nothing written");
+    let o = common::run_bin(["convert".as_ref(), tmp.path().join("none").as_os_str(), out.as_os_str()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no such folder"));
+    // A sparse folder converts sub-model by sub-model, into numbered folders.
+    let sparse = tmp.path().join("sparse");
+    write_model_txt(&tiny_rig(), &sparse.join("0")).unwrap();
+    write_model_bin(&random_reconstruction(&RandomModel { seed: 2, ..Default::default() }), &sparse.join("1")).unwrap();
+    common::run_ok([
+        "convert".as_ref(),
+        sparse.as_os_str(),
+        out.as_os_str(),
+        "--write-format".as_ref(),
+        "3.8".as_ref(),
+    ]);
+    assert!(out.join("0/images.txt").is_file() && !out.join("0/rigs.txt").exists());
+    assert!(out.join("1/images.bin").is_file());
+    assert_eq!(read_model(&out.join("0")).unwrap().layout, ModelLayout::Colmap38);
+}

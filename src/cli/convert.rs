@@ -74,6 +74,9 @@ pub fn convert_model(
 
 pub async fn run(args: Args) -> anyhow::Result<u8> {
     let input = &args.input;
+    if !input.is_dir() {
+        anyhow::bail!("{}: no such folder (expected a COLMAP model or sparse/ folder)", input.display());
+    }
     if model::detect_format(input).is_ok() {
         let layout = convert_model(input, &args.output, args.output_type, args.write_format)
             .with_context(|| format!("converting {}", input.display()))?;

@@ -278,3 +278,25 @@ fn trivial_frame(im: &Image) -> Frame {
         data_ids: BTreeSet::from([DataId { sensor: SensorId::camera(im.camera_id), id: im.id as u64 }]),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn colmap_compose_is_the_rigid_product_up_to_rounding() {
+        let a = Rigid3 {
+            rotation: nalgebra::UnitQuaternion::from_euler_angles(0.4, -1.2, 2.0),
+            translation: nalgebra::Vector3::new(0.1, -0.3, 0.2),
+        };
+        let b = Rigid3 {
+            rotation: nalgebra::UnitQuaternion::from_euler_angles(-0.7, 0.2, 0.9),
+            translation: nalgebra::Vector3::new(3.0, 1.0, -2.0),
+        };
+        let (ours, exact) = (colmap_compose(&a, &b), a.compose(&b));
+        assert!((ours.rotation.coords - exact.rotation.coords).amax() < 1e-15);
+        assert!((ours.translation - exact.translation).amax() < 1e-14);
+        // Exactly normalized in COLMAP's sense (a second normalization changes nothing much).
+        assert!((ours.rotation.coords.norm() - 1.0).abs() < 1e-15);
+    }
+}
