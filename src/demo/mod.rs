@@ -155,7 +155,7 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
     Ok(results)
 }
 
-/// 1. The clip: with breaks, so COLMAP makes several sub-models.
+/// Step 1: the clip, with breaks, so COLMAP makes several sub-models.
 async fn make_clip(script: &mut Script, opts: &DemoOptions, sz: &Size, l: &Layout) -> anyhow::Result<()> {
     let (frames, width, height) = (sz.frames.to_string(), sz.width.to_string(), sz.height.to_string());
     let (breaks, queries, seed) = (opts.breaks.to_string(), sz.queries.to_string(), opts.seed.to_string());
@@ -181,7 +181,7 @@ async fn make_clip(script: &mut Script, opts: &DemoOptions, sz: &Size, l: &Layou
     script.run("synth", &args).await
 }
 
-/// 2. COLMAP on the video, with the method's mapper schedule; the command line comes from the
+/// Step 2: COLMAP on the video, with the method's mapper schedule; the command line comes from the
 /// typed options.
 async fn reconstruct_clip(script: &mut Script, opts: &DemoOptions, l: &Layout) -> anyhow::Result<()> {
     let clip_json: serde_json::Value = read_json(&l.clip.join("clip.json"))?;
@@ -206,7 +206,7 @@ async fn reconstruct_clip(script: &mut Script, opts: &DemoOptions, l: &Layout) -
     script.run_owned("reconstruct", &args).await
 }
 
-/// 3. Answers: last posed track frame, plus the mean / median variants, each scored.
+/// Step 3: answers, the last posed track frame, plus the mean / median variants, each scored.
 async fn answer_queries(script: &mut Script, l: &Layout) -> anyhow::Result<Vec<DemoRow>> {
     struct Variant<'a> {
         name: &'a str,
