@@ -196,9 +196,14 @@ pub fn trajectory_svg(plot: &TrajectoryPlot) -> String {
         fmt_len(len),
         escape(&plot.unit)
     );
-    // Legend and colour bar.
-    let lx = left + plot_w + 25.0;
-    let mut ly = top + 10.0;
+    legend(&mut s, plot, left + plot_w + 25.0, top + 10.0, emax);
+    let _ = writeln!(s, "</svg>");
+    s
+}
+
+/// The legend (one line per sub-model of each side) and the colour bar of the errors.
+fn legend(s: &mut String, plot: &TrajectoryPlot, lx: f64, top: f64, emax: f64) {
+    let mut ly = top;
     let _ = writeln!(s, r##"<g id="legend">"##);
     let _ = writeln!(s, r##"<text x="{lx}" y="{ly}" font-weight="bold">A: {}</text>"##, escape(&plot.a_label));
     ly += 20.0;
@@ -257,8 +262,6 @@ pub fn trajectory_svg(plot: &TrajectoryPlot) -> String {
         );
     }
     let _ = writeln!(s, "</g>");
-    let _ = writeln!(s, "</svg>");
-    s
 }
 
 #[cfg(test)]
