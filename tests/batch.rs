@@ -66,7 +66,9 @@ fn three_clips_one_corrupt_interrupt_and_resume() {
     if !common::require_colmap("three_clips_one_corrupt_interrupt_and_resume") {
         return;
     }
-    let good = [common::batch_clip("batch_g1", 31), common::batch_clip("batch_g2", 32)];
+    // Seed 32 registered under 80% in about a third of single-thread runs (0.42 once in CI-like
+    // load); 22 is the Slurm test's clip, which registers fully.
+    let good = [common::batch_clip("batch_g1", 31), common::batch_clip("batch_s2", 22)];
     let work = tempfile::Builder::new().prefix("vq3d-batch-").tempdir().unwrap();
     let bad = corrupt_clip(work.path(), &good[0]);
     let manifest = work.path().join("clips.toml");
