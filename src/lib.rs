@@ -10,6 +10,7 @@ pub mod compare;
 pub mod demo;
 pub mod geometry;
 pub mod io_util;
+pub mod loops;
 pub mod pipeline;
 pub mod poses;
 pub mod process;

@@ -2,13 +2,18 @@
 
 use std::path::PathBuf;
 
-use crate::synth::{DepthFormat, SynthCameraModel, SynthOptions};
+use crate::synth::{DepthFormat, Preset, SynthCameraModel, SynthOptions};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Output folder (created; an earlier synth output there is replaced).
     #[arg(long)]
     pub out: PathBuf,
+    /// A named set of options: `hard` adds segments on which COLMAP fails (fast head turns,
+    /// bare surfaces, occluders, exposure jumps, blur) and predicted-depth errors. Options
+    /// given explicitly override it.
+    #[arg(long, value_enum, default_value = "default")]
+    pub preset: Preset,
     #[arg(long, default_value_t = 150)]
     pub frames: usize,
     #[arg(long, default_value_t = 640)]
@@ -21,15 +26,34 @@ pub struct Args {
     pub seed: u64,
     #[arg(long, value_enum, default_value = "PINHOLE")]
     pub camera_model: SynthCameraModel,
-    /// Fraction of frames with motion blur along the image motion.
-    #[arg(long, default_value_t = 0.0)]
-    pub blur_fraction: f64,
+    /// Fraction of frames with motion blur along the image motion [default: 0; hard 0.1].
+    #[arg(long)]
+    pub blur_fraction: Option<f64>,
     /// Breaks that split COLMAP's model: a close-up of a bare surface, then a new room.
     #[arg(long, default_value_t = 0)]
     pub breaks: usize,
-    /// Per-frame exposure change: gain uniform in 1 ± X.
-    #[arg(long, default_value_t = 0.0)]
-    pub exposure_jitter: f64,
+    /// After its breaks the walk returns to rooms already seen (A → B → A …; needs --breaks ≥ 2).
+    #[arg(long)]
+    pub revisits: bool,
+    /// Per-frame exposure change: gain uniform in 1 ± X [default: 0; hard 0.08].
+    #[arg(long)]
+    pub exposure_jitter: Option<f64>,
+    /// Fast head turns (60–110° whips, blurred) per 100 frames [default: 0; hard 2].
+    #[arg(long)]
+    pub fast_turns: Option<f64>,
+    /// Glances at a bare surface (2–4 frames) per 100 frames [default: 0; hard 2].
+    #[arg(long)]
+    pub bare_glances: Option<f64>,
+    /// Near-camera occluders crossing the view per 100 frames [default: 0; hard 2].
+    #[arg(long)]
+    pub occluders: Option<f64>,
+    /// Exposure jumps per 100 frames [default: 0; hard 2].
+    #[arg(long)]
+    pub exposure_jumps: Option<f64>,
+    /// Monocular-depth-network errors in the depth maps: per-frame scale bias (±6%·X), relative
+    /// noise (±3%·X), edges blurred over 2·X px; 0 = true depth [default: 0; hard 1].
+    #[arg(long)]
+    pub depth_error: Option<f64>,
     /// Number of VQ3D queries.
     #[arg(long, default_value_t = 3)]
     pub queries: usize,
@@ -64,17 +88,17 @@ pub struct Args {
 }
 
 impl Args {
+    /// The options: defaults, then the preset's, then those given explicitly.
     pub fn options(&self) -> SynthOptions {
-        SynthOptions {
+        let mut o = SynthOptions {
             frames: self.frames,
             width: self.width,
             height: self.height,
             fps: self.fps,
             seed: self.seed,
             camera_model: self.camera_model,
-            blur_fraction: self.blur_fraction,
             breaks: self.breaks,
-            exposure_jitter: self.exposure_jitter,
+            revisits: self.revisits,
             queries: self.queries,
             baseline_coverage: self.baseline_coverage,
             baseline_noise_m: self.baseline_noise_m,
@@ -85,7 +109,24 @@ impl Args {
             supersample: self.supersample,
             jpeg_quality: self.jpeg_quality,
             depth_format: self.depth_format,
+            ..SynthOptions::default()
+        };
+        self.preset.apply(&mut o);
+        let explicit = [
+            (self.blur_fraction, &mut o.blur_fraction),
+            (self.exposure_jitter, &mut o.exposure_jitter),
+            (self.fast_turns, &mut o.fast_turns),
+            (self.bare_glances, &mut o.bare_glances),
+            (self.occluders, &mut o.occluders),
+            (self.exposure_jumps, &mut o.exposure_jumps),
+            (self.depth_error, &mut o.depth_error),
+        ];
+        for (given, field) in explicit {
+            if let Some(v) = given {
+                *field = v;
+            }
         }
+        o
     }
 }
 

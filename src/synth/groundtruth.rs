@@ -98,6 +98,26 @@ pub fn visible_box(
     inside.then_some(pb)
 }
 
+/// Which part of the clip (between breaks) and which room each frame is in; with
+/// `prefer_cross`, every second query prefers a query frame in a later visit of the room of its
+/// response track ("where did I last see it?" asked on the way back).
+pub struct Visits<'a> {
+    pub part: &'a [Option<usize>],
+    pub room: &'a [Option<usize>],
+    pub prefer_cross: bool,
+}
+
+impl Visits<'_> {
+    /// Query frame `q` and response-track frame `t` are in different visits of one room.
+    pub fn cross(&self, q: usize, t: usize) -> bool {
+        self.part[q] != self.part[t] && self.room[q].is_some() && self.room[q] == self.room[t]
+    }
+
+    pub fn is_cross(&self, q: &Query) -> bool {
+        q.track.last().is_some_and(|t| self.cross(q.query_frame, t.fno))
+    }
+}
+
 /// Chooses up to `num_queries` queries. `pixels[f]` are the object statistics of frame f;
 /// `usable[f]` says whether f may be a query frame (not inside a break).
 #[allow(clippy::too_many_arguments)]
@@ -108,6 +128,7 @@ pub fn choose_queries(
     cam: &Intrinsics,
     pixels: &[Vec<ObjectPixels>],
     usable: &[bool],
+    visits: &Visits,
     num_queries: usize,
     track_noise_px: f64,
     track_miss: f64,
@@ -156,6 +177,13 @@ pub fn choose_queries(
         let mut cands = candidates(true);
         if cands.is_empty() {
             cands = candidates(false);
+        }
+        if visits.prefer_cross && out.len() % 2 == 1 {
+            let cross: Vec<(usize, usize, usize)> =
+                cands.iter().copied().filter(|&(q, _, e)| visits.cross(q, e)).collect();
+            if !cross.is_empty() {
+                cands = cross;
+            }
         }
         if cands.is_empty() {
             continue;

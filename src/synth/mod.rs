@@ -14,9 +14,12 @@
 
 pub mod baseline;
 pub mod camera;
+pub mod depth_error;
 pub mod groundtruth;
+pub mod hazards;
 pub mod output;
 pub mod path;
+pub mod preset;
 pub mod render;
 pub mod rng;
 pub mod scene;
@@ -31,6 +34,7 @@ use serde_json::json;
 use sha2::{Digest, Sha256};
 
 pub use camera::{Intrinsics, SynthCameraModel};
+pub use preset::Preset;
 
 use crate::colmap::model::{Image, Reconstruction};
 use crate::geometry::Rigid3;
@@ -49,6 +53,7 @@ pub enum DepthFormat {
 
 /// Everything that defines a clip.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct SynthOptions {
     pub frames: usize,
     pub width: usize,
@@ -75,6 +80,18 @@ pub struct SynthOptions {
     pub supersample: usize,
     pub jpeg_quality: u8,
     pub depth_format: DepthFormat,
+    /// After the breaks the walk returns to rooms already seen (A → B → A …), on another walk.
+    pub revisits: bool,
+    /// Fast head turns per 100 frames.
+    pub fast_turns: f64,
+    /// Glances at a bare surface (2–4 frames) inside a walk, per 100 frames.
+    pub bare_glances: f64,
+    /// Near-camera occluders crossing the view, per 100 frames.
+    pub occluders: f64,
+    /// Exposure jumps per 100 frames.
+    pub exposure_jumps: f64,
+    /// Strength of the monocular-depth-network errors in the depth maps (0 = true depth).
+    pub depth_error: f64,
 }
 
 impl Default for SynthOptions {
@@ -99,6 +116,12 @@ impl Default for SynthOptions {
             supersample: 2,
             jpeg_quality: 95,
             depth_format: DepthFormat::Both,
+            revisits: false,
+            fast_turns: 0.0,
+            bare_glances: 0.0,
+            occluders: 0.0,
+            exposure_jumps: 0.0,
+            depth_error: 0.0,
         }
     }
 }
@@ -168,6 +191,25 @@ impl SynthOptions {
                 return Err(bad(name, format!("{v} must be a finite number ≥ 0")));
             }
         }
+        if self.revisits && self.breaks < 2 {
+            return Err(bad(
+                "--revisits",
+                format!("needs --breaks 2 or more (a return to a room comes after another room), got {}", self.breaks),
+            ));
+        }
+        for (name, v) in [
+            ("--fast-turns", self.fast_turns),
+            ("--bare-glances", self.bare_glances),
+            ("--occluders", self.occluders),
+            ("--exposure-jumps", self.exposure_jumps),
+        ] {
+            if !(v.is_finite() && (0.0..=50.0).contains(&v)) {
+                return Err(bad(name, format!("{v} is not in [0, 50] (events per 100 frames)")));
+            }
+        }
+        if !(self.depth_error.is_finite() && (0.0..=5.0).contains(&self.depth_error)) {
+            return Err(bad("--depth-error", format!("{} is not in [0, 5]", self.depth_error)));
+        }
         if self.queries > 50 {
             return Err(bad("--queries", format!("{} is more than 50", self.queries)));
         }
@@ -191,7 +233,11 @@ pub struct SynthSummary {
     pub frames: usize,
     pub path_length_m: f64,
     pub breaks: Vec<[usize; 2]>,
+    /// The room each part of the clip walks in (parts are separated by breaks).
+    pub part_rooms: Vec<usize>,
     pub queries: usize,
+    /// Queries whose query frame is in a later visit of the room of their response track.
+    pub cross_visit_queries: usize,
     pub baseline_posed: usize,
     pub baseline_good: usize,
 }
@@ -212,6 +258,17 @@ pub fn frame_name(i: usize) -> String {
 
 /// The least image motion (pixels, over the exposure) of a frame listed as blurred.
 const MIN_BLUR_PX: f64 = 14.0;
+
+/// The room of each part of the clip: part s in room s, or with revisits in room s mod R with
+/// R = max(2, ⌈(breaks+1)/2⌉) rooms (2 breaks: A B A; 3: A B A B; 4: A B C A B).
+pub fn part_rooms(opts: &SynthOptions) -> Vec<usize> {
+    let parts = opts.breaks + 1;
+    if !opts.revisits {
+        return (0..parts).collect();
+    }
+    let rooms = parts.div_ceil(2).max(2);
+    (0..parts).map(|s| s % rooms).collect()
+}
 
 /// Generates a clip into `out` (replacing an earlier synth output there; refusing any other
 /// non-empty folder). Files are written into a staging folder and moved into place at the end.
@@ -251,12 +308,20 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
     let n = opts.frames;
     let cam = Intrinsics::for_size(opts.camera_model, opts.width, opts.height);
     let texels_per_m = (cam.focal() as f32 * 0.8).clamp(120.0, 400.0);
-    let rooms = opts.breaks + 1;
+    let part_room = part_rooms(opts);
+    let rooms = part_room.iter().max().map_or(1, |r| r + 1);
     let per_room = (2 * opts.queries.max(1)).div_ceil(rooms).max(4) + 1;
     let scene = scene::Scene::generate(opts.seed, rooms, per_room, texels_per_m);
-    let cpath = path::CameraPath::generate(opts.seed, &scene, n, opts.fps, opts.breaks);
+    let cpath = path::CameraPath::generate(opts.seed, &scene, n, opts.fps, &part_room, opts.fast_turns);
     let poses: Vec<Rigid3> = (0..n).map(|f| cpath.frame_pose(f)).collect();
     let in_break: Vec<bool> = cpath.frame_room.iter().map(|r| r.is_none()).collect();
+    let walking: Vec<bool> = in_break.iter().map(|b| !b).collect();
+    let rates = hazards::HazardRates {
+        bare_glances: opts.bare_glances,
+        occluders: opts.occluders,
+        exposure_jumps: opts.exposure_jumps,
+    };
+    let hz = hazards::plan(opts.seed, &walking, &rates, cam.width, cam.height);
 
     // Blurred frames and exposure gains.
     let mut rng = rng::Rng::stream(opts.seed, "frames");
@@ -269,7 +334,14 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
     for &f in &walk_frames[..n_blur] {
         blurred[f] = true;
     }
-    let gains: Vec<f32> = (0..n).map(|_| (1.0 + opts.exposure_jitter * rng.range(-1.0, 1.0)) as f32).collect();
+    // A fast head turn blurs its frames (the exposure sees the image sweep by).
+    for f in 0..n {
+        if cpath.fast_turn_frames[f] && !in_break[f] && !hz.bare[f] {
+            blurred[f] = true;
+        }
+    }
+    let gains: Vec<f32> =
+        (0..n).map(|f| (1.0 + opts.exposure_jitter * rng.range(-1.0, 1.0)) as f32 * hz.gain[f]).collect();
     // The direction of a head jerk per blurred frame (see MIN_BLUR_PX below).
     let jerk_dir: Vec<f64> = (0..n).map(|_| rng.range(0.0, std::f64::consts::TAU)).collect();
 
@@ -279,7 +351,7 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
         std::fs::create_dir_all(d).map_err(io_err(d))?;
     }
     let table = render::RayTable::new(&cam, opts.supersample);
-    let pixels: Vec<Vec<groundtruth::ObjectPixels>> = (0..n)
+    let rendered: Vec<(Vec<groundtruth::ObjectPixels>, f64)> = (0..n)
         .into_par_iter()
         .map(|f| -> Result<_, SynthError> {
             let exposures: Vec<Rigid3> = if blurred[f] {
@@ -308,7 +380,12 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
             } else {
                 vec![poses[f]]
             };
-            let img = render::render(&scene, &table, &exposures, cpath.frame_room[f], gains[f]);
+            let room = if hz.bare[f] { None } else { cpath.frame_room[f] };
+            let mut img = render::render(&scene, &table, &exposures, room, gains[f]);
+            if let Some(o) = &hz.occluder[f] {
+                hazards::draw_occluder(&mut img, o, cam.width, cam.height, gains[f]);
+            }
+            let depth_scale = depth_error::apply(&mut img.depth, cam.width, cam.height, opts.seed, f, opts.depth_error);
             let jpg = output::jpeg_bytes(&img.rgb, cam.width, cam.height, opts.jpeg_quality)
                 .map_err(io_err(&images_dir.join(frame_name(f))))?;
             write(&images_dir.join(frame_name(f)), &jpg)?;
@@ -324,12 +401,14 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
                 let b = output::npy_m_bytes(&img.depth, cam.width, cam.height).map_err(io_err(&p))?;
                 write(&p, &b)?;
             }
-            Ok(groundtruth::object_pixels(&img.ids, cam.width, &scene))
+            Ok((groundtruth::object_pixels(&img.ids, cam.width, &scene), depth_scale))
         })
         .collect::<Result<_, _>>()?;
+    let (pixels, depth_scales): (Vec<_>, Vec<f64>) = rendered.into_iter().unzip();
 
     // Queries and tracks.
-    let usable: Vec<bool> = in_break.iter().map(|b| !b).collect();
+    let usable: Vec<bool> = (0..n).map(|f| !in_break[f] && !hz.bare[f]).collect();
+    let visits = groundtruth::Visits { part: &cpath.frame_part, room: &cpath.frame_room, prefer_cross: opts.revisits };
     let queries = groundtruth::choose_queries(
         opts.seed,
         &scene,
@@ -337,10 +416,12 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
         &cam,
         &pixels,
         &usable,
+        &visits,
         opts.queries,
         opts.track_noise_px,
         opts.track_miss,
     );
+    let cross_visit_queries = queries.iter().filter(|q| visits.is_cross(q)).count();
     if queries.len() < opts.queries {
         tracing::warn!(
             "only {} of {} queries have an object seen and then left before a later frame",
@@ -414,6 +495,7 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
                 "object_id": q.object,
                 "center_world": b.center,
                 "query_frame": q.query_frame,
+                "cross_visit": visits.is_cross(q),
                 "response_track": [q.track.first().map(|p| p.fno), q.track.last().map(|p| p.fno)],
             })
         })
@@ -444,6 +526,14 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
         "break_surface_depth_m": render::BREAK_SURFACE_DEPTH,
         "blurred_frames": (0..n).filter(|&f| blurred[f]).collect::<Vec<_>>(),
         "frame_room": cpath.frame_room,
+        "frame_part": cpath.frame_part,
+        "part_rooms": part_room.clone(),
+        "fast_turn_frames": (0..n).filter(|&f| cpath.fast_turn_frames[f]).collect::<Vec<_>>(),
+        "bare_frames": (0..n).filter(|&f| hz.bare[f]).collect::<Vec<_>>(),
+        "occluded_frames": (0..n).filter(|&f| hz.occluder[f].is_some()).collect::<Vec<_>>(),
+        "exposure_gains": gains,
+        "depth_scale_bias": if opts.depth_error > 0.0 { json!(depth_scales) } else { json!(null) },
+        "cross_visit_queries": cross_visit_queries,
         "queries": query_list,
         "world_from_annotation": [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
         "options": opts,
@@ -459,7 +549,9 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
         frames: n,
         path_length_m: path_length,
         breaks,
+        part_rooms: part_room.clone(),
         queries: queries.len(),
+        cross_visit_queries,
         baseline_posed: base.num_posed(false),
         baseline_good: base.num_posed(true),
     })

@@ -1,7 +1,10 @@
 //! The head-mounted camera path: in each room a walk through free-space waypoints (cubic
 //! Hermite in time), with pauses, revisits of earlier waypoints, head turns and glances, a
 //! look-around during pauses, step bob and sway. Between rooms (a "break") the camera faces a
-//! bare surface at close range while it moves into the next room.
+//! bare surface at close range while it moves into the next room. With revisits a later part
+//! walks again through a room an earlier part saw (its own walk, so from other viewpoints).
+//! Fast head turns (whips of 60–110° in under half a second, a look away, a turn back) are laid
+//! over the capped head motion when asked for (`--fast-turns`, `--preset hard`).
 //!
 //! Poses are `cam_from_world` with COLMAP's camera axes (x right, y down, z forward).
 
@@ -73,6 +76,10 @@ pub struct CameraPath {
     seg_times: Vec<(f64, f64)>,
     /// Per frame: the room whose walk it belongs to, or `None` inside a break.
     pub frame_room: Vec<Option<usize>>,
+    /// Per frame: the part of the clip (0-based, between breaks), or `None` inside a break.
+    pub frame_part: Vec<Option<usize>>,
+    /// Frames inside a fast head turn.
+    pub fast_turn_frames: Vec<bool>,
     /// Frame ranges `[start, end)` of the breaks.
     pub breaks: Vec<(usize, usize)>,
     pub fps: f64,
@@ -94,12 +101,24 @@ fn smooth_series(v: &mut [f64], tau: f64) {
 }
 
 impl CameraPath {
-    pub fn generate(seed: u64, scene: &Scene, frames: usize, fps: f64, breaks: usize) -> CameraPath {
+    /// `part_room[s]` is the room part `s` walks in (one part more than there are breaks);
+    /// `fast_turns` is the number of fast head turns per 100 frames.
+    pub fn generate(
+        seed: u64,
+        scene: &Scene,
+        frames: usize,
+        fps: f64,
+        part_room: &[usize],
+        fast_turns: f64,
+    ) -> CameraPath {
+        let breaks = part_room.len() - 1;
         let blen = if breaks > 0 { break_len(frames) } else { 0 };
         let walk_frames = frames - breaks * blen;
         let per = walk_frames / (breaks + 1);
         let extra = walk_frames % (breaks + 1);
         let mut frame_room = Vec::with_capacity(frames);
+        let mut frame_part = Vec::with_capacity(frames);
+        let mut whips: Vec<(f64, f64)> = Vec::new();
         let mut break_ranges = Vec::new();
         let mut seg_times = Vec::new();
         let mut walks = Vec::new();
@@ -108,16 +127,26 @@ impl CameraPath {
             let n = per + usize::from(s < extra);
             let (t0, t1) = (start as f64 / fps, (start + n - 1) as f64 / fps);
             seg_times.push((t0, t1));
-            frame_room.extend(std::iter::repeat_n(Some(s), n));
-            walks.push(Walk::generate(seed, s, scene, t0 - 1.0, t1 + 1.0));
+            frame_room.extend(std::iter::repeat_n(Some(part_room[s]), n));
+            frame_part.extend(std::iter::repeat_n(Some(s), n));
+            let mut walk = Walk::generate(seed, s, part_room[s], scene, t0 - 1.0, t1 + 1.0);
+            whips.extend(walk.add_fast_turns(seed, s, t0, t1, fast_turns * n as f64 / 100.0));
+            walks.push(walk);
             start += n;
             if s < breaks {
                 break_ranges.push((start, start + blen));
                 frame_room.extend(std::iter::repeat_n(None, blen));
+                frame_part.extend(std::iter::repeat_n(None, blen));
                 start += blen;
             }
         }
-        CameraPath { walks, seg_times, frame_room, breaks: break_ranges, fps }
+        let fast_turn_frames = (0..frames)
+            .map(|f| {
+                let t = f as f64 / fps;
+                whips.iter().any(|&(a, b)| t >= a && t <= b)
+            })
+            .collect();
+        CameraPath { walks, seg_times, frame_room, frame_part, fast_turn_frames, breaks: break_ranges, fps }
     }
 
     /// The camera pose at time `t` (seconds from frame 0).
@@ -148,10 +177,12 @@ impl CameraPath {
 }
 
 impl Walk {
-    fn generate(seed: u64, room: usize, scene: &Scene, t0: f64, t1: f64) -> Walk {
+    /// The walk of part `part` in room `room` (the random stream is the part's, so a revisit
+    /// of a room takes another walk through it).
+    fn generate(seed: u64, part: usize, room: usize, scene: &Scene, t0: f64, t1: f64) -> Walk {
         let mut best: Option<(f64, Walk)> = None;
         for attempt in 0..40 {
-            let mut rng = Rng::stream(seed, &format!("walk-{room}-{attempt}"));
+            let mut rng = Rng::stream(seed, &format!("walk-{part}-{attempt}"));
             let w = Self::try_generate(&mut rng, room, scene, t0, t1);
             let worst = w.samples.iter().map(|s| scene.clearance(room, &s.pos)).fold(f64::INFINITY, f64::min);
             if worst >= 0.3 {
@@ -365,5 +396,45 @@ impl Walk {
             s.yaw = y;
         }
         Walk { t0, samples }
+    }
+
+    /// Lays about `count` fast head turns over the walk's frames in [t0, t1]: the head whips
+    /// 60–110° to one side in 0.3–0.45 s (3–5 rad/s, ten times the walk's cap), looks there for
+    /// 0.6–1.4 s and whips back, as a person turning to a sound does. The frames in between see
+    /// little of what their neighbours see and are blurred by the motion. Returns the time
+    /// ranges of the turns. Its own random stream, so a clip without turns is unchanged.
+    fn add_fast_turns(&mut self, seed: u64, part: usize, t0: f64, t1: f64, count: f64) -> Vec<(f64, f64)> {
+        let mut rng = Rng::stream(seed, &format!("fast-turns-{part}"));
+        let n = count.floor() as usize + usize::from(rng.chance(count.fract()));
+        let mut out: Vec<(f64, f64)> = Vec::new();
+        for _ in 0..n {
+            let (whip, hold, back) = (rng.range(0.3, 0.45), rng.range(0.6, 1.4), rng.range(0.3, 0.45));
+            let len = whip + hold + back;
+            if t1 - t0 < len + 3.0 {
+                break;
+            }
+            let a = rng.range(t0 + 1.5, t1 - len - 1.0);
+            if out.iter().any(|&(s, e)| a < e + 2.0 && a + len > s - 2.0) {
+                continue;
+            }
+            let amp = rng.range(60f64, 110.0).to_radians() * if rng.chance(0.5) { 1.0 } else { -1.0 };
+            for (i, s) in self.samples.iter_mut().enumerate() {
+                let t = self.t0 + i as f64 * DT;
+                let w = if t <= a || t >= a + len {
+                    0.0
+                } else if t < a + whip {
+                    let x = (t - a) / whip;
+                    x * x * (3.0 - 2.0 * x)
+                } else if t <= a + whip + hold {
+                    1.0
+                } else {
+                    let x = (a + len - t) / back;
+                    x * x * (3.0 - 2.0 * x)
+                };
+                s.yaw += amp * w;
+            }
+            out.push((a, a + len));
+        }
+        out
     }
 }
