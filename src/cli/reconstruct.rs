@@ -65,6 +65,12 @@ pub struct ReconstructArgs {
     /// Vocabulary tree: turns on the sequential matcher's loop detection.
     #[arg(long)]
     pub vocab_tree: Option<PathBuf>,
+    /// Native loop closure without a vocabulary tree: after matching, the K most similar
+    /// images of each frame outside its sequential window (tf-idf on a vocabulary trained on the
+    /// clip's own SIFT descriptors) are matched and verified by COLMAP (overrides the profile's
+    /// `loop_pairs`; 0 = off).
+    #[arg(long, value_name = "K")]
+    pub loop_pairs: Option<usize>,
     /// Stop after this many seconds (kills the running COLMAP stage; exit code 124).
     #[arg(long, value_parser = super::values::timeout, value_name = "SECONDS")]
     pub timeout: Option<Duration>,
@@ -111,6 +117,7 @@ impl ReconstructArgs {
             max_image_size: self.max_image_size,
             matcher: self.matcher,
             vocab_tree: self.vocab_tree.clone(),
+            loop_pairs: self.loop_pairs,
             timeout,
             extra_options: self.colmap_option.iter().map(|s| parse_colmap_option(s)).collect::<anyhow::Result<_>>()?,
             colmap: self.colmap.clone(),

@@ -75,6 +75,10 @@ pub struct Profile {
     pub matcher: Matcher,
     /// Stage table → ordered `(option, value)` pairs.
     pub stages: BTreeMap<String, Vec<(String, String)>>,
+    /// `loop_pairs = K`: after matching, K native loop-closure candidates per image, matched
+    /// and verified by `matches_importer` (0 or absent: off). See `docs/loops.md`.
+    #[serde(default)]
+    pub loop_pairs: Option<usize>,
 }
 
 impl Profile {
@@ -102,6 +106,13 @@ impl Profile {
                         }
                     }
                 }
+                "loop_pairs" => {
+                    let k = v
+                        .as_integer()
+                        .filter(|k| (0..=100).contains(k))
+                        .ok_or_else(|| invalid(format!("`loop_pairs` must be an integer in 0..=100, not {v}")))?;
+                    p.loop_pairs = Some(k as usize);
+                }
                 stage if STAGE_TABLES.contains(&stage) => {
                     let table = v.as_table().ok_or_else(|| invalid(format!("[{stage}] must be a table of options")))?;
                     let mut opts = Vec::new();
@@ -111,7 +122,7 @@ impl Profile {
                 other => {
                     let near = STAGE_TABLES
                         .iter()
-                        .chain(["description", "matcher"].iter())
+                        .chain(["description", "matcher", "loop_pairs"].iter())
                         .min_by_key(|c| strsim::levenshtein(other, c))
                         .copied()
                         .unwrap_or("mapper");
@@ -189,6 +200,18 @@ pub fn get_option<'a>(opts: &'a [(String, String)], name: &str) -> Option<&'a st
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn loop_pairs_key_is_an_integer_in_range() {
+        let p = Profile::parse("t", "description = \"\"\nmatcher = \"sequential\"\nloop_pairs = 3\n").unwrap();
+        assert_eq!(p.loop_pairs, Some(3));
+        for bad in ["loop_pairs = -1", "loop_pairs = 101", "loop_pairs = \"3\""] {
+            let e = Profile::parse("t", &format!("description = \"\"\n{bad}\n")).unwrap_err().to_string();
+            assert!(e.contains("`loop_pairs` must be an integer in 0..=100"), "{bad}: {e}");
+        }
+        let e = Profile::parse("t", "loop_pair = 3\n").unwrap_err().to_string();
+        assert!(e.contains("did you mean `loop_pairs`"), "{e}");
+    }
 
     #[test]
     fn builtins_parse_with_descriptions() {

@@ -49,6 +49,10 @@ pub struct LoopOptions {
     pub min_ratio: f32,
     /// Skip pairs that already have a row in `matches` (the sequential matcher tried them).
     pub skip_matched: bool,
+    /// Of candidates within this many frames of a better one in both images, only the better
+    /// is kept: neighbouring frames of two visits all look alike, and a few verified pairs per
+    /// stretch join the visits as well as all of them, at a fraction of the matching time.
+    pub spacing: usize,
     pub seed: u64,
 }
 
@@ -57,12 +61,13 @@ impl Default for LoopOptions {
         Self {
             top_k: 3,
             window: 10,
-            branching: 32,
+            branching: 64,
             sample_per_image: 150,
             max_sample: 60_000,
             kmeans_iters: 8,
-            min_ratio: 0.5,
+            min_ratio: 0.7,
             skip_matched: true,
+            spacing: 2,
             seed: 1,
         }
     }
@@ -265,7 +270,18 @@ pub fn find_loop_pairs(db_path: &Path, opts: &LoopOptions) -> Result<LoopCandida
             });
         }
     }
-    out.candidates = chosen.into_values().collect();
+    // Thinning: best first, a candidate goes when a kept one is within `spacing` frames of it
+    // in both images.
+    let mut by_score: Vec<((usize, usize), Candidate)> = chosen.into_iter().collect();
+    by_score.sort_by(|a, b| b.1.score.total_cmp(&a.1.score).then(a.0.cmp(&b.0)));
+    let s = opts.spacing;
+    let mut kept: BTreeMap<(usize, usize), Candidate> = BTreeMap::new();
+    for ((a, b), c) in by_score {
+        if !kept.keys().any(|&(ka, kb)| ka.abs_diff(a) <= s && kb.abs_diff(b) <= s) {
+            kept.insert((a, b), c);
+        }
+    }
+    out.candidates = kept.into_values().collect();
     out.seconds_score = t2.elapsed().as_secs_f64();
     Ok(out)
 }
@@ -331,6 +347,63 @@ pub fn verification(db_path: &Path, candidates: &[Candidate]) -> Result<Vec<Veri
             }
         })
         .collect())
+}
+
+/// The `loop_pairs` entry of `reconstruct`'s `report.json` (also `WS/loop_pairs.json`): the
+/// finder's settings and cost, and every candidate with what COLMAP's verification made of it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct LoopPairsReport {
+    pub top_k: usize,
+    pub window: usize,
+    pub words: usize,
+    pub sampled_descriptors: usize,
+    /// Seconds for reading the database, training the vocabulary, and scoring.
+    pub finder_s: f64,
+    pub candidates: usize,
+    /// Candidates with inlier matches in `two_view_geometries` after `matches_importer`.
+    pub verified: usize,
+    pub inliers_total: usize,
+    pub pairs: Vec<LoopPairEntry>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct LoopPairEntry {
+    pub image1: String,
+    pub image2: String,
+    pub score: f32,
+    pub raw_matches: usize,
+    pub inliers: usize,
+    pub config: i64,
+}
+
+impl LoopPairsReport {
+    /// The finder's result joined with the verification (same order as the candidates).
+    pub fn new(found: &LoopCandidates, verified: &[VerifiedPair]) -> Self {
+        let pairs: Vec<LoopPairEntry> = found
+            .candidates
+            .iter()
+            .zip(verified)
+            .map(|(c, v)| LoopPairEntry {
+                image1: c.image1.clone(),
+                image2: c.image2.clone(),
+                score: c.score,
+                raw_matches: v.raw_matches,
+                inliers: v.inliers,
+                config: v.config,
+            })
+            .collect();
+        LoopPairsReport {
+            top_k: found.options.top_k,
+            window: found.options.window,
+            words: found.words,
+            sampled_descriptors: found.sampled,
+            finder_s: found.seconds_read + found.seconds_vocabulary + found.seconds_score,
+            candidates: pairs.len(),
+            verified: pairs.iter().filter(|p| p.inliers > 0).count(),
+            inliers_total: pairs.iter().map(|p| p.inliers).sum(),
+            pairs,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -401,7 +474,8 @@ mod tests {
     fn candidates_join_the_two_visits_of_a_place_and_are_deterministic() {
         let dir = tempfile::tempdir().unwrap();
         let db = revisit_db(dir.path());
-        let opts = LoopOptions { window: 3, branching: 8, top_k: 2, sample_per_image: 60, ..Default::default() };
+        let opts =
+            LoopOptions { window: 3, branching: 8, top_k: 2, sample_per_image: 60, spacing: 0, ..Default::default() };
         let found = find_loop_pairs(&db, &opts).unwrap();
         assert_eq!(found.images, 30);
         assert!(found.words > 8, "{} words", found.words);
@@ -423,6 +497,18 @@ mod tests {
         assert!(revisit >= 10, "only {revisit} revisit pairs in {:?}", found.candidates);
         let again = find_loop_pairs(&db, &opts).unwrap();
         assert_eq!(again.candidates, found.candidates);
+        // Thinned: fewer, none within 2 frames of another in both images, the best kept.
+        let thin = find_loop_pairs(&db, &LoopOptions { spacing: 2, ..opts.clone() }).unwrap();
+        assert!(thin.candidates.len() < found.candidates.len() && thin.candidates.len() >= 3, "{:?}", thin.candidates);
+        let idx = |c: &Candidate| (place(&c.image1).1, place(&c.image2).1);
+        for (k, a) in thin.candidates.iter().enumerate() {
+            for b in &thin.candidates[k + 1..] {
+                let ((a1, a2), (b1, b2)) = (idx(a), idx(b));
+                assert!(a1.abs_diff(b1) > 2 || a2.abs_diff(b2) > 2, "{a:?} and {b:?} both kept");
+            }
+        }
+        let best = found.candidates.iter().map(|c| c.score).fold(f32::MIN, f32::max);
+        assert!(thin.candidates.iter().any(|c| c.score == best));
         // Pairs already matched are not proposed again.
         let (c0, conn) = (&found.candidates[0], rusqlite::Connection::open(&db).unwrap());
         conn.execute(

@@ -123,13 +123,13 @@ impl CameraPath {
         let mut seg_times = Vec::new();
         let mut walks = Vec::new();
         let mut start = 0usize;
-        for s in 0..=breaks {
+        for (s, &room) in part_room.iter().enumerate() {
             let n = per + usize::from(s < extra);
             let (t0, t1) = (start as f64 / fps, (start + n - 1) as f64 / fps);
             seg_times.push((t0, t1));
-            frame_room.extend(std::iter::repeat_n(Some(part_room[s]), n));
+            frame_room.extend(std::iter::repeat_n(Some(room), n));
             frame_part.extend(std::iter::repeat_n(Some(s), n));
-            let mut walk = Walk::generate(seed, s, part_room[s], scene, t0 - 1.0, t1 + 1.0);
+            let mut walk = Walk::generate(seed, s, room, scene, t0 - 1.0, t1 + 1.0);
             whips.extend(walk.add_fast_turns(seed, s, t0, t1, fast_turns * n as f64 / 100.0));
             walks.push(walk);
             start += n;

@@ -46,6 +46,9 @@ pub struct ReconstructOptions {
     pub matcher: Option<Matcher>,
     /// Vocabulary tree for the sequential matcher's loop detection (off without one).
     pub vocab_tree: Option<PathBuf>,
+    /// Native loop-closure pairs: K candidates per image after matching (overrides the
+    /// profile's `loop_pairs`; 0 turns them off).
+    pub loop_pairs: Option<usize>,
     /// Stop the whole run after this long (kills the running COLMAP stage).
     pub timeout: Option<Duration>,
     /// More COLMAP options, applied after the profile: (stage table, option, value); the stage
@@ -84,6 +87,7 @@ impl Default for ReconstructOptions {
             max_image_size: None,
             matcher: None,
             vocab_tree: None,
+            loop_pairs: None,
             timeout: None,
             extra_options: Vec::new(),
             colmap: PathBuf::from("colmap"),
@@ -122,6 +126,11 @@ pub fn validate(opts: &ReconstructOptions) -> Result<(), ReconstructError> {
     }
     if opts.fps.is_some() && opts.video.is_none() {
         return bad("--fps needs a video (an image folder has no frame rate: use --stride)".into());
+    }
+    if let Some(k) = opts.loop_pairs
+        && k > 100
+    {
+        return bad(format!("--loop-pairs {k} is more than 100 candidates per image"));
     }
     if opts.threads == Some(0) {
         return bad("--threads must be at least 1".into());

@@ -10,6 +10,7 @@ use super::options::ReconstructOptions;
 use super::{DATABASE, ReconstructError, SPARSE, STAGING};
 use crate::colmap::profile::{Matcher, Profile, get_option, set_option};
 use crate::colmap::runner::{ProgressKind, StageCommand};
+use crate::loops::LoopOptions;
 use crate::pipeline::ego4d_intrinsics::FixedCamera;
 use crate::pipeline::reconstruct::frames::IMAGE_LIST;
 
@@ -27,7 +28,17 @@ pub struct Paths {
     pub stage_sparse: PathBuf,
     pub image_dir: PathBuf,
     pub image_list: PathBuf,
+    /// The loop-closure candidates (`name1 name2` lines) and their report, committed with the
+    /// database after `matches_importer` ran on them.
+    pub loop_pairs: PathBuf,
+    pub loop_report: PathBuf,
+    pub stage_loop_pairs: PathBuf,
+    pub stage_loop_report: PathBuf,
 }
+
+/// File names of the loop-closure stage's outputs in the workspace.
+pub const LOOP_PAIRS: &str = "loop_pairs.txt";
+pub const LOOP_REPORT: &str = "loop_pairs.json";
 
 impl Paths {
     pub fn new(ws: &Path, opts: &ReconstructOptions) -> Self {
@@ -39,12 +50,16 @@ impl Paths {
             sparse: ws.join(SPARSE),
             stage_db: staging.join(DATABASE),
             stage_sparse: staging.join(SPARSE),
-            staging,
             image_dir: match (&opts.images, &opts.video) {
                 (Some(d), _) => abs(d),
                 _ => ws.join("images"),
             },
             image_list: ws.join(IMAGE_LIST),
+            loop_pairs: ws.join(LOOP_PAIRS),
+            loop_report: ws.join(LOOP_REPORT),
+            stage_loop_pairs: staging.join(LOOP_PAIRS),
+            stage_loop_report: staging.join(LOOP_REPORT),
+            staging,
         }
     }
 }
@@ -60,6 +75,8 @@ pub struct StageOptions {
     pub feature_extractor: Vec<(String, String)>,
     pub matching: Vec<(String, String)>,
     pub mapper: Vec<(String, String)>,
+    /// With loop pairs: the finder's options and `matches_importer`'s option list.
+    pub loops: Option<(LoopOptions, Vec<(String, String)>)>,
 }
 
 /// Builds every stage's option list: profile, then `--colmap-option` overrides, then what
@@ -143,11 +160,28 @@ pub fn stage_options(
     if let Some(cam) = fixed_camera {
         map.extend(cam.mapper_options());
     }
+    let matching = merged(profile, opts, &["matching", mtable], m);
+    // Loop pairs: matched with the clip's matching options (`[matching]`), never those of the
+    // sequential or exhaustive matcher; the sequential window is the matcher's overlap.
+    let loops = opts.loop_pairs.or(profile.loop_pairs).filter(|&k| k > 0).map(|k| {
+        let window = get_option(&matching, "SequentialMatching.overlap").and_then(|v| v.parse().ok()).unwrap_or(10);
+        let mut imp = vec![
+            ("database_path".to_string(), s(&paths.stage_db)),
+            ("match_list_path".to_string(), s(&paths.stage_loop_pairs)),
+            ("match_type".to_string(), "pairs".to_string()),
+        ];
+        if let Some(t) = &threads {
+            imp.push(("SiftMatching.num_threads".into(), t.clone()));
+        }
+        imp.extend(gpu("SiftMatching.use_gpu", profile.stage("matching")));
+        (LoopOptions { top_k: k, window, ..Default::default() }, merged(profile, opts, &["matching"], imp))
+    });
     Ok(StageOptions {
         matcher,
         feature_extractor: merged(profile, opts, &["feature_extractor"], fx),
-        matching: merged(profile, opts, &["matching", mtable], m),
+        matching,
         mapper: merged(profile, opts, &["mapper"], map),
+        loops,
     })
 }
 
@@ -190,6 +224,8 @@ pub struct Planned {
     pub program: PathBuf,
     pub cmd: StageCommand,
     pub fingerprint: String,
+    /// The loop-closure stage's finder options (its command is `matches_importer`).
+    pub loops: Option<LoopOptions>,
 }
 
 /// The COLMAP stages in order, with fingerprints chained from `input_fp` (the frames), for
@@ -203,21 +239,31 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
         progress,
         total_images: num_frames,
     };
-    let stages = [
+    let mut stages = vec![
         (
             "feature_extractor",
             mk("feature_extractor", "feature_extractor", opts.feature_extractor, ProgressKind::Files),
+            None,
         ),
-        ("matcher", mk("matcher", opts.matcher.command(), opts.matching, ProgressKind::Matching)),
-        ("mapper", mk("mapper", "mapper", opts.mapper, ProgressKind::Registering)),
+        ("matcher", mk("matcher", opts.matcher.command(), opts.matching, ProgressKind::Matching), None),
     ];
+    if let Some((lo, imp)) = opts.loops {
+        stages.push(("loop_pairs", mk("loop_pairs", "matches_importer", imp, ProgressKind::Matching), Some(lo)));
+    }
+    stages.push(("mapper", mk("mapper", "mapper", opts.mapper, ProgressKind::Registering), None));
     let mut prev = input_fp.to_string();
     stages
         .into_iter()
-        .map(|(name, cmd)| {
-            let fingerprint = stage_fingerprint(&prev, &cmd);
+        .map(|(name, cmd, loops)| {
+            let mut fingerprint = stage_fingerprint(&prev, &cmd);
+            if let Some(lo) = &loops {
+                // The finder's options decide the pairs as much as COLMAP's do.
+                let mut f = Fingerprint::new("loop_pairs");
+                f.field(&fingerprint).field(&serde_json::to_string(lo).unwrap_or_default());
+                fingerprint = f.finish();
+            }
             prev = fingerprint.clone();
-            Planned { name, program: program.to_path_buf(), cmd, fingerprint }
+            Planned { name, program: program.to_path_buf(), cmd, fingerprint, loops }
         })
         .collect()
 }
@@ -231,6 +277,7 @@ fn fingerprinted(name: &str) -> bool {
             | "image_path"
             | "output_path"
             | "image_list_path"
+            | "match_list_path"
             | "input_path"
             | "log_to_stderr"
             | "log_level"
@@ -326,6 +373,47 @@ mod tests {
         for (x, y) in a.iter().zip(&c) {
             assert_eq!(x.fingerprint, y.fingerprint, "the program path and frame count are not results");
         }
+    }
+
+    #[test]
+    fn loop_pairs_are_a_stage_between_matching_and_mapping_with_their_own_fingerprint() {
+        let opts = ReconstructOptions { images: Some("/frames".into()), profile: "fast".into(), ..Default::default() };
+        let none = colmap_stages(Path::new("colmap"), plan(&opts, false), "in", 10);
+        let with = ReconstructOptions { loop_pairs: Some(3), ..opts.clone() };
+        let p = plan(&with, false);
+        let (lo, imp) = p.loops.clone().expect("loop stage planned");
+        assert_eq!((lo.top_k, lo.window), (3, 5), "K from the flag, the window from the fast profile's overlap");
+        let get = |k: &str| get_option(&imp, k).map(str::to_string);
+        assert_eq!(get("match_type").as_deref(), Some("pairs"));
+        assert_eq!(get("database_path").as_deref(), Some("/ws/.staging/database.db"));
+        assert_eq!(get("match_list_path").as_deref(), Some("/ws/.staging/loop_pairs.txt"));
+        assert_eq!(get("SiftMatching.max_num_matches").as_deref(), Some("4096"), "the profile's [matching]");
+        assert_eq!(get("SequentialMatching.overlap"), None, "not the sequential matcher's options");
+        let a = colmap_stages(Path::new("colmap"), p, "in", 10);
+        let names: Vec<_> = a.iter().map(|p| p.name).collect();
+        assert_eq!(names, ["feature_extractor", "matcher", "loop_pairs", "mapper"]);
+        assert_eq!(a[2].cmd.command, "matches_importer");
+        // Extraction and matching are the same stages as without loop pairs (reusable); the
+        // mapper after them is not.
+        assert_eq!(a[0].fingerprint, none[0].fingerprint);
+        assert_eq!(a[1].fingerprint, none[1].fingerprint);
+        assert_ne!(a[3].fingerprint, none[2].fingerprint);
+        // Another K is another loop stage.
+        let b = colmap_stages(
+            Path::new("colmap"),
+            plan(&ReconstructOptions { loop_pairs: Some(2), ..opts.clone() }, false),
+            "in",
+            10,
+        );
+        assert_ne!(a[2].fingerprint, b[2].fingerprint);
+        // 0 turns them off, also against a profile asking for them.
+        let d = tempfile::tempdir().unwrap();
+        let prof = d.path().join("p.toml");
+        std::fs::write(&prof, "description = \"\"\nmatcher = \"sequential\"\nloop_pairs = 4\n").unwrap();
+        let from_profile = ReconstructOptions { profile: prof.display().to_string(), ..opts.clone() };
+        assert_eq!(plan(&from_profile, false).loops.map(|l| l.0.top_k), Some(4));
+        let off = ReconstructOptions { loop_pairs: Some(0), ..from_profile };
+        assert!(plan(&off, false).loops.is_none());
     }
 
     #[test]

@@ -8,7 +8,12 @@ use super::report::{ReconstructReport, StageReport};
 use super::{ReconstructError, ws_err};
 
 /// The stages in the order they run; invalidating one drops its successors too.
-pub const STAGE_ORDER: [&str; 4] = ["frames", "feature_extractor", "matcher", "mapper"];
+pub const STAGE_ORDER: [&str; 5] = ["frames", "feature_extractor", "matcher", "loop_pairs", "mapper"];
+
+/// Index of a stage in [`STAGE_ORDER`].
+pub fn stage_index(name: &str) -> usize {
+    STAGE_ORDER.iter().position(|s| *s == name).unwrap_or(STAGE_ORDER.len() - 1)
+}
 
 /// A stage that just finished.
 pub struct Finished {

@@ -58,6 +58,10 @@ pub struct ReconstructReport {
     pub children_wall_s: f64,
     pub database: Option<DatabaseStats>,
     pub model: Option<ModelStats>,
+    /// With `--loop-pairs K` (or the profile's `loop_pairs`): the candidates, which of them
+    /// COLMAP verified, and their inliers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loop_pairs: Option<crate::loops::LoopPairsReport>,
     /// With `--ground-truth`: camera-centre error after aligning each sub-model to it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground_truth: Option<ground_truth::GroundTruthStats>,

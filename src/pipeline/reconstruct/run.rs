@@ -9,7 +9,7 @@ use std::time::Instant;
 use super::frames::{self, FRAMES_JSON};
 use super::manifest::{Fingerprint, Manifest};
 use super::plan::{self, Paths, Planned, StageOptions, abs};
-use super::record::{Finished, invalidate_from, push_reused, record_finished};
+use super::record::{Finished, invalidate_from, push_reused, record_finished, stage_index};
 use super::report::ReconstructReport;
 use super::{ReconstructError, checks, ground_truth, options, stats, ws_err};
 use crate::colmap::profile::{Profile, STAGE_TABLES};
@@ -73,6 +73,11 @@ async fn prepare(
         ("mapper", &mut stages.mapper),
     ] {
         let (checked, n) = colmap.prepare(command, list).await?;
+        *list = checked;
+        notes.extend(n);
+    }
+    if let Some((_, list)) = &mut stages.loops {
+        let (checked, n) = colmap.prepare("matches_importer", list).await?;
         *list = checked;
         notes.extend(n);
     }
@@ -243,14 +248,23 @@ async fn colmap_stages(
     let multi = (opts.progress && std::io::stderr().is_terminal()).then(indicatif::MultiProgress::new);
     let env = vec![("GLOG_log_dir".to_string(), paths.logs.display().to_string())];
     let mut rerun = false;
-    for (i, p) in plan.iter().enumerate() {
-        let output_ok = if p.name == "mapper" { paths.sparse.is_dir() } else { paths.db.is_file() };
+    let mut loops_found: Option<crate::loops::LoopCandidates> = None;
+    for p in plan {
+        let output_ok = match p.name {
+            "mapper" => paths.sparse.is_dir(),
+            "loop_pairs" => paths.db.is_file() && paths.loop_report.is_file(),
+            _ => paths.db.is_file(),
+        };
         if !rerun && manifest.is_done(p.name, &p.fingerprint) && output_ok {
             push_reused(report, manifest, p.name, &p.cmd.command, &paths.logs, &p.fingerprint);
+            if p.name == "loop_pairs" {
+                report.loop_pairs =
+                    std::fs::read(&paths.loop_report).ok().and_then(|b| serde_json::from_slice(&b).ok());
+            }
             continue;
         }
         rerun = true;
-        invalidate_from(manifest, &paths.ws, i + 1)?;
+        invalidate_from(manifest, &paths.ws, stage_index(p.name))?;
         let stage_err = |message| ReconstructError::Stage { stage: p.name.into(), message };
         match p.name {
             "feature_extractor" => {
@@ -259,6 +273,11 @@ async fn colmap_stages(
             "matcher" => {
                 std::fs::copy(&paths.db, &paths.stage_db).map_err(ws_err(&paths.stage_db))?;
                 clear_matches(&paths.stage_db).map_err(stage_err)?;
+            }
+            "loop_pairs" => {
+                // Matches are added to the sequential ones in a copy of the database.
+                std::fs::copy(&paths.db, &paths.stage_db).map_err(ws_err(&paths.stage_db))?;
+                loops_found = Some(find_loops(p, paths, cancel).await?);
             }
             _ => {
                 let _ = std::fs::remove_dir_all(&paths.stage_sparse);
@@ -270,10 +289,34 @@ async fn colmap_stages(
         tracing::info!("{}: running {}", p.name, command_line);
         let bar = runner::stage_bar(multi.as_ref(), p.name);
         report.failed_stage = Some(p.name.to_string());
-        let run = runner::run_stage(&p.program, &p.cmd, &env, &paths.ws, &log, &bar, cancel).await;
+        let nothing_to_import = loops_found.as_ref().is_some_and(|f| f.candidates.is_empty());
+        let run = if nothing_to_import {
+            // No candidate: COLMAP has nothing to match; the database is committed as it is.
+            let text = format!("# {command_line}\n# not run: no loop candidates\n");
+            crate::io_util::write_bytes_atomic(&log, text.as_bytes()).map_err(ws_err(&log))?;
+            Ok(runner::StageRun { pid: 0, exit_code: None, wall_s: 0.0 })
+        } else {
+            runner::run_stage(&p.program, &p.cmd, &env, &paths.ws, &log, &bar, cancel).await
+        };
         bar.finish_and_clear();
-        let run = run?;
+        let mut run = run?;
         report.children_wall_s += run.wall_s;
+        if let Some(found) = loops_found.take() {
+            let verified =
+                crate::loops::verification(&paths.stage_db, &found.candidates).map_err(|e| stage_err(e.to_string()))?;
+            let r = crate::loops::LoopPairsReport::new(&found, &verified);
+            tracing::info!(
+                "loop_pairs: {} of {} candidates verified ({} inliers); finder {:.1} s",
+                r.verified,
+                r.candidates,
+                r.inliers_total,
+                r.finder_s
+            );
+            run.wall_s += r.finder_s;
+            crate::io_util::write_json_atomic(&paths.stage_loop_report, &r)
+                .map_err(ws_err(&paths.stage_loop_report))?;
+            report.loop_pairs = Some(r);
+        }
         match p.name {
             "feature_extractor" => {
                 let w =
@@ -301,8 +344,42 @@ async fn colmap_stages(
     Ok(())
 }
 
+/// The loop-closure candidates of the staged database, written as the pair list that
+/// `matches_importer` reads (the finder runs on a blocking thread; a cancel stops the wait).
+async fn find_loops(
+    p: &Planned,
+    paths: &Paths,
+    cancel: &mut Cancel,
+) -> Result<crate::loops::LoopCandidates, ReconstructError> {
+    let stage_err = |message: String| ReconstructError::Stage { stage: p.name.into(), message };
+    let lo = p.loops.clone().ok_or_else(|| stage_err("no loop options in the plan".into()))?;
+    let db = paths.stage_db.clone();
+    let task = tokio::task::spawn_blocking(move || crate::loops::find_loop_pairs(&db, &lo));
+    let found = tokio::select! {
+        r = task => r.map_err(|e| stage_err(format!("loop finder: {e}")))?.map_err(|e| stage_err(e.to_string()))?,
+        reason = process::wait_cancelled(cancel) => {
+            return Err(RunnerError::Cancelled { stage: p.name.into(), reason }.into());
+        }
+    };
+    crate::loops::write_pair_list(&paths.stage_loop_pairs, &found.candidates).map_err(|e| stage_err(e.to_string()))?;
+    tracing::info!(
+        "loop_pairs: {} candidates from {} images ({} words, {:.1} s)",
+        found.candidates.len(),
+        found.images,
+        found.words,
+        found.seconds_read + found.seconds_vocabulary + found.seconds_score
+    );
+    Ok(found)
+}
+
 /// Moves a finished stage's output from staging into the workspace.
 fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
+    if stage == "loop_pairs" {
+        for (from, to) in [(&paths.stage_loop_pairs, &paths.loop_pairs), (&paths.stage_loop_report, &paths.loop_report)]
+        {
+            std::fs::rename(from, to).map_err(|e| format!("moving {} into place: {e}", to.display()))?;
+        }
+    }
     if stage != "mapper" {
         return std::fs::rename(&paths.stage_db, &paths.db)
             .map_err(|e| format!("moving the database into {}: {e}", paths.db.display()));
