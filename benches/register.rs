@@ -15,7 +15,7 @@ use std::time::Instant;
 use register_support::*;
 use vq3d_colmap::colmap::model::{read_model, write_model_bin};
 use vq3d_colmap::geometry::robust::{mean, median};
-use vq3d_colmap::register::{FrameMap, Reference, ReferenceKind, RegisterOptions, register, write_outputs};
+use vq3d_colmap::register::{FrameIndex, Reference, ReferenceKind, RegisterOptions, register, write_outputs};
 
 /// CPU seconds of this process (`who = RUSAGE_SELF`) or of its finished children.
 fn cpu_seconds(who: i32) -> f64 {
@@ -46,7 +46,7 @@ fn main() {
     let mut reg = None;
     for _ in 0..5 {
         let (t, c) = (Instant::now(), cpu_seconds(libc::RUSAGE_SELF));
-        let r = register(&models, &reference, &FrameMap::new(), &opts).unwrap();
+        let r = register(&models, &reference, &FrameIndex::new(), &opts).unwrap();
         times.push(t.elapsed().as_secs_f64());
         cpu.push(cpu_seconds(libc::RUSAGE_SELF) - c);
         reg = Some(r);

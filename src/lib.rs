@@ -8,6 +8,7 @@ pub mod cli;
 pub mod colmap;
 pub mod compare;
 pub mod demo;
+pub mod ego4d;
 pub mod geometry;
 pub mod io_util;
 pub mod pipeline;

@@ -9,7 +9,7 @@ use std::process::Command;
 
 use vq3d_colmap::colmap::camera_models::CameraModel;
 use vq3d_colmap::colmap::model::read_sparse;
-use vq3d_colmap::pipeline::ego4d_intrinsics::{FisheyeIntrinsics, ScanIntrinsicsFile, fixed_camera_for_images};
+use vq3d_colmap::ego4d::intrinsics::{FisheyeIntrinsics, ScanIntrinsicsFile, fixed_camera_for_images};
 
 #[test]
 fn fixed_scan_intrinsics_reach_cameras_bin_unchanged() {

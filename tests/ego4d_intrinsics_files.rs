@@ -3,7 +3,7 @@
 
 mod common;
 
-use vq3d_colmap::pipeline::ego4d_intrinsics::{ScanIntrinsicsFile, lookup};
+use vq3d_colmap::ego4d::intrinsics::{ScanIntrinsicsFile, lookup};
 
 #[test]
 fn both_fixture_files_read_and_round_trip() {
@@ -15,7 +15,7 @@ fn both_fixture_files_read_and_round_trip() {
         let mut entries = 0;
         for (scan, res) in raw.as_object().unwrap() {
             for (key, v) in res.as_object().unwrap() {
-                let (w, h) = vq3d_colmap::pipeline::ego4d_intrinsics::parse_resolution_key(key).unwrap();
+                let (w, h) = vq3d_colmap::ego4d::intrinsics::parse_resolution_key(key).unwrap();
                 let i = file.lookup(scan, w, h).unwrap();
                 assert_eq!(i.colmap_params(), ["f", "cx", "cy", "k1", "k2"].map(|k| v[k].as_f64().unwrap()));
                 assert_eq!((i.cx, i.cy), (w as f64 / 2.0, h as f64 / 2.0), "{name} {scan} {key}");

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use vq3d_colmap::pipeline::ego4d_intrinsics::ScanIntrinsicsFile;
+use vq3d_colmap::ego4d::intrinsics::ScanIntrinsicsFile;
 use vq3d_colmap::pipeline::intrinsics::IntrinsicsReport;
 use vq3d_colmap::poses::frame_index_from_name;
 

@@ -9,7 +9,7 @@ use vq3d_colmap::geometry::ransac::SplitMix64;
 use vq3d_colmap::poses::FramePose;
 use vq3d_colmap::poses::PoseTable;
 use vq3d_colmap::register::{
-    FrameMap, Method, Prefer, Reference, ReferenceFilter, ReferenceKind, RegisterOptions, Registration, register,
+    FrameIndex, Method, Prefer, Reference, ReferenceFilter, ReferenceKind, RegisterOptions, Registration, register,
 };
 
 fn reference_of(table: &PoseTable) -> Reference {
@@ -59,7 +59,7 @@ fn exact_reference_registers_every_submodel() {
     let reference = reference_of(&table);
     for method in [Method::Sim3, Method::RigidRotavg, Method::BestFrame] {
         let opts = RegisterOptions { method, ..Default::default() };
-        let reg = register(&models, &reference, &FrameMap::new(), &opts).unwrap();
+        let reg = register(&models, &reference, &FrameIndex::new(), &opts).unwrap();
         if method != Method::Sim3 {
             // No scale: only the scale-1 sub-model can be right.
             assert!(reg.submodels[1].registered, "{method:?}: {:?}", reg.submodels[1].reason);
@@ -106,7 +106,7 @@ fn realistic_reference_sim3_within_10cm_and_rigid_rotavg_worse_at_another_scale(
     eprintln!("reference: {} of 1200 frames, {} gross outliers", kinds.len(), n_out);
     let reference = reference_of(&table);
 
-    let sim = register(&models, &reference, &FrameMap::new(), &RegisterOptions::default()).unwrap();
+    let sim = register(&models, &reference, &FrameIndex::new(), &RegisterOptions::default()).unwrap();
     for m in &sim.submodels {
         assert!(m.registered, "sim3: sub-model {} unregistered: {:?}", m.name, m.reason);
     }
@@ -128,14 +128,14 @@ fn realistic_reference_sim3_within_10cm_and_rigid_rotavg_worse_at_another_scale(
     let rr = register(
         &models,
         &reference,
-        &FrameMap::new(),
+        &FrameIndex::new(),
         &RegisterOptions { method: Method::RigidRotavg, ..Default::default() },
     )
     .unwrap();
     let bf = register(
         &models,
         &reference,
-        &FrameMap::new(),
+        &FrameIndex::new(),
         &RegisterOptions { method: Method::BestFrame, ..Default::default() },
     )
     .unwrap();
@@ -185,8 +185,8 @@ fn two_common_frames_are_unregistered_not_guessed() {
     }
     let reference = reference_of(&table);
     for method in [Method::Sim3, Method::RigidRotavg, Method::BestFrame] {
-        let reg =
-            register(&models, &reference, &FrameMap::new(), &RegisterOptions { method, ..Default::default() }).unwrap();
+        let reg = register(&models, &reference, &FrameIndex::new(), &RegisterOptions { method, ..Default::default() })
+            .unwrap();
         let m1 = &reg.submodels[1];
         assert_eq!(m1.num_common, 2);
         assert!(!m1.registered);
@@ -222,8 +222,8 @@ fn collinear_common_centres_are_degenerate_without_rotations() {
         })
         .collect();
     let centres =
-        Reference::from_named(named, ReferenceKind::Centers, std::path::Path::new("geo.txt"), &FrameMap::new());
-    let reg = register(&models, &centres, &FrameMap::new(), &RegisterOptions::default()).unwrap();
+        Reference::from_named(named, ReferenceKind::Centers, std::path::Path::new("geo.txt"), &FrameIndex::new());
+    let reg = register(&models, &centres, &FrameIndex::new(), &RegisterOptions::default()).unwrap();
     assert!(!reg.submodels[0].registered);
     let r = reg.submodels[0].reason.as_deref().unwrap();
     assert!(r.contains("degenerate") && r.contains("collinear"), "{r}");
@@ -233,7 +233,7 @@ fn collinear_common_centres_are_degenerate_without_rotations() {
     for f in (0..60).step_by(5) {
         table.set(f, FramePose { cam_from_world: gt[f], good: true, source: "reference".into() });
     }
-    let reg = register(&models, &reference_of(&table), &FrameMap::new(), &RegisterOptions::default()).unwrap();
+    let reg = register(&models, &reference_of(&table), &FrameIndex::new(), &RegisterOptions::default()).unwrap();
     assert!(reg.submodels[0].registered, "{:?}", reg.submodels[0].reason);
     let (pos, rot) = colmap_frame_errors(&reg, &gt);
     assert!(pos.iter().all(|e| *e < 1e-6) && rot.iter().all(|r| *r < 1e-6));
@@ -252,7 +252,7 @@ fn reference_filter_and_prefer() {
         table.set(f, FramePose { cam_from_world: p, good: !bad, source: "reference".into() });
     }
     let reference = reference_of(&table);
-    let good = register(&models, &reference, &FrameMap::new(), &RegisterOptions::default()).unwrap();
+    let good = register(&models, &reference, &FrameIndex::new(), &RegisterOptions::default()).unwrap();
     assert_eq!(good.num_reference_used, 25);
     assert_eq!(good.submodels[0].num_common, 25);
     // Bad reference frames are replaced by COLMAP; good ones are kept.
@@ -263,7 +263,7 @@ fn reference_filter_and_prefer() {
     let all = register(
         &models,
         &reference,
-        &FrameMap::new(),
+        &FrameIndex::new(),
         &RegisterOptions { reference_filter: ReferenceFilter::All, ..Default::default() },
     )
     .unwrap();
@@ -273,7 +273,7 @@ fn reference_filter_and_prefer() {
     let colmap = register(
         &models,
         &reference,
-        &FrameMap::new(),
+        &FrameIndex::new(),
         &RegisterOptions { prefer: Prefer::Colmap, ..Default::default() },
     )
     .unwrap();
@@ -297,9 +297,9 @@ fn centres_only_reference_skips_rotations() {
         })
         .collect();
     let reference =
-        Reference::from_named(named, ReferenceKind::Centers, std::path::Path::new("geo.txt"), &FrameMap::new());
+        Reference::from_named(named, ReferenceKind::Centers, std::path::Path::new("geo.txt"), &FrameIndex::new());
     assert!(!reference.has_rotations());
-    let reg = register(&models, &reference, &FrameMap::new(), &RegisterOptions::default()).unwrap();
+    let reg = register(&models, &reference, &FrameIndex::new(), &RegisterOptions::default()).unwrap();
     assert!(reg.submodels[0].registered);
     assert_eq!(reg.submodels[0].rotation_residual_deg.count, 0);
     assert_eq!(reg.frames_from_colmap, 150);
@@ -308,7 +308,7 @@ fn centres_only_reference_skips_rotations() {
     let e = register(
         &models,
         &reference,
-        &FrameMap::new(),
+        &FrameIndex::new(),
         &RegisterOptions { method: Method::RigidRotavg, ..Default::default() },
     )
     .unwrap_err();
@@ -331,7 +331,7 @@ fn rotation_check_rejects_frames_with_wrong_rotation() {
         }
         table.set(f, FramePose { cam_from_world: p, good: true, source: "reference".into() });
     }
-    let reg = register(&models, &reference_of(&table), &FrameMap::new(), &RegisterOptions::default()).unwrap();
+    let reg = register(&models, &reference_of(&table), &FrameIndex::new(), &RegisterOptions::default()).unwrap();
     let m = &reg.submodels[0];
     assert!(m.registered);
     assert_eq!(m.num_rotation_rejected, flipped.len());

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::pipeline::ego4d_intrinsics::{ScanIntrinsicsFile, resolution_key};
+use crate::ego4d::intrinsics::{ScanIntrinsicsFile, resolution_key};
 use crate::pipeline::intrinsics::{self, IntrinsicsOptions, REPORT_JSON, WindowMatcher};
 
 #[derive(clap::Args, Debug)]

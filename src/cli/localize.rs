@@ -23,8 +23,8 @@ pub struct Args {
     /// VQ2D response-track predictions (`{dataset_uids, predicted_response_track}`).
     #[arg(long)]
     pub tracks: PathBuf,
-    /// Poses: the npy pair (folder or `cameras_pnp_triangulation.npy`), the authors' JSON
-    /// (`{clip_uid: {good_poses, camera_poses}}`) or ours. A folder with one sub-folder per
+    /// Poses: any pose file with rotations and frame numbers (docs/poses.md: the npy pair, the
+    /// authors' JSON, ours, a COLMAP model, a TUM trajectory). A folder with one sub-folder per
     /// clip uid is read per clip.
     #[arg(long)]
     pub poses: PathBuf,

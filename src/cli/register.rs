@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use crate::register::{self, FrameMap, Method, Prefer, Reference, ReferenceFilter, RegisterOptions};
+use crate::register::{self, FrameIndex, Method, Prefer, Reference, ReferenceFilter, RegisterOptions};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -55,8 +55,8 @@ pub struct Args {
 pub async fn run(args: Args) -> anyhow::Result<u8> {
     use anyhow::Context;
     let frames = match &args.frames {
-        Some(p) => FrameMap::read(p)?,
-        None => FrameMap::new(),
+        Some(p) => FrameIndex::read(p)?,
+        None => FrameIndex::new(),
     };
     let reference = Reference::read(&args.reference, args.clip_uid.as_deref(), &frames)
         .with_context(|| format!("reading the reference poses {}", args.reference.display()))?;

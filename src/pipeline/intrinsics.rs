@@ -19,8 +19,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::colmap::runner::{self, Colmap, ProgressKind, RunnerError, StageCommand};
+use crate::ego4d::intrinsics::{FisheyeIntrinsics, ScanIntrinsicsFile};
 use crate::io_util;
-use crate::pipeline::ego4d_intrinsics::{FisheyeIntrinsics, ScanIntrinsicsFile};
 use crate::pipeline::frames::{self, ExtractOptions};
 
 #[derive(Debug, thiserror::Error)]
@@ -32,7 +32,7 @@ pub enum IntrinsicsError {
     #[error(transparent)]
     Frames(#[from] frames::FramesError),
     #[error(transparent)]
-    File(#[from] crate::pipeline::ego4d_intrinsics::IntrinsicsFileError),
+    File(#[from] crate::ego4d::intrinsics::IntrinsicsFileError),
     #[error("{0}")]
     Invalid(String),
     #[error(transparent)]

@@ -1,7 +1,6 @@
 //! Pipelines over COLMAP: frame extraction, `reconstruct` (stages, resume manifest), `batch`.
 
 pub mod batch;
-pub mod ego4d_intrinsics;
 pub mod frames;
 pub mod intrinsics;
 pub mod limits;

@@ -15,15 +15,15 @@
 //! common frames, fewer than three inliers, or degenerate (collinear) common centres.
 
 mod estimate;
-pub mod frames;
+
 pub mod reference;
 
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+pub use crate::poses::FrameIndex;
 pub use estimate::{COLLINEAR_RATIO, Correspondence};
-pub use frames::FrameMap;
 pub use reference::{RefPose, Reference, ReferenceKind};
 
 use crate::colmap::model::Reconstruction;
@@ -207,7 +207,7 @@ fn usable<'a>(
 pub fn correspondences(
     rec: &Reconstruction,
     reference: &Reference,
-    frames: &FrameMap,
+    frames: &FrameIndex,
     filter: ReferenceFilter,
 ) -> Vec<Correspondence> {
     rec.images
@@ -319,7 +319,7 @@ pub fn register_one(
 pub fn register(
     models: &[(String, Reconstruction)],
     reference: &Reference,
-    frames: &FrameMap,
+    frames: &FrameIndex,
     opts: &RegisterOptions,
 ) -> Result<Registration, RegisterError> {
     if !(opts.max_error > 0.0 && opts.max_error.is_finite()) {

@@ -1,43 +1,20 @@
-//! Reference ("baseline") world poses to register against, from any of the files they come in:
-//! the Ego4D npy pair, the authors' pose JSON, our poses JSON, a COLMAP model, or camera
-//! centres only (`name X Y Z` lines, the file `colmap model_aligner --ref_images_path` takes;
-//! rotation checks are then skipped).
+//! Reference ("baseline") world poses to register against, from any pose file
+//! [`crate::poses::PoseSource`] reads (docs/poses.md): the Ego4D npy pair, the authors' pose
+//! JSON, our poses JSON, a COLMAP model, a TUM trajectory, or camera centres only (`name X Y Z`
+//! lines, the file `colmap model_aligner --ref_images_path` takes; rotation checks are then
+//! skipped), looked up by video frame and by image name.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-use nalgebra::Vector3;
-use serde::Serialize;
-
-use super::frames::FrameMap;
 use crate::geometry::Rigid3;
-use crate::poses::{NPY_POSES, PoseTable};
+use crate::poses::{FrameIndex, PoseFormat, PoseSource, PoseTable, ReadOptions};
+use nalgebra::Vector3;
 
-#[derive(Debug, thiserror::Error)]
-pub enum ReferenceError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
-    #[error(transparent)]
-    Poses(#[from] crate::poses::PoseError),
-    #[error("{path}: reading the reference COLMAP model: {msg}")]
-    Model { path: PathBuf, msg: String },
-}
+pub type ReferenceError = crate::poses::PoseError;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ReferenceKind {
-    /// `cameras_pnp_triangulation.npy` + `good_pose_reprojection.npy`.
-    Npy,
-    /// `{clip_uid: {good_poses, camera_poses}}`.
-    EgolocJson,
-    /// Our poses JSON.
-    PosesJson,
-    ColmapModel,
-    /// `name X Y Z` lines.
-    Centers,
-}
+/// Which file the reference came from.
+pub type ReferenceKind = PoseFormat;
 
 /// One reference pose.
 #[derive(Clone, Debug)]
@@ -95,7 +72,7 @@ impl Reference {
     }
 
     /// From named poses (each gets a frame index too when its name has one).
-    pub fn from_named(named: Vec<(String, RefPose)>, kind: ReferenceKind, path: &Path, frames: &FrameMap) -> Self {
+    pub fn from_named(named: Vec<(String, RefPose)>, kind: ReferenceKind, path: &Path, frames: &FrameIndex) -> Self {
         let mut by_frame = BTreeMap::new();
         let mut by_name = HashMap::new();
         for (name, pose) in named {
@@ -107,106 +84,37 @@ impl Reference {
         Self { kind, path: path.to_path_buf(), by_frame, by_name, num_frames: 0, clip_uid: None }
     }
 
-    /// Reads any supported reference, recognised by its path: a folder with the npy pair or a
-    /// COLMAP model; a `.npy`; a `.json` (ours if it has `"convention"`, else the authors');
-    /// anything else is read as `name X Y Z` lines.
-    pub fn read(path: &Path, clip: Option<&str>, frames: &FrameMap) -> Result<Self, ReferenceError> {
-        let fmt = |msg: String| ReferenceError::Format { path: path.to_path_buf(), msg };
-        if path.is_dir() {
-            if path.join(NPY_POSES).exists() {
-                return Ok(Self::from_table(&PoseTable::read_npy(path)?, ReferenceKind::Npy, path));
-            }
-            if ["images.bin", "images.txt"].iter().any(|f| path.join(f).exists()) {
-                return Self::read_colmap(path, frames);
-            }
-            return Err(fmt(format!("folder has neither {NPY_POSES} nor a COLMAP model (images.bin / images.txt)")));
-        }
-        if !path.exists() {
-            return Err(ReferenceError::Io {
-                path: path.to_path_buf(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
-            });
-        }
-        match path.extension().and_then(|e| e.to_str()) {
-            Some("npy") => Ok(Self::from_table(&PoseTable::read_npy(path)?, ReferenceKind::Npy, path)),
-            Some("json") => {
-                let text = std::fs::read_to_string(path)
-                    .map_err(|source| ReferenceError::Io { path: path.to_path_buf(), source })?;
-                let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| fmt(format!("not JSON: {e}")))?;
-                if v.get("convention").is_some() {
-                    Ok(Self::from_table(&PoseTable::read_json(path)?, ReferenceKind::PosesJson, path))
-                } else {
-                    let table = PoseTable::read_egoloc_json(path, clip)?;
-                    let mut r = Self::from_table(&table, ReferenceKind::EgolocJson, path);
-                    r.clip_uid = match clip {
-                        Some(c) => Some(c.to_string()),
-                        None => v.as_object().and_then(|o| o.keys().next().cloned()),
-                    };
-                    Ok(r)
-                }
-            }
-            _ => Self::read_centers(path, frames),
-        }
+    /// Reads any pose file [`PoseSource`] reads (docs/poses.md), in one world frame (a `sparse/`
+    /// folder must hold a single sub-model). Records with a frame index are found by frame;
+    /// named ones (COLMAP images, centre lines, TUM timestamps) by name too.
+    pub fn read(path: &Path, clip: Option<&str>, frames: &FrameIndex) -> Result<Self, ReferenceError> {
+        let opts = ReadOptions { clip: clip.map(str::to_string), tum_fps: None, frames: frames.clone() };
+        let source = PoseSource::read(path, &opts)?;
+        source.one_world_frame()?;
+        Ok(Self::from_source(&source))
     }
 
-    /// `name X Y Z` per line (blank lines and `#` comments skipped).
-    pub fn read_centers(path: &Path, frames: &FrameMap) -> Result<Self, ReferenceError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ReferenceError::Io { path: path.to_path_buf(), source })?;
-        let mut named = Vec::new();
-        let mut seen = std::collections::HashSet::new();
-        for (i, line) in text.lines().enumerate() {
-            let line = line.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
+    /// From the records of a pose source.
+    pub fn from_source(source: &PoseSource) -> Self {
+        let mut by_frame = BTreeMap::new();
+        let mut by_name = HashMap::new();
+        for r in &source.records {
+            let pose = RefPose { center: r.center, cam_from_world: r.cam_from_world, good: r.good };
+            if let Some(f) = r.frame {
+                by_frame.entry(f).or_insert_with(|| pose.clone());
             }
-            let parts: Vec<&str> = line.split_whitespace().collect();
-            let bad = || ReferenceError::Format {
-                path: path.to_path_buf(),
-                msg: format!("line {}: expected `name X Y Z` (camera centre in metres), found {line:?}", i + 1),
-            };
-            if parts.len() != 4 {
-                return Err(bad());
+            if let Some(n) = &r.name {
+                by_name.insert(n.clone(), pose);
             }
-            let xyz: Vec<f64> =
-                parts[1..].iter().map(|p| p.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
-            if xyz.iter().any(|v| !v.is_finite()) {
-                return Err(bad());
-            }
-            if !seen.insert(parts[0].to_string()) {
-                return Err(ReferenceError::Format {
-                    path: path.to_path_buf(),
-                    msg: format!("line {}: image {} is listed twice", i + 1, parts[0]),
-                });
-            }
-            named.push((
-                parts[0].to_string(),
-                RefPose { center: Vector3::new(xyz[0], xyz[1], xyz[2]), cam_from_world: None, good: true },
-            ));
         }
-        if named.is_empty() {
-            return Err(ReferenceError::Format {
-                path: path.to_path_buf(),
-                msg: "no `name X Y Z` lines (not a pose file this tool knows)".into(),
-            });
+        Self {
+            kind: source.format,
+            path: source.path.clone(),
+            by_frame,
+            by_name,
+            num_frames: source.num_frames,
+            clip_uid: source.clip_uid.clone(),
         }
-        Ok(Self::from_named(named, ReferenceKind::Centers, path, frames))
-    }
-
-    fn read_colmap(path: &Path, frames: &FrameMap) -> Result<Self, ReferenceError> {
-        let rec = crate::colmap::model::read_model(path)
-            .map_err(|e| ReferenceError::Model { path: path.to_path_buf(), msg: e.to_string() })?;
-        let named = rec
-            .images
-            .values()
-            .map(|im| {
-                (
-                    im.name.clone(),
-                    RefPose { center: im.cam_from_world.center(), cam_from_world: Some(im.cam_from_world), good: true },
-                )
-            })
-            .collect();
-        Ok(Self::from_named(named, ReferenceKind::ColmapModel, path, frames))
     }
 
     /// Whether every reference pose carries a rotation.
@@ -237,10 +145,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("geo.txt");
         std::fs::write(&p, "geo_0.jpg 1 2 3\n# c\n\ngeo_1.jpg 1 2\n").unwrap();
-        let e = Reference::read(&p, None, &FrameMap::new()).unwrap_err().to_string();
+        let e = Reference::read(&p, None, &FrameIndex::new()).unwrap_err().to_string();
         assert!(e.contains("line 4") && e.contains("name X Y Z"), "{e}");
         std::fs::write(&p, "geo_0.jpg 1 2 3\ngeo_1.jpg 4 5 6\n").unwrap();
-        let r = Reference::read(&p, None, &FrameMap::new()).unwrap();
+        let r = Reference::read(&p, None, &FrameIndex::new()).unwrap();
         assert_eq!(r.kind, ReferenceKind::Centers);
         assert!(!r.has_rotations());
         assert_eq!(r.lookup("geo_1.jpg", None).unwrap().center, Vector3::new(4.0, 5.0, 6.0));

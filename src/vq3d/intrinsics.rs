@@ -3,7 +3,7 @@
 //! `{scan_uid: {"('W', 'H')": {f, cx, cy, k1, k2}}}` as a COLMAP `RADIAL_FISHEYE` camera
 //! (`PINHOLE` when the entry says `"model": "PINHOLE"`, as our synthetic clips do). The per-scan
 //! file is parsed by the same reader as `reconstruct --intrinsics`
-//! ([`crate::pipeline::ego4d_intrinsics::parse_scan_table`]).
+//! ([`crate::ego4d::intrinsics::parse_scan_table`]).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -12,7 +12,7 @@ use serde_json::Value;
 
 use crate::colmap::camera_models::CameraModel;
 use crate::colmap::model::Camera;
-use crate::pipeline::ego4d_intrinsics::{FisheyeIntrinsics, parse_scan_table, resolution_key};
+use crate::ego4d::intrinsics::{FisheyeIntrinsics, parse_scan_table, resolution_key};
 
 #[derive(Debug, thiserror::Error)]
 pub enum IntrinsicsError {

@@ -348,8 +348,8 @@ async fn run_child(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ego4d::intrinsics::{FisheyeIntrinsics, FixedCamera};
     use crate::pipeline::batch::Manifest;
-    use crate::pipeline::ego4d_intrinsics::{FisheyeIntrinsics, FixedCamera};
 
     fn ctx(toml: &str, ws: &Path) -> StageCtx {
         let m = Manifest::parse(toml, false, Path::new("/data/m.toml")).unwrap();

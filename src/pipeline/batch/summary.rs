@@ -164,7 +164,7 @@ fn row(ws: &Path, id: &str) -> SummaryRow {
         r.registered_fraction = Some(reg as f64 / fr as f64);
     }
     if done(Stage::Register) {
-        r.world_posed = read_json(&ws.join("register").join("poses.json")).and_then(|v| posed_count(&v));
+        r.world_posed = posed_count(&ws.join("register").join("poses.json"));
     }
     if done(Stage::Evaluate)
         && let Some(v) = read_json(&ws.join("evaluate").join("metrics.json"))
@@ -232,18 +232,10 @@ fn count_frames(v: &Value) -> Option<u64> {
 
 /// Frames with a pose in our poses JSON (a `frames` list or map; entries without a pose, or
 /// with `"pose": null`, do not count).
-fn posed_count(v: &Value) -> Option<u64> {
-    let frames = v.get("frames").unwrap_or(v);
-    let has_pose = |f: &Value| match f {
-        Value::Null => false,
-        Value::Object(o) => !matches!(o.get("cam_from_world").or(o.get("pose")), Some(Value::Null)),
-        _ => true,
-    };
-    match frames {
-        Value::Array(a) => Some(a.iter().filter(|f| has_pose(f)).count() as u64),
-        Value::Object(o) => Some(o.values().filter(|f| has_pose(f)).count() as u64),
-        _ => None,
-    }
+/// Poses in `register`'s output, through the one pose reader (`None` when it cannot be read).
+fn posed_count(path: &Path) -> Option<u64> {
+    let source = crate::poses::PoseSource::read(path, &Default::default()).ok()?;
+    Some(source.records.len() as u64)
 }
 
 fn seconds_columns(s: &Summary) -> Vec<String> {
@@ -395,9 +387,20 @@ mod tests {
         }
         std::fs::create_dir_all(d.path().join("junk")).unwrap();
         assert_eq!(sparse_counts(d.path()), Some(vec![30, 7, 2]));
-        let v: Value =
-            serde_json::from_str(r#"{"frames":[{"cam_from_world":[1]},{"cam_from_world":null},{"x":1}]}"#).unwrap();
-        assert_eq!(posed_count(&v), Some(2));
+        let mut t = crate::poses::PoseTable::with_len(5);
+        for f in [1, 3] {
+            let p = crate::poses::FramePose {
+                cam_from_world: crate::geometry::Rigid3::identity(),
+                good: f == 1,
+                source: "r".into(),
+            };
+            t.set(f, p);
+        }
+        let poses = d.path().join("poses.json");
+        t.write_json(&poses).unwrap();
+        assert_eq!(posed_count(&poses), Some(2));
+        std::fs::write(&poses, r#"{"frames":[{"cam_from_world":[1]}]}"#).unwrap();
+        assert_eq!(posed_count(&poses), None);
     }
 
     #[test]

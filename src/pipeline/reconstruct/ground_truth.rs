@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::umeyama;
 use crate::pipeline::frames::FrameMap;
-use crate::poses::{PoseTable, frame_index_from_name};
+use crate::poses::{PoseSource, ReadOptions, frame_index_from_name};
 
 /// Ground-truth camera centres by frame index.
 #[derive(Clone, Debug)]
@@ -23,33 +23,19 @@ pub struct GroundTruth {
 }
 
 impl GroundTruth {
-    /// A COLMAP model folder or `sparse/` folder (frame index from each image's name), or a
-    /// poses file `PoseTable::read_any` reads (our poses JSON, the Ego4D npy pair, the authors'
-    /// JSON); every frame with a pose counts.
+    /// Any pose file [`PoseSource`] reads (docs/poses.md: a COLMAP model folder or a `sparse/`
+    /// folder with one sub-model, our poses JSON, the Ego4D npy pair, the authors' JSON, a TUM
+    /// trajectory, a `name X Y Z` centre list), in one world frame; every pose with a frame
+    /// index counts (named poses take it from the digits in the name).
     pub fn read(path: &Path) -> Result<Self, String> {
-        let is_model = path.is_dir()
-            && (["images.bin", "images.txt"].iter().any(|f| path.join(f).is_file())
-                || std::fs::read_dir(path).is_ok_and(|rd| {
-                    rd.flatten().any(|e| e.path().join("images.bin").is_file() || e.path().join("images.txt").is_file())
-                }));
+        let source = PoseSource::read(path, &ReadOptions::default()).map_err(|e| e.to_string())?;
+        source.one_world_frame().map_err(|e| e.to_string())?;
         let mut centres = BTreeMap::new();
-        if is_model {
-            let models = crate::colmap::model::read_sparse(path).map_err(|e| format!("{}: {e}", path.display()))?;
-            for (_, rec) in &models {
-                for im in rec.images.values() {
-                    let f = frame_index_from_name(&im.name).ok_or_else(|| {
-                        format!("{}: image {:?} has no frame number in its name", path.display(), im.name)
-                    })?;
-                    centres.insert(f, im.cam_from_world.center());
-                }
-            }
-        } else {
-            let table = PoseTable::read_any(path, None).map_err(|e| e.to_string())?;
-            for f in 0..table.len() {
-                if let Some(p) = table.pose(f, false) {
-                    centres.insert(f, p.center());
-                }
-            }
+        for r in &source.records {
+            let f = r.frame.ok_or_else(|| {
+                format!("{}: pose {:?} has no frame number", path.display(), r.name.as_deref().unwrap_or_default())
+            })?;
+            centres.insert(f, r.center);
         }
         if centres.len() < 3 {
             return Err(format!("{}: {} ground-truth pose(s); at least 3 are needed", path.display(), centres.len()));

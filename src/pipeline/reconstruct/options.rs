@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ReconstructError;
 use crate::colmap::profile::Matcher;
-use crate::pipeline::ego4d_intrinsics::{self, FixedCamera};
+use crate::ego4d::intrinsics::{self as ego4d_intrinsics, FixedCamera};
 
 /// Everything `reconstruct` needs. Build with `..Default::default()`.
 #[derive(Clone, Debug, Serialize, Deserialize)]

@@ -10,7 +10,7 @@ use super::options::ReconstructOptions;
 use super::{DATABASE, ReconstructError, SPARSE, STAGING};
 use crate::colmap::profile::{Matcher, Profile, get_option, set_option};
 use crate::colmap::runner::{ProgressKind, StageCommand};
-use crate::pipeline::ego4d_intrinsics::FixedCamera;
+use crate::ego4d::intrinsics::FixedCamera;
 use crate::pipeline::reconstruct::frames::IMAGE_LIST;
 
 /// Where everything of one workspace lives.

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use super::ground_truth;
 use super::stats::{DatabaseStats, ModelStats};
 use crate::colmap::profile::Matcher;
-use crate::pipeline::ego4d_intrinsics::FixedCamera;
+use crate::ego4d::intrinsics::FixedCamera;
 
 /// One stage in `report.json`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -14,7 +14,7 @@ use super::report::ReconstructReport;
 use super::{ReconstructError, checks, ground_truth, options, stats, ws_err};
 use crate::colmap::profile::{Profile, STAGE_TABLES};
 use crate::colmap::runner::{self, Colmap, RunnerError};
-use crate::pipeline::ego4d_intrinsics::FixedCamera;
+use crate::ego4d::intrinsics::FixedCamera;
 use crate::pipeline::frames::FrameMap;
 use crate::pipeline::lock::{WorkspaceLock, lock_workspace};
 use crate::process::{self, Cancel, CancelSource};

@@ -215,7 +215,7 @@ pub fn fixed_camera_for_images(file: &Path, scan: &str, images_dir: &Path) -> Re
     let mut names: Vec<PathBuf> = std::fs::read_dir(images_dir)
         .map_err(|source| IntrinsicsFileError::Io { path: images_dir.to_path_buf(), source })?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().is_some_and(|n| crate::pipeline::frames::is_image_name(&n.to_string_lossy())))
+        .filter(|p| p.file_name().is_some_and(|n| crate::poses::frame_map::is_image_name(&n.to_string_lossy())))
         .collect();
     names.sort();
     let first = names.first().ok_or_else(|| frame_err("no image files".into()))?;

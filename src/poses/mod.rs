@@ -1,0 +1,166 @@
+//! Camera poses: one per-frame table ([`PoseTable`]) and one way to read every pose file this
+//! tool meets ([`PoseSource`]). Each file format has its own reader in [`formats`] (the Ego4D
+//! npy pair, the authors' JSON, our `poses.json`, COLMAP models and `sparse/` folders, TUM
+//! trajectories, `name X Y Z` centre lists); [`PoseSource::read`] recognises the format once and
+//! gives `compare`, `register --reference`, `reconstruct --ground-truth`, `localize --poses` and
+//! the batch summary the same records, so that each command accepts every format (the table is
+//! in docs/poses.md).
+
+pub mod formats;
+pub mod frame_map;
+mod source;
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::Rigid3;
+
+pub use formats::PoseFormat;
+pub use formats::npy::{NPY_GOOD, NPY_POSES, npy_bytes};
+pub use frame_map::{FrameIndex, frame_index_from_name};
+pub use source::{PoseRecord, PoseSource, ReadOptions};
+
+#[derive(Debug, thiserror::Error)]
+pub enum PoseError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {msg}")]
+    Format { path: PathBuf, msg: String },
+}
+
+pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> PoseError + '_ {
+    move |source| PoseError::Io { path: path.to_path_buf(), source }
+}
+
+pub(crate) fn fmt_err(path: &Path, msg: impl Into<String>) -> PoseError {
+    PoseError::Format { path: path.to_path_buf(), msg: msg.into() }
+}
+
+/// One frame's pose.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FramePose {
+    pub cam_from_world: Rigid3,
+    /// Passed the producer's quality filter (Ego4D's `good_pose_reprojection`).
+    pub good: bool,
+    /// Where the pose came from: `reference`, `submodel:k`, `ground_truth`, …
+    pub source: String,
+}
+
+/// Poses indexed by video frame; `None` where a frame has no pose at all.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PoseTable {
+    pub frames: Vec<Option<FramePose>>,
+}
+
+impl PoseTable {
+    pub fn with_len(n: usize) -> Self {
+        Self { frames: vec![None; n] }
+    }
+
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    pub fn get(&self, frame: usize) -> Option<&FramePose> {
+        self.frames.get(frame).and_then(|p| p.as_ref())
+    }
+
+    /// The pose of `frame` if it exists and (when `good_only`) passed the filter.
+    pub fn pose(&self, frame: usize, good_only: bool) -> Option<&Rigid3> {
+        self.get(frame).filter(|p| p.good || !good_only).map(|p| &p.cam_from_world)
+    }
+
+    pub fn set(&mut self, frame: usize, pose: FramePose) {
+        if frame >= self.frames.len() {
+            self.frames.resize(frame + 1, None);
+        }
+        self.frames[frame] = Some(pose);
+    }
+
+    pub fn num_posed(&self, good_only: bool) -> usize {
+        (0..self.len()).filter(|&i| self.pose(i, good_only).is_some()).count()
+    }
+
+    /// Reads any pose file [`PoseSource`] reads as a per-frame table (`clip` picks a clip from
+    /// a multi-clip authors' JSON). Every record needs a rotation and a frame index, and a
+    /// `sparse/` folder must hold a single sub-model (one world frame).
+    pub fn read_any(path: &Path, clip: Option<&str>) -> Result<Self, PoseError> {
+        let opts = ReadOptions { clip: clip.map(str::to_string), ..Default::default() };
+        PoseSource::read(path, &opts)?.into_table()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn table() -> PoseTable {
+        let mut t = PoseTable::with_len(5);
+        t.set(
+            1,
+            FramePose {
+                cam_from_world: Rigid3::new(
+                    UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3),
+                    Vector3::new(1.0, 2.0, 3.0),
+                ),
+                good: true,
+                source: "reference".into(),
+            },
+        );
+        t.set(
+            3,
+            FramePose {
+                cam_from_world: Rigid3::new(
+                    UnitQuaternion::from_euler_angles(-0.5, 0.0, 1.0),
+                    Vector3::new(0.0, -2.0, 0.5),
+                ),
+                good: false,
+                source: "submodel:0".into(),
+            },
+        );
+        t
+    }
+
+    fn close(a: &PoseTable, b: &PoseTable) -> bool {
+        a.len() == b.len()
+            && a.frames.iter().zip(&b.frames).all(|(x, y)| match (x, y) {
+                (None, None) => true,
+                (Some(x), Some(y)) => {
+                    x.good == y.good
+                        && (x.cam_from_world.to_matrix3x4() - y.cam_from_world.to_matrix3x4()).norm() < 1e-12
+                }
+                _ => false,
+            })
+    }
+
+    #[test]
+    fn npy_and_json_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let t = table();
+        t.write_npy(dir.path()).unwrap();
+        assert!(close(&t, &PoseTable::read_npy(dir.path()).unwrap()));
+        let p = dir.path().join("poses.json");
+        t.write_json(&p).unwrap();
+        let back = PoseTable::read_any(&p, None).unwrap();
+        assert!(close(&t, &back));
+        assert_eq!(back.get(3).unwrap().source, "submodel:0");
+        let e = dir.path().join("egoloc.json");
+        t.write_egoloc_json(&e, "clip").unwrap();
+        assert!(close(&t, &PoseTable::read_any(&e, None).unwrap()));
+    }
+
+    #[test]
+    fn bad_npy_shape_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join(NPY_POSES);
+        std::fs::write(&p, npy_bytes(&[2u64, 4], [0.0f64; 8]).unwrap()).unwrap();
+        let e = PoseTable::read_npy(&p).unwrap_err().to_string();
+        assert!(e.contains("expected shape (N, 3, 4)"), "{e}");
+    }
+}
