@@ -1,8 +1,31 @@
-//! Small file helpers shared by every writer: atomic writes (temporary file in the same folder,
-//! then rename) so that an interrupted or failed run never leaves a half-written output.
+//! Small file helpers shared by every reader and writer: the error of reading one input file
+//! ([`FileError`]: which file, and the I/O error or what in it was not as expected), and
+//! atomic writes (temporary file in the same folder, then rename) so that an interrupted or
+//! failed run never leaves a half-written output.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+/// Reading an input file failed: the file could not be read, or its content is not what was
+/// expected (the message says which record and what was expected).
+#[derive(Debug, thiserror::Error)]
+pub enum FileError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {msg}")]
+    Format { path: PathBuf, msg: String },
+}
+
+impl FileError {
+    /// For `map_err` on an I/O result about `path`.
+    pub fn io(path: &Path) -> impl FnOnce(std::io::Error) -> FileError + '_ {
+        move |source| FileError::Io { path: path.to_path_buf(), source }
+    }
+
+    pub fn format(path: &Path, msg: impl Into<String>) -> FileError {
+        FileError::Format { path: path.to_path_buf(), msg: msg.into() }
+    }
+}
 
 /// Writes `path` atomically: `f` fills a temporary file next to it, which is renamed over
 /// `path` only when `f` succeeds.

@@ -215,10 +215,7 @@ fn collinear_common_centres_are_degenerate_without_rotations() {
     let named: Vec<_> = (0..60)
         .step_by(5)
         .map(|f| {
-            (
-                format!("frame_{f:06}.jpg"),
-                vq3d_colmap::register::RefPose { center: gt[f].center(), cam_from_world: None, good: true },
-            )
+            (format!("frame_{f:06}.jpg"), vq3d_colmap::register::RefPose::named("", gt[f].center(), None, "centers"))
         })
         .collect();
     let centres =
@@ -290,10 +287,7 @@ fn centres_only_reference_skips_rotations() {
     let named: Vec<_> = (0..150)
         .step_by(3)
         .map(|f| {
-            (
-                format!("frame_{f:06}.jpg"),
-                vq3d_colmap::register::RefPose { center: gt[f].center(), cam_from_world: None, good: true },
-            )
+            (format!("frame_{f:06}.jpg"), vq3d_colmap::register::RefPose::named("", gt[f].center(), None, "centers"))
         })
         .collect();
     let reference =

@@ -247,8 +247,9 @@ fn depth_matches_rays(clip: &Path) {
         let depth_m: Vec<f32> = npy.into_vec().unwrap();
         let pfm = std::fs::read(stem.with_extension("pfm")).unwrap();
         assert!(pfm.starts_with(format!("Pf\n{w} {h}\n-1.000000\n").as_bytes()), "PFM header");
-        let (pw, ph, mm) = vq3d_colmap::synth::output::read_pfm(&pfm).unwrap();
-        assert_eq!((pw, ph), (w, h));
+        let map = vq3d_colmap::vq3d::depth::parse_pfm(&pfm).unwrap();
+        assert_eq!((map.width, map.height), (w, h));
+        let mm = map.data;
         let room = meta["frame_room"][f].as_u64().map(|r| r as usize);
         let pose = gt.pose(f, true).unwrap();
         let world_from_cam = pose.inverse();

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use crate::compare::{self, Align, CompareOptions, LoadOptions, Side};
+use crate::compare::{self, Align, CompareOptions, LoadOptions, read_side};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -39,8 +39,8 @@ pub struct Args {
 pub async fn run(args: Args) -> anyhow::Result<u8> {
     use anyhow::Context;
     let lo = LoadOptions { tum_fps: args.tum_fps };
-    let a = Side::read(&args.a, &lo).with_context(|| format!("reading A ({})", args.a.display()))?;
-    let b = Side::read(&args.b, &lo).with_context(|| format!("reading B ({})", args.b.display()))?;
+    let a = read_side(&args.a, &lo).with_context(|| format!("reading A ({})", args.a.display()))?;
+    let b = read_side(&args.b, &lo).with_context(|| format!("reading B ({})", args.b.display()))?;
     let opts = CompareOptions { align: args.align, max_error: args.max_error, delta: args.delta, seed: 0 };
     let report = compare::compare(&a, &b, &opts)?;
     if report.posed_in_both == 0 {

@@ -17,7 +17,7 @@ fn basename(s: &str) -> &str {
 /// Matched pairs `(index in A, index in B)` and how they were matched.
 pub fn match_entries(a: &Side, b: &Side) -> (Vec<(usize, usize)>, &'static str) {
     let names = |s: &Side| -> HashMap<String, usize> {
-        s.entries
+        s.records
             .iter()
             .enumerate()
             .filter_map(|(i, e)| e.name.as_ref().map(|n| (basename(n).to_string(), i)))
@@ -26,7 +26,7 @@ pub fn match_entries(a: &Side, b: &Side) -> (Vec<(usize, usize)>, &'static str) 
     let (na, nb) = (names(a), names(b));
     let by_name: Vec<(usize, usize)> = na.iter().filter_map(|(n, &i)| nb.get(n).map(|&j| (i, j))).collect::<Vec<_>>();
     let frames = |s: &Side| -> HashMap<usize, usize> {
-        s.entries.iter().enumerate().filter_map(|(i, e)| e.frame.map(|f| (f, i))).collect()
+        s.records.iter().enumerate().filter_map(|(i, e)| e.frame.map(|f| (f, i))).collect()
     };
     let (fa, fb) = (frames(a), frames(b));
     let by_frame: Vec<(usize, usize)> = fa.iter().filter_map(|(f, &i)| fb.get(f).map(|&j| (i, j))).collect();
@@ -71,11 +71,11 @@ pub(super) fn align_pairs(
 
 pub(super) fn rpe(pairs: &[(usize, usize)], a: &Side, b: &Side, s: &Sim3, delta: usize) -> (Vec<f64>, Vec<f64>) {
     // Order by frame index when every pair has one, else by position in the list.
-    let with_frames = pairs.iter().all(|&(i, _)| a.entries[i].frame.is_some());
+    let with_frames = pairs.iter().all(|&(i, _)| a.records[i].frame.is_some());
     let mut trans = Vec::new();
     let mut rots = Vec::new();
-    let pose_a = |i: usize| a.entries[i].cam_from_world;
-    let moved = |j: usize| b.entries[j].cam_from_world.map(|p| s.transform_cam_from(&p));
+    let pose_a = |i: usize| a.records[i].cam_from_world;
+    let moved = |j: usize| b.records[j].cam_from_world.map(|p| s.transform_cam_from(&p));
     // Pairs where a side has only centres (no rotation) have no relative pose.
     let mut push = |p: (usize, usize), q: (usize, usize)| {
         let (Some(ap), Some(aq), Some(bp), Some(bq)) = (pose_a(p.0), pose_a(q.0), moved(p.1), moved(q.1)) else {
@@ -88,7 +88,7 @@ pub(super) fn rpe(pairs: &[(usize, usize)], a: &Side, b: &Side, s: &Sim3, delta:
     };
     if with_frames {
         let by_frame: HashMap<usize, (usize, usize)> =
-            pairs.iter().map(|&(i, j)| (a.entries[i].frame.unwrap(), (i, j))).collect();
+            pairs.iter().map(|&(i, j)| (a.records[i].frame.unwrap(), (i, j))).collect();
         let mut frames: Vec<usize> = by_frame.keys().copied().collect();
         frames.sort();
         for f in frames {

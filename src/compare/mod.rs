@@ -24,7 +24,7 @@ use crate::register::TransformJson;
 pub use align::match_entries;
 pub use output::{plot, summary_text, write_per_frame_csv};
 pub use report::{AlignmentJson, CompareReport, FrameRow, GroupReport, RpeStats, SideSummary};
-pub use side::{Entry, LoadOptions, Side, SideKind};
+pub use side::{Entry, LoadOptions, Side, SideKind, read_side};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CompareError {
@@ -80,7 +80,7 @@ fn rpe_stats(delta: usize, t: &[f64], r: &[f64]) -> RpeStats {
 
 /// One matched frame of a group pair, with B moved by `s` when the pair is aligned.
 fn frame_row(a: &Side, b: &Side, names: (&str, &str), (i, j): (usize, usize), s: Option<(&Sim3, bool)>) -> FrameRow {
-    let (ea, eb) = (&a.entries[i], &b.entries[j]);
+    let (ea, eb) = (&a.records[i], &b.records[j]);
     let c = ea.center;
     let (pos, rot, bc, inl) = match s {
         Some((s, inl)) => {
@@ -119,8 +119,8 @@ fn group_pair(
     rows: &mut Vec<FrameRow>,
     pooled: &mut Pooled,
 ) -> GroupReport {
-    let ca: Vec<_> = gp.iter().map(|&(i, _)| a.entries[i].center).collect();
-    let cb: Vec<_> = gp.iter().map(|&(_, j)| b.entries[j].center).collect();
+    let ca: Vec<_> = gp.iter().map(|&(i, _)| a.records[i].center).collect();
+    let cb: Vec<_> = gp.iter().map(|&(_, j)| b.records[j].center).collect();
     let names = (a.groups[ga].as_str(), b.groups[gb].as_str());
     let mut g = GroupReport {
         a_submodel: names.0.to_string(),
@@ -173,11 +173,11 @@ fn group_pair(
 /// Every posed centre of A, per A group, in frame order (for the plot).
 fn a_tracks(a: &Side) -> Vec<(String, Vec<[f64; 3]>)> {
     let mut tracks: Vec<(String, Vec<[f64; 3]>)> = a.groups.iter().map(|g| (g.clone(), Vec::new())).collect();
-    let mut order: Vec<usize> = (0..a.entries.len()).collect();
-    order.sort_by_key(|&i| (a.entries[i].frame, a.entries[i].name.clone()));
+    let mut order: Vec<usize> = (0..a.records.len()).collect();
+    order.sort_by_key(|&i| (a.records[i].frame, a.records[i].name.clone()));
     for i in order {
-        let c = a.entries[i].center;
-        tracks[a.entries[i].group].1.push([c.x, c.y, c.z]);
+        let c = a.records[i].center;
+        tracks[a.records[i].group].1.push([c.x, c.y, c.z]);
     }
     tracks
 }
@@ -196,7 +196,7 @@ pub fn compare(a: &Side, b: &Side, opts: &CompareOptions) -> Result<CompareRepor
     // Pairs per (A group, B group): each gets its own alignment.
     let mut groups: BTreeMap<(usize, usize), Vec<(usize, usize)>> = Default::default();
     for &(i, j) in &pairs {
-        groups.entry((a.entries[i].group, b.entries[j].group)).or_default().push((i, j));
+        groups.entry((a.records[i].group, b.records[j].group)).or_default().push((i, j));
     }
     let mut rows = Vec::new();
     let mut pooled = Pooled::default();
@@ -209,8 +209,8 @@ pub fn compare(a: &Side, b: &Side, opts: &CompareOptions) -> Result<CompareRepor
         b: report::summary(b),
         matched_by: how.into(),
         posed_in_both: pairs.len(),
-        only_in_a: a.entries.len() - in_a.len(),
-        only_in_b: b.entries.len() - pairs.len(),
+        only_in_a: a.records.len() - in_a.len(),
+        only_in_b: b.records.len() - pairs.len(),
         align: opts.align,
         max_error: opts.max_error,
         alignment: single,

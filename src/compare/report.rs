@@ -124,8 +124,8 @@ pub(super) fn summary(side: &Side) -> SideSummary {
     }
     SideSummary {
         path: side.path.clone(),
-        kind: side.kind,
-        posed: side.entries.len(),
+        kind: side.format,
+        posed: side.records.len(),
         submodels: side.groups.clone(),
         points3d: points,
         mean_reprojection_error_px: reproj,

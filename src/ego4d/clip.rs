@@ -5,24 +5,15 @@
 //! timing, read from the VQ file (`vq_<split>.json`, `videos[].clips[]`), and converts between
 //! the two numberings.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-#[derive(Debug, thiserror::Error)]
-pub enum ClipError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: not valid JSON: {source}")]
-    Json { path: PathBuf, source: serde_json::Error },
-    #[error("{path}: {msg}")]
-    Metadata { path: PathBuf, msg: String },
-    #[error("{0}")]
-    Invalid(String),
-}
+/// Reading the VQ metadata failed (which file, which clip, what was expected).
+pub type ClipError = crate::io_util::FileError;
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ClipError + '_ {
-    move |source| ClipError::Io { path: path.to_path_buf(), source }
+    ClipError::io(path)
 }
 
 /// One clip's timing from Ego4D's VQ metadata (`videos[].clips[]` of `vq_<split>.json`).
@@ -60,27 +51,27 @@ impl ClipMeta {
 
     /// The clip frame of canonical-video frame `video_frame`, or an error when that video frame
     /// is before the clip, after it, or between two clip frames.
-    pub fn clip_frame(&self, video_frame: u64) -> Result<u64, ClipError> {
+    pub fn clip_frame(&self, video_frame: u64) -> Result<u64, String> {
         let step = self.step();
         if video_frame < self.video_start_frame || video_frame > self.video_end_frame {
-            return Err(ClipError::Invalid(format!(
+            return Err(format!(
                 "clip {}: video frame {video_frame} is outside the clip (video frames {}..={})",
                 self.clip_uid, self.video_start_frame, self.video_end_frame
-            )));
+            ));
         }
         let off = video_frame - self.video_start_frame;
         if !off.is_multiple_of(step) {
-            return Err(ClipError::Invalid(format!(
+            return Err(format!(
                 "clip {}: video frame {video_frame} is not a clip frame (clip frames are every {step}th video \
                  frame from {})",
                 self.clip_uid, self.video_start_frame
-            )));
+            ));
         }
         Ok(off / step)
     }
 
     fn check(&self, path: &Path) -> Result<(), ClipError> {
-        let bad = |msg: String| Err(ClipError::Metadata { path: path.to_path_buf(), msg });
+        let bad = |msg: String| Err(ClipError::Format { path: path.to_path_buf(), msg });
         if !(self.clip_fps.is_finite() && self.clip_fps > 0.0) {
             return bad(format!("clip {}: clip_fps {} must be > 0", self.clip_uid, self.clip_fps));
         }
@@ -107,8 +98,8 @@ impl ClipMeta {
     pub fn read_all(path: &Path, video_fps: Option<u32>) -> Result<Vec<ClipMeta>, ClipError> {
         let text = std::fs::read_to_string(path).map_err(io_err(path))?;
         let root: serde_json::Value =
-            serde_json::from_str(&text).map_err(|source| ClipError::Json { path: path.to_path_buf(), source })?;
-        let meta_err = |msg: String| ClipError::Metadata { path: path.to_path_buf(), msg };
+            serde_json::from_str(&text).map_err(|e| ClipError::format(path, format!("not valid JSON: {e}")))?;
+        let meta_err = |msg: String| ClipError::Format { path: path.to_path_buf(), msg };
         let videos = root
             .get("videos")
             .and_then(|v| v.as_array())
@@ -179,7 +170,7 @@ impl ClipMeta {
             .filter(|(d, _)| *d <= clip_uid.len() / 3)
             .map(|(_, u)| format!(" (did you mean {u}?)"))
             .unwrap_or_default();
-        Err(ClipError::Metadata {
+        Err(ClipError::Format {
             path: path.to_path_buf(),
             msg: format!("no clip with clip_uid {clip_uid:?} among its {} clips{close}", all.len()),
         })
@@ -220,23 +211,20 @@ mod tests {
     fn metadata_errors_name_the_clip() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("vq.json");
-        std::fs::write(
-            &p,
-            r#"{"videos":[{"video_uid":"v","clips":[{"clip_uid":"abc","clip_fps":7.0,"video_start_frame":0,
-            "video_end_frame":300,"video_start_sec":0,"video_end_sec":10}]}]}"#,
-        )
-        .unwrap();
+        let one_clip = |uid: &str, fps: f64| {
+            let clip = format!(
+                r#"{{"clip_uid":"{uid}","clip_fps":{fps:?},"video_start_frame":0,"video_end_frame":300,
+                "video_start_sec":0,"video_end_sec":10}}"#
+            );
+            std::fs::write(&p, format!(r#"{{"videos":[{{"video_uid":"v","clips":[{clip}]}}]}}"#)).unwrap();
+        };
+        one_clip("abc", 7.0);
         let e = ClipMeta::read(&p, "abc", None).unwrap_err().to_string();
         assert!(e.contains("abc") && e.contains("not a multiple"), "{e}");
         std::fs::write(&p, r#"{"videos":[{"video_uid":"v","clips":[{"clip_uid":"abc","clip_fps":5.0}]}]}"#).unwrap();
         let e = ClipMeta::read(&p, "abc", None).unwrap_err().to_string();
         assert!(e.contains("video_start_frame") && e.contains("vq.json"), "{e}");
-        std::fs::write(
-            &p,
-            r#"{"videos":[{"video_uid":"v","clips":[{"clip_uid":"abcdef","clip_fps":5.0,"video_start_frame":0,
-            "video_end_frame":300,"video_start_sec":0,"video_end_sec":10}]}]}"#,
-        )
-        .unwrap();
+        one_clip("abcdef", 5.0);
         let e = ClipMeta::read(&p, "abcdeg", None).unwrap_err().to_string();
         assert!(e.contains("did you mean abcdef"), "{e}");
         assert_eq!(ClipMeta::read(&p, "abcdef", None).unwrap().video_fps, 30);

@@ -9,16 +9,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::io_util;
+use crate::io_util::{self, FileError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum IntrinsicsFileError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: not valid JSON: {source}")]
-    Json { path: PathBuf, source: serde_json::Error },
-    #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
+    /// The file cannot be read, or is not the layout above.
+    #[error(transparent)]
+    File(#[from] FileError),
     #[error("{path}: no scan {scan:?}; scans in the file: {available}")]
     NoScan { path: PathBuf, scan: String, available: String },
     #[error("{path}: cannot read the frame size: {msg}")]
@@ -84,12 +81,10 @@ pub struct ScanIntrinsicsFile {
 
 impl ScanIntrinsicsFile {
     pub fn read(path: &Path) -> Result<Self, IntrinsicsFileError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| IntrinsicsFileError::Io { path: path.to_path_buf(), source })?;
-        let root: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|source| IntrinsicsFileError::Json { path: path.to_path_buf(), source })?;
-        let entries =
-            parse_scan_table(&root).map_err(|msg| IntrinsicsFileError::Format { path: path.to_path_buf(), msg })?;
+        let text = std::fs::read_to_string(path).map_err(FileError::io(path))?;
+        let root: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| FileError::format(path, format!("not valid JSON: {e}")))?;
+        let entries = parse_scan_table(&root).map_err(|msg| FileError::format(path, msg))?;
         // The layout is Ego4D's fisheye table; an entry that says it is another model (synth
         // writes `"model": "PINHOLE"` for pinhole clips) must not become a RADIAL_FISHEYE camera.
         let mut scans = BTreeMap::new();
@@ -97,13 +92,13 @@ impl ScanIntrinsicsFile {
             let mut by_res = BTreeMap::new();
             for ((w, h), (intr, model)) in res {
                 if let Some(m) = model.filter(|m| !m.eq_ignore_ascii_case("RADIAL_FISHEYE")) {
-                    return Err(IntrinsicsFileError::Format {
+                    return Err(IntrinsicsFileError::File(FileError::Format {
                         path: path.to_path_buf(),
                         msg: format!(
                             "scan `{scan}`, resolution {w}x{h}: model {m}, but this file is read as RADIAL_FISHEYE \
                              intrinsics (f, cx, cy, k1, k2); for a {m} camera pass --camera-model and --camera-params"
                         ),
-                    });
+                    }));
                 }
                 by_res.insert((w, h), intr);
             }
@@ -114,8 +109,7 @@ impl ScanIntrinsicsFile {
 
     /// Writes the Ego4D layout (atomically).
     pub fn write(&self, path: &Path) -> Result<(), IntrinsicsFileError> {
-        io_util::write_json_atomic(path, &self.to_json())
-            .map_err(|source| IntrinsicsFileError::Io { path: path.to_path_buf(), source })
+        Ok(io_util::write_json_atomic(path, &self.to_json()).map_err(FileError::io(path))?)
     }
 
     pub fn to_json(&self) -> serde_json::Value {
@@ -213,7 +207,7 @@ impl FixedCamera {
 pub fn fixed_camera_for_images(file: &Path, scan: &str, images_dir: &Path) -> Result<FixedCamera, IntrinsicsFileError> {
     let frame_err = |msg: String| IntrinsicsFileError::Frame { path: images_dir.to_path_buf(), msg };
     let mut names: Vec<PathBuf> = std::fs::read_dir(images_dir)
-        .map_err(|source| IntrinsicsFileError::Io { path: images_dir.to_path_buf(), source })?
+        .map_err(FileError::io(images_dir))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.file_name().is_some_and(|n| crate::poses::frame_map::is_image_name(&n.to_string_lossy())))
         .collect();

@@ -1,5 +1,6 @@
 //! Small robust statistics over `f64` slices: median, mean, RMSE, max, and a summary struct
-//! that the registration and comparison reports share. NaNs are ignored.
+//! that the registration and comparison reports share. NaNs are ignored, except by
+//! [`median_in_place`], the one median the others use (numpy's, for depth and intrinsics).
 
 use serde::{Deserialize, Serialize};
 
@@ -7,12 +8,23 @@ use serde::{Deserialize, Serialize};
 /// there are none.
 pub fn median(values: &[f64]) -> Option<f64> {
     let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
+    median_in_place(&mut v)
+}
+
+/// numpy's median of every value, reordering `vals` (a selection, not a sort): the middle
+/// value, or the mean of the two middle values; `None` when empty.
+pub fn median_in_place(vals: &mut [f64]) -> Option<f64> {
+    let n = vals.len();
+    if n == 0 {
         return None;
     }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    let (_, hi, _) = vals.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
+    let hi = *hi;
+    if n % 2 == 1 {
+        return Some(hi);
+    }
+    let lo = vals[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    Some((lo + hi) / 2.0)
 }
 
 pub fn mean(values: &[f64]) -> Option<f64> {

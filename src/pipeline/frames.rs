@@ -41,10 +41,9 @@ pub enum FramesError {
     Spawn { program: String, source: std::io::Error },
     #[error("{program} failed on {input} ({status}): {tail}")]
     Failed { program: String, input: PathBuf, status: String, tail: String },
+    /// Reading the clip metadata or a frame map.
     #[error(transparent)]
-    Clip(#[from] crate::ego4d::clip::ClipError),
-    #[error(transparent)]
-    FrameMap(#[from] crate::poses::frame_map::FrameMapError),
+    File(#[from] crate::io_util::FileError),
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> FramesError + '_ {

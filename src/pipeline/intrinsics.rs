@@ -326,10 +326,9 @@ impl IntrinsicsReport {
 
 pub const REPORT_JSON: &str = "intrinsics_report.json";
 
+/// The median (NaN for no values).
 fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    crate::geometry::robust::median_in_place(&mut v).unwrap_or(f64::NAN)
 }
 
 /// Per-parameter median (like Ego4D's `get_median_intrinsics.py`).

@@ -16,16 +16,11 @@ use crate::io_util;
 /// The file name of the frame map inside a workspace or output folder.
 pub const FRAMES_JSON: &str = "frames.json";
 
-#[derive(Debug, thiserror::Error)]
-pub enum FrameMapError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
-}
+/// Reading a frame map (or listing an image folder) failed.
+pub type FrameMapError = crate::io_util::FileError;
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> FrameMapError + '_ {
-    move |source| FrameMapError::Io { path: path.to_path_buf(), source }
+    FrameMapError::io(path)
 }
 
 /// The video frame index a file name stands for: the last run of digits in its stem

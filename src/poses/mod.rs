@@ -10,7 +10,7 @@ pub mod formats;
 pub mod frame_map;
 mod source;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
@@ -21,20 +21,17 @@ pub use formats::npy::{NPY_GOOD, NPY_POSES, npy_bytes};
 pub use frame_map::{FrameIndex, frame_index_from_name};
 pub use source::{PoseRecord, PoseSource, ReadOptions};
 
-#[derive(Debug, thiserror::Error)]
-pub enum PoseError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
-}
+/// Reading a pose file failed (which file, which record, what was expected).
+pub type PoseError = crate::io_util::FileError;
+
+pub(crate) use crate::io_util::FileError;
 
 pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> PoseError + '_ {
-    move |source| PoseError::Io { path: path.to_path_buf(), source }
+    FileError::io(path)
 }
 
 pub(crate) fn fmt_err(path: &Path, msg: impl Into<String>) -> PoseError {
-    PoseError::Format { path: path.to_path_buf(), msg: msg.into() }
+    FileError::format(path, msg)
 }
 
 /// One frame's pose.

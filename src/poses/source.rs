@@ -38,6 +38,21 @@ pub struct PoseRecord {
     pub source: String,
 }
 
+impl PoseRecord {
+    /// A pose named by an image (or a timestamp), in group 0 until a reader says otherwise.
+    pub fn named(name: &str, center: Vector3<f64>, cam_from_world: Option<Rigid3>, source: &str) -> Self {
+        Self {
+            name: Some(name.to_string()),
+            frame: None,
+            cam_from_world,
+            center,
+            good: true,
+            group: 0,
+            source: source.to_string(),
+        }
+    }
+}
+
 /// How to read a source.
 #[derive(Clone, Debug, Default)]
 pub struct ReadOptions {
@@ -82,18 +97,28 @@ fn table_records(table: &PoseTable) -> Vec<PoseRecord> {
 }
 
 impl PoseSource {
-    /// Reads `path` in whichever format it is (see [`formats`]).
-    pub fn read(path: &Path, opts: &ReadOptions) -> Result<Self, PoseError> {
-        let format = PoseFormat::detect(path)?;
-        let mut s = Self {
+    /// Records already in memory, in one group.
+    pub fn from_records(records: Vec<PoseRecord>, format: PoseFormat, path: &Path) -> Self {
+        Self {
             path: path.to_path_buf(),
             format,
             groups: vec!["0".into()],
-            records: Vec::new(),
+            records,
             num_frames: 0,
             clip_uid: None,
             models: None,
-        };
+        }
+    }
+
+    /// Every posed frame of a table (with its `good` flag).
+    pub fn from_table(table: &PoseTable, format: PoseFormat, path: &Path) -> Self {
+        Self { num_frames: table.len(), ..Self::from_records(table_records(table), format, path) }
+    }
+
+    /// Reads `path` in whichever format it is (see [`formats`]).
+    pub fn read(path: &Path, opts: &ReadOptions) -> Result<Self, PoseError> {
+        let format = PoseFormat::detect(path)?;
+        let mut s = Self::from_records(Vec::new(), format, path);
         let table = |t: PoseTable, s: &mut Self| {
             s.records = table_records(&t);
             s.num_frames = t.len();

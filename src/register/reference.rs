@@ -7,25 +7,16 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-use crate::geometry::Rigid3;
-use crate::poses::{FrameIndex, PoseFormat, PoseSource, PoseTable, ReadOptions};
-use nalgebra::Vector3;
+use crate::poses::{FrameIndex, PoseFormat, PoseRecord, PoseSource, PoseTable, ReadOptions};
 
 pub type ReferenceError = crate::poses::PoseError;
 
 /// Which file the reference came from.
 pub type ReferenceKind = PoseFormat;
 
-/// One reference pose.
-#[derive(Clone, Debug)]
-pub struct RefPose {
-    /// Camera centre in the world frame.
-    pub center: Vector3<f64>,
-    /// The full pose when the reference has rotations.
-    pub cam_from_world: Option<Rigid3>,
-    /// Passed the reference's own filter (Ego4D's `good_pose_reprojection`).
-    pub good: bool,
-}
+/// One reference pose: its centre, its rotation when the reference has rotations, and whether
+/// it passed the reference's own filter (Ego4D's `good_pose_reprojection`).
+pub type RefPose = PoseRecord;
 
 #[derive(Clone, Debug)]
 pub struct Reference {
@@ -44,44 +35,16 @@ pub struct Reference {
 impl Reference {
     /// From a per-frame pose table (every posed frame, with its `good` flag).
     pub fn from_table(table: &PoseTable, kind: ReferenceKind, path: &Path) -> Self {
-        let by_frame = table
-            .frames
-            .iter()
-            .enumerate()
-            .filter_map(|(i, f)| {
-                f.as_ref().map(|p| {
-                    (
-                        i,
-                        RefPose {
-                            center: p.cam_from_world.center(),
-                            cam_from_world: Some(p.cam_from_world),
-                            good: p.good,
-                        },
-                    )
-                })
-            })
-            .collect();
-        Self {
-            kind,
-            path: path.to_path_buf(),
-            by_frame,
-            by_name: HashMap::new(),
-            num_frames: table.len(),
-            clip_uid: None,
-        }
+        Self::from_source(&PoseSource::from_table(table, kind, path))
     }
 
     /// From named poses (each gets a frame index too when its name has one).
     pub fn from_named(named: Vec<(String, RefPose)>, kind: ReferenceKind, path: &Path, frames: &FrameIndex) -> Self {
-        let mut by_frame = BTreeMap::new();
-        let mut by_name = HashMap::new();
-        for (name, pose) in named {
-            if let Some(f) = frames.frame_of(&name) {
-                by_frame.entry(f).or_insert_with(|| pose.clone());
-            }
-            by_name.insert(name, pose);
-        }
-        Self { kind, path: path.to_path_buf(), by_frame, by_name, num_frames: 0, clip_uid: None }
+        let records = named
+            .into_iter()
+            .map(|(name, pose)| RefPose { name: Some(name.clone()), frame: frames.frame_of(&name), ..pose })
+            .collect();
+        Self::from_source(&PoseSource::from_records(records, kind, path))
     }
 
     /// Reads any pose file [`PoseSource`] reads (docs/poses.md), in one world frame (a `sparse/`
@@ -99,12 +62,11 @@ impl Reference {
         let mut by_frame = BTreeMap::new();
         let mut by_name = HashMap::new();
         for r in &source.records {
-            let pose = RefPose { center: r.center, cam_from_world: r.cam_from_world, good: r.good };
             if let Some(f) = r.frame {
-                by_frame.entry(f).or_insert_with(|| pose.clone());
+                by_frame.entry(f).or_insert_with(|| r.clone());
             }
             if let Some(n) = &r.name {
-                by_name.insert(n.clone(), pose);
+                by_name.insert(n.clone(), r.clone());
             }
         }
         Self {
@@ -139,6 +101,7 @@ impl Reference {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     #[test]
     fn centers_file_errors_name_the_line() {

@@ -7,7 +7,7 @@
 //! in; the world (Matterport scan) frame of the poses is the annotation frame turned by
 //! Rz(−90°), Ego4D's `Rz_90`: (x, y, z) → (y, −x, z). The `mp_*` keys are in that world frame.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -15,10 +15,9 @@ use serde_json::{Map, Value};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AnnotationError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
+    /// The file cannot be read or is not the annotation layout.
+    #[error(transparent)]
+    File(#[from] crate::io_util::FileError),
     #[error("{query}: {msg}")]
     Query { query: String, msg: String },
 }
@@ -132,8 +131,9 @@ impl std::fmt::Display for QueryKey {
 
 impl AnnotationFile {
     pub fn read(path: &Path) -> Result<Self, AnnotationError> {
-        let text = std::fs::read_to_string(path).map_err(|source| AnnotationError::Io { path: path.into(), source })?;
-        Self::parse(&text).map_err(|msg| AnnotationError::Format { path: path.into(), msg })
+        use crate::io_util::FileError;
+        let text = std::fs::read_to_string(path).map_err(FileError::io(path))?;
+        Ok(Self::parse(&text).map_err(|msg| FileError::format(path, msg))?)
     }
 
     pub fn parse(text: &str) -> Result<Self, String> {

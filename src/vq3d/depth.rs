@@ -7,13 +7,8 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-#[derive(Debug, thiserror::Error)]
-pub enum DepthError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
-}
+/// Reading an input file failed.
+pub type DepthError = crate::io_util::FileError;
 
 fn fmt_err(path: &Path, msg: impl Into<String>) -> DepthError {
     DepthError::Format { path: path.into(), msg: msg.into() }
@@ -104,21 +99,6 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// numpy's median: the middle value, or the mean of the two middle values.
-pub fn median(vals: &mut [f64]) -> Option<f64> {
-    let n = vals.len();
-    if n == 0 {
-        return None;
-    }
-    let (_, hi, _) = vals.select_nth_unstable_by(n / 2, |a, b| a.total_cmp(b));
-    let hi = *hi;
-    if n % 2 == 1 {
-        return Some(hi);
-    }
-    let lo = vals[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    Some((lo + hi) / 2.0)
-}
-
 /// Reads a PFM (`Pf` grey or `PF` colour, first channel) into top-row-first values, unscaled.
 pub fn read_pfm(path: &Path) -> Result<DepthMap, DepthError> {
     let bytes = std::fs::read(path).map_err(|source| DepthError::Io { path: path.into(), source })?;
@@ -166,7 +146,7 @@ pub fn parse_pfm(bytes: &[u8]) -> Result<DepthMap, String> {
 
 /// Writes a grey little-endian PFM (bottom row first).
 pub fn pfm_bytes(map: &DepthMap) -> Vec<u8> {
-    let mut out = format!("Pf\n{} {}\n-1\n", map.width, map.height).into_bytes();
+    let mut out = format!("Pf\n{} {}\n-1.000000\n", map.width, map.height).into_bytes();
     for row in (0..map.height).rev() {
         for v in &map.data[row * map.width..(row + 1) * map.width] {
             out.extend_from_slice(&v.to_le_bytes());
@@ -290,8 +270,9 @@ mod tests {
 
     #[test]
     fn median_and_resize() {
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        use crate::geometry::robust::median_in_place;
+        assert_eq!(median_in_place(&mut [3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median_in_place(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
         let m = DepthMap { width: 2, height: 2, data: vec![0.0, 1.0, 2.0, 3.0] };
         let r = m.resized(3, 3);
         assert_eq!(r.data, vec![0.0, 0.5, 1.0, 1.0, 1.5, 2.0, 2.0, 2.5, 3.0]);
@@ -303,6 +284,7 @@ mod tests {
 
     #[test]
     fn box_median_skips_invalid_depths_like_a_filtered_median() {
+        use crate::geometry::robust::median_in_place;
         let bad = [0.0, -0.0, -1.5, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN];
         let mut seed = 12345u64;
         for case in 0..300 {
@@ -320,7 +302,11 @@ mod tests {
                 .collect();
             let m = DepthMap { width: w, height: h, data: data.clone() };
             let mut valid: Vec<f64> = data.iter().filter(|d| d.is_finite() && **d > 0.0).map(|&d| d as f64).collect();
-            assert_eq!(m.box_median(0.0, w as f64, 0.0, h as f64), median(&mut valid), "case {case}: {data:?}");
+            assert_eq!(
+                m.box_median(0.0, w as f64, 0.0, h as f64),
+                median_in_place(&mut valid),
+                "case {case}: {data:?}"
+            );
         }
     }
 }

@@ -6,7 +6,7 @@
 //! ([`crate::ego4d::intrinsics::parse_scan_table`]).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde_json::Value;
 
@@ -14,13 +14,8 @@ use crate::colmap::camera_models::CameraModel;
 use crate::colmap::model::Camera;
 use crate::ego4d::intrinsics::{FisheyeIntrinsics, parse_scan_table, resolution_key};
 
-#[derive(Debug, thiserror::Error)]
-pub enum IntrinsicsError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
-}
+/// Reading an input file failed.
+pub type IntrinsicsError = crate::io_util::FileError;
 
 fn fmt_err(path: &Path, msg: impl Into<String>) -> IntrinsicsError {
     IntrinsicsError::Format { path: path.into(), msg: msg.into() }
@@ -48,37 +43,11 @@ pub fn ego4d_camera(e: &FisheyeIntrinsics, model: Option<&str>, w: u64, h: u64) 
     Ok(Camera { id: 1, model, width: w, height: h, params })
 }
 
-/// Reads `cameras.txt` (COLMAP's text layout).
+/// Reads a `cameras.txt` file (COLMAP's text layout) with the model's own text reader.
 pub fn read_cameras_txt(path: &Path) -> Result<Vec<Camera>, IntrinsicsError> {
-    let text = std::fs::read_to_string(path).map_err(|source| IntrinsicsError::Io { path: path.into(), source })?;
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let t: Vec<&str> = line.split_whitespace().collect();
-        let bad = || fmt_err(path, format!("line {}: expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS[]", i + 1));
-        if t.len() < 4 {
-            return Err(bad());
-        }
-        let model = CameraModel::from_name(t[1]).ok_or_else(bad)?;
-        let params: Vec<f64> = t[4..].iter().map(|s| s.parse()).collect::<Result<_, _>>().map_err(|_| bad())?;
-        if params.len() != model.num_params() {
-            return Err(fmt_err(
-                path,
-                format!("line {}: {model} needs {} parameters, found {}", i + 1, model.num_params(), params.len()),
-            ));
-        }
-        out.push(Camera {
-            id: t[0].parse().map_err(|_| bad())?,
-            model,
-            width: t[2].parse().map_err(|_| bad())?,
-            height: t[3].parse().map_err(|_| bad())?,
-            params,
-        });
-    }
-    Ok(out)
+    let bytes = std::fs::read(path).map_err(|source| IntrinsicsError::Io { path: path.into(), source })?;
+    let cams = crate::colmap::model::text::parse_cameras(&bytes).map_err(|e| fmt_err(path, e.to_string()))?;
+    Ok(cams.into_values().collect())
 }
 
 /// The cameras of a COLMAP model folder (binary or text).

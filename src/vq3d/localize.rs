@@ -18,10 +18,11 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
 
-use super::depth::{DepthError, DepthStore, median};
+use super::depth::{DepthError, DepthStore};
 use super::tracks::{Track, TrackBox};
 use crate::colmap::model::{Camera, Reconstruction};
 use crate::geometry::Rigid3;
+use crate::geometry::robust::median_in_place as median;
 use crate::poses::PoseTable;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]

@@ -13,20 +13,15 @@
 //! frame; when two records match one query, the later one wins (as there), and it is counted.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use super::annotations::{AnnotationFile, QueryKey};
 
-#[derive(Debug, thiserror::Error)]
-pub enum TrackError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {msg}")]
-    Format { path: PathBuf, msg: String },
-}
+/// Reading an input file failed.
+pub type TrackError = crate::io_util::FileError;
 
 fn read_json(path: &Path) -> Result<Value, TrackError> {
     let text = std::fs::read_to_string(path).map_err(|source| TrackError::Io { path: path.into(), source })?;

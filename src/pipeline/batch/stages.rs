@@ -15,8 +15,6 @@
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
-use sha2::{Digest, Sha256};
-
 use super::{ClipInput, StageCtx, StageFailure, StageFuture, StageOutput, StageRunner};
 use crate::pipeline::batch::Stage;
 use crate::pipeline::reconstruct::ReconstructOptions;
@@ -169,10 +167,9 @@ fn stamp(p: &Path) -> String {
 
 impl StageRunner for PipelineRunner {
     fn fingerprint(&self, stage: Stage, ctx: &StageCtx) -> String {
-        let mut h = Sha256::new();
+        let mut h = crate::fingerprint::Fingerprint::new(stage.name());
         for a in child_args(stage, ctx) {
-            h.update(a.as_encoded_bytes());
-            h.update([0]);
+            h.field_bytes(a.as_encoded_bytes());
         }
         let c = &ctx.clip;
         let inputs: Vec<&PathBuf> = match stage {
@@ -187,9 +184,9 @@ impl StageRunner for PipelineRunner {
             Stage::Evaluate => vec![],
         };
         for p in inputs {
-            h.update(stamp(p).as_bytes());
+            h.field(&stamp(p));
         }
-        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+        h.finish()
     }
 
     fn resumes_itself(&self, stage: Stage) -> bool {

@@ -7,7 +7,6 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 pub const MANIFEST: &str = "manifest.json";
 
@@ -55,48 +54,11 @@ impl Manifest {
     }
 }
 
-/// Incremental SHA-256 over tagged fields (each field length-prefixed, so that field
-/// boundaries cannot be confused).
-#[derive(Clone, Default)]
-pub struct Fingerprint(Sha256);
-
-impl Fingerprint {
-    pub fn new(tag: &str) -> Self {
-        let mut f = Self(Sha256::new());
-        f.field(tag);
-        f
-    }
-
-    pub fn field(&mut self, s: &str) -> &mut Self {
-        self.0.update((s.len() as u64).to_le_bytes());
-        self.0.update(s.as_bytes());
-        self
-    }
-
-    pub fn finish(self) -> String {
-        self.0.finalize().iter().map(|b| format!("{b:02x}")).collect()
-    }
-}
+pub use crate::fingerprint::Fingerprint;
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn fingerprints_separate_fields() {
-        let a = {
-            let mut f = Fingerprint::new("x");
-            f.field("ab").field("c");
-            f.finish()
-        };
-        let b = {
-            let mut f = Fingerprint::new("x");
-            f.field("a").field("bc");
-            f.finish()
-        };
-        assert_ne!(a, b);
-        assert_eq!(a.len(), 64);
-    }
 
     #[test]
     fn manifest_roundtrip_and_corrupt_file() {

@@ -27,15 +27,7 @@ pub fn read(path: &Path) -> Result<Vec<PoseRecord>, PoseError> {
         if !seen.insert(parts[0]) {
             return Err(fmt_err(path, format!("line {line}: image {} is listed twice", parts[0])));
         }
-        out.push(PoseRecord {
-            name: Some(parts[0].to_string()),
-            frame: None,
-            cam_from_world: None,
-            center: Vector3::new(xyz[0], xyz[1], xyz[2]),
-            good: true,
-            group: 0,
-            source: "centers".into(),
-        });
+        out.push(PoseRecord::named(parts[0], Vector3::new(xyz[0], xyz[1], xyz[2]), None, "centers"));
     }
     if out.is_empty() {
         return Err(fmt_err(path, "no `name X Y Z` lines (not a pose file this tool knows)"));

@@ -37,15 +37,9 @@ pub fn records(models: &[(String, Reconstruction)]) -> Vec<PoseRecord> {
     let mut out = Vec::new();
     for (g, (name, rec)) in models.iter().enumerate() {
         for im in rec.images.values() {
-            out.push(PoseRecord {
-                name: Some(im.name.clone()),
-                frame: None,
-                cam_from_world: Some(im.cam_from_world),
-                center: im.cam_from_world.center(),
-                good: true,
-                group: g,
-                source: format!("submodel:{name}"),
-            });
+            let pose = Some(im.cam_from_world);
+            let source = format!("submodel:{name}");
+            out.push(PoseRecord { group: g, ..PoseRecord::named(&im.name, im.cam_from_world.center(), pose, &source) });
         }
     }
     out

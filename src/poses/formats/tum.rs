@@ -37,15 +37,10 @@ pub fn read(path: &Path, fps: Option<f64>) -> Result<Vec<PoseRecord>, PoseError>
             None if ts >= 0.0 && ts.fract() == 0.0 => Some(ts as usize),
             None => None,
         };
-        let cam_from_world = world_from_cam.inverse();
+        let cam_from_world = Some(world_from_cam.inverse());
         out.push(PoseRecord {
-            name: Some(parts[0].to_string()),
             frame,
-            cam_from_world: Some(cam_from_world),
-            center: world_from_cam.translation,
-            good: true,
-            group: 0,
-            source: "tum".into(),
+            ..PoseRecord::named(parts[0], world_from_cam.translation, cam_from_world, "tum")
         });
     }
     if out.is_empty() {
