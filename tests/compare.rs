@@ -289,6 +289,52 @@ fn bad_input_is_a_clear_error() {
     assert!(!plot.exists());
 }
 
+/// Writes camera centres as `name X Y Z` lines (frame index in the name).
+fn write_centres(path: &Path, poses: &[(usize, Rigid3)]) {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    writeln!(f, "# name X Y Z").unwrap();
+    for (i, p) in poses {
+        let c = p.center();
+        writeln!(f, "frame_{i:06}.jpg {:.17e} {:.17e} {:.17e}", c.x, c.y, c.z).unwrap();
+    }
+}
+
+/// Centre lists (`register`'s centres-only reference) are a side like any other: matched by the
+/// frame in their names, aligned on centres, with rotation errors and RPE left out (no pair has
+/// rotations on both sides), in either position.
+#[test]
+fn centre_lists_compare_on_centres_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt = trajectory(400, 81);
+    let s = truth();
+    write_json(&dir.path().join("a.json"), &gt);
+    let b: Vec<_> = gt.iter().enumerate().map(|(i, p)| (i, moved(p, &s, Vector3::zeros()))).collect();
+    write_centres(&dir.path().join("b.txt"), &b[..300]);
+    let (a, bp) = (dir.path().join("a.json"), dir.path().join("b.txt"));
+    for (x, y) in [(&a, &bp), (&bp, &a)] {
+        let r = run_json(&["compare", x.to_str().unwrap(), y.to_str().unwrap(), "--json"]);
+        assert_eq!(r["posed_in_both"], 300, "{r}");
+        assert_eq!(r["matched_by"], "frame");
+        let kinds = [r["a"]["kind"].as_str().unwrap(), r["b"]["kind"].as_str().unwrap()];
+        assert!(kinds.contains(&"centers") && kinds.contains(&"poses-json"), "{kinds:?}");
+        assert_eq!(r["ate"]["count"], 300);
+        assert!(r["ate"]["rmse"].as_f64().unwrap() < 1e-6, "{r}");
+        assert_eq!(r["rotation_error_deg"]["count"], 0);
+        assert_eq!(r["rpe"]["pairs"], 0);
+    }
+    let r = run_json(&["compare", a.to_str().unwrap(), bp.to_str().unwrap(), "--json"]);
+    let scale = r["alignment"]["a_from_b"]["scale"].as_f64().unwrap();
+    assert!((scale - 1.0 / s.scale).abs() < 1e-6, "{scale}");
+    // A malformed centre line names the file and the line.
+    std::fs::write(&bp, "frame_000001.jpg 1 2 3\nframe_000002.jpg 1 2\n").unwrap();
+    let o = common::run_bin(["compare", a.to_str().unwrap(), bp.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("b.txt") && err.contains("line 2") && err.contains("name X Y Z"),
+        "{err}"
+    );
+}
+
 /// Copies a workspace's files so that `reconstruct` can run again in the copy.
 fn copy_dir(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
@@ -430,4 +476,61 @@ fn reconstruction_vs_ground_truth_agrees_with_reconstructs_own_figure() {
         (reverse_m - reverse_expected).abs() <= 1e-6 * reverse_expected,
         "reverse compare {reverse_m} m vs {reverse_expected} m expected from reconstruct's {own} m"
     );
+}
+
+/// `reconstruct --ground-truth` takes every pose format: the cached `fast` reconstruction of
+/// the 60-frame clip, rerun (every COLMAP stage reused) with the clip's truth as our poses JSON,
+/// as the `gt/sparse` folder of its one sub-model, as a TUM trajectory and as a centre list,
+/// gives the same figure each time; a `sparse/` folder of two sub-models is refused.
+#[test]
+fn ground_truth_in_every_pose_format_gives_the_same_figure() {
+    if !common::require_colmap("ground_truth_in_every_pose_format") {
+        return;
+    }
+    let clip = common::clip60();
+    let cached = common::clip60_fast();
+    let dir = tempfile::tempdir().unwrap();
+    let ws = dir.path().join("ws");
+    copy_dir(&cached, &ws);
+    let gt = PoseTable::read_json(&clip.join("gt/poses.json")).unwrap();
+    let posed: Vec<(usize, Rigid3)> = (0..gt.len()).filter_map(|f| gt.pose(f, false).map(|p| (f, *p))).collect();
+    write_tum(&dir.path().join("gt_tum.txt"), &posed);
+    write_centres(&dir.path().join("gt_centres.txt"), &posed);
+    let run = |truth: &Path| -> Result<serde_json::Value, String> {
+        let o = common::run_bin([
+            "reconstruct".as_ref(),
+            "--images".as_ref(),
+            clip.join("images").as_os_str(),
+            "--workspace".as_ref(),
+            ws.as_os_str(),
+            "--profile".as_ref(),
+            "fast".as_ref(),
+            "--ground-truth".as_ref(),
+            truth.as_os_str(),
+            "--no-progress".as_ref(),
+            "--json".as_ref(),
+        ]);
+        if !o.status.success() {
+            return Err(String::from_utf8_lossy(&o.stderr).into_owned());
+        }
+        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert!(r["stages"].as_array().unwrap().iter().all(|s| s["reused"] == true), "a COLMAP stage ran: {r}");
+        Ok(r["ground_truth"].clone())
+    };
+    let base = run(&clip.join("gt/poses.json")).unwrap();
+    let rmse = base["centre_rmse"].as_f64().unwrap();
+    assert!(base["matched"].as_u64().unwrap() >= 57, "{base}");
+    for truth in [clip.join("gt/sparse"), dir.path().join("gt_tum.txt"), dir.path().join("gt_centres.txt")] {
+        let g = run(&truth).unwrap();
+        assert_eq!(g["matched"], base["matched"], "{}: {g}", truth.display());
+        assert_eq!(g["unmatched"], base["unmatched"], "{}: {g}", truth.display());
+        let r = g["centre_rmse"].as_f64().unwrap();
+        assert!((r - rmse).abs() <= 1e-9 * rmse, "{}: {r} vs {rmse}", truth.display());
+    }
+    // Two sub-models are two frames: refused, naming them, before any stage runs.
+    let two = dir.path().join("two");
+    copy_dir(&clip.join("gt/sparse/0"), &two.join("0"));
+    copy_dir(&clip.join("gt/sparse/0"), &two.join("1"));
+    let e = run(&two).unwrap_err();
+    assert!(e.contains("--ground-truth") && e.contains("2 sub-models") && e.contains("one world frame"), "{e}");
 }

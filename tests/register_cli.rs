@@ -190,3 +190,91 @@ fn register_bad_input_fails_cleanly_without_outputs() {
     assert!(!o.status.success() && err.contains("--max-error"), "{err}");
     assert!(!out.exists());
 }
+
+/// Writes a pose table's posed frames as a TUM trajectory (timestamp = frame index).
+fn write_tum(path: &Path, table: &PoseTable) {
+    use std::io::Write;
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    for (i, p) in table.frames.iter().enumerate().filter_map(|(i, p)| p.as_ref().map(|p| (i, p))) {
+        let w = p.cam_from_world.inverse();
+        let q = w.rotation.quaternion();
+        let t = w.translation;
+        writeln!(f, "{i} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", t.x, t.y, t.z, q.i, q.j, q.k, q.w)
+            .unwrap();
+    }
+}
+
+fn register_json(dir: &Path, reference: &Path, out: &str) -> serde_json::Value {
+    let stdout = common::run_ok([
+        "register",
+        "--model",
+        dir.join("sparse").to_str().unwrap(),
+        "--reference",
+        reference.to_str().unwrap(),
+        "--out",
+        dir.join(out).to_str().unwrap(),
+        "--num-frames",
+        "420",
+        "--json",
+    ]);
+    serde_json::from_str(&stdout).unwrap()
+}
+
+/// `--reference` takes every pose format: the reference as a TUM trajectory registers exactly
+/// like the same poses as the npy pair; the truth as a COLMAP `sparse/` folder of one sub-model
+/// registers every segment onto it; a `sparse/` folder of two sub-models is refused.
+#[test]
+fn tum_and_sparse_folder_references_register_like_the_npy_pair() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt = setup(dir.path());
+    let table = PoseTable::read_npy(&dir.path().join("ref")).unwrap();
+    write_tum(&dir.path().join("ref.txt"), &table);
+    let npy = register_json(dir.path(), &dir.path().join("ref"), "out_npy");
+    let tum = register_json(dir.path(), &dir.path().join("ref.txt"), "out_tum");
+    assert_eq!((npy["reference_kind"].as_str(), tum["reference_kind"].as_str()), (Some("npy"), Some("tum")));
+    let (a, b) = (npy["submodels"].as_array().unwrap(), tum["submodels"].as_array().unwrap());
+    assert_eq!(a.len(), 4);
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x["registered"], y["registered"], "{x}\n{y}");
+        assert_eq!(x["num_common"], y["num_common"]);
+        assert_eq!(x["num_inliers"], y["num_inliers"]);
+        if x["registered"] == true {
+            let (sx, sy) = (&x["world_from_model"]["scale"], &y["world_from_model"]["scale"]);
+            assert!((sx.as_f64().unwrap() - sy.as_f64().unwrap()).abs() < 1e-9, "{sx} vs {sy}");
+        }
+    }
+    assert_eq!(npy["frames_posed"], tum["frames_posed"]);
+
+    // The truth as a sparse folder with one sub-model (images frame_%06d.jpg): every segment
+    // with three or more frames registers (not 2, which holds two frames), on the truth.
+    let truth = dir.path().join("truth_sparse");
+    let world = vq3d_colmap::geometry::Sim3::identity();
+    write_model_bin(&submodel(&gt, 0..400, &world), &truth.join("0")).unwrap();
+    let r = register_json(dir.path(), &truth, "out_sparse");
+    assert_eq!(r["reference_kind"], "colmap");
+    let subs = r["submodels"].as_array().unwrap();
+    let registered: Vec<&str> =
+        subs.iter().filter(|s| s["registered"] == true).map(|s| s["name"].as_str().unwrap()).collect();
+    assert_eq!(registered, ["0", "1", "3"], "{r}");
+    for k in registered {
+        for im in read_model(&dir.path().join("out_sparse/models").join(k)).unwrap().images.values() {
+            let f = vq3d_colmap::poses::frame_index_from_name(&im.name).unwrap();
+            let (e, rot) = pose_error(&im.cam_from_world, &gt[f]);
+            assert!(e < 1e-6 && rot < 1e-6, "model {k} frame {f}: {e} m {rot}°");
+        }
+    }
+    write_model_bin(&submodel(&gt, 0..100, &world), &truth.join("1")).unwrap();
+    let out = dir.path().join("out_two");
+    let o = common::run_bin([
+        "register",
+        "--model",
+        dir.path().join("sparse").to_str().unwrap(),
+        "--reference",
+        truth.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("2 sub-models") && err.contains("truth_sparse"), "{err}");
+    assert!(!out.exists());
+}

@@ -483,3 +483,51 @@ fn bad_inputs_fail_clearly_without_output() {
     assert!(named && (err.contains("truncated") || err.contains("not an npy file")), "{err}");
     assert!(!out.exists());
 }
+
+/// `--poses` takes every pose format with rotations and frames: the true poses as a TUM
+/// trajectory and as a COLMAP model (images `color_%07d.jpg`) answer every query like our
+/// poses JSON does (the same L2 to 1e-9 m); a centre list cannot pose a frame, and every query
+/// is left unanswered with that reason.
+#[test]
+fn poses_as_tum_or_a_colmap_model_answer_like_poses_json() {
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let s = scene(pinhole());
+    write_clip(&s, dir.path(), &mut Lcg(7));
+    let summary = run_localize(dir.path(), &dir.path().join("poses.json"), &[]);
+    assert_eq!(summary["answered"], 12, "{summary}");
+    let l2 = scores(dir.path(), "egoloc")["l2"].as_f64().unwrap();
+    let tum = dir.path().join("poses_tum.txt");
+    let mut f = std::io::BufWriter::new(std::fs::File::create(&tum).unwrap());
+    let mut rec = Reconstruction::default();
+    rec.cameras.insert(1, pinhole());
+    let mut centres = String::new();
+    for (i, p) in s.poses.iter().enumerate() {
+        let w = p.inverse();
+        let (q, t) = (w.rotation.quaternion(), w.translation);
+        writeln!(f, "{i} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", t.x, t.y, t.z, q.i, q.j, q.k, q.w)
+            .unwrap();
+        let name = format!("color_{i:07}.jpg");
+        centres += &format!("{name} {} {} {}\n", t.x, t.y, t.z);
+        let img = Image { id: i as u32 + 1, cam_from_world: *p, camera_id: 1, name, points2d: vec![] };
+        rec.images.insert(img.id, img);
+    }
+    drop(f);
+    let model = dir.path().join("model");
+    vq3d_colmap::colmap::model::write_model_bin(&rec, &model).unwrap();
+    for poses in [&tum, &model] {
+        let summary = run_localize(dir.path(), poses, &[]);
+        assert_eq!(summary["answered"], 12, "{}: {summary}", poses.display());
+        assert_eq!(summary["by_source"]["map"], 12, "{}: {summary}", poses.display());
+        let e = scores(dir.path(), "egoloc");
+        assert_eq!(e["succ"].as_f64(), Some(100.0), "{}: {e}", poses.display());
+        assert!((e["l2"].as_f64().unwrap() - l2).abs() < 1e-9, "{}: {e} vs {l2}", poses.display());
+    }
+    let geo = dir.path().join("centres.txt");
+    std::fs::write(&geo, centres).unwrap();
+    let summary = run_localize(dir.path(), &geo, &[]);
+    assert_eq!(summary["answered"], 0, "{summary}");
+    assert_eq!(summary["unanswered"]["clip inputs missing"], 12, "{summary}");
+    let pred = std::fs::read_to_string(dir.path().join("pred.json")).unwrap();
+    assert!(pred.contains("centres.txt") && pred.contains("rotations are needed"), "{pred}");
+}
