@@ -6,3 +6,4 @@ pub mod intrinsics;
 pub mod limits;
 pub mod lock;
 pub mod reconstruct;
+pub mod sharpness;
