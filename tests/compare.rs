@@ -349,6 +349,21 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
+/// `reconstruct` of the clip's images into `ws` (the cached `fast` workspace) with
+/// `--ground-truth truth`, as JSON; every COLMAP stage must be reused.
+fn reconstruct_with_truth(clip: &Path, ws: &Path, truth: &Path) -> Result<serde_json::Value, String> {
+    let images = clip.join("images");
+    let args = ["reconstruct", "--images", images.to_str().unwrap(), "--workspace", ws.to_str().unwrap()];
+    let more = ["--profile", "fast", "--ground-truth", truth.to_str().unwrap(), "--no-progress", "--json"];
+    let o = common::run_bin(args.iter().chain(&more));
+    if !o.status.success() {
+        return Err(String::from_utf8_lossy(&o.stderr).into_owned());
+    }
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(r["stages"].as_array().unwrap().iter().all(|s| s["reused"] == true), "a COLMAP stage ran: {r}");
+    Ok(r)
+}
+
 /// The reconstruct issue's accuracy figure three ways on the cached `fast` reconstruction of the
 /// canonical 60-frame clip (no COLMAP stage runs here: the rerun with `--ground-truth` reuses
 /// every stage): `reconstruct`'s own `report.json` `ground_truth.centre_rmse` (each sub-model
@@ -373,21 +388,7 @@ fn reconstruction_vs_ground_truth_agrees_with_reconstructs_own_figure() {
     let ws = dir.path().join("ws");
     copy_dir(&cached, &ws);
     let gt_model = clip.join("gt/sparse/0");
-    let out = common::run_ok([
-        "reconstruct".as_ref(),
-        "--images".as_ref(),
-        clip.join("images").as_os_str(),
-        "--workspace".as_ref(),
-        ws.as_os_str(),
-        "--profile".as_ref(),
-        "fast".as_ref(),
-        "--ground-truth".as_ref(),
-        gt_model.as_os_str(),
-        "--no-progress".as_ref(),
-        "--json".as_ref(),
-    ]);
-    let r: serde_json::Value = serde_json::from_str(&out).unwrap();
-    assert!(r["stages"].as_array().unwrap().iter().all(|s| s["reused"] == true), "a COLMAP stage ran: {r}");
+    let r = reconstruct_with_truth(&clip, &ws, &gt_model).unwrap();
     let on_disk: serde_json::Value = serde_json::from_slice(&std::fs::read(ws.join("report.json")).unwrap()).unwrap();
     assert_eq!(on_disk["ground_truth"], r["ground_truth"]);
     let g = &r["ground_truth"];
@@ -496,27 +497,7 @@ fn ground_truth_in_every_pose_format_gives_the_same_figure() {
     let posed: Vec<(usize, Rigid3)> = (0..gt.len()).filter_map(|f| gt.pose(f, false).map(|p| (f, *p))).collect();
     write_tum(&dir.path().join("gt_tum.txt"), &posed);
     write_centres(&dir.path().join("gt_centres.txt"), &posed);
-    let run = |truth: &Path| -> Result<serde_json::Value, String> {
-        let o = common::run_bin([
-            "reconstruct".as_ref(),
-            "--images".as_ref(),
-            clip.join("images").as_os_str(),
-            "--workspace".as_ref(),
-            ws.as_os_str(),
-            "--profile".as_ref(),
-            "fast".as_ref(),
-            "--ground-truth".as_ref(),
-            truth.as_os_str(),
-            "--no-progress".as_ref(),
-            "--json".as_ref(),
-        ]);
-        if !o.status.success() {
-            return Err(String::from_utf8_lossy(&o.stderr).into_owned());
-        }
-        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-        assert!(r["stages"].as_array().unwrap().iter().all(|s| s["reused"] == true), "a COLMAP stage ran: {r}");
-        Ok(r["ground_truth"].clone())
-    };
+    let run = |truth: &Path| reconstruct_with_truth(&clip, &ws, truth).map(|r| r["ground_truth"].clone());
     let base = run(&clip.join("gt/poses.json")).unwrap();
     let rmse = base["centre_rmse"].as_f64().unwrap();
     assert!(base["matched"].as_u64().unwrap() >= 57, "{base}");
