@@ -423,9 +423,8 @@ pub fn select_used(
     }
 }
 
-/// Runs the whole estimate and writes `WS/intrinsics_report.json`.
-pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, IntrinsicsError> {
-    let t0 = Instant::now();
+/// The option values `estimate` cannot work with, refused before anything runs.
+fn check_options(opts: &IntrinsicsOptions) -> Result<(), IntrinsicsError> {
     if opts.window < 2 || opts.min_window < 2 {
         return Err(IntrinsicsError::Invalid("a window needs at least 2 frames (--window, --min-window)".into()));
     }
@@ -450,6 +449,13 @@ pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, Intr
     if !(opts.threshold.is_finite() && opts.threshold >= 0.0) {
         return Err(IntrinsicsError::Invalid(format!("threshold {} must be a number ≥ 0", opts.threshold)));
     }
+    Ok(())
+}
+
+/// Runs the whole estimate and writes `WS/intrinsics_report.json`.
+pub async fn estimate(opts: &IntrinsicsOptions) -> Result<IntrinsicsReport, IntrinsicsError> {
+    let t0 = Instant::now();
+    check_options(opts)?;
     let _lock = crate::pipeline::lock::lock_workspace(&opts.workspace, "intrinsics")
         .map_err(|e| IntrinsicsError::Invalid(e.to_string()))?;
     let (images_dir, files) = match (&opts.video, &opts.images) {
