@@ -2,7 +2,7 @@
 //! The numbers are re-scored here with `evaluate --json` on the predictions the demo wrote,
 //! not read from its printed table.
 
-mod common;
+use crate::common;
 
 use serde_json::Value;
 

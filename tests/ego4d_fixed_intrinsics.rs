@@ -3,7 +3,7 @@
 //! exactly those parameters (bit for bit) in `cameras.bin`, with the resolution read from the
 //! frames.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

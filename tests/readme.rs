@@ -4,7 +4,7 @@
 //! Slurm is exercised through the same scripts by tests/slurm.rs) are checked for the files
 //! and subcommands they name.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

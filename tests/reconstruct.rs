@@ -1,7 +1,7 @@
 //! `vq3d-colmap reconstruct` against the real COLMAP: option validation and the
 //! profile listing (the COLMAP runs are in `reconstruct_colmap.rs`).
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

@@ -5,7 +5,7 @@
 //! the summary the summary job wrote, and the Drop guard stops every daemon it started, also
 //! when an assertion fails. Needs root (as CI and these machines run).
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
