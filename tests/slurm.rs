@@ -3,9 +3,13 @@
 //! spool in a temporary folder and free ports. `docker/slurm/submit.sh` submits the job array
 //! over two synthetic clips and the `afterany` summary job; the test waits (bounded), checks
 //! the summary the summary job wrote, and the Drop guard stops every daemon it started, also
-//! when an assertion fails. Needs root (as CI and these machines run).
+//! when an assertion fails. Then one more array task (and its summary job) runs through the
+//! container (`VQ3D_RUNNER=docker`, the image tests/docker.rs builds; see docker_support),
+//! skipped without a Docker engine unless `VQ3D_REQUIRE_DOCKER=1`. Needs root (as CI and
+//! these machines run).
 
 mod common;
+mod docker_support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -244,5 +248,83 @@ fn slurm_array_and_afterany_summary() {
         assert_eq!(rec["threads"], 1);
     }
     assert!(out.join("summary.csv").exists() && out.join("summary.md").exists());
+    docker_array_task(&cluster, &clips[0].join("images"));
     drop(cluster);
+}
+
+/// One array task through the container (`VQ3D_RUNNER=docker`, the image tests/docker.rs
+/// builds), as a cluster without the binary on a shared filesystem runs it: submit.sh counts
+/// the clip in the container, the task and the summary job run there, on the bound folder.
+/// Skipped without a Docker engine, unless `VQ3D_REQUIRE_DOCKER=1`.
+fn docker_array_task(cluster: &Cluster, images: &Path) {
+    let Some(engine) = docker_support::Engine::get("slurm_array_and_afterany_summary (task in the container)") else {
+        return;
+    };
+    docker_support::build_image();
+    // Everything the task reads or writes under the one folder it binds (at the same path).
+    let work = tempfile::Builder::new().prefix("vq3d-slurm-docker-").tempdir().unwrap();
+    let clip = work.path().join("clips/c0");
+    std::fs::create_dir_all(&clip).unwrap();
+    for e in std::fs::read_dir(images).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), clip.join(e.file_name())).unwrap();
+    }
+    let manifest = work.path().join("clips.toml");
+    std::fs::write(
+        &manifest,
+        format!(
+            "[defaults]\nprofile = \"fast\"\nstages = [\"reconstruct\"]\n[[clip]]\nid = \"c0\"\nimages = \"{}\"\n",
+            clip.display()
+        ),
+    )
+    .unwrap();
+    let out = work.path().join("out");
+    let t0 = Instant::now();
+    let sub = Command::new("bash")
+        .arg(repo().join("docker/slurm/submit.sh"))
+        .arg(&manifest)
+        .arg(&out)
+        .arg("--cpus-per-task=1")
+        .env("SLURM_CONF", &cluster.conf)
+        .env("VQ3D_RUNNER", "docker")
+        .env("VQ3D_IMAGE", docker_support::IMAGE)
+        .env("VQ3D_BIND", work.path())
+        .current_dir(work.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&sub.stdout).into_owned();
+    assert!(sub.status.success(), "submit.sh (docker) failed: {stdout}\n{}", String::from_utf8_lossy(&sub.stderr));
+    let id = |what: &str| -> String {
+        let line = stdout.lines().find_map(|l| l.strip_prefix(&format!("{what} ")));
+        line.unwrap_or_else(|| panic!("no `{what} JOB` line in {stdout}")).trim().to_string()
+    };
+    let (array, summary_job) = (id("array"), id("summary"));
+    wait_for("the docker array task and its summary job", Duration::from_secs(300), || {
+        let q = cluster.slurm("squeue").args(["-h", "-o", "%i %T"]).output().unwrap();
+        String::from_utf8_lossy(&q.stdout).trim().is_empty()
+    });
+    eprintln!("slurm: the task and the summary through the container took {:.1} s", t0.elapsed().as_secs_f64());
+    for job in [format!("{array}_0"), summary_job] {
+        let s = cluster.slurm("scontrol").args(["show", "job", &job]).output().unwrap();
+        let s = String::from_utf8_lossy(&s.stdout).into_owned();
+        let log = std::fs::read_dir(out.join("slurm"))
+            .map(|d| d.flatten().map(|e| std::fs::read_to_string(e.path()).unwrap_or_default()).collect::<String>())
+            .unwrap_or_default();
+        assert!(s.contains("JobState=COMPLETED") && s.contains("ExitCode=0:0"), "job {job}:\n{s}\nlogs:\n{log}");
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let rows = s["clips"].as_array().unwrap();
+    assert_eq!(rows.len(), 1, "{s:#}");
+    assert_eq!(rows[0]["id"], "c0");
+    assert_eq!(rows[0]["status"], "ok", "{:#}", rows[0]);
+    let frac = rows[0]["registered_fraction"].as_f64().unwrap();
+    assert!(frac >= 0.8, "clip c0 in the container: registered fraction {frac}");
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("c0/batch.json")).unwrap()).unwrap();
+    assert_eq!(rec["threads"], 1, "the task ran with the CPUs Slurm gave it");
+    // The task's container and the summary's are gone (docker run --rm in the scripts).
+    let left = docker_support::docker(["ps", "-a", "-q", "--filter", &format!("ancestor={}", docker_support::IMAGE)]);
+    assert!(left.status.success() && left.stdout.is_empty(), "containers left: {}", String::from_utf8_lossy(&left.stdout));
+    drop(engine);
 }

@@ -26,7 +26,9 @@ count_clips() {
     apptainer | singularity)
       "${VQ3D_RUNNER}" exec --bind "${VQ3D_BIND:-$PWD}" "${VQ3D_IMAGE:?set VQ3D_IMAGE}" vq3d-colmap batch "$manifest" --count ;;
     docker)
-      docker run --rm -v "${VQ3D_BIND:-$PWD}:${VQ3D_BIND:-$PWD}" "${VQ3D_IMAGE:-vq3d-colmap}" batch "$manifest" --count ;;
+      # As the tasks run it: the caller's uid (who can read the manifest), the same paths.
+      docker run --rm --user "$(id -u):$(id -g)" -v "${VQ3D_BIND:-$PWD}:${VQ3D_BIND:-$PWD}" -w "$PWD" \
+        "${VQ3D_IMAGE:-vq3d-colmap}" batch "$manifest" --count ;;
     *) echo "submit.sh: unknown VQ3D_RUNNER=${VQ3D_RUNNER}" >&2; exit 1 ;;
   esac
 }
