@@ -131,6 +131,9 @@ fn install_script_covers_runtime_and_ci_and_scripts_parse() {
     assert!(script.contains("--runtime"));
     let ci = std::fs::read_to_string(repo().join(".ci/run")).unwrap();
     assert!(ci.contains("docker/install-deps.sh"), "CI runs the same install script");
+    // CI has an engine and fails the image tests without one; the image never installs Docker.
+    assert!(ci.contains("docker/install-engine.sh") && ci.contains("VQ3D_REQUIRE_DOCKER=1"), "{ci}");
+    assert!(!script.contains("docker.io") && !script.contains("debootstrap"), "the image must not install Docker");
     for s in [
         "docker/install-deps.sh",
         "docker/build.sh",
