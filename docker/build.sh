@@ -94,9 +94,15 @@ tmp+=("$ctx")
 args=(-f "$repo/docker/Dockerfile" -t "$tag" --build-arg "RUNTIME_IMAGE=$runtime")
 if [[ -z "$binary" ]] && pull rust:1-bookworm; then
   echo "build.sh: two-stage build (cargo in rust:1-bookworm)"
-  # The files git knows (tracked or new, not ignored): the sources without target/.
-  git -C "$repo" ls-files -z --cached --others --exclude-standard \
-    | (cd "$repo" && tar --null -T - -c) | tar -C "$ctx" -x
+  # The sources: the files git knows (tracked or new, not ignored, still present), else the
+  # checkout without what docker/Dockerfile.dockerignore leaves out.
+  if git -C "$repo" rev-parse --is-inside-work-tree >/dev/null 2>&1; then
+    (cd "$repo" && git ls-files -z --cached --others --exclude-standard --deduplicate \
+      | while IFS= read -r -d '' f; do if [[ -e "$f" ]]; then printf '%s\0' "$f"; fi; done \
+      | tar --null -T - -c) | tar -C "$ctx" -x
+  else
+    tar -C "$repo" --exclude=./target --exclude=./.git --exclude='*.db' -c . | tar -C "$ctx" -x
+  fi
 else
   if [[ -z "$binary" ]]; then
     echo "build.sh: cannot pull rust:1-bookworm: building the release binary on this host"
@@ -112,7 +118,9 @@ else
   args+=(--build-arg "BUILDER_IMAGE=$runtime" --build-arg PREBUILT=vq3d-colmap)
 fi
 t0=$SECONDS
-"$docker" build -q "${args[@]}" "$ctx" >/dev/null
+"$docker" build "${args[@]}" "$ctx" >"$ctx.log" 2>&1 \
+  || { tail -n 40 "$ctx.log" >&2; rm -f "$ctx.log"; die "docker build failed (last lines above)"; }
+rm -f "$ctx.log"
 echo "build.sh: built $tag in $((SECONDS - t0)) s"
 
 if ((check)); then

@@ -159,11 +159,8 @@ fn install_script_covers_runtime_and_ci_and_scripts_parse() {
 #[test]
 fn build_script_passes_only_declared_build_args() {
     let ins = instructions(&std::fs::read_to_string(repo().join("docker/Dockerfile")).unwrap());
-    let declared: Vec<String> = ins
-        .iter()
-        .filter(|(k, _)| k == "ARG")
-        .map(|(_, v)| v.split('=').next().unwrap().to_string())
-        .collect();
+    let declared: Vec<String> =
+        ins.iter().filter(|(k, _)| k == "ARG").map(|(_, v)| v.split('=').next().unwrap().to_string()).collect();
     let script = std::fs::read_to_string(repo().join("docker/build.sh")).unwrap();
     let passed: Vec<&str> = script
         .split("--build-arg ")
@@ -208,7 +205,12 @@ fn run_container(label: &str, host: &Path, user: Option<&str>, args: &[&str]) ->
 
 fn ok(out: &Output, what: &str) -> String {
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(out.status.success(), "{what} failed ({}):\n{stdout}\n{}", out.status, String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{what} failed ({}):\n{stdout}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
     stdout
 }
 
@@ -281,8 +283,10 @@ fn image_runs_demo_and_batch_on_a_mounted_folder() {
     let (uid, gid) = if euid == 0 { (4242, 4242) } else { (euid, unsafe { libc::getegid() }) };
     let batch_host = work.path().join("batch-host");
     let mut manifest = String::from("[defaults]\nprofile = \"fast\"\nstages = [\"reconstruct\"]\n");
-    for (i, seed) in [31, 32].into_iter().enumerate() {
-        let clip = common::batch_clip(&format!("batch_d{i}"), seed);
+    // The Slurm test's two clips (shared cache). Not tests/batch.rs's seed 32: with one thread
+    // per clip COLMAP registered only 42-58% of its frames in 3 of 9 runs here.
+    for (i, (key, seed)) in [("batch_s1", 21), ("batch_s2", 22)].into_iter().enumerate() {
+        let clip = common::batch_clip(key, seed);
         let images = batch_host.join(format!("clips/d{i}"));
         std::fs::create_dir_all(&images).unwrap();
         for e in std::fs::read_dir(clip.join("images")).unwrap() {

@@ -325,6 +325,10 @@ fn docker_array_task(cluster: &Cluster, images: &Path) {
     assert_eq!(rec["threads"], 1, "the task ran with the CPUs Slurm gave it");
     // The task's container and the summary's are gone (docker run --rm in the scripts).
     let left = docker_support::docker(["ps", "-a", "-q", "--filter", &format!("ancestor={}", docker_support::IMAGE)]);
-    assert!(left.status.success() && left.stdout.is_empty(), "containers left: {}", String::from_utf8_lossy(&left.stdout));
+    assert!(
+        left.status.success() && left.stdout.is_empty(),
+        "containers left: {}",
+        String::from_utf8_lossy(&left.stdout)
+    );
     drop(engine);
 }
