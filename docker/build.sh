@@ -91,7 +91,8 @@ fi
 
 ctx=$(mktemp -d "${TMPDIR:-/tmp}/vq3d-docker-ctx.XXXXXX")
 tmp+=("$ctx")
-args=(-f "$repo/docker/Dockerfile" -t "$tag" --build-arg "RUNTIME_IMAGE=$runtime")
+# --force-rm: the classic builder would keep the container of a failed step.
+args=(-f "$repo/docker/Dockerfile" -t "$tag" --force-rm --build-arg "RUNTIME_IMAGE=$runtime")
 if [[ -z "$binary" ]] && pull rust:1-bookworm; then
   echo "build.sh: two-stage build (cargo in rust:1-bookworm)"
   # The sources: the files git knows (tracked or new, not ignored, still present), else the
