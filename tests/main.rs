@@ -3,6 +3,7 @@
 //! running the real binary, the per-run cache of generated clips and reconstructions).
 
 mod common;
+mod docker_support;
 mod register_support;
 
 mod batch;
