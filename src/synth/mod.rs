@@ -323,27 +323,7 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
     };
     let hz = hazards::plan(opts.seed, &walking, &rates, cam.width, cam.height);
 
-    // Blurred frames and exposure gains.
-    let mut rng = rng::Rng::stream(opts.seed, "frames");
-    let mut walk_frames: Vec<usize> = (0..n).filter(|&f| !in_break[f]).collect();
-    for i in (1..walk_frames.len()).rev() {
-        walk_frames.swap(i, rng.below(i + 1));
-    }
-    let n_blur = (opts.blur_fraction * walk_frames.len() as f64).round() as usize;
-    let mut blurred = vec![false; n];
-    for &f in &walk_frames[..n_blur] {
-        blurred[f] = true;
-    }
-    // A fast head turn blurs its frames (the exposure sees the image sweep by).
-    for f in 0..n {
-        if cpath.fast_turn_frames[f] && !in_break[f] && !hz.bare[f] {
-            blurred[f] = true;
-        }
-    }
-    let gains: Vec<f32> =
-        (0..n).map(|f| (1.0 + opts.exposure_jitter * rng.range(-1.0, 1.0)) as f32 * hz.gain[f]).collect();
-    // The direction of a head jerk per blurred frame (see MIN_BLUR_PX below).
-    let jerk_dir: Vec<f64> = (0..n).map(|_| rng.range(0.0, std::f64::consts::TAU)).collect();
+    let (blurred, gains, jerk_dir) = frame_effects(opts, &in_break, &cpath, &hz);
 
     let images_dir = dir.join("images");
     let depth_dir = dir.join("depth");
@@ -354,32 +334,8 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
     let rendered: Vec<(Vec<groundtruth::ObjectPixels>, f64)> = (0..n)
         .into_par_iter()
         .map(|f| -> Result<_, SynthError> {
-            let exposures: Vec<Rigid3> = if blurred[f] {
-                // Exposure of half a frame interval, sampled finely enough (≈1.5 px apart) that
-                // the blur is a smear, not ghosts.
-                let (a, b) = (cpath.pose_at((f as f64 - 0.25) / opts.fps), cpath.pose_at((f as f64 + 0.25) / opts.fps));
-                let angle = crate::geometry::rotation_angle_deg(&(b.rotation * a.rotation.inverse())).to_radians();
-                let shift = (b.center() - a.center()).norm();
-                let px = (angle + shift) * cam.focal();
-                // A blurred frame is a moment of fast head motion: where the walk itself moves
-                // the image less than MIN_BLUR_PX during the exposure (a pause, a slow step), a
-                // head jerk in a random direction adds the rest, so that every frame listed as
-                // blurred is visibly blurred.
-                let jerk = (MIN_BLUR_PX - px).max(0.0) / cam.focal();
-                let m = ((px.max(MIN_BLUR_PX) / 1.5).ceil() as usize).clamp(4, 32);
-                let axis =
-                    nalgebra::Unit::new_normalize(nalgebra::Vector3::new(jerk_dir[f].cos(), jerk_dir[f].sin(), 0.0));
-                (0..m)
-                    .map(|k| {
-                        let s = k as f64 / (m - 1) as f64 - 0.5;
-                        let p = cpath.pose_at((f as f64 + 0.5 * s) / opts.fps);
-                        let r = nalgebra::UnitQuaternion::from_axis_angle(&axis, jerk * s) * p.rotation;
-                        Rigid3::new(r, -(r * p.center()))
-                    })
-                    .collect()
-            } else {
-                vec![poses[f]]
-            };
+            let exposures =
+                if blurred[f] { blur_exposures(&cpath, &cam, opts.fps, f, jerk_dir[f]) } else { vec![poses[f]] };
             let room = if hz.bare[f] { None } else { cpath.frame_room[f] };
             let mut img = render::render(&scene, &table, &exposures, room, gains[f]);
             if let Some(o) = &hz.occluder[f] {
@@ -442,75 +398,14 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
     write_json(&dir.join("tracks.json"), &tracks)?;
     write_json(&dir.join("intrinsics.json"), &groundtruth::intrinsics_json(&ids.scan_uid, &cam))?;
 
-    // Ground truth poses: pose files and the COLMAP model.
-    let mut gt = PoseTable::with_len(n);
-    for (f, p) in poses.iter().enumerate() {
-        gt.frames[f] = Some(FramePose { cam_from_world: *p, good: true, source: "ground_truth".into() });
-    }
-    let gt_json = dir.join("gt/poses.json");
-    gt.write_json(&gt_json).map_err(|e| io_err(&gt_json)(std::io::Error::other(e.to_string())))?;
-    let mut rec = Reconstruction::default();
-    rec.cameras.insert(1, cam.colmap_camera());
-    for (f, p) in poses.iter().enumerate() {
-        let id = f as u32 + 1;
-        rec.images.insert(id, Image { id, cam_from_world: *p, camera_id: 1, name: frame_name(f), points2d: vec![] });
-    }
-    let model_dir = dir.join("gt/sparse/0");
-    crate::colmap::model::write_model_bin(&rec, &model_dir)
-        .map_err(|e| io_err(&model_dir)(std::io::Error::other(e.to_string())))?;
+    write_ground_truth(dir, &poses, &cam)?;
 
-    // Baseline.
-    let base = baseline::simulate(
-        opts.seed,
-        &poses,
-        &usable,
-        &baseline::BaselineOptions {
-            coverage: opts.baseline_coverage,
-            noise_m: opts.baseline_noise_m,
-            noise_deg: opts.baseline_noise_deg,
-            outliers: opts.baseline_outliers,
-        },
-    );
-    let bdir = dir.join("baseline");
-    base.write_npy(&bdir).map_err(|e| io_err(&bdir)(std::io::Error::other(e.to_string())))?;
-    let bjson = bdir.join("poses.json");
-    base.write_json(&bjson).map_err(|e| io_err(&bjson)(std::io::Error::other(e.to_string())))?;
+    let base = write_baseline(dir, opts, &poses, &usable)?;
 
-    // Path length over consecutive frames outside breaks.
-    let mut path_length = 0.0;
-    for f in 1..n {
-        if !in_break[f] && !in_break[f - 1] {
-            path_length += (poses[f].center() - poses[f - 1].center()).norm();
-        }
-    }
+    let path_length = path_length(&poses, &in_break);
     let breaks: Vec<[usize; 2]> = cpath.breaks.iter().map(|&(a, b)| [a, b]).collect();
-    let query_list: Vec<serde_json::Value> = queries
-        .iter()
-        .map(|q| {
-            let b = &scene.boxes[q.object as usize - 1];
-            json!({
-                "query_set": q.query_set,
-                "dataset_uid": q.dataset_uid,
-                "object_title": q.title,
-                "object_id": q.object,
-                "center_world": b.center,
-                "query_frame": q.query_frame,
-                "cross_visit": visits.is_cross(q),
-                "response_track": [q.track.first().map(|p| p.fno), q.track.last().map(|p| p.fno)],
-            })
-        })
-        .collect();
-    let mut files = BTreeMap::new();
-    files.insert("images", "images/frame_%06d.jpg");
-    files.insert(
-        "depth",
-        match opts.depth_format {
-            DepthFormat::Pfm => "depth/frame_%06d.pfm (millimetres)",
-            DepthFormat::Npy => "depth/frame_%06d.npy (metres)",
-            DepthFormat::Both => "depth/frame_%06d.pfm (millimetres), depth/frame_%06d.npy (metres)",
-            DepthFormat::None => "",
-        },
-    );
+    let query_list = query_list(&scene, &queries, &visits);
+    let files = file_patterns(opts.depth_format);
     let clip = json!({
         "clip_uid": ids.clip_uid,
         "video_uid": ids.video_uid,
@@ -555,4 +450,154 @@ fn generate_into(opts: &SynthOptions, dir: &Path, final_dir: &Path) -> Result<Sy
         baseline_posed: base.num_posed(false),
         baseline_good: base.num_posed(true),
     })
+}
+
+/// Which frames are blurred (a share of the walk, and every fast head turn), each frame's
+/// exposure gain, and the direction of a head jerk per frame (see MIN_BLUR_PX).
+fn frame_effects(
+    opts: &SynthOptions,
+    in_break: &[bool],
+    cpath: &path::CameraPath,
+    hz: &hazards::Hazards,
+) -> (Vec<bool>, Vec<f32>, Vec<f64>) {
+    let n = in_break.len();
+    let mut rng = rng::Rng::stream(opts.seed, "frames");
+    let mut walk_frames: Vec<usize> = (0..n).filter(|&f| !in_break[f]).collect();
+    for i in (1..walk_frames.len()).rev() {
+        walk_frames.swap(i, rng.below(i + 1));
+    }
+    let n_blur = (opts.blur_fraction * walk_frames.len() as f64).round() as usize;
+    let mut blurred = vec![false; n];
+    for &f in &walk_frames[..n_blur] {
+        blurred[f] = true;
+    }
+    // A fast head turn blurs its frames (the exposure sees the image sweep by).
+    for f in 0..n {
+        if cpath.fast_turn_frames[f] && !in_break[f] && !hz.bare[f] {
+            blurred[f] = true;
+        }
+    }
+    let gains: Vec<f32> =
+        (0..n).map(|f| (1.0 + opts.exposure_jitter * rng.range(-1.0, 1.0)) as f32 * hz.gain[f]).collect();
+    // The direction of a head jerk per blurred frame (see MIN_BLUR_PX below).
+    let jerk_dir: Vec<f64> = (0..n).map(|_| rng.range(0.0, std::f64::consts::TAU)).collect();
+
+    (blurred, gains, jerk_dir)
+}
+
+/// Path length over consecutive frames outside breaks.
+fn path_length(poses: &[Rigid3], in_break: &[bool]) -> f64 {
+    let mut path_length = 0.0;
+    for f in 1..poses.len() {
+        if !in_break[f] && !in_break[f - 1] {
+            path_length += (poses[f].center() - poses[f - 1].center()).norm();
+        }
+    }
+    path_length
+}
+
+/// The file patterns `clip.json` names.
+fn file_patterns(depth_format: DepthFormat) -> BTreeMap<&'static str, &'static str> {
+    let mut files = BTreeMap::new();
+    files.insert("images", "images/frame_%06d.jpg");
+    files.insert(
+        "depth",
+        match depth_format {
+            DepthFormat::Pfm => "depth/frame_%06d.pfm (millimetres)",
+            DepthFormat::Npy => "depth/frame_%06d.npy (metres)",
+            DepthFormat::Both => "depth/frame_%06d.pfm (millimetres), depth/frame_%06d.npy (metres)",
+            DepthFormat::None => "",
+        },
+    );
+    files
+}
+
+/// The poses a blurred frame is exposed at: half a frame interval, sampled finely enough
+/// (about 1.5 px apart) that the blur is a smear, not ghosts.
+fn blur_exposures(cpath: &path::CameraPath, cam: &Intrinsics, fps: f64, f: usize, jerk_dir: f64) -> Vec<Rigid3> {
+    let (a, b) = (cpath.pose_at((f as f64 - 0.25) / fps), cpath.pose_at((f as f64 + 0.25) / fps));
+    let angle = crate::geometry::rotation_angle_deg(&(b.rotation * a.rotation.inverse())).to_radians();
+    let shift = (b.center() - a.center()).norm();
+    let px = (angle + shift) * cam.focal();
+    // A blurred frame is a moment of fast head motion: where the walk itself moves the image
+    // less than MIN_BLUR_PX during the exposure (a pause, a slow step), a head jerk in a random
+    // direction adds the rest, so that every frame listed as blurred is visibly blurred.
+    let jerk = (MIN_BLUR_PX - px).max(0.0) / cam.focal();
+    let m = ((px.max(MIN_BLUR_PX) / 1.5).ceil() as usize).clamp(4, 32);
+    let axis = nalgebra::Unit::new_normalize(nalgebra::Vector3::new(jerk_dir.cos(), jerk_dir.sin(), 0.0));
+    (0..m)
+        .map(|k| {
+            let s = k as f64 / (m - 1) as f64 - 0.5;
+            let p = cpath.pose_at((f as f64 + 0.5 * s) / fps);
+            let r = nalgebra::UnitQuaternion::from_axis_angle(&axis, jerk * s) * p.rotation;
+            Rigid3::new(r, -(r * p.center()))
+        })
+        .collect()
+}
+
+/// Ground truth poses: `gt/poses.json` and the COLMAP model `gt/sparse/0`.
+fn write_ground_truth(dir: &Path, poses: &[Rigid3], cam: &Intrinsics) -> Result<(), SynthError> {
+    let n = poses.len();
+    let mut gt = PoseTable::with_len(n);
+    for (f, p) in poses.iter().enumerate() {
+        gt.frames[f] = Some(FramePose { cam_from_world: *p, good: true, source: "ground_truth".into() });
+    }
+    let gt_json = dir.join("gt/poses.json");
+    gt.write_json(&gt_json).map_err(|e| io_err(&gt_json)(std::io::Error::other(e.to_string())))?;
+    let mut rec = Reconstruction::default();
+    rec.cameras.insert(1, cam.colmap_camera());
+    for (f, p) in poses.iter().enumerate() {
+        let id = f as u32 + 1;
+        rec.images.insert(id, Image { id, cam_from_world: *p, camera_id: 1, name: frame_name(f), points2d: vec![] });
+    }
+    let model_dir = dir.join("gt/sparse/0");
+    crate::colmap::model::write_model_bin(&rec, &model_dir)
+        .map_err(|e| io_err(&model_dir)(std::io::Error::other(e.to_string())))?;
+
+    Ok(())
+}
+
+/// The simulated Matterport-matching baseline, written as the npy pair and `poses.json`.
+fn write_baseline(dir: &Path, opts: &SynthOptions, poses: &[Rigid3], usable: &[bool]) -> Result<PoseTable, SynthError> {
+    let base = baseline::simulate(
+        opts.seed,
+        poses,
+        usable,
+        &baseline::BaselineOptions {
+            coverage: opts.baseline_coverage,
+            noise_m: opts.baseline_noise_m,
+            noise_deg: opts.baseline_noise_deg,
+            outliers: opts.baseline_outliers,
+        },
+    );
+    let bdir = dir.join("baseline");
+    base.write_npy(&bdir).map_err(|e| io_err(&bdir)(std::io::Error::other(e.to_string())))?;
+    let bjson = bdir.join("poses.json");
+    base.write_json(&bjson).map_err(|e| io_err(&bjson)(std::io::Error::other(e.to_string())))?;
+
+    Ok(base)
+}
+
+/// The queries as `clip.json` lists them.
+fn query_list(
+    scene: &scene::Scene,
+    queries: &[groundtruth::Query],
+    visits: &groundtruth::Visits,
+) -> Vec<serde_json::Value> {
+    queries
+        .iter()
+        .map(|q| {
+            let b = &scene.boxes[q.object as usize - 1];
+            json!({
+                "query_set": q.query_set,
+                "dataset_uid": q.dataset_uid,
+                "object_title": q.title,
+                "object_id": q.object,
+                "center_world": b.center,
+                "query_frame": q.query_frame,
+                "cross_visit": visits.is_cross(q),
+                "response_track": [q.track.first().map(|p| p.fno), q.track.last().map(|p| p.fno)],
+            })
+        })
+        .collect()
 }
