@@ -104,6 +104,72 @@ const TITLES: [&str; 16] = [
 const COLOURS: [&str; 8] = ["red", "blue", "green", "yellow", "black", "white", "orange", "purple"];
 
 /// Face `k` of a box/room: axis `k / 2`, sign `+` for even k.
+/// A placed box: centre and half sizes.
+type Placed = ([f64; 3], [f64; 3]);
+
+/// Furniture along the four walls of the room `min`..`max` (`lx` × `ly`), not overlapping.
+fn wall_furniture(rng: &mut Rng, min: [f64; 3], max: [f64; 3], lx: f64, ly: f64) -> Vec<Placed> {
+    let mut placed: Vec<Placed> = Vec::new();
+    for wall in 0..4 {
+        let along_len = if wall < 2 { ly } else { lx };
+        let mut pos = rng.range(0.1, 0.6);
+        while pos < along_len - 0.6 {
+            let kind = rng.below(3);
+            let (width, depth, height) = match kind {
+                0 => (rng.range(0.8, 1.6), rng.range(0.55, 0.8), rng.range(0.7, 0.9)),
+                1 => (rng.range(0.5, 1.2), rng.range(0.35, 0.6), rng.range(1.1, 2.0)),
+                _ => (rng.range(0.4, 0.9), rng.range(0.4, 0.7), rng.range(0.35, 0.6)),
+            };
+            if pos + width > along_len - 0.05 {
+                break;
+            }
+            let gap = rng.range(0.02, 0.08);
+            let a = pos + width / 2.0;
+            let (cx, cy, hx, hy) = match wall {
+                0 => (min[0] + gap + depth / 2.0, a, depth / 2.0, width / 2.0),
+                1 => (max[0] - gap - depth / 2.0, a, depth / 2.0, width / 2.0),
+                2 => (min[0] + a, gap + depth / 2.0, width / 2.0, depth / 2.0),
+                _ => (min[0] + a, max[1] - gap - depth / 2.0, width / 2.0, depth / 2.0),
+            };
+            let c = [cx, cy, height / 2.0];
+            let h = [hx, hy, height / 2.0];
+            let overlaps = placed.iter().any(|(pc, ph)| {
+                (pc[0] - c[0]).abs() < ph[0] + h[0] + 0.02 && (pc[1] - c[1]).abs() < ph[1] + h[1] + 0.02
+            });
+            if !overlaps && rng.chance(0.8) {
+                placed.push((c, h));
+            }
+            pos += width + rng.range(0.2, 1.0);
+        }
+    }
+    placed
+}
+
+/// Free-standing pieces (shelf units, pillars, screens) away from the walls: without
+/// them a room is walls with furniture flush against them, nearly planar from the
+/// middle, and COLMAP finds no initial pair with enough parallax (every pair came out
+/// PLANAR_OR_PANORAMIC in the 27-frame rooms of a 90-frame clip with two breaks).
+fn free_standing(rng: &mut Rng, placed: &mut Vec<Placed>, min: [f64; 3], max: [f64; 3], ly: f64) -> Vec<[f64; 2]> {
+    let free = 2 + rng.below(2);
+    let mut stands: Vec<[f64; 2]> = Vec::new();
+    for _ in 0..60 {
+        if stands.len() >= free {
+            break;
+        }
+        let (w, d, height) = (rng.range(0.35, 0.8), rng.range(0.3, 0.5), rng.range(1.1, 2.1));
+        let (x, y) = (rng.range(min[0] + 1.3, max[0] - 1.3), rng.range(1.3, ly - 1.3));
+        let clear = |p: &[f64; 2]| ((p[0] - x).powi(2) + (p[1] - y).powi(2)).sqrt() > 1.8;
+        let off_walls = placed
+            .iter()
+            .all(|(c, h)| (c[0] - x).abs() > h[0] + w / 2.0 + 0.9 || (c[1] - y).abs() > h[1] + d / 2.0 + 0.9);
+        if stands.iter().all(clear) && off_walls {
+            stands.push([x, y]);
+            placed.push(([x, y, height / 2.0], [w / 2.0, d / 2.0, height / 2.0]));
+        }
+    }
+    stands
+}
+
 fn face_dims(half: [f64; 3], k: usize) -> (f64, f64) {
     let a = k / 2;
     let (ua, va) = uv_axes(a);
@@ -155,61 +221,8 @@ impl Scene {
             }
             rooms.push(Room { min, max, tex });
 
-            // Furniture along the walls.
-            let mut placed: Vec<([f64; 3], [f64; 3])> = Vec::new();
-            for wall in 0..4 {
-                let along_len = if wall < 2 { ly } else { lx };
-                let mut pos = rng.range(0.1, 0.6);
-                while pos < along_len - 0.6 {
-                    let kind = rng.below(3);
-                    let (width, depth, height) = match kind {
-                        0 => (rng.range(0.8, 1.6), rng.range(0.55, 0.8), rng.range(0.7, 0.9)),
-                        1 => (rng.range(0.5, 1.2), rng.range(0.35, 0.6), rng.range(1.1, 2.0)),
-                        _ => (rng.range(0.4, 0.9), rng.range(0.4, 0.7), rng.range(0.35, 0.6)),
-                    };
-                    if pos + width > along_len - 0.05 {
-                        break;
-                    }
-                    let gap = rng.range(0.02, 0.08);
-                    let a = pos + width / 2.0;
-                    let (cx, cy, hx, hy) = match wall {
-                        0 => (min[0] + gap + depth / 2.0, a, depth / 2.0, width / 2.0),
-                        1 => (max[0] - gap - depth / 2.0, a, depth / 2.0, width / 2.0),
-                        2 => (min[0] + a, gap + depth / 2.0, width / 2.0, depth / 2.0),
-                        _ => (min[0] + a, max[1] - gap - depth / 2.0, width / 2.0, depth / 2.0),
-                    };
-                    let c = [cx, cy, height / 2.0];
-                    let h = [hx, hy, height / 2.0];
-                    let overlaps = placed.iter().any(|(pc, ph)| {
-                        (pc[0] - c[0]).abs() < ph[0] + h[0] + 0.02 && (pc[1] - c[1]).abs() < ph[1] + h[1] + 0.02
-                    });
-                    if !overlaps && rng.chance(0.8) {
-                        placed.push((c, h));
-                    }
-                    pos += width + rng.range(0.2, 1.0);
-                }
-            }
-            // Free-standing pieces (shelf units, pillars, screens) away from the walls: without
-            // them a room is walls with furniture flush against them, nearly planar from the
-            // middle, and COLMAP finds no initial pair with enough parallax (every pair came out
-            // PLANAR_OR_PANORAMIC in the 27-frame rooms of a 90-frame clip with two breaks).
-            let free = 2 + rng.below(2);
-            let mut stands: Vec<[f64; 2]> = Vec::new();
-            for _ in 0..60 {
-                if stands.len() >= free {
-                    break;
-                }
-                let (w, d, height) = (rng.range(0.35, 0.8), rng.range(0.3, 0.5), rng.range(1.1, 2.1));
-                let (x, y) = (rng.range(min[0] + 1.3, max[0] - 1.3), rng.range(1.3, ly - 1.3));
-                let clear = |p: &[f64; 2]| ((p[0] - x).powi(2) + (p[1] - y).powi(2)).sqrt() > 1.8;
-                let off_walls = placed
-                    .iter()
-                    .all(|(c, h)| (c[0] - x).abs() > h[0] + w / 2.0 + 0.9 || (c[1] - y).abs() > h[1] + d / 2.0 + 0.9);
-                if stands.iter().all(clear) && off_walls {
-                    stands.push([x, y]);
-                    placed.push(([x, y, height / 2.0], [w / 2.0, d / 2.0, height / 2.0]));
-                }
-            }
+            let mut placed = wall_furniture(&mut rng, min, max, lx, ly);
+            let stands = free_standing(&mut rng, &mut placed, min, max, ly);
             // Sometimes a free-standing table in the middle.
             if rng.chance(0.5) {
                 let c = [min[0] + lx / 2.0 + rng.range(-0.4, 0.4), ly / 2.0 + rng.range(-0.3, 0.3), 0.38];
