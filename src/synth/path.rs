@@ -259,64 +259,10 @@ impl Walk {
                 knots.push((t, next, true));
             }
         }
-        // Hermite tangents (zero at pause knots).
-        let n = knots.len();
-        let mut tang = vec![Vector3::zeros(); n];
-        for k in 1..n.saturating_sub(1) {
-            let same_prev = (knots[k].1 - knots[k - 1].1).norm() < 1e-9;
-            let same_next = (knots[k + 1].1 - knots[k].1).norm() < 1e-9;
-            if !(knots[k].2 || same_prev || same_next) {
-                tang[k] = (knots[k + 1].1 - knots[k - 1].1) / (knots[k + 1].0 - knots[k - 1].0) * 0.8;
-            }
-        }
-        let num = ((t1 - t0) / DT).ceil() as usize + 2;
-        let mut pos = Vec::with_capacity(num);
-        let mut k = 0;
-        for i in 0..num {
-            let ts = t0 + i as f64 * DT;
-            while k + 2 < n && ts > knots[k + 1].0 {
-                k += 1;
-            }
-            let (ta, pa) = (knots[k].0, knots[k].1);
-            let (tb, pb) = (knots[(k + 1).min(n - 1)].0, knots[(k + 1).min(n - 1)].1);
-            let h = (tb - ta).max(1e-9);
-            let s = ((ts - ta) / h).clamp(0.0, 1.0);
-            let (s2, s3) = (s * s, s * s * s);
-            let p = pa * (2.0 * s3 - 3.0 * s2 + 1.0)
-                + tang[k] * h * (s3 - 2.0 * s2 + s)
-                + pb * (-2.0 * s3 + 3.0 * s2)
-                + tang[(k + 1).min(n - 1)] * h * (s3 - s2);
-            pos.push(p);
-        }
-        // Walking direction, held while standing still, unwrapped and smoothed.
-        let mut yaw = vec![0.0; num];
-        let mut speed = vec![0.0; num];
+        let pos = hermite_positions(&knots, t0, t1);
+        let num = pos.len();
         let _ = rng.f64();
-        let mut last = 0.0;
-        for i in 0..num {
-            let (a, b) = (pos[i.saturating_sub(2)], pos[(i + 2).min(num - 1)]);
-            if (b - a).norm() > 1e-3 {
-                last = (b - a).y.atan2((b - a).x);
-                break;
-            }
-        }
-        for i in 0..num {
-            let (a, b) = (pos[i.saturating_sub(2)], pos[(i + 2).min(num - 1)]);
-            let v = (b - a) / (DT * ((i + 2).min(num - 1) - i.saturating_sub(2)) as f64);
-            speed[i] = v.norm();
-            if speed[i] > 0.15 {
-                let mut y = v.y.atan2(v.x);
-                while y - last > std::f64::consts::PI {
-                    y -= std::f64::consts::TAU;
-                }
-                while y - last < -std::f64::consts::PI {
-                    y += std::f64::consts::TAU;
-                }
-                last = y;
-            }
-            yaw[i] = last;
-        }
-        smooth_series(&mut yaw, 0.6);
+        let (yaw, speed) = walking_yaw(&pos);
         // Head turns: slow random glances, plus a look-around during pauses.
         let glances: Vec<(f64, f64, f64)> = (0..3)
             .map(|_| (rng.range(0.06, 0.2), rng.range(0.04, 0.13), rng.range(0.0, std::f64::consts::TAU)))
@@ -383,18 +329,7 @@ impl Walk {
             let p = Vector3::new(pos[i].x, pos[i].y, EYE + bob) + right * sway;
             samples.push(Sample { pos: p, yaw: y, pitch: pitch + 0.01 * bob, roll });
         }
-        // Head turns faster than MAX_YAW_RATE are slowed down (a sequential matcher needs
-        // overlap between neighbouring frames), then smoothed again.
-        let mut yaws: Vec<f64> = samples.iter().map(|s| s.yaw).collect();
-        let max_step = MAX_YAW_RATE * DT;
-        for i in 1..yaws.len() {
-            let d = (yaws[i] - yaws[i - 1]).clamp(-max_step, max_step);
-            yaws[i] = yaws[i - 1] + d;
-        }
-        smooth_series(&mut yaws, 0.15);
-        for (s, y) in samples.iter_mut().zip(yaws) {
-            s.yaw = y;
-        }
+        limit_yaw_rate(&mut samples);
         Walk { t0, samples }
     }
 
@@ -436,5 +371,87 @@ impl Walk {
             out.push((a, a + len));
         }
         out
+    }
+}
+
+/// Positions every DT from t0 along a Hermite spline through the knots (time, position,
+/// pause end), with zero tangents at pause knots.
+fn hermite_positions(knots: &[(f64, Vector3<f64>, bool)], t0: f64, t1: f64) -> Vec<Vector3<f64>> {
+    let n = knots.len();
+    let mut tang = vec![Vector3::zeros(); n];
+    for k in 1..n.saturating_sub(1) {
+        let same_prev = (knots[k].1 - knots[k - 1].1).norm() < 1e-9;
+        let same_next = (knots[k + 1].1 - knots[k].1).norm() < 1e-9;
+        if !(knots[k].2 || same_prev || same_next) {
+            tang[k] = (knots[k + 1].1 - knots[k - 1].1) / (knots[k + 1].0 - knots[k - 1].0) * 0.8;
+        }
+    }
+    let num = ((t1 - t0) / DT).ceil() as usize + 2;
+    let mut pos = Vec::with_capacity(num);
+    let mut k = 0;
+    for i in 0..num {
+        let ts = t0 + i as f64 * DT;
+        while k + 2 < n && ts > knots[k + 1].0 {
+            k += 1;
+        }
+        let (ta, pa) = (knots[k].0, knots[k].1);
+        let (tb, pb) = (knots[(k + 1).min(n - 1)].0, knots[(k + 1).min(n - 1)].1);
+        let h = (tb - ta).max(1e-9);
+        let s = ((ts - ta) / h).clamp(0.0, 1.0);
+        let (s2, s3) = (s * s, s * s * s);
+        let p = pa * (2.0 * s3 - 3.0 * s2 + 1.0)
+            + tang[k] * h * (s3 - 2.0 * s2 + s)
+            + pb * (-2.0 * s3 + 3.0 * s2)
+            + tang[(k + 1).min(n - 1)] * h * (s3 - s2);
+        pos.push(p);
+    }
+    pos
+}
+
+/// Walking direction (held while standing still, unwrapped and smoothed) and speed per sample.
+fn walking_yaw(pos: &[Vector3<f64>]) -> (Vec<f64>, Vec<f64>) {
+    let num = pos.len();
+    let mut yaw = vec![0.0; num];
+    let mut speed = vec![0.0; num];
+    let mut last = 0.0;
+    for i in 0..num {
+        let (a, b) = (pos[i.saturating_sub(2)], pos[(i + 2).min(num - 1)]);
+        if (b - a).norm() > 1e-3 {
+            last = (b - a).y.atan2((b - a).x);
+            break;
+        }
+    }
+    for i in 0..num {
+        let (a, b) = (pos[i.saturating_sub(2)], pos[(i + 2).min(num - 1)]);
+        let v = (b - a) / (DT * ((i + 2).min(num - 1) - i.saturating_sub(2)) as f64);
+        speed[i] = v.norm();
+        if speed[i] > 0.15 {
+            let mut y = v.y.atan2(v.x);
+            while y - last > std::f64::consts::PI {
+                y -= std::f64::consts::TAU;
+            }
+            while y - last < -std::f64::consts::PI {
+                y += std::f64::consts::TAU;
+            }
+            last = y;
+        }
+        yaw[i] = last;
+    }
+    smooth_series(&mut yaw, 0.6);
+    (yaw, speed)
+}
+
+/// Head turns faster than MAX_YAW_RATE are slowed down (a sequential matcher needs overlap
+/// between neighbouring frames), then smoothed again.
+fn limit_yaw_rate(samples: &mut [Sample]) {
+    let mut yaws: Vec<f64> = samples.iter().map(|s| s.yaw).collect();
+    let max_step = MAX_YAW_RATE * DT;
+    for i in 1..yaws.len() {
+        let d = (yaws[i] - yaws[i - 1]).clamp(-max_step, max_step);
+        yaws[i] = yaws[i - 1] + d;
+    }
+    smooth_series(&mut yaws, 0.15);
+    for (s, y) in samples.iter_mut().zip(yaws) {
+        s.yaw = y;
     }
 }
