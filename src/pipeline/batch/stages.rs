@@ -283,7 +283,11 @@ async fn reconstruct(ctx: &StageCtx) -> Result<StageOutput, StageFailure> {
                     r.stages.iter().find(|s| s.name == failed).map(|s| s.log.clone())
                 })
                 .or_else(|| newest_colmap_log(&ctx.workspace));
-            Err(StageFailure::new(format!("{e:#}"), log))
+            // One line for the summary's `error` column: COLMAP's last log lines (a glog stack
+            // trace after an abort) stay in the log the record names.
+            let text = format!("{e:#}");
+            let line = text.lines().next().unwrap_or_default().trim_end_matches("; last lines:").to_string();
+            Err(StageFailure::new(line, log))
         }
     }
 }
