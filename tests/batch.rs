@@ -7,7 +7,7 @@
 //! first run's finish times, the logs were not rewritten), and `--summarize` rebuilds the same
 //! summary from the workspaces alone.
 
-use crate::common;
+mod common;
 
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;

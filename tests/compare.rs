@@ -2,8 +2,8 @@
 //! the recovered transform, ATE against an independent closed-form Umeyama written here, per
 //! sub-model alignment, the SVG plot (parsed), the per-frame CSV and bad input.
 
-use crate::common;
-use crate::register_support;
+mod common;
+mod register_support;
 
 use std::io::Write;
 use std::path::Path;

@@ -3,7 +3,7 @@
 //! sqlite3 and against the epipolar geometry of its own inliers; the columns and tables of newer
 //! COLMAP versions; files that are not COLMAP databases.
 
-use crate::common;
+mod common;
 
 use std::path::Path;
 use std::process::Command;

@@ -2,7 +2,7 @@
 //! The numbers are re-scored here with `evaluate --json` on the predictions the demo wrote,
 //! not read from its printed table.
 
-use crate::common;
+mod common;
 
 use serde_json::Value;
 

@@ -12,8 +12,8 @@
 //! headless Qt; that the scripts parse (`bash -n`), that docker/build.sh passes only build
 //! arguments the Dockerfile declares, and that every path the Dockerfile copies exists.
 
-use crate::common;
-use crate::docker_support;
+mod common;
+mod docker_support;
 
 use docker_support::{Engine, IMAGE};
 use std::collections::HashMap;

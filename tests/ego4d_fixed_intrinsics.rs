@@ -3,7 +3,7 @@
 //! exactly those parameters (bit for bit) in `cameras.bin`, with the resolution read from the
 //! frames.
 
-use crate::common;
+mod common;
 
 use std::process::Command;
 

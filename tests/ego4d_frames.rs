@@ -3,7 +3,7 @@
 //! and a 30 fps canonical video cut with clip metadata (clip frame i = video frame
 //! `video_start_frame + 6·i`). H.264 with B-frames, so decode order ≠ presentation order.
 
-use crate::common;
+mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -1,7 +1,7 @@
 //! Ego4D's and the method authors' `scan_to_intrinsics.json`: read, look up, write back the
 //! same layout (same keys, same numbers).
 
-use crate::common;
+mod common;
 
 use vq3d_colmap::ego4d::intrinsics::{ScanIntrinsicsFile, lookup};
 

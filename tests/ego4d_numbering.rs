@@ -2,7 +2,7 @@
 //! query of `vq_val_vq3d.json`, the clip frame computed from its canonical-video frame and the
 //! clip's metadata (`ClipMeta::clip_frame`) is the annotated clip frame, and back.
 
-use crate::common;
+mod common;
 
 use vq3d_colmap::pipeline::frames::ClipMeta;
 

@@ -2,7 +2,7 @@
 //! holds a frame the generator blurred, and the median recovers f within 3 % and k1 within 0.05
 //! of the true camera.
 
-use crate::common;
+mod common;
 
 use std::path::Path;
 

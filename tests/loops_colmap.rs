@@ -8,7 +8,7 @@
 //! with the clip's sparse baseline: QwP with loop pairs is at least QwP without, and higher on
 //! this clip (the second visit of A has too few baseline frames to register on its own).
 
-use crate::common;
+mod common;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};

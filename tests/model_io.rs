@@ -3,7 +3,7 @@
 //! impossible counts, unknown models, NUL-less names, NaN, a half COLMAP ≥ 3.12 layout). COLMAP
 //! ≥ 3.12's layout itself: tests/model_io_v312.rs and tests/model_pycolmap.rs.
 
-use crate::common;
+mod common;
 
 use std::path::Path;
 use std::process::Command;

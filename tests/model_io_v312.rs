@@ -4,7 +4,7 @@
 //! bad input (dangling rigs, frames and images; unknown sensor types; inconsistent poses) named
 //! by file and record. Against pycolmap itself: tests/model_pycolmap.rs.
 
-use crate::common;
+mod common;
 
 use vq3d_colmap::colmap::model::random::{RandomModel, random_reconstruction, random_rig_reconstruction};
 use vq3d_colmap::colmap::model::{

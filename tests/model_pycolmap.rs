@@ -12,7 +12,7 @@
 //! - `inspect`, `compare`, `register` (models/ in the input's layout or `--write-format 3.8`)
 //!   and `localize` run on it through the real binary.
 
-use crate::common;
+mod common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

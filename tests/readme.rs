@@ -4,7 +4,7 @@
 //! Slurm is exercised through the same scripts by tests/slurm.rs) are checked for the files
 //! and subcommands they name.
 
-use crate::common;
+mod common;
 
 use std::path::Path;
 use std::process::Command;

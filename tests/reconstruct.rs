@@ -1,7 +1,7 @@
 //! `vq3d-colmap reconstruct` against the real COLMAP: option validation and the
 //! profile listing (the COLMAP runs are in `reconstruct_colmap.rs`).
 
-use crate::common;
+mod common;
 
 use std::time::{Duration, Instant};
 

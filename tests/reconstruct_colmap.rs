@@ -1,7 +1,7 @@
 //! `vq3d-colmap reconstruct` against the real COLMAP: accuracy on a synthetic clip, the
 //! Matterport renders, option validation, resume, SIGINT and timeout.
 
-use crate::common;
+mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

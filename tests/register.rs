@@ -2,7 +2,7 @@
 //! segment of the walk is moved into its own random similarity frame, and the reference poses
 //! are the truth with Ego4D-like coverage, noise and outliers.
 
-use crate::register_support;
+mod register_support;
 
 use register_support::*;
 use vq3d_colmap::geometry::ransac::SplitMix64;

@@ -1,8 +1,8 @@
 //! `vq3d-colmap register` end to end on synthetic sub-models written as a COLMAP `sparse/`
 //! folder: every output file, the npy pair read back by numpy, and bad input.
 
-use crate::common;
-use crate::register_support;
+mod common;
+mod register_support;
 
 use std::path::Path;
 use std::process::Command;

@@ -5,7 +5,7 @@
 //! error of every image listed in geo.txt, read back from each tool's output model), and
 //! model_aligner's own reported figure is parsed too.
 
-use crate::common;
+mod common;
 
 use std::collections::HashMap;
 use std::path::Path;

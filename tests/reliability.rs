@@ -5,7 +5,7 @@
 //! where an uninterrupted run does; hostile inputs, each a specific error with nothing
 //! committed; and `scan_uid` in every localized query set (EgoLoc's evaluator reads it there).
 
-use crate::common;
+mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

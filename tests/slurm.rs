@@ -8,8 +8,8 @@
 //! skipped without a Docker engine unless `VQ3D_REQUIRE_DOCKER=1`. Needs root (as CI and
 //! these machines run).
 
-use crate::common;
-use crate::docker_support;
+mod common;
+mod docker_support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

@@ -2,7 +2,7 @@
 //! consistency (object centres inside their boxes, depth equal to the ray's z-distance), the
 //! Ego4D layouts, and bad options.
 
-use crate::common;
+mod common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

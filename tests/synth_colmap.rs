@@ -3,7 +3,7 @@
 //! similarity alignment; a clip with `--breaks 2` splits into several sub-models, none of which
 //! spans a break. COLMAP runs through `vq3d-colmap reconstruct --profile fast`.
 
-use crate::common;
+mod common;
 
 use std::path::{Path, PathBuf};
 

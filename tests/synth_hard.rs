@@ -3,7 +3,7 @@
 //! small hard clip registers between 50% and 90% of its frames — the window the preset was
 //! calibrated for (docs/synth.md).
 
-use crate::common;
+mod common;
 
 use std::path::{Path, PathBuf};
 

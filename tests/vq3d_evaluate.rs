@@ -2,7 +2,7 @@
 //! estimate, the d_gt + δ threshold) and the published numbers of the real validation results
 //! file under both conventions.
 
-use crate::common;
+mod common;
 
 use serde_json::{Value, json};
 use vq3d_colmap::vq3d::annotations::AnnotationFile;

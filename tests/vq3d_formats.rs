@@ -2,7 +2,7 @@
 //! finds its VQ2D query (`vq_val_vq3d.json`) through the mapping file, and its `dataset_uid`
 //! in `val_annot_vq3d.json`.
 
-use crate::common;
+mod common;
 
 use vq3d_colmap::vq3d::annotations::AnnotationFile;
 use vq3d_colmap::vq3d::tracks::{Predictions, Vq2dJoin};

@@ -4,7 +4,7 @@
 //! poses every query must succeed within 1 cm; with partial "baseline" poses QwP must equal the
 //! fraction of queries whose query frame and some track frame are posed, counted here.
 
-use crate::common;
+mod common;
 
 use std::path::Path;
 

@@ -8,7 +8,7 @@
 //! is the centre's). With the simulated baseline poses, QwP is the fraction of queries whose
 //! query frame and some usable track frame are posed, counted here from the files.
 
-use crate::common;
+mod common;
 
 use std::path::Path;
 
