@@ -44,7 +44,15 @@ fn demo_quick_more_poses_answer_more_queries() {
     ] {
         row(name);
     }
-    assert!(results["submodels"].as_u64().unwrap() >= 2, "the demo clip should split into sub-models");
+    // COLMAP 3.8 makes one to three sub-models of the three rooms on these machines (the last
+    // landed build too: 2 here, 1 in a CI check, 3 in earlier sessions): how many rooms start
+    // a model varies run to run. What must hold is that COLMAP's registered sub-models pose
+    // more frames than the baseline does.
+    let registered = results["registered_submodels"].as_u64().unwrap();
+    assert!(registered >= 1, "no sub-model was registered into the world frame: {results}");
+    let colmap_frames = results["colmap_registered_frames"].as_u64().unwrap();
+    let base_posed = row("Baseline poses only")["posed_frames"].as_u64().unwrap();
+    assert!(colmap_frames > base_posed, "COLMAP posed {colmap_frames} frames, the baseline {base_posed}");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("<table") && html.matches("<svg").count() >= 2, "report.html lacks the table or plots");
 }
