@@ -307,11 +307,6 @@ fn newest_colmap_log(ws: &Path) -> Option<PathBuf> {
         .map(|(_, p)| p)
 }
 
-/// Last `n` lines of a log, for error messages.
-pub fn log_tail(p: &Path, n: usize) -> String {
-    crate::process::file_tail(p, n)
-}
-
 /// Runs `bin <stage args>` with stdout+stderr in `WS/logs/batch-<stage>.log` (or stdout into
 /// `stdout_json`, which must be JSON and is written atomically). Dropping the future (the
 /// batch's cancellation) kills the child's process group.
@@ -334,7 +329,7 @@ async fn run_child(
     }
     let done = crate::process::run(&spec, None, |_, _| {}).await.map_err(|e| fail(e.to_string()))?;
     if !done.success() {
-        let tail = log_tail(&log, 6);
+        let tail = crate::process::file_tail(&log, 6);
         return Err(fail(format!("`vq3d-colmap {stage}` failed ({}): {tail}", done.describe_status())));
     }
     if let Some(dest) = stdout_json {
