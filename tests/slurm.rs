@@ -249,7 +249,68 @@ fn slurm_array_and_afterany_summary() {
     }
     assert!(out.join("summary.csv").exists() && out.join("summary.md").exists());
     docker_array_task(&cluster, &clips[0].join("images"));
+    chunked_on_slurm(&cluster);
     drop(cluster);
+}
+
+/// Chunked mapping across the cluster (docker/slurm/chunked.sh: the prepare job, an array of
+/// one task per window, the merge job after the array) gives the model the one-process
+/// chunked run gives on the same database: the same registered frames, centres within 1 mm.
+fn chunked_on_slurm(cluster: &Cluster) {
+    let clip = common::synth_clip("chunk-break", common::CLIP_BREAK);
+    let images = clip.join("images");
+    let gt = clip.join("gt/sparse/0");
+    let prep = common::prepared("chunk-break-prepared", &images, common::CUT_BREAK);
+    let work = tempfile::Builder::new().prefix("vq3d-slurm-chunked-").tempdir().unwrap();
+    let args = |ws: &Path| -> Vec<String> {
+        let mut a: Vec<String> = vec!["--images".into(), images.display().to_string()];
+        a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
+        a.extend(common::CUT_BREAK_WINDOWS.iter().map(|s| s.to_string()));
+        a
+    };
+    let local = work.path().join("local");
+    common::copy_dir(&prep, &local);
+    let mut a = vec!["reconstruct".to_string(), "--no-progress".into(), "--threads".into(), "1".into()];
+    a.extend(["--parallel-chunks".into(), "1".into()]);
+    a.extend(args(&local));
+    common::run_ok(a);
+
+    let ws = work.path().join("slurm-ws");
+    common::copy_dir(&prep, &ws);
+    let out = work.path().join("out");
+    let t0 = Instant::now();
+    let sub = Command::new("bash")
+        .arg(repo().join("docker/slurm/chunked.sh"))
+        .arg(&out)
+        .arg("--cpus-per-task=1")
+        .arg("--")
+        .args(args(&ws))
+        .env("SLURM_CONF", &cluster.conf)
+        .env("VQ3D_BIN", common::bin())
+        .current_dir(work.path())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&sub.stdout).into_owned();
+    assert!(sub.status.success(), "chunked.sh failed: {stdout}\n{}", String::from_utf8_lossy(&sub.stderr));
+    assert!(stdout.starts_with("prepare "), "{stdout}");
+    let jobs = || std::fs::read_to_string(out.join("jobs.txt")).unwrap_or_default();
+    wait_for("the chunked prepare, window and merge jobs", Duration::from_secs(600), || {
+        let q = cluster.slurm("squeue").args(["-h", "-o", "%i %T"]).output().unwrap();
+        jobs().contains("merge ") && String::from_utf8_lossy(&q.stdout).trim().is_empty()
+    });
+    eprintln!("slurm: chunked mapping finished in {:.1} s\n{}", t0.elapsed().as_secs_f64(), jobs());
+    let merge_job = jobs().lines().find_map(|l| l.strip_prefix("merge ").map(str::to_string)).unwrap();
+    let s = cluster.slurm("scontrol").args(["show", "job", merge_job.trim()]).output().unwrap();
+    let s = String::from_utf8_lossy(&s.stdout).into_owned();
+    assert!(s.contains("JobState=COMPLETED") && s.contains("ExitCode=0:0"), "merge job:\n{s}");
+    let r_local = vq3d_colmap::pipeline::reconstruct::ReconstructReport::read(&local.join("report.json")).unwrap();
+    let r_slurm = vq3d_colmap::pipeline::reconstruct::ReconstructReport::read(&ws.join("report.json")).unwrap();
+    let (ml, ms) = (r_local.model.unwrap(), r_slurm.model.unwrap());
+    assert_eq!(ms.registered_total, ml.registered_total);
+    assert_eq!(ms.sub_models.len(), ml.sub_models.len());
+    let d = common::centre_rmse_between(&ws, &local, &gt);
+    eprintln!("slurm chunked vs one process: centres {:.3} mm apart (RMS)", 1000.0 * d);
+    assert!(d < 1e-3, "Slurm chunked vs one process: centres {d} m apart");
 }
 
 /// One array task through the container (`VQ3D_RUNNER=docker`, the image tests/docker.rs

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::colmap::profile::Matcher;
+use crate::pipeline::reconstruct::options::ChunkStep;
 use crate::pipeline::reconstruct::{ReconstructOptions, reconstruct};
 
 /// The arguments, boxed so that the subcommand enum stays small.
@@ -71,6 +72,31 @@ pub struct ReconstructArgs {
     /// `loop_pairs`; 0 = off).
     #[arg(long, value_name = "K")]
     pub loop_pairs: Option<usize>,
+    /// Chunked mapping for long clips: map windows of N frames (overlapping by
+    /// --chunk-overlap) with one mapper each, merge them natively and bundle-adjust the result
+    /// (overrides the profile's [chunking]; 0 = one mapper over the whole clip).
+    #[arg(long, value_name = "N")]
+    pub chunk_frames: Option<usize>,
+    /// Frames each window shares with the next (default 30, or the profile's).
+    #[arg(long, value_name = "K")]
+    pub chunk_overlap: Option<usize>,
+    /// Windows mapped at the same time; the threads are split between them (default 2).
+    #[arg(long, value_name = "J", value_parser = super::values::count)]
+    pub parallel_chunks: Option<usize>,
+    /// Chunked mapping: skip the final `colmap bundle_adjuster` of the merged models.
+    #[arg(long)]
+    pub no_final_ba: bool,
+    /// Cluster runs, step 1: frames, features and matching only; prints the number of windows
+    /// (`windows N`) for the array of --only-chunk tasks.
+    #[arg(long, conflicts_with_all = ["only_chunk", "chunk_merge"])]
+    pub chunk_prepare: bool,
+    /// Cluster runs, step 2: map window I of a prepared workspace (shared filesystem; the
+    /// database is only read; windows of one workspace may run at the same time).
+    #[arg(long, value_name = "I", conflicts_with = "chunk_merge")]
+    pub only_chunk: Option<usize>,
+    /// Cluster runs, step 3: merge the mapped windows and bundle-adjust (maps nothing).
+    #[arg(long)]
+    pub chunk_merge: bool,
     /// Stop after this many seconds (kills the running COLMAP stage; exit code 124).
     #[arg(long, value_parser = super::values::timeout, value_name = "SECONDS")]
     pub timeout: Option<Duration>,
@@ -118,6 +144,16 @@ impl ReconstructArgs {
             matcher: self.matcher,
             vocab_tree: self.vocab_tree.clone(),
             loop_pairs: self.loop_pairs,
+            chunk_frames: self.chunk_frames,
+            chunk_overlap: self.chunk_overlap,
+            parallel_chunks: self.parallel_chunks,
+            no_final_ba: self.no_final_ba,
+            chunk_step: match (self.chunk_prepare, self.only_chunk, self.chunk_merge) {
+                (true, _, _) => ChunkStep::Prepare,
+                (_, Some(i), _) => ChunkStep::Window(i),
+                (_, _, true) => ChunkStep::Merge,
+                _ => ChunkStep::All,
+            },
             timeout,
             extra_options: self.colmap_option.iter().map(|s| parse_colmap_option(s)).collect::<anyhow::Result<_>>()?,
             colmap: self.colmap.clone(),
@@ -180,6 +216,21 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     if let Some(v) = &opts.vocab_tree {
         flag("vocab-tree", v.into());
     }
+    if let Some(k) = opts.loop_pairs {
+        flag("loop-pairs", k.to_string().into());
+    }
+    if let Some(n) = opts.chunk_frames {
+        flag("chunk-frames", n.to_string().into());
+    }
+    if let Some(k) = opts.chunk_overlap {
+        flag("chunk-overlap", k.to_string().into());
+    }
+    if let Some(j) = opts.parallel_chunks {
+        flag("parallel-chunks", j.to_string().into());
+    }
+    if let ChunkStep::Window(i) = opts.chunk_step {
+        flag("only-chunk", i.to_string().into());
+    }
     if let Some(t) = opts.timeout {
         flag("timeout", t.as_secs_f64().to_string().into());
     }
@@ -187,6 +238,14 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
         flag("colmap-option", format!("{stage}:{name}={value}").into());
     }
     flag("colmap", opts.colmap.clone().into());
+    match opts.chunk_step {
+        ChunkStep::Prepare => a.push("--chunk-prepare".into()),
+        ChunkStep::Merge => a.push("--chunk-merge".into()),
+        ChunkStep::All | ChunkStep::Window(_) => {}
+    }
+    if opts.no_final_ba {
+        a.push("--no-final-ba".into());
+    }
     if !opts.progress {
         a.push("--no-progress".into());
     }
@@ -200,6 +259,22 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         Ok(report) => {
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
+            } else if report.chunk_windows > 0 && report.model.is_none() {
+                // --chunk-prepare / --only-chunk: what a cluster script reads.
+                for w in report.chunked.iter().flat_map(|c| &c.windows) {
+                    println!(
+                        "window {} frames {}..{}: {}/{} registered in {} sub-model(s), {:.1} s{}",
+                        w.index,
+                        w.start,
+                        w.end,
+                        w.registered,
+                        w.frames,
+                        w.submodels,
+                        w.wall_s,
+                        if w.reused { " (reused)" } else { "" }
+                    );
+                }
+                println!("windows {}", report.chunk_windows);
             } else {
                 for s in &report.stages {
                     println!("{:<18} {:>8.1} s  {}", s.name, s.wall_s, if s.reused { "reused" } else { "ran" });
@@ -271,8 +346,21 @@ mod tests {
             timeout: Some(Duration::from_millis(12_500)),
             extra_options: vec![("mapper".into(), "Mapper.min_num_matches".into(), "20".into())],
             progress: false,
+            loop_pairs: Some(4),
+            chunk_frames: Some(80),
+            chunk_overlap: Some(20),
+            parallel_chunks: Some(3),
+            no_final_ba: true,
+            chunk_step: ChunkStep::Window(2),
             ..Default::default()
         };
+        for step in [ChunkStep::All, ChunkStep::Prepare, ChunkStep::Merge] {
+            let o = ReconstructOptions { chunk_step: step, ..opts.clone() };
+            let mut argv = vec![std::ffi::OsString::from("vq3d-colmap")];
+            argv.extend(to_cli_args(&o));
+            let Cmd::Reconstruct(a) = Cli::try_parse_from(argv).unwrap().cmd;
+            assert_eq!(a.args.to_options().unwrap().chunk_step, step);
+        }
         let mut argv = vec![std::ffi::OsString::from("vq3d-colmap")];
         argv.extend(to_cli_args(&opts));
         let Cmd::Reconstruct(a) = Cli::try_parse_from(argv).unwrap().cmd;

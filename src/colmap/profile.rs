@@ -29,6 +29,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("colmap-default", include_str!("../../colmap-profiles/colmap-default.toml")),
     ("exhaustive", include_str!("../../colmap-profiles/exhaustive.toml")),
     ("fast", include_str!("../../colmap-profiles/fast.toml")),
+    ("long", include_str!("../../colmap-profiles/long.toml")),
 ];
 
 /// The stage tables a profile may have.
@@ -79,6 +80,52 @@ pub struct Profile {
     /// and verified by `matches_importer` (0 or absent: off). See `docs/loops.md`.
     #[serde(default)]
     pub loop_pairs: Option<usize>,
+    /// `[chunking]`: map the clip in overlapping windows and merge them (see
+    /// `docs/reconstruct.md`); absent: one mapper over the whole clip.
+    #[serde(default)]
+    pub chunking: Option<ChunkingTable>,
+}
+
+/// A profile's `[chunking]` table; unset keys take `reconstruct`'s defaults.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ChunkingTable {
+    pub frames: Option<usize>,
+    pub overlap: Option<usize>,
+    pub parallel: Option<usize>,
+    pub min_shared: Option<usize>,
+    pub final_ba: Option<bool>,
+}
+
+impl ChunkingTable {
+    fn parse(v: &toml::Value) -> Result<Self, String> {
+        let t = v.as_table().ok_or("[chunking] must be a table")?;
+        let mut c = ChunkingTable::default();
+        for (k, v) in t {
+            let count = || {
+                v.as_integer()
+                    .filter(|n| (0..=1_000_000).contains(n))
+                    .map(|n| n as usize)
+                    .ok_or_else(|| format!("[chunking] `{k}` must be a non-negative integer, not {v}"))
+            };
+            match k.as_str() {
+                "frames" => c.frames = Some(count()?),
+                "overlap" => c.overlap = Some(count()?),
+                "parallel" => c.parallel = Some(count()?),
+                "min_shared" => c.min_shared = Some(count()?),
+                "final_ba" => {
+                    c.final_ba = Some(
+                        v.as_bool().ok_or_else(|| format!("[chunking] `final_ba` must be true or false, not {v}"))?,
+                    )
+                }
+                other => {
+                    return Err(format!(
+                        "[chunking] has no key `{other}` (keys: frames, overlap, parallel, min_shared, final_ba)"
+                    ));
+                }
+            }
+        }
+        Ok(c)
+    }
 }
 
 impl Profile {
@@ -113,6 +160,7 @@ impl Profile {
                         .ok_or_else(|| invalid(format!("`loop_pairs` must be an integer in 0..=100, not {v}")))?;
                     p.loop_pairs = Some(k as usize);
                 }
+                "chunking" => p.chunking = Some(ChunkingTable::parse(v).map_err(invalid)?),
                 stage if STAGE_TABLES.contains(&stage) => {
                     let table = v.as_table().ok_or_else(|| invalid(format!("[{stage}] must be a table of options")))?;
                     let mut opts = Vec::new();
@@ -122,7 +170,7 @@ impl Profile {
                 other => {
                     let near = STAGE_TABLES
                         .iter()
-                        .chain(["description", "matcher", "loop_pairs"].iter())
+                        .chain(["description", "matcher", "loop_pairs", "chunking"].iter())
                         .min_by_key(|c| strsim::levenshtein(other, c))
                         .copied()
                         .unwrap_or("mapper");
@@ -200,6 +248,25 @@ pub fn get_option<'a>(opts: &'a [(String, String)], name: &str) -> Option<&'a st
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn chunking_table_is_parsed_and_checked() {
+        let head = "description = \"\"\nmatcher = \"sequential\"\n";
+        let p =
+            Profile::parse("t", &format!("{head}[chunking]\nframes = 80\noverlap = 20\nfinal_ba = false\n")).unwrap();
+        let c = p.chunking.unwrap();
+        assert_eq!((c.frames, c.overlap, c.parallel, c.final_ba), (Some(80), Some(20), None, Some(false)));
+        for (bad, needle) in [
+            ("[chunking]\nframes = -3\n", "`frames` must be a non-negative integer"),
+            ("[chunking]\nfinal_ba = 1\n", "`final_ba` must be true or false"),
+            ("[chunking]\nwindow = 3\n", "[chunking] has no key `window`"),
+            ("chunking = 3\n", "[chunking] must be a table"),
+        ] {
+            let e = Profile::parse("t", &format!("{head}{bad}")).unwrap_err().to_string();
+            assert!(e.contains(needle), "{bad}: {e}");
+        }
+        assert!(Profile::load("long").unwrap().chunking.is_some());
+    }
 
     #[test]
     fn loop_pairs_key_is_an_integer_in_range() {

@@ -1,6 +1,7 @@
 //! Pipelines over COLMAP: frame extraction, `reconstruct` (stages, resume manifest), `batch`.
 
 pub mod batch;
+pub mod chunked;
 pub mod frames;
 pub mod intrinsics;
 pub mod limits;

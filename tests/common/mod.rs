@@ -225,3 +225,62 @@ pub fn run_python(py: &Path, script: &str, args: &[&Path]) -> String {
     );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
+
+/// The chunked-mapping tests' clip with one break (tests/chunked.rs, tests/slurm.rs) and its
+/// cut: windows of 40 overlapping by 10, one thread, one window at a time (deterministic).
+pub const CLIP_BREAK: &[&str] =
+    &["--frames", "120", "--width", "320", "--height", "240", "--seed", "3", "--breaks", "1"];
+pub const CUT_BREAK_WINDOWS: &[&str] = &["--chunk-frames", "40", "--chunk-overlap", "10"];
+pub const CUT_BREAK: &[&str] =
+    &["--chunk-frames", "40", "--chunk-overlap", "10", "--threads", "1", "--parallel-chunks", "1"];
+
+/// Copies a workspace (without its lock file).
+pub fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let p = e.path();
+        let name = e.file_name();
+        if name == ".lock" {
+            continue;
+        }
+        if p.is_dir() { copy_dir(&p, &to.join(&name)) } else { std::fs::copy(&p, to.join(&name)).map(|_| ()).unwrap() }
+    }
+}
+
+/// A chunked workspace whose database is ready (`--chunk-prepare`), made once per run.
+pub fn prepared(key: &str, images: &Path, cut: &[&str]) -> PathBuf {
+    cached(key, |dir| {
+        let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+        a.extend(["--workspace".into(), dir.display().to_string(), "--profile".into(), "fast".into()]);
+        a.extend(cut.iter().map(|s| s.to_string()));
+        a.extend(["--chunk-prepare".into(), "--no-progress".into()]);
+        let out = run_ok(a);
+        assert!(out.lines().any(|l| l.starts_with("windows ")), "{out}");
+    })
+}
+
+/// Each registered frame's centre in the ground truth's frame (metres): every sub-model moved
+/// onto the truth by its own similarity.
+pub fn centres_in_truth(ws: &Path, gt: &Path) -> std::collections::BTreeMap<String, nalgebra::Vector3<f64>> {
+    let truth = vq3d_colmap::colmap::model::read_model(gt).unwrap();
+    let by_name: std::collections::BTreeMap<&str, _> =
+        truth.images.values().map(|im| (im.name.as_str(), im.cam_from_world.center())).collect();
+    let mut out = std::collections::BTreeMap::new();
+    for (_, m) in vq3d_colmap::colmap::model::read_sparse(&ws.join("sparse")).unwrap() {
+        let ims: Vec<_> = m.images.values().filter(|im| by_name.contains_key(im.name.as_str())).collect();
+        let src: Vec<_> = ims.iter().map(|im| im.cam_from_world.center()).collect();
+        let dst: Vec<_> = ims.iter().map(|im| by_name[im.name.as_str()]).collect();
+        let Some(s) = vq3d_colmap::geometry::umeyama(&src, &dst, true) else { continue };
+        for (im, c) in ims.iter().zip(&src) {
+            out.insert(im.name.clone(), s.transform_point(c));
+        }
+    }
+    out
+}
+
+/// RMS distance (metres) between the two runs' centres of the frames both registered.
+pub fn centre_rmse_between(a: &Path, b: &Path, gt: &Path) -> f64 {
+    let (ca, cb) = (centres_in_truth(a, gt), centres_in_truth(b, gt));
+    let d: Vec<f64> = ca.iter().filter_map(|(k, p)| cb.get(k).map(|q| (p - q).norm_squared())).collect();
+    (d.iter().sum::<f64>() / d.len().max(1) as f64).sqrt()
+}

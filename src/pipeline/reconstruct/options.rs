@@ -49,6 +49,22 @@ pub struct ReconstructOptions {
     /// Native loop-closure pairs: K candidates per image after matching (overrides the
     /// profile's `loop_pairs`; 0 turns them off).
     pub loop_pairs: Option<usize>,
+    /// Chunked mapping: frames per window (overrides the profile's `[chunking]`; 0 = one
+    /// mapper over the whole clip).
+    #[serde(default)]
+    pub chunk_frames: Option<usize>,
+    /// Frames each window shares with the next.
+    #[serde(default)]
+    pub chunk_overlap: Option<usize>,
+    /// Windows mapped at the same time.
+    #[serde(default)]
+    pub parallel_chunks: Option<usize>,
+    /// Skip the final bundle adjustment of merged models.
+    #[serde(default)]
+    pub no_final_ba: bool,
+    /// Which part of a chunked run this call does (all of it, or one step of a cluster run).
+    #[serde(default)]
+    pub chunk_step: ChunkStep,
     /// Stop the whole run after this long (kills the running COLMAP stage).
     pub timeout: Option<Duration>,
     /// More COLMAP options, applied after the profile: (stage table, option, value); the stage
@@ -88,6 +104,11 @@ impl Default for ReconstructOptions {
             matcher: None,
             vocab_tree: None,
             loop_pairs: None,
+            chunk_frames: None,
+            chunk_overlap: None,
+            parallel_chunks: None,
+            no_final_ba: false,
+            chunk_step: ChunkStep::All,
             timeout: None,
             extra_options: Vec::new(),
             colmap: PathBuf::from("colmap"),
@@ -98,6 +119,53 @@ impl Default for ReconstructOptions {
             caller_holds_lock: false,
         }
     }
+}
+
+/// The part of a chunked reconstruction one call does. A cluster runs `Prepare` once (frames,
+/// features, matching), `Window(i)` once per window (in parallel, each on its own lock), then
+/// `Merge`; `All` does everything in one process.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChunkStep {
+    #[default]
+    All,
+    Prepare,
+    Window(usize),
+    Merge,
+}
+
+/// The chunking in effect: the profile's `[chunking]` table, then the command line's numbers;
+/// `None` for one mapper over the whole clip.
+pub fn resolve_chunking(
+    opts: &ReconstructOptions,
+    profile: &crate::colmap::profile::Profile,
+) -> Result<Option<crate::pipeline::chunked::ChunkOptions>, ReconstructError> {
+    let table = profile.chunking.clone();
+    let frames = opts.chunk_frames.or(table.as_ref().and_then(|t| t.frames));
+    let on = match frames {
+        Some(0) => false,
+        Some(_) => true,
+        None => table.is_some(),
+    };
+    if !on {
+        if opts.chunk_step != ChunkStep::All {
+            return Err(ReconstructError::Input(
+                "--chunk-prepare, --only-chunk and --chunk-merge need chunked mapping (--chunk-frames N or a profile with [chunking])".into(),
+            ));
+        }
+        return Ok(None);
+    }
+    let d = crate::pipeline::chunked::ChunkOptions::default();
+    let t = table.unwrap_or_default();
+    let c = crate::pipeline::chunked::ChunkOptions {
+        frames: frames.unwrap_or(d.frames),
+        overlap: opts.chunk_overlap.or(t.overlap).unwrap_or(d.overlap),
+        parallel: opts.parallel_chunks.or(t.parallel).unwrap_or(d.parallel),
+        min_shared: t.min_shared.unwrap_or(d.min_shared),
+        final_ba: !opts.no_final_ba && t.final_ba.unwrap_or(d.final_ba),
+    };
+    c.validate().map_err(ReconstructError::Input)?;
+    Ok(Some(c))
 }
 
 /// Checks the options on their own, before anything runs or touches the workspace.

@@ -12,6 +12,7 @@ use crate::colmap::profile::{Matcher, Profile, get_option, set_option};
 use crate::colmap::runner::{ProgressKind, StageCommand};
 use crate::ego4d::intrinsics::FixedCamera;
 use crate::loops::LoopOptions;
+use crate::pipeline::chunked::ChunkOptions;
 use crate::pipeline::reconstruct::frames::IMAGE_LIST;
 
 /// Where everything of one workspace lives.
@@ -77,6 +78,21 @@ pub struct StageOptions {
     pub mapper: Vec<(String, String)>,
     /// With loop pairs: the finder's options and `matches_importer`'s option list.
     pub loops: Option<(LoopOptions, Vec<(String, String)>)>,
+    /// With chunked mapping: how the clip is cut, and `bundle_adjuster`'s option list (paths
+    /// are set per merged model).
+    pub chunking: Option<(ChunkOptions, Vec<(String, String)>)>,
+}
+
+/// `bundle_adjuster`'s options for merged models: the mapper's choice of which intrinsics to
+/// refine (fixed intrinsics stay fixed), the rest COLMAP's defaults.
+pub fn bundle_adjuster_options(mapper: &[(String, String)]) -> Vec<(String, String)> {
+    let mut o = Vec::new();
+    for what in ["refine_focal_length", "refine_principal_point", "refine_extra_params"] {
+        if let Some(v) = get_option(mapper, &format!("Mapper.ba_{what}")) {
+            o.push((format!("BundleAdjustment.{what}"), v.to_string()));
+        }
+    }
+    o
 }
 
 /// Builds every stage's option list: profile, then `--colmap-option` overrides, then what
@@ -176,12 +192,15 @@ pub fn stage_options(
         imp.extend(gpu("SiftMatching.use_gpu", profile.stage("matching")));
         (LoopOptions { top_k: k, window, ..Default::default() }, merged(profile, opts, &["matching"], imp))
     });
+    let mapper = merged(profile, opts, &["mapper"], map);
+    let chunking = super::options::resolve_chunking(opts, profile)?.map(|c| (c, bundle_adjuster_options(&mapper)));
     Ok(StageOptions {
         matcher,
         feature_extractor: merged(profile, opts, &["feature_extractor"], fx),
         matching,
-        mapper: merged(profile, opts, &["mapper"], map),
+        mapper,
         loops,
+        chunking,
     })
 }
 
@@ -226,6 +245,17 @@ pub struct Planned {
     pub fingerprint: String,
     /// The loop-closure stage's finder options (its command is `matches_importer`).
     pub loops: Option<LoopOptions>,
+    /// The mapper stage, chunked: the cut, `bundle_adjuster`'s options, and the plain
+    /// mapper's fingerprint that the windows chain from (the stage's own `fingerprint` adds
+    /// the merge settings).
+    pub chunked: Option<ChunkedPlan>,
+}
+
+#[derive(Clone, Debug)]
+pub struct ChunkedPlan {
+    pub options: ChunkOptions,
+    pub ba_options: Vec<(String, String)>,
+    pub windows_fingerprint: String,
 }
 
 /// The COLMAP stages in order, with fingerprints chained from `input_fp` (the frames), for
@@ -252,6 +282,7 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
     }
     stages.push(("mapper", mk("mapper", "mapper", opts.mapper, ProgressKind::Registering), None));
     let mut prev = input_fp.to_string();
+    let mut chunking = opts.chunking;
     stages
         .into_iter()
         .map(|(name, cmd, loops)| {
@@ -262,8 +293,22 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
                 f.field(&fingerprint).field(&serde_json::to_string(lo).unwrap_or_default());
                 fingerprint = f.finish();
             }
+            let mut chunked = None;
+            if name == "mapper"
+                && let Some((c, ba)) = chunking.take()
+            {
+                // The merged result depends on the cut and the merge settings, not on how many
+                // windows ran at a time.
+                let mut f = Fingerprint::new("chunked");
+                f.field(&fingerprint).field(&format!("{} {} {} {}", c.frames, c.overlap, c.min_shared, c.final_ba));
+                for (k, v) in &ba {
+                    f.field(k).field(v);
+                }
+                chunked = Some(ChunkedPlan { options: c, ba_options: ba, windows_fingerprint: fingerprint });
+                fingerprint = f.finish();
+            }
             prev = fingerprint.clone();
-            Planned { name, program: program.to_path_buf(), cmd, fingerprint, loops }
+            Planned { name, program: program.to_path_buf(), cmd, fingerprint, loops, chunked }
         })
         .collect()
 }

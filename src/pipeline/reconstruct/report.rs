@@ -62,9 +62,20 @@ pub struct ReconstructReport {
     /// COLMAP verified, and their inliers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub loop_pairs: Option<crate::loops::LoopPairsReport>,
+    /// With chunked mapping: the windows, the merge graph and the final bundle adjustments.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chunked: Option<crate::pipeline::chunked::stage::ChunkedReport>,
+    /// With chunked mapping: how many windows the clip is cut into (what `--chunk-prepare`
+    /// tells a cluster script to submit).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub chunk_windows: usize,
     /// With `--ground-truth`: camera-centre error after aligning each sub-model to it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground_truth: Option<ground_truth::GroundTruthStats>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl ReconstructReport {

@@ -19,7 +19,8 @@ use crate::pipeline::frames::FrameMap;
 use crate::pipeline::lock::{WorkspaceLock, lock_workspace};
 use crate::process::{self, Cancel, CancelSource};
 
-use super::options::ReconstructOptions;
+use super::options::{ChunkStep, ReconstructOptions};
+use crate::pipeline::chunked::stage::{ChunkedReport, ChunkedStage};
 
 /// Everything checked and resolved before the workspace is touched.
 struct Prepared {
@@ -81,6 +82,13 @@ async fn prepare(
         *list = checked;
         notes.extend(n);
     }
+    if let Some((_, list)) = &mut stages.chunking {
+        let (checked, n) = colmap.prepare("bundle_adjuster", list).await?;
+        *list = checked;
+        notes.extend(n);
+        // Each window's mapper reads its frames from a list.
+        colmap.prepare("mapper", &[("image_list_path".into(), String::new())]).await?;
+    }
     for n in &notes {
         tracing::info!("{n}");
     }
@@ -107,6 +115,9 @@ pub(super) async fn run(
         }
     };
     let paths = &prep.paths;
+    if let ChunkStep::Window(i) = opts.chunk_step {
+        return window_step(opts, prep, i, report, start).await;
+    }
     if !opts.caller_holds_lock {
         *lock = Some(lock_workspace(ws, "reconstruct").map_err(ReconstructError::Locked)?);
     }
@@ -139,8 +150,13 @@ pub(super) async fn run(
 
     let plan =
         plan::colmap_stages(&prep.colmap.program, prep.stages, &input_fp.finish(), frame_map.frames.len() as u64);
-    colmap_stages(opts, &plan, paths, &mut cancel, report, &mut manifest).await?;
+    colmap_stages(opts, &plan, paths, &frame_map, &mut cancel, report, &mut manifest).await?;
     drop(source);
+    if opts.chunk_step == ChunkStep::Prepare {
+        let _ = std::fs::remove_dir_all(&paths.staging);
+        report.database = stats::database_stats(&paths.db).ok();
+        return Ok(());
+    }
     let _ = std::fs::remove_dir_all(&paths.staging);
     results(paths, &frame_map, prep.ground_truth.as_ref(), report)
 }
@@ -241,6 +257,7 @@ async fn colmap_stages(
     opts: &ReconstructOptions,
     plan: &[Planned],
     paths: &Paths,
+    frame_map: &FrameMap,
     cancel: &mut Cancel,
     report: &mut ReconstructReport,
     manifest: &mut Manifest,
@@ -262,6 +279,39 @@ async fn colmap_stages(
                     std::fs::read(&paths.loop_report).ok().and_then(|b| serde_json::from_slice(&b).ok());
             }
             continue;
+        }
+        if let Some(c) = &p.chunked {
+            let stage = chunked_stage(opts, p, c, paths, frame_map);
+            match opts.chunk_step {
+                ChunkStep::Prepare => {
+                    let windows = stage.write_windows()?;
+                    tracing::info!(
+                        "chunks: the database is ready; {} windows to map (--only-chunk 0..{}), then --chunk-merge",
+                        windows.len(),
+                        windows.len().saturating_sub(1)
+                    );
+                    report.chunked = Some(ChunkedReport { options: c.options.clone(), ..Default::default() });
+                    report.chunk_windows = windows.len();
+                    return Ok(());
+                }
+                ChunkStep::Merge => {
+                    let missing = crate::pipeline::chunked::stage::missing_windows(&stage);
+                    if !missing.is_empty() {
+                        let list: Vec<String> = missing.iter().map(|w| w.index.to_string()).collect();
+                        return Err(ReconstructError::Input(format!(
+                            "--chunk-merge: {} of {} windows are not mapped yet (windows {}); run `reconstruct … --only-chunk I` for each",
+                            missing.len(),
+                            stage.windows().len(),
+                            list.join(", ")
+                        )));
+                    }
+                }
+                _ => {}
+            }
+        }
+        if opts.chunk_step == ChunkStep::Merge && p.name != "mapper" {
+            // The merge step runs nothing before the mapper.
+            return Err(not_prepared(p.name, &paths.ws));
         }
         rerun = true;
         invalidate_from(manifest, &paths.ws, stage_index(p.name))?;
@@ -290,7 +340,27 @@ async fn colmap_stages(
         let bar = runner::stage_bar(multi.as_ref(), p.name);
         report.failed_stage = Some(p.name.to_string());
         let nothing_to_import = loops_found.as_ref().is_some_and(|f| f.candidates.is_empty());
-        let run = if nothing_to_import {
+        let run = if let Some(c) = &p.chunked {
+            let stage = chunked_stage(opts, p, c, paths, frame_map);
+            let mut cr = ChunkedReport::default();
+            let bar = runner::stage_bar(multi.as_ref(), "chunks");
+            let r = crate::pipeline::chunked::stage::run_chunked(
+                &stage,
+                &paths.stage_sparse,
+                &paths.staging,
+                cancel,
+                &bar,
+                &mut cr,
+            )
+            .await;
+            bar.finish_and_clear();
+            let wall_s = cr.wall_s;
+            report.chunked = Some(cr);
+            r?;
+            let text = format!("# {command_line}\n# chunked: see report.json's `chunked` and WS/chunks/*/mapper.log\n");
+            crate::io_util::write_bytes_atomic(&log, text.as_bytes()).map_err(ws_err(&log))?;
+            Ok(runner::StageRun { pid: 0, exit_code: Some(0), wall_s })
+        } else if nothing_to_import {
             // No candidate: COLMAP has nothing to match; the database is committed as it is.
             let text = format!("# {command_line}\n# not run: no loop candidates\n");
             crate::io_util::write_bytes_atomic(&log, text.as_bytes()).map_err(ws_err(&log))?;
@@ -341,6 +411,99 @@ async fn colmap_stages(
         };
         record_finished(rec, &paths.ws, report, manifest)?;
     }
+    Ok(())
+}
+
+/// A stage before the mapper is not finished: a step of a cluster run does not run it.
+fn not_prepared(stage: &str, ws: &Path) -> ReconstructError {
+    ReconstructError::Input(format!(
+        "stage {stage} of {} is not finished with these inputs and options: run `reconstruct … --chunk-prepare` with the same options first",
+        ws.display()
+    ))
+}
+
+/// The chunked mapper stage of this plan.
+fn chunked_stage(
+    opts: &ReconstructOptions,
+    p: &Planned,
+    c: &plan::ChunkedPlan,
+    paths: &Paths,
+    frame_map: &FrameMap,
+) -> ChunkedStage {
+    let threads = opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    ChunkedStage {
+        program: p.program.clone(),
+        mapper_options: p.cmd.options.clone(),
+        ba_options: c.ba_options.clone(),
+        names: frame_map.frames.iter().map(|f| f.file.clone()).collect(),
+        mapper_fingerprint: c.windows_fingerprint.clone(),
+        chunk: c.options.clone(),
+        threads,
+        ws: paths.ws.clone(),
+        env: vec![("GLOG_log_dir".to_string(), paths.logs.display().to_string())],
+    }
+}
+
+/// `--only-chunk I`: maps one window of a prepared workspace, under the window's own lock (so
+/// that array tasks map different windows of one workspace at once). Reads the database and
+/// the manifest, writes only into `WS/chunks/NNN/`.
+async fn window_step(
+    opts: &ReconstructOptions,
+    prep: Prepared,
+    index: usize,
+    report: &mut ReconstructReport,
+    start: Instant,
+) -> Result<(), ReconstructError> {
+    let paths = &prep.paths;
+    let manifest = Manifest::load(&paths.ws);
+    let frame_map = match &opts.video {
+        Some(_) if manifest.stages.contains_key("frames") => FrameMap::read(&paths.ws.join(FRAMES_JSON))
+            .map_err(|e| ReconstructError::Input(format!("--only-chunk: {e}")))?,
+        Some(_) => return Err(not_prepared("frames", &paths.ws)),
+        None => {
+            frames::map_image_folder(&paths.image_dir, opts.stride.unwrap_or(1)).map_err(ReconstructError::Input)?
+        }
+    };
+    report.num_frames = frame_map.frames.len();
+    let mut input_fp = Fingerprint::new("input");
+    frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
+    let plan =
+        plan::colmap_stages(&prep.colmap.program, prep.stages, &input_fp.finish(), frame_map.frames.len() as u64);
+    for p in plan.iter().filter(|p| p.name != "mapper") {
+        if !manifest.is_done(p.name, &p.fingerprint) || !paths.db.is_file() {
+            return Err(not_prepared(p.name, &paths.ws));
+        }
+    }
+    let (Some(p), Some(c)) = (plan.iter().find(|p| p.name == "mapper"), plan.iter().find_map(|p| p.chunked.as_ref()))
+    else {
+        return Err(ReconstructError::Input("--only-chunk needs chunked mapping".into()));
+    };
+    let stage = chunked_stage(opts, p, c, paths, &frame_map);
+    let windows = stage.windows();
+    let Some(w) = windows.get(index).copied() else {
+        return Err(ReconstructError::Input(format!(
+            "--only-chunk {index}: this clip of {} frames has {} windows (0..{})",
+            frame_map.frames.len(),
+            windows.len(),
+            windows.len().saturating_sub(1)
+        )));
+    };
+    let dir = stage.window_dir(&w);
+    let _lock = lock_workspace(&dir, "reconstruct --only-chunk").map_err(ReconstructError::Locked)?;
+    let (mut source, cancel) = CancelSource::new();
+    if opts.handle_signals {
+        source.on_signals();
+    }
+    if let Some(t) = opts.timeout {
+        source.with_timeout(t.saturating_sub(start.elapsed()));
+    }
+    let r = crate::pipeline::chunked::stage::map_window(&stage, w, cancel).await?;
+    report.children_wall_s += if r.reused { 0.0 } else { r.wall_s };
+    report.chunk_windows = windows.len();
+    report.chunked = Some(ChunkedReport { options: c.options.clone(), windows: vec![r], ..Default::default() });
+    report.status = "ok".into();
+    let path = dir.join(super::REPORT);
+    crate::io_util::write_json_atomic(&path, &*report).map_err(ws_err(&path))?;
     Ok(())
 }
 

@@ -1,0 +1,333 @@
+//! Benchmark of chunked mapping against the single mapper and COLMAP's `hierarchical_mapper`
+//! (real COLMAP 3.8, one run: `cargo bench --bench chunked`). For each clip size
+//! (`VQ3D_BENCH_FRAMES`, default `480,960,1920`): a synthetic 320×240 clip, features and
+//! sequential matching once with `fast`'s settings (`--chunk-prepare`), then the mapping stage
+//! alone on copies of that one database:
+//! - `single`: one `colmap mapper` with the method's (egoloc) mapper flags;
+//! - `chunked`: the `long` profile's windows (its `[chunking]`), merge and final BA included;
+//! - `hier-default`: `colmap hierarchical_mapper` with its defaults (leaves of 500), 2 workers;
+//! - `hier-leaves`: `hierarchical_mapper` with leaves of the chunk size and its overlap.
+//!
+//! Each row: wall seconds of mapping, registered fraction, sub-models, centre RMSE after a
+//! similarity per sub-model (mm and % of the path). Then the ratios the issue asks for:
+//! chunked / single, chunked / the better hierarchical run, chunked growth per doubling.
+//! A single mapper longer than `VQ3D_BENCH_SINGLE_LIMIT_S` (default 7200) is stopped and
+//! reported as a lower bound. Prints `uptime` before and after.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use vq3d_colmap::colmap::profile::Profile;
+use vq3d_colmap::pipeline::reconstruct::frames::map_image_folder;
+use vq3d_colmap::pipeline::reconstruct::ground_truth::{GroundTruth, compare_to_ground_truth};
+use vq3d_colmap::pipeline::reconstruct::{ReconstructOptions, ReconstructReport, reconstruct};
+use vq3d_colmap::synth::{SynthOptions, generate};
+
+/// `fast`'s extraction and matching with egoloc's mapper: the database is `fast`'s, the
+/// mapper flags the method's.
+const PROFILE: &str = r#"
+description = "bench: fast features and matching, egoloc mapper"
+matcher = "sequential"
+[feature_extractor]
+SiftExtraction.max_num_features = 1536
+SiftExtraction.max_image_size = 640
+[matching]
+SiftMatching.max_num_matches = 4096
+[sequential_matcher]
+SequentialMatching.overlap = 5
+SequentialMatching.quadratic_overlap = 1
+[mapper]
+Mapper.ba_global_max_num_iterations = 30
+Mapper.ba_global_images_ratio = 1.4
+Mapper.ba_global_max_refinements = 3
+Mapper.ba_global_points_freq = 200000
+"#;
+
+const EGOLOC_MAPPER: [(&str, &str); 4] = [
+    ("Mapper.ba_global_max_num_iterations", "30"),
+    ("Mapper.ba_global_images_ratio", "1.4"),
+    ("Mapper.ba_global_max_refinements", "3"),
+    ("Mapper.ba_global_points_freq", "200000"),
+];
+
+fn uptime() -> String {
+    std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim().to_string()
+}
+
+fn copy_ws(from: &Path, to: &Path) {
+    let _ = std::fs::remove_dir_all(to);
+    std::fs::create_dir_all(to).unwrap();
+    for f in ["database.db", "manifest.json", "frames.json", "image_list.txt"] {
+        if from.join(f).exists() {
+            std::fs::copy(from.join(f), to.join(f)).unwrap();
+        }
+    }
+}
+
+struct Row {
+    frames: usize,
+    method: &'static str,
+    wall_s: f64,
+    lower_bound: bool,
+    registered: f64,
+    submodels: usize,
+    rmse_mm: Option<f64>,
+    rmse_pct: Option<f64>,
+}
+
+fn measure(sparse: &Path, images: &Path, gt: &GroundTruth) -> (f64, usize, Option<f64>, Option<f64>) {
+    let frames = map_image_folder(images, 1).unwrap();
+    let stats = vq3d_colmap::pipeline::reconstruct::stats::model_stats(sparse, frames.frames.len()).unwrap();
+    let g = compare_to_ground_truth(sparse, &frames, gt).unwrap();
+    (
+        stats.fraction_posed,
+        stats.sub_models.len(),
+        g.centre_rmse.map(|r| r * 1000.0),
+        g.centre_rmse_fraction_of_path.map(|f| f * 100.0),
+    )
+}
+
+async fn run(opts: ReconstructOptions) -> Result<ReconstructReport, String> {
+    reconstruct(&opts).await.map_err(|e| format!("{}: {e}", opts.workspace.display()))
+}
+
+fn hierarchical(ws: &Path, images: &Path, leaves: Option<(usize, usize)>) -> f64 {
+    let out = ws.join("sparse");
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).unwrap();
+    let mut c = Command::new("colmap");
+    c.arg("hierarchical_mapper").arg("--database_path").arg(ws.join("database.db"));
+    c.arg("--image_path").arg(images).arg("--output_path").arg(&out).args(["--num_workers", "2"]);
+    for (k, v) in EGOLOC_MAPPER {
+        c.arg(format!("--{k}")).arg(v);
+    }
+    if let Some((leaf, overlap)) = leaves {
+        c.args(["--leaf_max_num_images", &leaf.to_string(), "--image_overlap", &overlap.to_string()]);
+    }
+    let t0 = Instant::now();
+    let o = c.output().unwrap();
+    assert!(o.status.success(), "hierarchical_mapper: {}", String::from_utf8_lossy(&o.stderr));
+    t0.elapsed().as_secs_f64()
+}
+
+#[tokio::main]
+async fn main() {
+    let sizes: Vec<usize> = std::env::var("VQ3D_BENCH_FRAMES")
+        .unwrap_or_else(|_| "480,960,1920".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let limit = std::env::var("VQ3D_BENCH_SINGLE_LIMIT_S").ok().and_then(|v| v.parse().ok()).unwrap_or(7200u64);
+    let root = PathBuf::from(std::env::var("VQ3D_BENCH_DIR").unwrap_or_else(|_| "target/bench-chunked".into()));
+    std::fs::create_dir_all(&root).unwrap();
+    let profile_path = root.join("bench.toml");
+    std::fs::write(&profile_path, PROFILE).unwrap();
+    let profile = profile_path.display().to_string();
+    let long = Profile::load("long").unwrap().chunking.unwrap();
+    let (cf, co, cp) = (long.frames.unwrap(), long.overlap.unwrap(), long.parallel.unwrap());
+    println!("chunked mapping bench; load before: {}", uptime());
+    println!("long profile: windows of {cf} overlapping by {co}, {cp} at a time");
+    let mut rows: Vec<Row> = Vec::new();
+    for &n in &sizes {
+        let clip = root.join(format!("clip{n}"));
+        if !clip.join("gt/sparse/0").is_dir() {
+            let o = SynthOptions { frames: n, width: 320, height: 240, seed: 12, queries: 4, ..Default::default() };
+            generate(&o, &clip).unwrap();
+        }
+        let images = clip.join("images");
+        let gt = GroundTruth::read(&clip.join("gt/sparse/0")).unwrap();
+        let base = |ws: &Path| ReconstructOptions {
+            images: Some(images.clone()),
+            workspace: ws.to_path_buf(),
+            profile: profile.clone(),
+            progress: false,
+            ..Default::default()
+        };
+        let prep = root.join(format!("prep{n}"));
+        let t0 = Instant::now();
+        let r = run(ReconstructOptions {
+            chunk_frames: Some(cf),
+            chunk_overlap: Some(co),
+            chunk_step: vq3d_colmap::pipeline::reconstruct::options::ChunkStep::Prepare,
+            ..base(&prep)
+        })
+        .await
+        .unwrap();
+        println!(
+            "{n} frames: features + matching {:.0} s ({}), load {}",
+            t0.elapsed().as_secs_f64(),
+            r.stages
+                .iter()
+                .map(|s| format!("{} {:.0} s{}", s.name, s.wall_s, if s.reused { " reused" } else { "" }))
+                .collect::<Vec<_>>()
+                .join(", "),
+            uptime()
+        );
+
+        // Single mapper.
+        let ws = root.join(format!("single{n}"));
+        copy_ws(&prep, &ws);
+        let t0 = Instant::now();
+        let r = run(ReconstructOptions { timeout: Some(Duration::from_secs(limit)), ..base(&ws) }).await;
+        let wall = t0.elapsed().as_secs_f64();
+        let row = match r {
+            Ok(_) => {
+                let (reg, subs, mm, pct) = measure(&ws.join("sparse"), &images, &gt);
+                Row {
+                    frames: n,
+                    method: "single",
+                    wall_s: wall,
+                    lower_bound: false,
+                    registered: reg,
+                    submodels: subs,
+                    rmse_mm: mm,
+                    rmse_pct: pct,
+                }
+            }
+            Err(e) => {
+                println!("single mapper stopped: {e}");
+                Row {
+                    frames: n,
+                    method: "single",
+                    wall_s: wall,
+                    lower_bound: true,
+                    registered: f64::NAN,
+                    submodels: 0,
+                    rmse_mm: None,
+                    rmse_pct: None,
+                }
+            }
+        };
+        print_row(&row);
+        rows.push(row);
+
+        // Chunked (long's defaults).
+        let ws = root.join(format!("chunked{n}"));
+        copy_ws(&prep, &ws);
+        let t0 = Instant::now();
+        let r = run(ReconstructOptions {
+            chunk_frames: Some(cf),
+            chunk_overlap: Some(co),
+            parallel_chunks: Some(cp),
+            ..base(&ws)
+        })
+        .await
+        .unwrap();
+        let wall = t0.elapsed().as_secs_f64();
+        let c = r.chunked.as_ref().unwrap();
+        println!(
+            "  chunked detail: {} windows {:.0} s (sum of mapper walls), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), final BA {:.0} s",
+            c.windows.len(),
+            c.windows_wall_s,
+            c.merge.as_ref().map_or(0.0, |m| m.seconds),
+            c.merge.as_ref().map_or(0, |m| m.pieces),
+            c.merge.as_ref().map_or(0, |m| m.models.len()),
+            c.merge.as_ref().map_or(0, |m| m.tracks_merged),
+            c.merge.as_ref().map_or(0, |m| m.tracks_split),
+            c.merge.as_ref().map_or(0, |m| m.tracks_dropped),
+            c.final_ba_wall_s
+        );
+        let (reg, subs, mm, pct) = measure(&ws.join("sparse"), &images, &gt);
+        let row = Row {
+            frames: n,
+            method: "chunked",
+            wall_s: wall,
+            lower_bound: false,
+            registered: reg,
+            submodels: subs,
+            rmse_mm: mm,
+            rmse_pct: pct,
+        };
+        print_row(&row);
+        rows.push(row);
+
+        for (method, leaves) in [("hier-default", None), ("hier-leaves", Some((cf, co)))] {
+            let ws = root.join(format!("{method}{n}"));
+            copy_ws(&prep, &ws);
+            let wall = hierarchical(&ws, &images, leaves);
+            let (reg, subs, mm, pct) = measure(&ws.join("sparse"), &images, &gt);
+            let row = Row {
+                frames: n,
+                method,
+                wall_s: wall,
+                lower_bound: false,
+                registered: reg,
+                submodels: subs,
+                rmse_mm: mm,
+                rmse_pct: pct,
+            };
+            print_row(&row);
+            rows.push(row);
+        }
+        println!("  load after {n} frames: {}", uptime());
+    }
+
+    println!("\n| frames | method | mapping wall s | registered | sub-models | centre RMSE mm | % of path |");
+    println!("|---|---|---|---|---|---|---|");
+    for r in &rows {
+        println!(
+            "| {} | {} | {}{:.0} | {:.1}% | {} | {} | {} |",
+            r.frames,
+            r.method,
+            if r.lower_bound { "> " } else { "" },
+            r.wall_s,
+            100.0 * r.registered,
+            r.submodels,
+            r.rmse_mm.map_or("-".into(), |v| format!("{v:.1}")),
+            r.rmse_pct.map_or("-".into(), |v| format!("{v:.3}"))
+        );
+    }
+    let get = |n: usize, m: &str| rows.iter().find(|r| r.frames == n && r.method == m);
+    println!();
+    for &n in &sizes {
+        let (Some(s), Some(c)) = (get(n, "single"), get(n, "chunked")) else { continue };
+        let hier = [get(n, "hier-default"), get(n, "hier-leaves")]
+            .into_iter()
+            .flatten()
+            .min_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
+        println!(
+            "{n} frames: chunked/single wall {}{:.2} (target ≤ {}), registered {:+.1} points, RMSE ratio {}",
+            if s.lower_bound { "< " } else { "" },
+            c.wall_s / s.wall_s,
+            if n >= 1920 { "0.33" } else { "0.5" },
+            100.0 * (c.registered - s.registered),
+            match (c.rmse_mm, s.rmse_mm) {
+                (Some(a), Some(b)) => format!("{:.2} (target ≤ 1.5)", a / b),
+                _ => "-".into(),
+            }
+        );
+        if let Some(h) = hier {
+            println!(
+                "  vs faster hierarchical ({}): wall {:.2}, RMSE {}",
+                h.method,
+                c.wall_s / h.wall_s,
+                match (c.rmse_mm, h.rmse_mm) {
+                    (Some(a), Some(b)) => format!("{:.2}", a / b),
+                    _ => "-".into(),
+                }
+            );
+        }
+    }
+    for w in sizes.windows(2) {
+        if let (Some(a), Some(b)) = (get(w[0], "chunked"), get(w[1], "chunked")) {
+            println!("chunked growth {} → {} frames: {:.2}× (target ≤ 2.2×)", w[0], w[1], b.wall_s / a.wall_s);
+        }
+    }
+    println!("load after: {}", uptime());
+}
+
+fn print_row(r: &Row) {
+    println!(
+        "  {:>5} {:<13} {}{:>7.0} s  registered {:>5.1}%  sub-models {}  RMSE {} mm ({} % of path)  load {}",
+        r.frames,
+        r.method,
+        if r.lower_bound { ">" } else { " " },
+        r.wall_s,
+        100.0 * r.registered,
+        r.submodels,
+        r.rmse_mm.map_or("-".into(), |v| format!("{v:.1}")),
+        r.rmse_pct.map_or("-".into(), |v| format!("{v:.3}")),
+        uptime()
+    );
+}

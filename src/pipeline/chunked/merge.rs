@@ -1,0 +1,746 @@
+//! The native merge of chunked mapping: the sub-models ("pieces") that the windows' mappers
+//! wrote, all from one `database.db`, joined into as few models as their shared frames allow.
+//!
+//! Why this and not `colmap model_merger`: every piece comes from the same database, so an
+//! image id and a keypoint index mean the same thing in every piece. Two 3D points that hold
+//! the same observation `(image id, keypoint index)` are the same track, and are merged into
+//! one point instead of lying side by side as `model_merger`'s duplicated layers do.
+//!
+//! Steps (pure, unit-tested on synthetic models):
+//! 1. Pieces sharing at least `min_shared` registered images are candidate edges. Each edge gets
+//!    a robust similarity from the shared images' centres *and* rotations
+//!    ([`ransac_sim3_oriented`]: works on the nearly straight paths of a walk), accepted with
+//!    enough inliers.
+//! 2. Each connected set of pieces is one model: a maximum spanning tree (by inliers) from its
+//!    largest piece carries every piece into the root's frame.
+//! 3. A frame registered in several pieces keeps the pose of the piece in which it observes the
+//!    most 3D points (the best-constrained one; the windows' edges, where a frame sees the
+//!    least of its window, lose).
+//! 4. Points: union-find over shared observations. A merged track keeps the observations that
+//!    reproject within `max_reproj_error` (pixels) from the best member position; others are
+//!    dropped ("split" tracks), and a track left with fewer than two observations is dropped.
+//!    An image observes a merged point at most once.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+
+use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::colmap::model::{INVALID_POINT3D_ID, Point3D, Reconstruction, TrackElement};
+use crate::geometry::Sim3;
+use crate::geometry::ransac::{RansacOptions, ransac_sim3_oriented};
+
+/// One sub-model of one window.
+#[derive(Clone, Debug)]
+pub struct Piece {
+    /// Window index.
+    pub window: usize,
+    /// Sub-model folder name in the window's output (`0`, `1`, …).
+    pub sub: String,
+    pub model: Reconstruction,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MergeOptions {
+    /// Pieces are joined only where they share at least this many registered images.
+    pub min_shared: usize,
+    /// Inlier threshold of the similarity, as a fraction of the shared centres' spread (RMS
+    /// distance from their centroid), with a floor of 1e-6 model units.
+    pub centre_threshold: f64,
+    /// Rotation threshold of the similarity, degrees.
+    pub rotation_threshold_deg: f64,
+    /// Observations farther than this (pixels) from their merged point are dropped.
+    pub max_reproj_error: f64,
+}
+
+impl Default for MergeOptions {
+    fn default() -> Self {
+        Self { min_shared: 5, centre_threshold: 0.05, rotation_threshold_deg: 3.0, max_reproj_error: 4.0 }
+    }
+}
+
+/// A candidate edge of the merge graph.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EdgeReport {
+    /// `window/sub` of both pieces.
+    pub a: String,
+    pub b: String,
+    pub shared_frames: usize,
+    pub inliers: usize,
+    pub accepted: bool,
+    /// Centre residual RMS of the inliers after the similarity, as a fraction of the shared
+    /// centres' spread.
+    pub centre_rms_rel: Option<f64>,
+    /// Median rotation residual of the inliers, degrees.
+    pub rotation_median_deg: Option<f64>,
+    /// Scale of `a_from_b`.
+    pub scale: Option<f64>,
+    /// Why an edge was refused.
+    pub reason: Option<String>,
+}
+
+/// One merged model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MergedReport {
+    /// `window/sub` of its pieces, the root (largest) first.
+    pub pieces: Vec<String>,
+    pub images: usize,
+    pub points: usize,
+}
+
+/// What the merge did, for `report.json`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MergeReport {
+    pub pieces: usize,
+    pub edges: Vec<EdgeReport>,
+    pub models: Vec<MergedReport>,
+    /// Tracks made of points of more than one piece and kept whole.
+    pub tracks_merged: usize,
+    /// Tracks that lost observations (disagreeing members or the frame's pose from another
+    /// piece) but kept at least two.
+    pub tracks_split: usize,
+    /// Tracks left with fewer than two consistent observations, removed.
+    pub tracks_dropped: usize,
+    pub observations_dropped: usize,
+    /// Frames registered in more than one piece (each keeps one pose, see the module doc).
+    pub frames_shared: usize,
+    pub pose_rule: String,
+    pub seconds: f64,
+}
+
+/// Joins `pieces` into models, largest first.
+pub fn merge_pieces(pieces: &[Piece], opts: &MergeOptions) -> (Vec<Reconstruction>, MergeReport) {
+    let t0 = std::time::Instant::now();
+    let mut report = MergeReport {
+        pieces: pieces.len(),
+        pose_rule: "a frame in several pieces keeps the pose of the piece where it observes the most 3D points".into(),
+        ..Default::default()
+    };
+    let label = |i: usize| format!("{}/{}", pieces[i].window, pieces[i].sub);
+
+    // 1. Edges.
+    let mut accepted: Vec<(usize, usize, usize, Sim3)> = Vec::new(); // (a, b, inliers, a_from_b)
+    for a in 0..pieces.len() {
+        for b in a + 1..pieces.len() {
+            let shared: Vec<u32> =
+                pieces[a].model.images.keys().filter(|id| pieces[b].model.images.contains_key(id)).copied().collect();
+            if shared.is_empty() {
+                continue;
+            }
+            let mut e = EdgeReport {
+                a: label(a),
+                b: label(b),
+                shared_frames: shared.len(),
+                inliers: 0,
+                accepted: false,
+                centre_rms_rel: None,
+                rotation_median_deg: None,
+                scale: None,
+                reason: None,
+            };
+            if shared.len() < opts.min_shared {
+                e.reason = Some(format!("{} shared frames, fewer than {}", shared.len(), opts.min_shared));
+            } else {
+                match fit_edge(&pieces[a].model, &pieces[b].model, &shared, opts) {
+                    Ok((sim, inliers, rms, rot)) => {
+                        e.inliers = inliers;
+                        e.centre_rms_rel = Some(rms);
+                        e.rotation_median_deg = Some(rot);
+                        e.scale = Some(sim.scale);
+                        if inliers >= opts.min_shared && 2 * inliers >= shared.len() {
+                            e.accepted = true;
+                            accepted.push((a, b, inliers, sim));
+                        } else {
+                            e.reason = Some(format!(
+                                "{inliers} of {} shared frames agree with one similarity (need {} and half)",
+                                shared.len(),
+                                opts.min_shared
+                            ));
+                        }
+                    }
+                    Err(reason) => e.reason = Some(reason),
+                }
+            }
+            report.edges.push(e);
+        }
+    }
+
+    // 2. Spanning trees (Prim by inliers) from each component's largest piece.
+    let size = |i: usize| pieces[i].model.images.len();
+    let mut to_root: Vec<Option<(usize, Sim3)>> = vec![None; pieces.len()];
+    let mut components: Vec<Vec<usize>> = Vec::new();
+    let mut order: Vec<usize> = (0..pieces.len()).collect();
+    order.sort_by_key(|&i| (std::cmp::Reverse(size(i)), i));
+    for &root in &order {
+        if to_root[root].is_some() {
+            continue;
+        }
+        to_root[root] = Some((root, Sim3::identity()));
+        let mut comp = vec![root];
+        loop {
+            // The strongest edge from the tree to a piece outside it.
+            let mut best: Option<(usize, usize, Sim3)> = None; // (inliers, new piece, root_from_new)
+            for (a, b, n, a_from_b) in &accepted {
+                let (inside, outside, inside_from_outside) = match (to_root[*a].is_some(), to_root[*b].is_some()) {
+                    (true, false) => (*a, *b, *a_from_b),
+                    (false, true) => (*b, *a, a_from_b.inverse()),
+                    _ => continue,
+                };
+                let Some((r, root_from_inside)) = to_root[inside] else { continue };
+                if r != root {
+                    continue;
+                }
+                if best.as_ref().is_none_or(|(bn, _, _)| *n > *bn) {
+                    best = Some((*n, outside, root_from_inside.compose(&inside_from_outside)));
+                }
+            }
+            let Some((_, p, sim)) = best else { break };
+            to_root[p] = Some((root, sim));
+            comp.push(p);
+        }
+        components.push(comp);
+    }
+
+    // A frame in pieces of different models goes to one of them only (COLMAP's sub-models
+    // never share a frame): the model holding the piece where it observes the most points.
+    let mut home: BTreeMap<u32, (usize, usize)> = BTreeMap::new(); // image → (observations, component)
+    for (c, comp) in components.iter().enumerate() {
+        for &p in comp {
+            for (id, im) in &pieces[p].model.images {
+                let n = im.points2d.iter().filter(|q| q.has_point3d()).count();
+                if home.get(id).is_none_or(|(m, _)| n > *m) {
+                    home.insert(*id, (n, c));
+                }
+            }
+        }
+    }
+
+    // 3–4. One model per component.
+    let mut models = Vec::new();
+    for (c, comp) in components.iter().enumerate() {
+        let belongs = |id: u32| home.get(&id).is_some_and(|(_, h)| *h == c);
+        let (model, stats) = build_model(pieces, comp, &to_root, opts, &belongs);
+        report.tracks_merged += stats.merged;
+        report.tracks_split += stats.split;
+        report.tracks_dropped += stats.dropped;
+        report.observations_dropped += stats.observations_dropped;
+        report.frames_shared += stats.frames_shared;
+        report.models.push(MergedReport {
+            pieces: comp.iter().map(|&i| label(i)).collect(),
+            images: model.images.len(),
+            points: model.points3d.len(),
+        });
+        models.push(model);
+    }
+    let mut idx: Vec<usize> = (0..models.len()).collect();
+    idx.sort_by_key(|&i| (std::cmp::Reverse(models[i].images.len()), i));
+    let models: Vec<Reconstruction> = idx.iter().map(|&i| models[i].clone()).collect();
+    report.models = idx.iter().map(|&i| report.models[i].clone()).collect();
+    report.seconds = t0.elapsed().as_secs_f64();
+    (models, report)
+}
+
+/// `a_from_b` from the shared frames: (similarity, inliers, centre RMS / spread, median
+/// rotation residual in degrees).
+fn fit_edge(
+    a: &Reconstruction,
+    b: &Reconstruction,
+    shared: &[u32],
+    opts: &MergeOptions,
+) -> Result<(Sim3, usize, f64, f64), String> {
+    let src: Vec<Vector3<f64>> = shared.iter().map(|id| b.images[id].cam_from_world.center()).collect();
+    let dst: Vec<Vector3<f64>> = shared.iter().map(|id| a.images[id].cam_from_world.center()).collect();
+    // For each frame, the rotation part of a_from_b it implies: R = R_a⁻¹ · R_b.
+    let rots: Vec<UnitQuaternion<f64>> = shared
+        .iter()
+        .map(|id| a.images[id].cam_from_world.rotation.inverse() * b.images[id].cam_from_world.rotation)
+        .collect();
+    let centroid = dst.iter().sum::<Vector3<f64>>() / dst.len() as f64;
+    let spread = (dst.iter().map(|d| (d - centroid).norm_squared()).sum::<f64>() / dst.len() as f64).sqrt();
+    if !(spread.is_finite() && spread > 0.0) {
+        return Err("the shared frames' centres coincide".into());
+    }
+    let ro = RansacOptions { max_error: (opts.centre_threshold * spread).max(1e-6), seed: 15, ..Default::default() };
+    let max_rot = opts.rotation_threshold_deg.to_radians();
+    let r = ransac_sim3_oriented(&src, &dst, &rots, &ro, max_rot)
+        .ok_or_else(|| "no similarity fits the shared frames".to_string())?;
+    let inl: Vec<usize> = (0..shared.len()).filter(|&i| r.inliers[i]).collect();
+    if inl.is_empty() {
+        return Err("no shared frame agrees with a similarity".into());
+    }
+    let rms = (inl.iter().map(|&i| (r.model.transform_point(&src[i]) - dst[i]).norm_squared()).sum::<f64>()
+        / inl.len() as f64)
+        .sqrt()
+        / spread;
+    let mut rot: Vec<f64> = inl.iter().map(|&i| r.model.rotation.angle_to(&rots[i]).to_degrees()).collect();
+    let rot_med = crate::geometry::robust::median_in_place(&mut rot).unwrap_or(f64::NAN);
+    Ok((r.model, r.num_inliers, rms, rot_med))
+}
+
+#[derive(Default)]
+struct BuildStats {
+    merged: usize,
+    split: usize,
+    dropped: usize,
+    observations_dropped: usize,
+    frames_shared: usize,
+}
+
+/// Union-find with path halving.
+struct Dsu(Vec<usize>);
+
+impl Dsu {
+    fn find(&mut self, mut x: usize) -> usize {
+        while self.0[x] != x {
+            self.0[x] = self.0[self.0[x]];
+            x = self.0[x];
+        }
+        x
+    }
+    fn union(&mut self, a: usize, b: usize) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            self.0[ra.max(rb)] = ra.min(rb);
+        }
+    }
+}
+
+fn build_model(
+    pieces: &[Piece],
+    comp: &[usize],
+    to_root: &[Option<(usize, Sim3)>],
+    opts: &MergeOptions,
+    belongs: &dyn Fn(u32) -> bool,
+) -> (Reconstruction, BuildStats) {
+    let mut stats = BuildStats::default();
+    let root = comp[0];
+    let sim = |p: usize| to_root[p].map(|(_, s)| s).unwrap_or_else(Sim3::identity);
+
+    // Cameras: the root piece's, then any camera only another piece has.
+    let mut cameras = pieces[root].model.cameras.clone();
+    for &p in comp {
+        for (id, c) in &pieces[p].model.cameras {
+            cameras.entry(*id).or_insert_with(|| c.clone());
+        }
+    }
+
+    // Poses: for each image, the piece where it observes the most 3D points.
+    let mut chosen: BTreeMap<u32, usize> = BTreeMap::new();
+    let mut seen_in: BTreeMap<u32, usize> = BTreeMap::new();
+    for &p in comp {
+        for (id, im) in pieces[p].model.images.iter().filter(|(id, _)| belongs(**id)) {
+            *seen_in.entry(*id).or_default() += 1;
+            let n = im.points2d.iter().filter(|q| q.has_point3d()).count();
+            let better = match chosen.get(id) {
+                None => true,
+                Some(&q) => {
+                    let m = pieces[q].model.images[id].points2d.iter().filter(|x| x.has_point3d()).count();
+                    n > m
+                }
+            };
+            if better {
+                chosen.insert(*id, p);
+            }
+        }
+    }
+    stats.frames_shared = seen_in.values().filter(|&&n| n > 1).count();
+    let mut images: BTreeMap<u32, crate::colmap::model::Image> = BTreeMap::new();
+    for (&id, &p) in &chosen {
+        let mut im = pieces[p].model.images[&id].clone();
+        im.cam_from_world = sim(p).transform_cam_from(&im.cam_from_world);
+        for q in im.points2d.iter_mut() {
+            q.point3d_id = INVALID_POINT3D_ID;
+        }
+        images.insert(id, im);
+    }
+
+    // Points: every (piece, point) is a node; shared observations join nodes.
+    let mut nodes: Vec<(usize, u64)> = Vec::new();
+    for &p in comp {
+        nodes.extend(pieces[p].model.points3d.keys().map(|&id| (p, id)));
+    }
+    let mut dsu = Dsu((0..nodes.len()).collect());
+    let mut owner: HashMap<(u32, u32), usize> = HashMap::new();
+    for (n, &(p, id)) in nodes.iter().enumerate() {
+        for t in &pieces[p].model.points3d[&id].track {
+            match owner.get(&(t.image_id, t.point2d_idx)) {
+                Some(&m) => dsu.union(n, m),
+                None => {
+                    owner.insert((t.image_id, t.point2d_idx), n);
+                }
+            }
+        }
+    }
+    let mut clusters: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for n in 0..nodes.len() {
+        clusters.entry(dsu.find(n)).or_default().push(n);
+    }
+
+    let reproj = |xyz: &Vector3<f64>, t: &TrackElement| -> Option<f64> {
+        let im = images.get(&t.image_id)?;
+        let cam = cameras.get(&im.camera_id)?;
+        let obs = im.points2d.get(t.point2d_idx as usize)?;
+        let uv = cam.project(&im.cam_from_world.transform_point(xyz))?;
+        Some((uv - obs.xy).norm())
+    };
+    let mut points: BTreeMap<u64, Point3D> = BTreeMap::new();
+    for members in clusters.values() {
+        let mut track: BTreeSet<(u32, u32)> = BTreeSet::new();
+        let mut candidates: Vec<(Vector3<f64>, [u8; 3])> = Vec::new();
+        for &n in members {
+            let (p, id) = nodes[n];
+            let pt = &pieces[p].model.points3d[&id];
+            track.extend(pt.track.iter().map(|t| (t.image_id, t.point2d_idx)));
+            candidates.push((sim(p).transform_point(&pt.xyz), pt.rgb));
+        }
+        // The member position that most observations agree with (then the lowest error).
+        let mut best: Option<(usize, f64, Vec<(TrackElement, f64)>, [u8; 3], Vector3<f64>)> = None;
+        for (xyz, rgb) in &candidates {
+            let mut ok = Vec::new();
+            let mut sum = 0.0;
+            for &(image_id, point2d_idx) in &track {
+                let t = TrackElement { image_id, point2d_idx };
+                if let Some(e) = reproj(xyz, &t).filter(|e| *e <= opts.max_reproj_error) {
+                    ok.push((t, e));
+                    sum += e;
+                }
+            }
+            let better = match &best {
+                None => true,
+                Some((n, s, ..)) => ok.len() > *n || (ok.len() == *n && sum < *s),
+            };
+            if better {
+                best = Some((ok.len(), sum, ok, *rgb, *xyz));
+            }
+        }
+        let Some((_, _, ok, rgb, xyz)) = best else { continue };
+        // An image observes a point once: keep its observation with the lowest error.
+        let mut per_image: BTreeMap<u32, (TrackElement, f64)> = BTreeMap::new();
+        for (t, e) in ok {
+            let keep = per_image.get(&t.image_id).is_none_or(|(_, e0)| e < *e0);
+            if keep {
+                per_image.insert(t.image_id, (t, e));
+            }
+        }
+        let kept = per_image.len();
+        stats.observations_dropped += track.len() - kept;
+        if kept < 2 {
+            stats.dropped += 1;
+            continue;
+        }
+        if kept < track.len() {
+            stats.split += 1;
+        } else if members.len() > 1 {
+            stats.merged += 1;
+        }
+        let id = points.len() as u64 + 1;
+        let error = per_image.values().map(|(_, e)| e).sum::<f64>() / kept as f64;
+        let track: Vec<TrackElement> = per_image.values().map(|(t, _)| *t).collect();
+        points.insert(id, Point3D { id, xyz, rgb, error, track });
+    }
+    for p in points.values() {
+        for t in &p.track {
+            if let Some(q) = images.get_mut(&t.image_id).and_then(|im| im.points2d.get_mut(t.point2d_idx as usize)) {
+                q.point3d_id = p.id;
+            }
+        }
+    }
+    let model =
+        Reconstruction { cameras, images, points3d: points, layout: pieces[root].model.layout, ..Default::default() };
+    // Frames and rigs (COLMAP ≥ 3.12 pieces) are rebuilt from the merged images.
+    let layout = model.layout;
+    let model = if layout == crate::colmap::model::ModelLayout::Colmap312 {
+        Reconstruction { layout: crate::colmap::model::ModelLayout::Colmap38, ..model }.to_layout(layout)
+    } else {
+        model
+    };
+    (model, stats)
+}
+
+/// Drops every observation that reprojects farther than `max_error` pixels (or behind its
+/// camera), and points left with fewer than two: the final check after bundle adjustment.
+/// Returns (observations dropped, points dropped).
+pub fn filter_observations(model: &mut Reconstruction, max_error: f64) -> (usize, usize) {
+    let (mut obs, mut pts) = (0, 0);
+    let ids: Vec<u64> = model.points3d.keys().copied().collect();
+    for id in ids {
+        let p = &model.points3d[&id];
+        let mut keep = Vec::new();
+        let mut sum = 0.0;
+        for t in &p.track {
+            let e = model.images.get(&t.image_id).and_then(|im| {
+                let cam = model.cameras.get(&im.camera_id)?;
+                let xy = im.points2d.get(t.point2d_idx as usize)?.xy;
+                Some((cam.project(&im.cam_from_world.transform_point(&p.xyz))? - xy).norm())
+            });
+            match e {
+                Some(e) if e <= max_error => {
+                    keep.push(*t);
+                    sum += e;
+                }
+                _ => obs += 1,
+            }
+        }
+        let removed: Vec<TrackElement> = p.track.iter().filter(|t| !keep.contains(t)).copied().collect();
+        for t in &removed {
+            if let Some(q) =
+                model.images.get_mut(&t.image_id).and_then(|im| im.points2d.get_mut(t.point2d_idx as usize))
+            {
+                q.point3d_id = INVALID_POINT3D_ID;
+            }
+        }
+        if keep.len() < 2 {
+            for t in &keep {
+                if let Some(q) =
+                    model.images.get_mut(&t.image_id).and_then(|im| im.points2d.get_mut(t.point2d_idx as usize))
+                {
+                    q.point3d_id = INVALID_POINT3D_ID;
+                }
+            }
+            obs += keep.len();
+            model.points3d.remove(&id);
+            pts += 1;
+        } else if !removed.is_empty() {
+            let p = model.points3d.get_mut(&id).expect("present");
+            p.error = sum / keep.len() as f64;
+            p.track = keep;
+        }
+    }
+    (obs, pts)
+}
+
+/// The largest reprojection error of any observation (pixels; `None` when a point cannot be
+/// projected into one of its images) and whether some keypoint belongs to two points: the
+/// checks the tests and the report make on a merged model.
+pub fn max_reprojection_error(model: &Reconstruction) -> Option<f64> {
+    let mut worst: f64 = 0.0;
+    for p in model.points3d.values() {
+        for t in &p.track {
+            let im = model.images.get(&t.image_id)?;
+            let cam = model.cameras.get(&im.camera_id)?;
+            let xy = im.points2d.get(t.point2d_idx as usize)?.xy;
+            let e = (cam.project(&im.cam_from_world.transform_point(&p.xyz))? - xy).norm();
+            worst = worst.max(e);
+        }
+    }
+    Some(worst)
+}
+
+/// Keypoints that two 3D points claim (0 for a consistent model).
+pub fn keypoints_in_two_tracks(model: &Reconstruction) -> usize {
+    let mut seen: HashMap<(u32, u32), u64> = HashMap::new();
+    let mut clashes = 0;
+    for p in model.points3d.values() {
+        for t in &p.track {
+            if seen.insert((t.image_id, t.point2d_idx), p.id).is_some_and(|q| q != p.id) {
+                clashes += 1;
+            }
+        }
+    }
+    clashes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::colmap::camera_models::CameraModel;
+    use crate::colmap::model::{Camera, Image, Point2D};
+    use crate::geometry::Rigid3;
+    use nalgebra::Vector2;
+
+    /// A walk along x past a wall of points at z = 6: `n` frames looking down +z, every point
+    /// seen by every frame that projects it into the 320×240 image.
+    fn scene(n: usize) -> Reconstruction {
+        let cam = Camera {
+            id: 1,
+            model: CameraModel::Pinhole,
+            width: 320,
+            height: 240,
+            params: vec![300.0, 300.0, 160.0, 120.0],
+        };
+        let mut rec = Reconstruction::default();
+        rec.cameras.insert(1, cam.clone());
+        let pts: Vec<Vector3<f64>> = (0..40 * n)
+            .map(|k| {
+                Vector3::new(
+                    -2.0 + 0.05 * k as f64 / 2.0,
+                    ((k * 37) % 17) as f64 * 0.2 - 1.6,
+                    6.0 + ((k * 13) % 7) as f64 * 0.3,
+                )
+            })
+            .collect();
+        let mut tracks: Vec<Vec<TrackElement>> = vec![Vec::new(); pts.len()];
+        for i in 0..n {
+            let id = i as u32 + 1;
+            let yaw = 0.05 * (i as f64 * 0.3).sin();
+            let centre = Vector3::new(0.1 * i as f64, 0.02 * (i as f64 * 0.5).sin(), 0.0);
+            let rotation = UnitQuaternion::from_euler_angles(0.0, yaw, 0.0);
+            let cam_from_world = Rigid3 { rotation, translation: -(rotation * centre) };
+            let mut points2d = Vec::new();
+            for (k, p) in pts.iter().enumerate() {
+                if let Some(uv) = cam.project(&cam_from_world.transform_point(p))
+                    && (0.0..320.0).contains(&uv.x)
+                    && (0.0..240.0).contains(&uv.y)
+                {
+                    tracks[k].push(TrackElement { image_id: id, point2d_idx: points2d.len() as u32 });
+                    points2d.push(Point2D::new(uv + Vector2::new(0.1, -0.1), Some(k as u64 + 1)));
+                }
+                // A keypoint without a point, as real images have.
+                if k % 50 == 0 {
+                    points2d.push(Point2D::new(Vector2::new(5.0, 5.0), None));
+                }
+            }
+            rec.images.insert(id, Image { id, cam_from_world, camera_id: 1, name: format!("{i:04}.jpg"), points2d });
+        }
+        for (k, track) in tracks.into_iter().enumerate() {
+            if track.len() >= 2 {
+                let id = k as u64 + 1;
+                rec.points3d.insert(id, Point3D { id, xyz: pts[k], rgb: [1, 2, 3], error: 0.1, track });
+            }
+        }
+        // Keypoints of dropped points keep no id.
+        let ids: BTreeSet<u64> = rec.points3d.keys().copied().collect();
+        for im in rec.images.values_mut() {
+            for q in im.points2d.iter_mut() {
+                if q.point3d().is_some_and(|p| !ids.contains(&p)) {
+                    q.point3d_id = INVALID_POINT3D_ID;
+                }
+            }
+        }
+        rec
+    }
+
+    /// The part of `rec` that images `ids` see, in a frame moved by `piece_from_world`, with
+    /// point ids offset (each mapper numbers its own points).
+    fn piece(
+        rec: &Reconstruction,
+        ids: std::ops::RangeInclusive<u32>,
+        piece_from_world: &Sim3,
+        window: usize,
+    ) -> Piece {
+        let mut m = rec.clone();
+        m.images.retain(|id, _| ids.contains(id));
+        let offset = 100_000 * (window as u64 + 1);
+        let mut points = BTreeMap::new();
+        for p in rec.points3d.values() {
+            let track: Vec<TrackElement> = p.track.iter().filter(|t| ids.contains(&t.image_id)).copied().collect();
+            if track.len() >= 2 {
+                points.insert(p.id + offset, Point3D { id: p.id + offset, track, ..p.clone() });
+            }
+        }
+        m.points3d = points;
+        for im in m.images.values_mut() {
+            for q in im.points2d.iter_mut() {
+                q.point3d_id = match q.point3d() {
+                    Some(p) if m.points3d.contains_key(&(p + offset)) => p + offset,
+                    _ => INVALID_POINT3D_ID,
+                };
+            }
+        }
+        Piece { window, sub: "0".into(), model: m.transformed(piece_from_world) }
+    }
+
+    fn sim(scale: f64, yaw: f64, t: [f64; 3]) -> Sim3 {
+        Sim3 { scale, rotation: UnitQuaternion::from_euler_angles(0.1, yaw, -0.2), translation: Vector3::from(t) }
+    }
+
+    #[test]
+    fn overlapping_windows_merge_into_one_model_without_duplicated_tracks() {
+        let truth = scene(60);
+        let pieces = vec![
+            piece(&truth, 1..=25, &sim(1.0, 0.0, [0.0; 3]), 0),
+            piece(&truth, 21..=45, &sim(2.5, 1.0, [3.0, -1.0, 4.0]), 1),
+            piece(&truth, 41..=60, &sim(0.3, -2.0, [-5.0, 2.0, 0.5]), 2),
+        ];
+        let (models, report) = merge_pieces(&pieces, &MergeOptions::default());
+        assert_eq!(models.len(), 1, "{report:#?}");
+        let m = &models[0];
+        assert_eq!(m.images.len(), 60);
+        assert_eq!(report.frames_shared, 10);
+        assert_eq!(keypoints_in_two_tracks(m), 0);
+        assert!(report.tracks_merged > 0, "{report:#?}");
+        // Every truth point that some piece triangulated is there, and it is one merged point
+        // unless its observations split into parts that share no frame (then no observation
+        // tells the pieces' points apart from different points).
+        let covered = truth
+            .points3d
+            .values()
+            .filter(|p| {
+                pieces.iter().any(|pc| pc.model.points3d.contains_key(&(p.id + 100_000 * (pc.window as u64 + 1))))
+            })
+            .count();
+        let mut by_truth: BTreeMap<u64, Vec<BTreeSet<u32>>> = BTreeMap::new();
+        for p in m.points3d.values() {
+            let t = &p.track[0];
+            let id = truth.images[&t.image_id].points2d[t.point2d_idx as usize].point3d().unwrap();
+            by_truth.entry(id).or_default().push(p.track.iter().map(|t| t.image_id).collect());
+        }
+        assert_eq!(by_truth.len(), covered);
+        for parts in by_truth.values().filter(|v| v.len() > 1) {
+            assert!(parts[0].is_disjoint(&parts[1]), "{parts:?}");
+        }
+        assert!(m.points3d.len() <= covered + covered / 100, "{} points for {covered}", m.points3d.len());
+        assert!(max_reprojection_error(m).unwrap() < 0.5);
+        // The merged centres are the truth's up to one similarity.
+        let ids: Vec<u32> = m.images.keys().copied().collect();
+        let src: Vec<_> = ids.iter().map(|i| m.images[i].cam_from_world.center()).collect();
+        let dst: Vec<_> = ids.iter().map(|i| truth.images[i].cam_from_world.center()).collect();
+        let s = crate::geometry::umeyama(&src, &dst, true).unwrap();
+        let rmse =
+            (src.iter().zip(&dst).map(|(a, b)| (s.transform_point(a) - b).norm_squared()).sum::<f64>() / 60.0).sqrt();
+        assert!(rmse < 1e-6, "{rmse}");
+    }
+
+    #[test]
+    fn pieces_without_enough_shared_frames_stay_apart_with_the_reason() {
+        let truth = scene(40);
+        let pieces = vec![
+            piece(&truth, 1..=22, &Sim3::identity(), 0),
+            piece(&truth, 20..=40, &sim(2.0, 0.5, [1.0, 1.0, 1.0]), 1),
+        ];
+        let (models, report) = merge_pieces(&pieces, &MergeOptions::default());
+        assert_eq!(models.len(), 2);
+        assert_eq!(report.edges.len(), 1);
+        assert!(!report.edges[0].accepted);
+        assert!(report.edges[0].reason.as_deref().unwrap().contains("3 shared frames, fewer than 5"));
+        // Each frame belongs to one model only, the one where it observes the most points.
+        let mut seen = BTreeSet::new();
+        for m in &models {
+            for id in m.images.keys() {
+                assert!(seen.insert(*id), "frame {id} in two models");
+            }
+        }
+        assert_eq!(models.iter().map(|m| m.images.len()).sum::<usize>(), 40);
+        assert!(models.iter().all(|m| keypoints_in_two_tracks(m) == 0 && max_reprojection_error(m).unwrap() < 0.5));
+    }
+
+    #[test]
+    fn a_piece_whose_frames_disagree_is_not_joined() {
+        let truth = scene(40);
+        let mut bad = piece(&truth, 15..=40, &sim(1.5, 0.3, [0.0, 2.0, 0.0]), 1);
+        // Scramble the shared frames' poses in the second piece: no similarity explains them.
+        for (k, id) in (15..=25).enumerate() {
+            let im = bad.model.images.get_mut(&id).unwrap();
+            im.cam_from_world.rotation = UnitQuaternion::from_euler_angles(k as f64, 0.7 * k as f64, 0.0);
+            im.cam_from_world.translation = Vector3::new(k as f64 * 3.0, -(k as f64), 2.0 * k as f64);
+        }
+        let pieces = vec![piece(&truth, 1..=25, &Sim3::identity(), 0), bad];
+        let (models, report) = merge_pieces(&pieces, &MergeOptions::default());
+        assert_eq!(models.len(), 2, "{report:#?}");
+        assert!(!report.edges[0].accepted);
+    }
+
+    #[test]
+    fn the_filter_drops_far_observations_and_thin_points() {
+        let mut m = scene(10);
+        let before = m.points3d.len();
+        let (id, p) = m.points3d.iter_mut().next().unwrap();
+        let id = *id;
+        p.xyz += Vector3::new(0.5, 0.0, 0.0);
+        let (obs, pts) = filter_observations(&mut m, 2.0);
+        assert!(obs >= 2 && pts == 1, "{obs} {pts}");
+        assert_eq!(m.points3d.len(), before - 1);
+        assert!(m.images.values().all(|im| im.points2d.iter().all(|q| q.point3d() != Some(id))));
+        assert!(max_reprojection_error(&m).unwrap() <= 2.0);
+    }
+}

@@ -1,0 +1,17 @@
+//! Chunked mapping for long clips: the frame order is cut into overlapping windows, each window
+//! is mapped by its own `colmap mapper --image_list_path` run over the clip's one database
+//! (so every window shares image ids and keypoints), and the windows' sub-models are merged
+//! natively ([`merge`]) and refined by one `colmap bundle_adjuster` per merged model.
+//!
+//! Why: COLMAP 3.8's incremental mapper grows about as n^1.9 in the frames of one model (its
+//! global bundle adjustments), so many small mappers and one final adjustment cost far less
+//! than one mapper over a 2,400-frame clip.
+//!
+//! [`windows`] cuts the order; `stage` runs windows, merge and adjustment inside
+//! `reconstruct` (resumable per window, also one window at a time for a Slurm array).
+
+pub mod merge;
+pub mod stage;
+pub mod windows;
+
+pub use windows::{ChunkOptions, Window, windows};

@@ -1,0 +1,419 @@
+//! Running chunked mapping inside `reconstruct`: the windows' mappers (each resumable on its
+//! own, J at a time), the native merge, and one `colmap bundle_adjuster` per merged model,
+//! whose results land in the mapper stage's staging folder like a single mapper's.
+//!
+//! Workspace: `WS/chunks/windows.json` (the cut), and per window `WS/chunks/NNN/` with
+//! `image_list.txt`, `mapper.log`, `sparse/k/` and `done.json` (fingerprint and figures,
+//! written last: a window counts as done only with it). A window's own `done.json` rather than
+//! the workspace manifest records it, so that Slurm array tasks mapping different windows of
+//! one workspace at the same time never write the same file.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::merge::{self, MergeOptions, MergeReport, Piece};
+use super::windows::{ChunkOptions, Window};
+use crate::colmap::model::{self, Reconstruction};
+use crate::colmap::profile::{get_option, set_option};
+use crate::colmap::runner::{self, ProgressKind, RunnerError, StageCommand};
+use crate::pipeline::reconstruct::ReconstructError;
+use crate::pipeline::reconstruct::manifest::Fingerprint;
+use crate::process::Cancel;
+
+pub const CHUNKS: &str = "chunks";
+pub const WINDOWS_JSON: &str = "windows.json";
+const DONE: &str = "done.json";
+
+/// One mapped window, as `done.json` and the report hold it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WindowReport {
+    pub index: usize,
+    pub start: usize,
+    pub end: usize,
+    pub frames: usize,
+    pub registered: usize,
+    pub submodels: usize,
+    pub wall_s: f64,
+    pub reused: bool,
+    pub fingerprint: String,
+    pub log: PathBuf,
+}
+
+/// One final bundle adjustment.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BundleAdjustmentReport {
+    pub model: usize,
+    pub images: usize,
+    pub wall_s: f64,
+    /// Mean reprojection error (pixels) over all observations, before and after.
+    pub mean_reproj_error_before: Option<f64>,
+    pub mean_reproj_error_after: Option<f64>,
+    /// Observations and points removed by the final reprojection check.
+    pub observations_dropped: usize,
+    pub points_dropped: usize,
+    pub log: PathBuf,
+}
+
+/// `report.json`'s `chunked` part.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ChunkedReport {
+    pub options: ChunkOptions,
+    pub windows: Vec<WindowReport>,
+    pub windows_wall_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub merge: Option<MergeReport>,
+    pub final_ba: Vec<BundleAdjustmentReport>,
+    pub final_ba_wall_s: f64,
+    /// Windows, merge and adjustment: the chunked counterpart of the mapper's wall time.
+    pub wall_s: f64,
+}
+
+/// Everything the chunked stage needs from the plan.
+#[derive(Clone, Debug)]
+pub struct ChunkedStage {
+    pub program: PathBuf,
+    /// The single mapper's validated options (`database_path`, `image_path`, `output_path`, …).
+    pub mapper_options: Vec<(String, String)>,
+    /// `bundle_adjuster`'s validated options, without paths.
+    pub ba_options: Vec<(String, String)>,
+    /// Frame file names in the clip's order.
+    pub names: Vec<String>,
+    /// The plain mapper's fingerprint: windows chain from it (not from the merge settings, so
+    /// that changing them re-merges without remapping).
+    pub mapper_fingerprint: String,
+    pub chunk: ChunkOptions,
+    /// Threads for all windows together.
+    pub threads: usize,
+    pub ws: PathBuf,
+    pub env: Vec<(String, String)>,
+}
+
+impl ChunkedStage {
+    pub fn windows(&self) -> Vec<Window> {
+        super::windows(self.names.len(), self.chunk.frames, self.chunk.overlap)
+    }
+
+    pub fn chunks_dir(&self) -> PathBuf {
+        self.ws.join(CHUNKS)
+    }
+
+    pub fn window_dir(&self, w: &Window) -> PathBuf {
+        self.chunks_dir().join(format!("{:03}", w.index))
+    }
+
+    pub fn window_fingerprint(&self, w: &Window) -> String {
+        let mut f = Fingerprint::new("chunk");
+        f.field(&self.mapper_fingerprint).field(&w.start.to_string()).field(&w.end.to_string());
+        for n in &self.names[w.start..w.end] {
+            f.field(n);
+        }
+        f.finish()
+    }
+
+    /// The window's record when it finished with today's fingerprint and its model is there.
+    pub fn done(&self, w: &Window) -> Option<WindowReport> {
+        let dir = self.window_dir(w);
+        let r: WindowReport = serde_json::from_slice(&std::fs::read(dir.join(DONE)).ok()?).ok()?;
+        (r.fingerprint == self.window_fingerprint(w) && dir.join("sparse").is_dir())
+            .then_some(WindowReport { reused: true, ..r })
+    }
+
+    /// Writes `WS/chunks/windows.json` (what `--chunk-prepare` leaves for a cluster's array).
+    pub fn write_windows(&self) -> Result<Vec<Window>, ReconstructError> {
+        let w = self.windows();
+        let path = self.chunks_dir().join(WINDOWS_JSON);
+        std::fs::create_dir_all(self.chunks_dir()).map_err(ws_err(&self.chunks_dir()))?;
+        crate::io_util::write_json_atomic(&path, &w).map_err(ws_err(&path))?;
+        Ok(w)
+    }
+
+    fn threads_per_window(&self) -> usize {
+        (self.threads / self.chunk.parallel.max(1)).max(1)
+    }
+}
+
+fn ws_err(p: &Path) -> impl FnOnce(std::io::Error) -> ReconstructError + '_ {
+    move |source| ReconstructError::Workspace { path: p.to_path_buf(), source }
+}
+
+fn stage_err(message: String) -> ReconstructError {
+    ReconstructError::Stage { stage: "mapper".into(), message }
+}
+
+/// Maps one window into `WS/chunks/NNN/` (reused when done). The database is only read.
+pub async fn map_window(stage: &ChunkedStage, w: Window, mut cancel: Cancel) -> Result<WindowReport, ReconstructError> {
+    if let Some(r) = stage.done(&w) {
+        tracing::info!("chunks: window {} reused", w.index);
+        return Ok(r);
+    }
+    let dir = stage.window_dir(&w);
+    let staging = dir.join(".staging");
+    let sparse = dir.join("sparse");
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
+    }
+    std::fs::create_dir_all(&staging).map_err(ws_err(&staging))?;
+    let _ = std::fs::remove_file(dir.join(DONE));
+    let list = dir.join("image_list.txt");
+    let text: String = stage.names[w.start..w.end].iter().map(|n| format!("{n}\n")).collect();
+    crate::io_util::write_bytes_atomic(&list, text.as_bytes()).map_err(ws_err(&list))?;
+
+    let mut options = stage.mapper_options.clone();
+    set_option(&mut options, "output_path", staging.display().to_string());
+    set_option(&mut options, "image_list_path", list.display().to_string());
+    set_option(&mut options, "Mapper.num_threads", stage.threads_per_window().to_string());
+    let cmd = StageCommand {
+        stage: format!("chunk_{:03}", w.index),
+        command: "mapper".into(),
+        options,
+        extra_args: Vec::new(),
+        progress: ProgressKind::Registering,
+        total_images: w.len() as u64,
+    };
+    let log = dir.join("mapper.log");
+    tracing::info!(
+        "chunks: window {} (frames {}..{}) {}",
+        w.index,
+        w.start,
+        w.end,
+        crate::process::shell_join(&cmd.argv(&stage.program))
+    );
+    let bar = indicatif::ProgressBar::hidden();
+    let run = runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, &log, &bar, &mut cancel).await?;
+    let subs = if has_model(&staging) {
+        model::read_sparse(&staging).map_err(|e| stage_err(format!("window {}: {e}", w.index)))?
+    } else {
+        Vec::new()
+    };
+    if sparse.exists() {
+        std::fs::remove_dir_all(&sparse).map_err(ws_err(&sparse))?;
+    }
+    std::fs::rename(&staging, &sparse).map_err(ws_err(&sparse))?;
+    let r = WindowReport {
+        index: w.index,
+        start: w.start,
+        end: w.end,
+        frames: w.len(),
+        registered: subs.iter().map(|(_, m)| m.images.len()).sum(),
+        submodels: subs.len(),
+        wall_s: run.wall_s,
+        reused: false,
+        fingerprint: stage.window_fingerprint(&w),
+        log,
+    };
+    let done = dir.join(DONE);
+    crate::io_util::write_json_atomic(&done, &r).map_err(ws_err(&done))?;
+    tracing::info!(
+        "chunks: window {} mapped in {:.1} s: {}/{} frames in {} sub-model(s)",
+        w.index,
+        r.wall_s,
+        r.registered,
+        r.frames,
+        r.submodels
+    );
+    Ok(r)
+}
+
+fn has_model(sparse: &Path) -> bool {
+    std::fs::read_dir(sparse)
+        .map(|rd| rd.flatten().any(|e| e.path().join("images.bin").is_file() || e.path().join("images.txt").is_file()))
+        .unwrap_or(false)
+}
+
+/// Maps every window not yet done, `parallel` at a time; the first failure stops the others
+/// (dropping a running task kills its mapper's process group).
+pub async fn map_windows(
+    stage: &ChunkedStage,
+    cancel: &Cancel,
+    bar: &indicatif::ProgressBar,
+) -> Result<Vec<WindowReport>, ReconstructError> {
+    let all = stage.windows();
+    bar.set_length(all.len() as u64);
+    let mut reports: Vec<Option<WindowReport>> = vec![None; all.len()];
+    let mut todo = Vec::new();
+    for w in &all {
+        match stage.done(w) {
+            Some(r) => reports[w.index] = Some(r),
+            None => todo.push(*w),
+        }
+    }
+    let done_before = all.len() - todo.len();
+    bar.set_position(done_before as u64);
+    if done_before > 0 {
+        tracing::info!("chunks: {done_before} of {} windows reused", all.len());
+    }
+    let mut set = tokio::task::JoinSet::new();
+    let mut next = todo.into_iter();
+    let spawn = |set: &mut tokio::task::JoinSet<_>, w: Window| {
+        let stage = stage.clone();
+        let cancel = cancel.clone();
+        set.spawn(async move { map_window(&stage, w, cancel).await });
+    };
+    for w in next.by_ref().take(stage.chunk.parallel.max(1)) {
+        spawn(&mut set, w);
+    }
+    let mut finished = done_before;
+    while let Some(res) = set.join_next().await {
+        let r = res.map_err(|e| stage_err(format!("a window's task failed: {e}")))??;
+        finished += 1;
+        bar.set_position(finished as u64);
+        tracing::info!("chunks: {finished} of {} windows done", all.len());
+        let i = r.index;
+        reports[i] = Some(r);
+        if let Some(w) = next.next() {
+            spawn(&mut set, w);
+        }
+    }
+    Ok(reports.into_iter().flatten().collect())
+}
+
+/// Windows not done yet (for `--chunk-merge`, which maps nothing itself).
+pub fn missing_windows(stage: &ChunkedStage) -> Vec<Window> {
+    stage.windows().into_iter().filter(|w| stage.done(w).is_none()).collect()
+}
+
+/// Reads the windows' sub-models as merge pieces.
+pub fn read_pieces(stage: &ChunkedStage, windows: &[WindowReport]) -> Result<Vec<Piece>, ReconstructError> {
+    let mut pieces = Vec::new();
+    for r in windows {
+        let w = Window { index: r.index, start: r.start, end: r.end };
+        let sparse = stage.window_dir(&w).join("sparse");
+        if r.submodels == 0 {
+            continue;
+        }
+        let subs = model::read_sparse(&sparse).map_err(|e| stage_err(format!("window {}: {e}", r.index)))?;
+        for (sub, m) in subs {
+            pieces.push(Piece { window: r.index, sub, model: m });
+        }
+    }
+    Ok(pieces)
+}
+
+/// The merge and the final bundle adjustments: writes the models into `out/0..k`.
+pub async fn merge_and_adjust(
+    stage: &ChunkedStage,
+    windows: &[WindowReport],
+    out: &Path,
+    staging: &Path,
+    cancel: &mut Cancel,
+    report: &mut ChunkedReport,
+) -> Result<(), ReconstructError> {
+    let pieces = read_pieces(stage, windows)?;
+    if pieces.is_empty() {
+        return Err(stage_err(format!("none of the {} windows registered any frame", windows.len())));
+    }
+    let max_err = get_option(&stage.mapper_options, "Mapper.filter_max_reproj_error")
+        .and_then(|v| v.parse::<f64>().ok())
+        .unwrap_or(4.0);
+    let mo = MergeOptions { min_shared: stage.chunk.min_shared, max_reproj_error: max_err, ..Default::default() };
+    let task = tokio::task::spawn_blocking(move || merge::merge_pieces(&pieces, &mo));
+    let (models, mreport) = task.await.map_err(|e| stage_err(format!("merge: {e}")))?;
+    tracing::info!(
+        "chunks: merged {} pieces into {} model(s) in {:.1} s ({} tracks merged, {} split, {} dropped)",
+        mreport.pieces,
+        models.len(),
+        mreport.seconds,
+        mreport.tracks_merged,
+        mreport.tracks_split,
+        mreport.tracks_dropped
+    );
+    report.merge = Some(mreport);
+    std::fs::create_dir_all(out).map_err(ws_err(out))?;
+    let logs = stage.ws.join("logs");
+    for (k, m) in models.iter().enumerate() {
+        let dst = out.join(k.to_string());
+        if !stage.chunk.final_ba {
+            let mut m = m.clone();
+            merge::filter_observations(&mut m, max_err);
+            model::write_model_bin(&m, &dst).map_err(|e| stage_err(e.to_string()))?;
+            continue;
+        }
+        let src = staging.join("merged").join(k.to_string());
+        model::write_model_bin(m, &src).map_err(|e| stage_err(e.to_string()))?;
+        std::fs::create_dir_all(&dst).map_err(ws_err(&dst))?;
+        let mut options = stage.ba_options.clone();
+        set_option(&mut options, "input_path", src.display().to_string());
+        set_option(&mut options, "output_path", dst.display().to_string());
+        let cmd = StageCommand {
+            stage: format!("bundle_adjuster_{k}"),
+            command: "bundle_adjuster".into(),
+            options,
+            extra_args: Vec::new(),
+            progress: ProgressKind::None,
+            total_images: m.images.len() as u64,
+        };
+        let log = logs.join(format!("bundle_adjuster_{k}.log"));
+        tracing::info!("chunks: {}", crate::process::shell_join(&cmd.argv(&stage.program)));
+        let bar = indicatif::ProgressBar::hidden();
+        let run =
+            runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, &log, &bar, cancel).await.map_err(|e| {
+                match e {
+                    RunnerError::Cancelled { .. } => ReconstructError::Runner(e),
+                    other => stage_err(format!("final bundle adjustment of model {k}: {other}")),
+                }
+            })?;
+        let mut adjusted = model::read_model(&dst).map_err(|e| stage_err(format!("bundle_adjuster output: {e}")))?;
+        let before = mean_reproj_error(m);
+        let (obs, pts) = merge::filter_observations(&mut adjusted, max_err);
+        let after = mean_reproj_error(&adjusted);
+        model::write_model_bin(&adjusted, &dst).map_err(|e| stage_err(e.to_string()))?;
+        tracing::info!(
+            "chunks: model {k}: bundle adjustment {:.1} s, mean reprojection error {:.3} -> {:.3} px",
+            run.wall_s,
+            before.unwrap_or(f64::NAN),
+            after.unwrap_or(f64::NAN)
+        );
+        report.final_ba_wall_s += run.wall_s;
+        report.final_ba.push(BundleAdjustmentReport {
+            model: k,
+            images: adjusted.images.len(),
+            wall_s: run.wall_s,
+            mean_reproj_error_before: before,
+            mean_reproj_error_after: after,
+            observations_dropped: obs,
+            points_dropped: pts,
+            log,
+        });
+    }
+    Ok(())
+}
+
+/// Mean reprojection error over every observation that projects.
+pub fn mean_reproj_error(m: &Reconstruction) -> Option<f64> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for p in m.points3d.values() {
+        for t in &p.track {
+            let Some(im) = m.images.get(&t.image_id) else { continue };
+            let Some(cam) = m.cameras.get(&im.camera_id) else { continue };
+            let Some(q) = im.points2d.get(t.point2d_idx as usize) else { continue };
+            if let Some(uv) = cam.project(&im.cam_from_world.transform_point(&p.xyz)) {
+                sum += (uv - q.xy).norm();
+                n += 1;
+            }
+        }
+    }
+    (n > 0).then(|| sum / n as f64)
+}
+
+/// The whole chunked mapper stage: windows, merge, adjustment, into `out` (the mapper's
+/// staging `sparse/`).
+pub async fn run_chunked(
+    stage: &ChunkedStage,
+    out: &Path,
+    staging: &Path,
+    cancel: &mut Cancel,
+    bar: &indicatif::ProgressBar,
+    report: &mut ChunkedReport,
+) -> Result<(), ReconstructError> {
+    let t0 = Instant::now();
+    report.options = stage.chunk.clone();
+    stage.write_windows()?;
+    let windows = map_windows(stage, cancel, bar).await?;
+    report.windows_wall_s = windows.iter().filter(|w| !w.reused).map(|w| w.wall_s).sum();
+    report.windows = windows.clone();
+    merge_and_adjust(stage, &windows, out, staging, cancel, report).await?;
+    report.wall_s = t0.elapsed().as_secs_f64();
+    Ok(())
+}

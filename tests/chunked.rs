@@ -1,0 +1,196 @@
+//! Chunked mapping with the real COLMAP and the real binary: a 240-frame clip mapped in
+//! windows of 80 overlapping by 20 merges into one model as good as the single mapper's on the
+//! same database; a clip with a break stays two models, neither spanning it; a run interrupted
+//! during its second window resumes with the first reused; and the three cluster steps
+//! (`--chunk-prepare`, `--only-chunk I` at the same time, `--chunk-merge`) give the model the
+//! one-process run gives.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use vq3d_colmap::colmap::model::{read_model, read_sparse};
+use vq3d_colmap::pipeline::chunked::merge::{keypoints_in_two_tracks, max_reprojection_error};
+use vq3d_colmap::pipeline::reconstruct::ReconstructReport;
+
+const CLIP240: &[&str] = &["--frames", "240", "--width", "320", "--height", "240", "--seed", "1"];
+const CUT240: &[&str] = &["--chunk-frames", "80", "--chunk-overlap", "20"];
+
+/// `reconstruct` on a copy of `prepared` with `extra` arguments; returns (workspace, report).
+fn run_on_copy(
+    prepared: &Path,
+    tmp: &Path,
+    name: &str,
+    images: &Path,
+    gt: &Path,
+    extra: &[&str],
+) -> (PathBuf, ReconstructReport) {
+    let ws = tmp.join(name);
+    common::copy_dir(prepared, &ws);
+    let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+    a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
+    a.extend(["--ground-truth".into(), gt.display().to_string(), "--no-progress".into()]);
+    a.extend(extra.iter().map(|s| s.to_string()));
+    common::run_ok(a);
+    let r = ReconstructReport::read(&ws.join("report.json")).unwrap();
+    (ws, r)
+}
+
+/// Frame index of `frame_000123.jpg`.
+fn frame_index(name: &str) -> usize {
+    name.trim_start_matches("frame_").trim_end_matches(".jpg").parse().unwrap()
+}
+
+#[test]
+fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
+    if !common::require_colmap("chunked") {
+        return;
+    }
+    let clip = common::synth_clip("chunk240", CLIP240);
+    let images = clip.join("images");
+    let gt = clip.join("gt/sparse/0");
+    let prep = common::prepared("chunk240-prepared", &images, CUT240);
+    let tmp = tempfile::tempdir().unwrap();
+    let (_, single) = run_on_copy(&prep, tmp.path(), "single", &images, &gt, &[]);
+    let (ws, chunked) = run_on_copy(&prep, tmp.path(), "chunked", &images, &gt, CUT240);
+
+    let c = chunked.chunked.as_ref().expect("report.json has `chunked`");
+    assert_eq!(c.windows.len(), 4);
+    assert!(c.windows.iter().all(|w| !w.reused && w.frames >= 60));
+    let merge = c.merge.as_ref().unwrap();
+    assert!(merge.edges.iter().filter(|e| e.accepted).count() >= 3, "{merge:#?}");
+    assert_eq!(c.final_ba.len(), 1);
+    let m = chunked.model.as_ref().unwrap();
+    let s = single.model.as_ref().unwrap();
+    eprintln!(
+        "single: {}/{} in {} sub-model(s), mapper {:.1} s; chunked: {}/{} in {}, {:.1} s (windows {:.1} s, BA {:.1} s)",
+        s.registered_total,
+        s.num_frames,
+        s.sub_models.len(),
+        single.stages.iter().find(|x| x.name == "mapper").unwrap().wall_s,
+        m.registered_total,
+        m.num_frames,
+        m.sub_models.len(),
+        c.wall_s,
+        c.windows_wall_s,
+        c.final_ba_wall_s
+    );
+    assert_eq!(m.sub_models.len(), 1, "{merge:#?}");
+    assert!(m.fraction_posed >= s.fraction_posed - 0.01, "chunked {} vs single {}", m.fraction_posed, s.fraction_posed);
+    let g = chunked.ground_truth.as_ref().unwrap();
+    let frac = g.centre_rmse_fraction_of_path.unwrap();
+    eprintln!(
+        "centre RMSE: chunked {:.4} m ({:.3}% of the path), single {:.4} m",
+        g.centre_rmse.unwrap(),
+        100.0 * frac,
+        single.ground_truth.as_ref().unwrap().centre_rmse.unwrap()
+    );
+    assert!(frac <= 0.005, "centre RMSE {:.3}% of the path", 100.0 * frac);
+
+    // An ordinary COLMAP model: COLMAP reads it, and its tracks are consistent.
+    let model_dir = ws.join("sparse/0");
+    let out = Command::new("colmap").args(["model_analyzer", "--path"]).arg(&model_dir).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{text}");
+    let registered = text.lines().find(|l| l.contains("Registered images:")).expect("model_analyzer output");
+    assert!(registered.trim_end().ends_with(&m.registered_total.to_string()), "{registered}");
+    let model = read_model(&model_dir).unwrap();
+    assert_eq!(keypoints_in_two_tracks(&model), 0);
+    let worst = max_reprojection_error(&model).unwrap();
+    assert!(worst <= 4.0, "an observation reprojects {worst:.2} px from its point");
+}
+
+#[test]
+fn a_break_stays_two_models_an_interrupted_run_resumes_and_the_cluster_steps_agree() {
+    if !common::require_colmap("chunked") {
+        return;
+    }
+    let clip = common::synth_clip("chunk-break", common::CLIP_BREAK);
+    let images = clip.join("images");
+    let gt = clip.join("gt/sparse/0");
+    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(clip.join("clip.json")).unwrap()).unwrap();
+    let (b0, b1) = (meta["breaks"][0][0].as_u64().unwrap() as usize, meta["breaks"][0][1].as_u64().unwrap() as usize);
+    let prep = common::prepared("chunk-break-prepared", &images, common::CUT_BREAK);
+    let tmp = tempfile::tempdir().unwrap();
+
+    // Uninterrupted.
+    let (ws, full) = run_on_copy(&prep, tmp.path(), "full", &images, &gt, common::CUT_BREAK);
+    let m = full.model.as_ref().unwrap();
+    assert!(m.sub_models.len() >= 2, "the break should leave two models: {:#?}", full.chunked);
+    for (name, sub) in read_sparse(&ws.join("sparse")).unwrap() {
+        let idx: Vec<usize> = sub.images.values().map(|im| frame_index(&im.name)).collect();
+        let before = idx.iter().any(|&i| i < b0);
+        let after = idx.iter().any(|&i| i >= b1);
+        assert!(!(before && after), "sub-model {name} spans the break {b0}..{b1}");
+        assert_eq!(keypoints_in_two_tracks(&sub), 0);
+    }
+
+    // Interrupted during the second window (SIGINT), then run again.
+    let ws2 = tmp.path().join("interrupted");
+    common::copy_dir(&prep, &ws2);
+    let args = |ws: &Path| -> Vec<String> {
+        let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+        a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
+        a.extend(["--no-progress".into(), "--ground-truth".into(), gt.display().to_string()]);
+        a.extend(common::CUT_BREAK.iter().map(|s| s.to_string()));
+        a
+    };
+    let mut child =
+        Command::new(common::bin()).args(args(&ws2)).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let t0 = Instant::now();
+    while !ws2.join("chunks/001/mapper.log").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(900), "window 1 never started");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before window 1");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130));
+    assert!(ws2.join("chunks/000/done.json").is_file());
+    assert!(!ws2.join("chunks/001/done.json").exists());
+    assert!(!ws2.join("sparse").exists(), "an interrupted chunked run committed a model");
+    common::run_ok(args(&ws2));
+    let again = ReconstructReport::read(&ws2.join("report.json")).unwrap();
+    let c = again.chunked.as_ref().unwrap();
+    assert!(c.windows[0].reused && c.windows[1..].iter().all(|w| !w.reused), "{c:#?}");
+    assert_eq!(again.model.as_ref().unwrap().registered_total, m.registered_total);
+
+    // The cluster steps: windows mapped by separate processes at the same time, then the merge.
+    let ws3 = tmp.path().join("steps");
+    common::copy_dir(&prep, &ws3);
+    let n = full.chunked.as_ref().unwrap().windows.len();
+    let mut tasks: Vec<_> = (0..n)
+        .map(|i| {
+            let mut a = args(&ws3);
+            a.extend(["--only-chunk".into(), i.to_string()]);
+            Command::new(common::bin()).args(a).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap()
+        })
+        .collect();
+    for (i, t) in tasks.iter_mut().enumerate() {
+        let st = t.wait().unwrap();
+        assert!(st.success(), "--only-chunk {i} failed");
+    }
+    let mut merge = args(&ws3);
+    merge.push("--chunk-merge".into());
+    // Before every window is mapped, --chunk-merge refuses, naming the missing ones.
+    let ws4 = tmp.path().join("unmapped");
+    common::copy_dir(&prep, &ws4);
+    let mut early = args(&ws4);
+    early.push("--chunk-merge".into());
+    let out = common::run_bin(&early);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("windows are not mapped yet"), "{err}");
+    common::run_ok(merge);
+    let steps = ReconstructReport::read(&ws3.join("report.json")).unwrap();
+    let sm = steps.model.as_ref().unwrap();
+    assert_eq!(sm.registered_total, m.registered_total);
+    assert_eq!(sm.sub_models.len(), m.sub_models.len());
+    let d = common::centre_rmse_between(&ws3, &ws, &gt);
+    eprintln!("cluster steps vs one process: centres {:.3} mm apart (RMS)", 1000.0 * d);
+    assert!(d < 1e-3, "cluster steps vs one process: centres {d} m apart after a similarity");
+}
