@@ -180,6 +180,9 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     if let Some(v) = &opts.vocab_tree {
         flag("vocab-tree", v.into());
     }
+    if let Some(k) = opts.loop_pairs {
+        flag("loop-pairs", k.to_string().into());
+    }
     if let Some(t) = opts.timeout {
         flag("timeout", t.as_secs_f64().to_string().into());
     }
@@ -269,6 +272,7 @@ mod tests {
             max_image_size: Some(640),
             matcher: Some(crate::colmap::profile::Matcher::Exhaustive),
             timeout: Some(Duration::from_millis(12_500)),
+            loop_pairs: Some(3),
             extra_options: vec![("mapper".into(), "Mapper.min_num_matches".into(), "20".into())],
             progress: false,
             ..Default::default()

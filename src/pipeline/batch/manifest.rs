@@ -20,6 +20,8 @@
 //! intrinsics = "scan_to_intrinsics.json"
 //! scan = "unict_Baker_32"               # reconstruct with that scan's fixed fisheye camera
 //! ground_truth = "gt/sparse/0"          # reconstruct --ground-truth: centre RMSE in the summary
+//! loop_pairs = 3                        # reconstruct --loop-pairs: native loop-closure pairs
+//! # vocab_tree = "trees/vocab.bin"      # or COLMAP's own loop detection with a tree
 //! stages = ["reconstruct", "register", "localize", "evaluate"]
 //! ```
 
@@ -112,6 +114,11 @@ pub struct ClipFields {
     pub scan: Option<String>,
     /// Known poses for `reconstruct --ground-truth` (a COLMAP model, sparse/ folder or poses file).
     pub ground_truth: Option<PathBuf>,
+    /// `reconstruct --loop-pairs K`: K native loop-closure candidates per image after
+    /// sequential matching (0 turns off a profile's `loop_pairs`).
+    pub loop_pairs: Option<usize>,
+    /// `reconstruct --vocab-tree FILE`: COLMAP's own loop detection with that tree.
+    pub vocab_tree: Option<PathBuf>,
     /// `localize --frame`.
     pub query_frame: Option<FrameChoice>,
     /// `localize --depth-source`.
@@ -160,6 +167,8 @@ pub struct ClipSpec {
     pub intrinsics: Option<PathBuf>,
     pub scan: Option<String>,
     pub ground_truth: Option<PathBuf>,
+    pub loop_pairs: Option<usize>,
+    pub vocab_tree: Option<PathBuf>,
     pub query_frame: Option<FrameChoice>,
     pub depth_source: Option<DepthSource>,
     pub convention: Option<Convention>,
@@ -304,6 +313,13 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
             return Err(format!("{who}: `scan` sets a RADIAL_FISHEYE camera; `camera_model = \"{m}\"` contradicts it"));
         }
     }
+    if let Some(k) = pick!(loop_pairs) {
+        crate::pipeline::limits::check_loop_pairs(k).map_err(|e| format!("{who}: `loop_pairs` {e}"))?;
+    }
+    if pick!(vocab_tree).is_some() && pick!(matcher) == Some(Matcher::Exhaustive) {
+        // COLMAP's loop detection is an option of the sequential matcher only.
+        return Err(format!("{who}: `vocab_tree` is for the sequential matcher, not `matcher = \"exhaustive\"`"));
+    }
     let mut spec = ClipSpec {
         id: id.clone(),
         input,
@@ -323,6 +339,8 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         intrinsics: p(pick!(intrinsics)),
         scan: pick!(scan),
         ground_truth: p(pick!(ground_truth)),
+        loop_pairs: pick!(loop_pairs),
+        vocab_tree: p(pick!(vocab_tree)),
         query_frame: pick!(query_frame),
         depth_source: pick!(depth_source),
         convention: pick!(convention),
@@ -537,5 +555,39 @@ images = "b/images"
         // RADIAL_FISHEYE spelled out agrees with the scan's camera.
         parse_toml("[[clip]]\nid='a'\nimages='x'\nscan='s'\nintrinsics='i.json'\ncamera_model='radial_fisheye'\n")
             .unwrap();
+    }
+
+    #[test]
+    fn loop_pairs_and_vocab_tree() {
+        let m = parse_toml(
+            "[defaults]\nloop_pairs = 3\n[[clip]]\nid='a'\nimages='x'\n[[clip]]\nid='b'\nimages='y'\nloop_pairs = 0\nvocab_tree = 'trees/t.bin'\n",
+        )
+        .unwrap();
+        assert_eq!((m.clips[0].loop_pairs, m.clips[0].vocab_tree.as_ref()), (Some(3), None));
+        // 0 in a clip overrides the defaults' 3 (and a profile's `loop_pairs` in reconstruct).
+        assert_eq!(m.clips[1].loop_pairs, Some(0));
+        assert_eq!(m.clips[1].vocab_tree.as_deref(), Some(Path::new("/data/trees/t.bin")));
+        let m = parse_toml("[[clip]]\nid='a'\nimages='x'\n").unwrap();
+        assert_eq!((m.clips[0].loop_pairs, m.clips[0].vocab_tree.as_ref()), (None, None));
+
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nloop_pairs = 101\n").unwrap_err().to_string();
+        assert!(e.contains("clip 0 (`a`)") && e.contains("`loop_pairs`") && e.contains("101"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nloop_pairs = -1\n").unwrap_err().to_string();
+        assert!(e.contains("loop_pairs") && e.contains("m.toml"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nloop_pairs = 'three'\n").unwrap_err().to_string();
+        assert!(e.contains("loop_pairs") && e.contains("m.toml"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nloop_pair = 3\n").unwrap_err().to_string();
+        assert!(e.contains("loop_pair") && e.contains("unknown field"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nmatcher='exhaustive'\nvocab_tree='t.bin'\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`vocab_tree` is for the sequential matcher"), "{e}");
+        let j = Manifest::parse(
+            r#"{"clips":[{"id":"a","images":"x","loop_pairs":2,"vocab_tree":"/t.bin"}]}"#,
+            true,
+            Path::new("/data/m.json"),
+        )
+        .unwrap();
+        assert_eq!((j.clips[0].loop_pairs, j.clips[0].vocab_tree.as_deref()), (Some(2), Some(Path::new("/t.bin"))));
     }
 }

@@ -100,6 +100,12 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(t) = c.timeout {
                 a.extend([os("--timeout"), os(t.to_string())]);
             }
+            if let Some(k) = c.loop_pairs {
+                a.extend([os("--loop-pairs"), os(k.to_string())]);
+            }
+            if let Some(v) = &c.vocab_tree {
+                a.extend([os("--vocab-tree"), os(v)]);
+            }
         }
         Stage::Register => {
             a.push(os("register"));
@@ -177,7 +183,7 @@ impl StageRunner for PipelineRunner {
             // record tell a changed input too.
             Stage::Reconstruct => {
                 let scan_file = c.scan.as_ref().and(c.intrinsics.as_ref());
-                scan_file.into_iter().chain(c.ground_truth.iter()).collect()
+                scan_file.into_iter().chain(c.ground_truth.iter()).chain(c.vocab_tree.iter()).collect()
             }
             Stage::Register => c.reference.iter().collect(),
             Stage::Localize => [&c.annotations, &c.tracks, &c.intrinsics].into_iter().flatten().collect(),
@@ -243,6 +249,8 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         intrinsics: c.scan.as_ref().and(c.intrinsics.clone()),
         scan: c.scan.clone(),
         ground_truth: c.ground_truth.clone(),
+        loop_pairs: c.loop_pairs,
+        vocab_tree: c.vocab_tree.clone(),
         threads: Some(ctx.threads),
         stride: c.stride.map(|s| s as usize),
         fps: c.fps,
@@ -434,5 +442,33 @@ depth = "depth"
         let l = strings(child_args(Stage::Localize, &c));
         assert_eq!(value(&l, "--resolution"), Some("1440x1080"));
         assert_eq!(value(&l, "--poses"), Some(register_dir(d.path()).join("poses.json").to_str().unwrap()));
+    }
+
+    #[test]
+    fn loop_pairs_and_vocab_tree_reach_reconstruct() {
+        let d = tempfile::tempdir().unwrap();
+        let tree = d.path().join("tree.bin");
+        std::fs::write(&tree, b"tree").unwrap();
+        let base = "[[clip]]\nid = \"c\"\nimages = \"f\"\n";
+        let with = format!("{base}loop_pairs = 3\nvocab_tree = \"{}\"\n", tree.display());
+        let c = ctx(&with, d.path());
+        let a = strings(child_args(Stage::Reconstruct, &c));
+        assert_eq!(value(&a, "--loop-pairs"), Some("3"));
+        assert_eq!(value(&a, "--vocab-tree"), tree.to_str());
+        let o = reconstruct_options(&c).unwrap();
+        assert_eq!((o.loop_pairs, o.vocab_tree.as_deref()), (Some(3), Some(tree.as_path())));
+        let plain = ctx(base, d.path());
+        let a = strings(child_args(Stage::Reconstruct, &plain));
+        assert!(!a.iter().any(|x| x == "--loop-pairs" || x == "--vocab-tree"), "{a:?}");
+        let o = reconstruct_options(&plain).unwrap();
+        assert_eq!((o.loop_pairs, o.vocab_tree), (None, None));
+
+        // K, the tree's path and the tree file itself are in the batch record's fingerprint.
+        let r = PipelineRunner { bin: "vq3d-colmap".into() };
+        let fp = r.fingerprint(Stage::Reconstruct, &c);
+        assert_ne!(fp, r.fingerprint(Stage::Reconstruct, &plain));
+        assert_ne!(fp, r.fingerprint(Stage::Reconstruct, &ctx(&with.replace("= 3", "= 4"), d.path())));
+        std::fs::write(&tree, b"another tree").unwrap();
+        assert_ne!(fp, r.fingerprint(Stage::Reconstruct, &c));
     }
 }
