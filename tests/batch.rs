@@ -244,7 +244,8 @@ fn bad_manifests_fail_with_exit_1_naming_the_problem() {
 /// Every stage through `batch` on one synthetic clip (reconstruct with real COLMAP, register
 /// to the simulated baseline, localize, evaluate): the summary carries the registration and
 /// the VQ3D metrics, and they equal what the subcommands report when run on the same files;
-/// a rerun with `--resume` reuses all four stages.
+/// the manifest's `loop_pairs` adds reconstruct's loop stage; a rerun with `--resume` reuses
+/// all four stages.
 #[test]
 fn all_four_stages_fill_the_summary_with_the_vq3d_metrics() {
     if !common::require_colmap("all_four_stages_fill_the_summary_with_the_vq3d_metrics") {
@@ -276,7 +277,7 @@ fn all_four_stages_fill_the_summary_with_the_vq3d_metrics() {
             "out = \"out\"\n[defaults]\nprofile = \"fast\"\nconvention = \"egoloc\"\n\
              stages = [\"reconstruct\", \"register\", \"localize\", \"evaluate\"]\n\
              [[clip]]\nid = \"c1\"\nimages = \"{}\"\nreference = \"{}\"\nannotations = \"{}\"\n\
-             tracks = \"{}\"\ndepth = \"{}\"\nintrinsics = \"{}\"\n",
+             tracks = \"{}\"\ndepth = \"{}\"\nintrinsics = \"{}\"\nloop_pairs = 2\n",
             p("images"),
             p("baseline"),
             p("annotations.json"),
@@ -298,6 +299,15 @@ fn all_four_stages_fill_the_summary_with_the_vq3d_metrics() {
     let row = &summary["clips"][0];
     assert_eq!(row["status"], "ok", "{row}");
     assert_eq!(row["stages"], serde_json::json!(["reconstruct", "register", "localize", "evaluate"]));
+
+    // The manifest's `loop_pairs` reached reconstruct: its loop stage ran with K = 2 between
+    // matching and mapping, and its report lists what COLMAP verified.
+    let rec = read_json(&out.join("c1/report.json")).expect("reconstruct's report.json");
+    let stages: Vec<&str> = rec["stages"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert!(stages.windows(2).any(|w| w == ["loop_pairs", "mapper"]), "{stages:?}");
+    let lp = &rec["loop_pairs"];
+    assert_eq!(lp["top_k"], 2, "{lp}");
+    assert!(lp["verified"].as_u64().unwrap() <= lp["candidates"].as_u64().unwrap(), "{lp}");
 
     // The registration as `register` wrote it, and the metrics as `evaluate` computes them now.
     let ws = out.join("c1");
