@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use crate::demo::{DemoOptions, run_demo, table};
+use crate::demo::{DemoOptions, loops_table, run_demo, table};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -21,6 +21,14 @@ pub struct Args {
     /// Tracking breaks in the generated clip (each makes COLMAP start a new sub-model).
     #[arg(long, default_value_t = 2)]
     pub breaks: usize,
+    /// Loop-closure candidates per image for the loop-pairs row (`reconstruct --loop-pairs K`
+    /// on the same features and matches); 0: no such row. Default: 3, or 0 with --quick.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=crate::pipeline::limits::MAX_LOOP_PAIRS as u64))]
+    pub loop_pairs: Option<u64>,
+    /// Without --quick the walk returns to rooms already seen after its breaks (`synth
+    /// --revisits`, rooms A B A with 2 breaks); this keeps the rooms disjoint.
+    #[arg(long)]
+    pub no_revisits: bool,
     /// Print the results as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -28,7 +36,16 @@ pub struct Args {
 
 pub async fn run(args: Args) -> anyhow::Result<u8> {
     let frames = args.frames.unwrap_or(if args.quick { 150 } else { 200 });
-    let opts = DemoOptions { out: args.out.clone(), frames, quick: args.quick, seed: args.seed, breaks: args.breaks };
+    let opts = DemoOptions {
+        out: args.out.clone(),
+        frames,
+        quick: args.quick,
+        seed: args.seed,
+        breaks: args.breaks,
+        // Revisits need two breaks (a room, another, the first again).
+        revisits: !args.quick && !args.no_revisits && args.breaks >= 2,
+        loop_pairs: args.loop_pairs.map_or(if args.quick { 0 } else { 3 }, |k| k as usize),
+    };
     let results = run_demo(&opts).await?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
@@ -42,6 +59,9 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
             results.colmap_registered_frames
         );
         print!("{}", table(&results));
+        if let Some(loops) = &results.loops {
+            print!("\n{}", loops_table(loops));
+        }
         println!("\nreport: {}", args.out.join("report.html").display());
     }
     Ok(0)

@@ -7,6 +7,14 @@
 //! `register` (with and without the baseline's filter), `localize` (last / mean / median
 //! frame) and `compare`. The predictions are then scored in-process by the same code as
 //! `evaluate` and laid out like the method's Table 1.
+//!
+//! Without `--quick` the clip walks rooms A B A (`synth --revisits`) and the demo adds a row for
+//! loop-closure pairs: the plain workspace's database (features and sequential matches) is
+//! copied into a second workspace, where `reconstruct --loop-pairs K` reuses them, matches the
+//! native loop candidates and maps again; that model is registered and scored like the plain
+//! one, and a second table sets sub-models, registration, QwP and Succ of the two side by side.
+//! `--quick` keeps its three disjoint rooms and no loop row: with no room visited twice the
+//! row could only repeat the plain one, at the cost of a second mapper run.
 
 mod report;
 
@@ -38,6 +46,12 @@ pub struct DemoOptions {
     pub seed: u64,
     /// Tracking breaks in the clip (each makes COLMAP start a new sub-model).
     pub breaks: usize,
+    /// After its breaks the walk returns to rooms already seen (`synth --revisits`; needs
+    /// `breaks` ≥ 2).
+    pub revisits: bool,
+    /// Loop-closure candidates per image for the loop-pairs row (`reconstruct --loop-pairs`);
+    /// 0: no loop-pairs row.
+    pub loop_pairs: usize,
 }
 
 /// One row of the table: a pose source and a frame choice, scored.
@@ -63,10 +77,45 @@ pub struct DemoResults {
     pub submodels: usize,
     pub registered_submodels: usize,
     pub colmap_registered_frames: usize,
+    /// Whether the clip returns to rooms already seen (`synth --revisits`).
+    pub revisits: bool,
     pub convention: String,
     pub rows: Vec<DemoRow>,
+    /// The plain reconstruction beside the one with loop-closure pairs (absent with
+    /// `loop_pairs` 0).
+    pub loops: Option<DemoLoops>,
     pub commands: Vec<String>,
     pub seconds: f64,
+}
+
+/// The loop-pairs comparison: the same clip, features and sequential matches, mapped without
+/// and with loop-closure pairs.
+#[derive(Clone, Debug, Serialize)]
+pub struct DemoLoops {
+    /// `reconstruct --loop-pairs K`.
+    pub top_k: usize,
+    /// Candidate pairs the native finder proposed, and how many of them COLMAP verified.
+    pub candidates: usize,
+    pub verified: usize,
+    /// Seconds of the loop-pairs reconstruct (loop stage and mapper; extraction and
+    /// sequential matching are reused).
+    pub seconds: f64,
+    /// Sequential matching alone, then with loop pairs.
+    pub runs: Vec<LoopRun>,
+}
+
+/// One reconstruction in the loop-pairs comparison.
+#[derive(Clone, Debug, Serialize)]
+pub struct LoopRun {
+    pub name: String,
+    pub submodels: usize,
+    /// Sub-models registered into the world frame through the baseline.
+    pub registered_submodels: usize,
+    /// Frames with a pose after registration (baseline or COLMAP).
+    pub posed_frames: usize,
+    pub frames_from_colmap: usize,
+    pub qwp: Option<f64>,
+    pub succ: Option<f64>,
 }
 
 struct Size {
@@ -89,6 +138,9 @@ struct Layout {
     out: PathBuf,
     clip: PathBuf,
     ws: PathBuf,
+    /// The loop-pairs reconstruction and its registration.
+    ws_loops: PathBuf,
+    reg_loops: PathBuf,
     reg_good: PathBuf,
     reg_all: PathBuf,
     plot: PathBuf,
@@ -115,21 +167,23 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
         out: out.clone(),
         clip: out.join("clip"),
         ws: out.join("workspace"),
+        ws_loops: out.join("workspace_loops"),
+        reg_loops: out.join("registered_loops"),
         reg_good: out.join("registered"),
         reg_all: out.join("registered_all"),
         plot: out.join("trajectory.svg"),
     };
 
     make_clip(&mut script, opts, &sz, &l).await?;
-    reconstruct_clip(&mut script, opts, &l).await?;
+    reconstruct_clip(&mut script, opts, &l.clip, &l.ws, None).await?;
     // Every sub-model into the world frame of the baseline, with and without its filter.
     let n = sz.frames.to_string();
     for (dir, filter) in [(&l.reg_good, "good"), (&l.reg_all, "all")] {
-        let args = ["register", "--model", &p(&l.ws.join("sparse")), "--reference", &p(&l.clip.join("baseline"))];
-        let more = ["--out", &p(dir), "--reference-filter", filter, "--num-frames", &n];
-        script.run("register", &[&args[..], &more[..]].concat()).await?;
+        register(&mut script, &l.ws, &l.clip, dir, filter, &n).await?;
     }
-    let rows = answer_queries(&mut script, &l).await?;
+    let mut rows = answer_queries(&mut script, &l).await?;
+    let loops =
+        if opts.loop_pairs > 0 { Some(loop_pairs_row(&mut script, opts, &l, &n, &mut rows).await?) } else { None };
     // The registered trajectory against the truth (no alignment: this is the world frame).
     let gt = p(&l.clip.join("gt/poses.json"));
     let reg = p(&l.reg_good.join("poses.json"));
@@ -144,8 +198,10 @@ pub async fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoResults> {
         submodels: registration["num_submodels"].as_u64().unwrap_or(0) as usize,
         registered_submodels: registration["num_registered"].as_u64().unwrap_or(0) as usize,
         colmap_registered_frames: registration["frames_from_colmap"].as_u64().unwrap_or(0) as usize,
+        revisits: opts.revisits,
         convention: CONVENTION.to_string(),
         rows,
+        loops,
         commands: script.commands.clone(),
         seconds: start.elapsed().as_secs_f64(),
     };
@@ -178,19 +234,41 @@ async fn make_clip(script: &mut Script, opts: &DemoOptions, sz: &Size, l: &Layou
         "--baseline-coverage",
         "0.15",
     ];
-    script.run("synth", &args).await
+    let revisits = ["--revisits"];
+    script.run("synth", &[&args[..], if opts.revisits { &revisits[..] } else { &[] }].concat()).await
 }
 
-/// Step 2: COLMAP on the video, with the method's mapper schedule; the command line comes from the
-/// typed options.
-async fn reconstruct_clip(script: &mut Script, opts: &DemoOptions, l: &Layout) -> anyhow::Result<()> {
-    let clip_json: serde_json::Value = read_json(&l.clip.join("clip.json"))?;
+/// `register` of a workspace's sub-models into the baseline's world frame.
+async fn register(
+    script: &mut Script,
+    ws: &Path,
+    clip: &Path,
+    out: &Path,
+    filter: &str,
+    frames: &str,
+) -> anyhow::Result<()> {
+    let args = ["register", "--model", &p(&ws.join("sparse")), "--reference", &p(&clip.join("baseline"))];
+    let more = ["--out", &p(out), "--reference-filter", filter, "--num-frames", frames];
+    script.run("register", &[&args[..], &more[..]].concat()).await
+}
+
+/// Step 2: COLMAP on the video, with the method's mapper schedule, into `ws` (with loop pairs
+/// when `loop_pairs` is given); the command line comes from the typed options.
+async fn reconstruct_clip(
+    script: &mut Script,
+    opts: &DemoOptions,
+    clip: &Path,
+    ws: &Path,
+    loop_pairs: Option<usize>,
+) -> anyhow::Result<()> {
+    let clip_json: serde_json::Value = read_json(&clip.join("clip.json"))?;
     let cam = &clip_json["camera"];
     let params: Vec<f64> =
         cam["params"].as_array().map(|a| a.iter().filter_map(|v| v.as_f64()).collect()).unwrap_or_default();
     let mut rec = ReconstructOptions {
-        images: Some(l.clip.join("images")),
-        workspace: l.ws.clone(),
+        images: Some(clip.join("images")),
+        workspace: ws.to_path_buf(),
+        loop_pairs,
         profile: "egoloc".into(),
         camera_model: Some(cam["model"].as_str().unwrap_or("PINHOLE").to_string()),
         camera_params: (!params.is_empty()).then_some(params),
@@ -206,15 +284,17 @@ async fn reconstruct_clip(script: &mut Script, opts: &DemoOptions, l: &Layout) -
     script.run_owned("reconstruct", &args).await
 }
 
+/// One way of answering the queries: a pose file and a frame choice.
+struct Variant<'a> {
+    name: &'a str,
+    poses: PathBuf,
+    frame: FrameChoice,
+    source: &'a str,
+    all_poses: bool,
+}
+
 /// Step 3: answers, the last posed track frame, plus the mean / median variants, each scored.
 async fn answer_queries(script: &mut Script, l: &Layout) -> anyhow::Result<Vec<DemoRow>> {
-    struct Variant<'a> {
-        name: &'a str,
-        poses: PathBuf,
-        frame: FrameChoice,
-        source: &'a str,
-        all_poses: bool,
-    }
     let v = |name, poses: PathBuf, frame, source, all_poses| Variant { name, poses, frame, source, all_poses };
     let good = l.reg_good.join("poses.json");
     let variants = [
@@ -232,31 +312,100 @@ async fn answer_queries(script: &mut Script, l: &Layout) -> anyhow::Result<Vec<D
     ];
     let mut rows = Vec::new();
     for (i, v) in variants.iter().enumerate() {
-        let frame = clap::ValueEnum::to_possible_value(&v.frame).map(|x| x.get_name().to_string()).unwrap_or_default();
-        let pred = l.out.join(format!("predictions_{i}_{frame}.json"));
-        let mut args: Vec<String> = ["localize", "--annotations"].map(String::from).to_vec();
-        args.extend([p(&l.clip.join("annotations.json")), "--tracks".into(), p(&l.clip.join("tracks.json"))]);
-        args.extend(["--poses".into(), p(&v.poses), "--depth".into(), p(&l.clip.join("depth"))]);
-        args.extend(["--intrinsics".into(), p(&l.clip.join("gt/sparse/0")), "--frame".into(), frame.clone()]);
-        args.extend(["--out".into(), p(&pred)]);
-        if v.all_poses {
-            args.push("--all-poses".into());
-        }
-        script.run_owned("localize", &args).await?;
-        let file = AnnotationFile::read(&pred)?;
-        let ev = metrics::evaluate(&file, CONVENTION).with_context(|| format!("scoring {}", pred.display()))?;
-        let table = crate::poses::PoseTable::read_any(&v.poses, None)
-            .with_context(|| format!("reading {}", v.poses.display()))?;
-        rows.push(DemoRow {
-            name: v.name.to_string(),
-            frame_choice: frame,
-            pose_source: v.source.to_string(),
-            results: pred,
-            scores: ev.scores,
-            posed_frames: table.num_posed(!v.all_poses),
-        });
+        rows.push(answer(script, l, i, v).await?);
     }
     Ok(rows)
+}
+
+/// `localize` with one variant's poses into `predictions_<i>_<frame>.json`, scored.
+async fn answer(script: &mut Script, l: &Layout, i: usize, v: &Variant<'_>) -> anyhow::Result<DemoRow> {
+    let frame = clap::ValueEnum::to_possible_value(&v.frame).map(|x| x.get_name().to_string()).unwrap_or_default();
+    let pred = l.out.join(format!("predictions_{i}_{frame}.json"));
+    let mut args: Vec<String> = ["localize", "--annotations"].map(String::from).to_vec();
+    args.extend([p(&l.clip.join("annotations.json")), "--tracks".into(), p(&l.clip.join("tracks.json"))]);
+    args.extend(["--poses".into(), p(&v.poses), "--depth".into(), p(&l.clip.join("depth"))]);
+    args.extend(["--intrinsics".into(), p(&l.clip.join("gt/sparse/0")), "--frame".into(), frame.clone()]);
+    args.extend(["--out".into(), p(&pred)]);
+    if v.all_poses {
+        args.push("--all-poses".into());
+    }
+    script.run_owned("localize", &args).await?;
+    let file = AnnotationFile::read(&pred)?;
+    let ev = metrics::evaluate(&file, CONVENTION).with_context(|| format!("scoring {}", pred.display()))?;
+    let table =
+        crate::poses::PoseTable::read_any(&v.poses, None).with_context(|| format!("reading {}", v.poses.display()))?;
+    Ok(DemoRow {
+        name: v.name.to_string(),
+        frame_choice: frame,
+        pose_source: v.source.to_string(),
+        results: pred,
+        scores: ev.scores,
+        posed_frames: table.num_posed(!v.all_poses),
+    })
+}
+
+/// The files of a workspace that carry its features and sequential matches: a copy of them
+/// lets `reconstruct` in another workspace reuse extraction and matching (their fingerprints
+/// name no workspace path) and run only the loop stage and the mapper.
+const REUSED_FILES: [&str; 4] = ["database.db", "manifest.json", "frames.json", "image_list.txt"];
+
+/// Step 4 (not `--quick`): the plain workspace's features and matches copied into a second
+/// workspace, `reconstruct --loop-pairs K` there, registered and answered like the plain
+/// model; adds its row to `rows` and returns the side-by-side comparison.
+async fn loop_pairs_row(
+    script: &mut Script,
+    opts: &DemoOptions,
+    l: &Layout,
+    frames: &str,
+    rows: &mut Vec<DemoRow>,
+) -> anyhow::Result<DemoLoops> {
+    // A rerun of the demo into the same folder starts the loop workspace afresh from the
+    // plain one, as the first run did.
+    if l.ws_loops.exists() {
+        std::fs::remove_dir_all(&l.ws_loops).with_context(|| format!("clearing {}", l.ws_loops.display()))?;
+    }
+    std::fs::create_dir_all(&l.ws_loops).with_context(|| format!("creating {}", l.ws_loops.display()))?;
+    for f in REUSED_FILES {
+        let (from, to) = (l.ws.join(f), l.ws_loops.join(f));
+        std::fs::copy(&from, &to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
+    }
+    let files: Vec<String> = REUSED_FILES.iter().map(|f| p(&l.ws.join(f))).collect();
+    script.commands.push(format!("mkdir -p {0} && cp {1} {0}/", p(&l.ws_loops), files.join(" ")));
+    let t0 = Instant::now();
+    reconstruct_clip(script, opts, &l.clip, &l.ws_loops, Some(opts.loop_pairs)).await?;
+    let seconds = t0.elapsed().as_secs_f64();
+    register(script, &l.ws_loops, &l.clip, &l.reg_loops, "good", frames).await?;
+    let v = Variant {
+        name: "COLMAP + loop pairs + registration",
+        poses: l.reg_loops.join("poses.json"),
+        frame: FrameChoice::Last,
+        source: "COLMAP+loops+reg",
+        all_poses: false,
+    };
+    let row = answer(script, l, rows.len(), &v).await?;
+    let found: crate::loops::LoopPairsReport =
+        serde_json::from_value(read_json(&l.ws_loops.join(crate::pipeline::reconstruct::plan::LOOP_REPORT))?)
+            .context("reading the loop-pairs report")?;
+    let run = |name: &str, reg_dir: &Path, row: &DemoRow| -> anyhow::Result<LoopRun> {
+        let reg = read_json(&reg_dir.join("registration.json"))?;
+        let count = |k: &str| reg[k].as_u64().unwrap_or(0) as usize;
+        Ok(LoopRun {
+            name: name.to_string(),
+            submodels: count("num_submodels"),
+            registered_submodels: count("num_registered"),
+            posed_frames: row.posed_frames,
+            frames_from_colmap: count("frames_from_colmap"),
+            qwp: row.scores.qwp,
+            succ: row.scores.succ,
+        })
+    };
+    let plain = rows.iter().find(|r| r.name == "COLMAP + registration").context("no plain COLMAP row")?;
+    let runs = vec![
+        run("sequential matching", &l.reg_good, plain)?,
+        run(&format!("+ loop pairs (K = {})", opts.loop_pairs), &l.reg_loops, &row)?,
+    ];
+    rows.push(row);
+    Ok(DemoLoops { top_k: opts.loop_pairs, candidates: found.candidates, verified: found.verified, seconds, runs })
 }
 
 /// The columns of the method's Table 1 (the first is the row's name).
@@ -291,6 +440,41 @@ pub fn table(results: &DemoResults) -> String {
         s += &format!("| {} |\n", row.join(" | "));
     }
     s
+}
+
+/// The columns of the loop-pairs comparison (the first is the run's name).
+pub(crate) const LOOPS_HEADER: [&str; 6] =
+    ["COLMAP", "sub-models", "registered sub-models", "frames with a pose", "QwP (%)", "Succ (%)"];
+
+/// Each run's cells under [`LOOPS_HEADER`].
+pub(crate) fn loops_cells(loops: &DemoLoops) -> Vec<[String; 6]> {
+    let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.1}"));
+    loops
+        .runs
+        .iter()
+        .map(|r| {
+            [
+                r.name.clone(),
+                r.submodels.to_string(),
+                r.registered_submodels.to_string(),
+                r.posed_frames.to_string(),
+                f(r.qwp),
+                f(r.succ),
+            ]
+        })
+        .collect()
+}
+
+/// The markdown table of the loop-pairs comparison, with a line on the candidates.
+pub fn loops_table(loops: &DemoLoops) -> String {
+    let mut s = format!("| {} |\n|---|---|---|---|---|---|\n", LOOPS_HEADER.join(" | "));
+    for row in loops_cells(loops) {
+        s += &format!("| {} |\n", row.join(" | "));
+    }
+    s + &format!(
+        "\nLoop pairs: {} candidates, {} verified by COLMAP; {:.0} s for the loop stage and the mapper.\n",
+        loops.candidates, loops.verified, loops.seconds
+    )
 }
 
 struct Script {
@@ -369,8 +553,10 @@ mod tests {
             submodels: 1,
             registered_submodels: 1,
             colmap_registered_frames: 9,
+            revisits: false,
             convention: "egoloc".into(),
             rows: vec![row("Baseline poses only", Some(12.5)), row("COLMAP + registration", None)],
+            loops: None,
             commands: vec![],
             seconds: 1.0,
         }
@@ -390,5 +576,34 @@ mod tests {
         assert_eq!(html.matches("<td>").count(), 16);
         assert!(html.contains("<td>baseline &lt;filtered&gt;</td>"), "{html}");
         assert!(html.contains("<th>Succ* (%)</th>"));
+    }
+
+    #[test]
+    fn loops_table_sets_the_two_runs_side_by_side() {
+        let run = |name: &str, submodels, qwp| LoopRun {
+            name: name.into(),
+            submodels,
+            registered_submodels: 2,
+            posed_frames: 180,
+            frames_from_colmap: 150,
+            qwp,
+            succ: Some(50.0),
+        };
+        let loops = DemoLoops {
+            top_k: 3,
+            candidates: 40,
+            verified: 38,
+            seconds: 61.4,
+            runs: vec![run("sequential matching", 3, Some(75.0)), run("+ loop pairs (K = 3)", 2, None)],
+        };
+        let md = loops_table(&loops);
+        let lines: Vec<&str> = md.lines().collect();
+        assert_eq!(
+            lines[0],
+            "| COLMAP | sub-models | registered sub-models | frames with a pose | QwP (%) | Succ (%) |"
+        );
+        assert_eq!(lines[2], "| sequential matching | 3 | 2 | 180 | 75.0 | 50.0 |");
+        assert_eq!(lines[3], "| + loop pairs (K = 3) | 2 | 2 | 180 | – | 50.0 |");
+        assert!(md.contains("40 candidates, 38 verified by COLMAP; 61 s"), "{md}");
     }
 }

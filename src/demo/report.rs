@@ -26,12 +26,13 @@ pub fn write(out: &Path, results: &DemoResults, clip: &Path, registered: &Path, 
     let _ = writeln!(md, "# vq3d-colmap demo\n");
     let _ = writeln!(
         md,
-        "A synthetic {}-frame clip ({}×{}) with two tracking breaks and {} queries. COLMAP made {} sub-model(s); \
+        "A synthetic {}-frame clip ({}×{}) with tracking breaks{} and {} queries. COLMAP made {} sub-model(s); \
          {} were registered into the world frame through the simulated baseline, which poses {} frames ({} pass \
          its filter). Scores use the {} evaluator convention.\n",
         results.frames,
         results.width,
         results.height,
+        if results.revisits { " (the walk returns to a room it has seen)" } else { "" },
         results.queries,
         results.submodels,
         results.registered_submodels,
@@ -40,6 +41,15 @@ pub fn write(out: &Path, results: &DemoResults, clip: &Path, registered: &Path, 
         results.convention,
     );
     let _ = writeln!(md, "{table}");
+    if let Some(loops) = &results.loops {
+        let _ = writeln!(
+            md,
+            "## Loop-closure pairs\n\nThe same features and sequential matches, mapped again with \
+             `reconstruct --loop-pairs {}`:\n",
+            loops.top_k
+        );
+        let _ = writeln!(md, "{}", super::loops_table(loops));
+    }
     let _ = writeln!(md, "Frames with a pose, by source: ![timeline](timeline.svg)\n");
     let _ = writeln!(md, "Registered trajectory (world frame) against the truth: ![trajectory](trajectory.svg)\n");
     let _ = writeln!(md, "## Commands run\n\n```sh");
@@ -60,6 +70,17 @@ pub fn write(out: &Path, results: &DemoResults, clip: &Path, registered: &Path, 
     );
     let _ = write!(html, "<p>{}</p>", escape(md.lines().nth(2).unwrap_or("")));
     let _ = write!(html, "{}", table_html(results));
+    if let Some(loops) = &results.loops {
+        let _ = write!(
+            html,
+            "<h2>Loop-closure pairs</h2><p>The same features and sequential matches, mapped again with \
+             <code>reconstruct --loop-pairs {}</code>: {} candidates, {} verified by COLMAP.</p>{}",
+            loops.top_k,
+            loops.candidates,
+            loops.verified,
+            html_table(&super::LOOPS_HEADER, &super::loops_cells(loops))
+        );
+    }
     let _ = write!(html, "<h2>Frames with a pose</h2>{timeline}");
     let _ = write!(html, "<h2>Registered trajectory against the truth (top-down)</h2>{plot_svg}");
     let _ = write!(html, "<h2>Commands run</h2><pre>");
@@ -72,14 +93,18 @@ pub fn write(out: &Path, results: &DemoResults, clip: &Path, registered: &Path, 
 }
 
 pub(super) fn table_html(results: &DemoResults) -> String {
+    html_table(&super::TABLE_HEADER, &super::table_cells(results))
+}
+
+fn html_table<const N: usize>(header: &[&str; N], rows: &[[String; N]]) -> String {
     let mut s = String::from("<table><tr>");
-    for h in super::TABLE_HEADER {
+    for h in header {
         let _ = write!(s, "<th>{}</th>", escape(h));
     }
     s += "</tr>";
-    for row in super::table_cells(results) {
+    for row in rows {
         s += "<tr>";
-        for cell in &row {
+        for cell in row {
             let _ = write!(s, "<td>{}</td>", escape(cell));
         }
         s += "</tr>";
