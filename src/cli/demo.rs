@@ -34,18 +34,23 @@ pub struct Args {
     pub json: bool,
 }
 
-pub async fn run(args: Args) -> anyhow::Result<u8> {
-    let frames = args.frames.unwrap_or(if args.quick { 150 } else { 200 });
-    let opts = DemoOptions {
+/// The demo's options from its arguments: the loop-pairs row and revisits are on by default
+/// without --quick and off with it.
+fn options(args: &Args) -> DemoOptions {
+    DemoOptions {
         out: args.out.clone(),
-        frames,
+        frames: args.frames.unwrap_or(if args.quick { 150 } else { 200 }),
         quick: args.quick,
         seed: args.seed,
         breaks: args.breaks,
         // Revisits need two breaks (a room, another, the first again).
         revisits: !args.quick && !args.no_revisits && args.breaks >= 2,
         loop_pairs: args.loop_pairs.map_or(if args.quick { 0 } else { 3 }, |k| k as usize),
-    };
+    }
+}
+
+pub async fn run(args: Args) -> anyhow::Result<u8> {
+    let opts = options(&args);
     let results = run_demo(&opts).await?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
@@ -65,4 +70,34 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         println!("\nreport: {}", args.out.join("report.html").display());
     }
     Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn opts(argv: &[&str]) -> DemoOptions {
+        options(&Cli::try_parse_from([&["demo"], argv].concat()).unwrap().args)
+    }
+
+    #[test]
+    fn loop_row_and_revisits_by_default_only_without_quick() {
+        let full = opts(&[]);
+        assert_eq!((full.frames, full.revisits, full.loop_pairs), (200, true, 3));
+        let quick = opts(&["--quick"]);
+        assert_eq!((quick.frames, quick.revisits, quick.loop_pairs), (150, false, 0));
+        assert_eq!(opts(&["--quick", "--loop-pairs", "2"]).loop_pairs, 2);
+        assert_eq!(opts(&["--loop-pairs", "0"]).loop_pairs, 0);
+        assert!(!opts(&["--no-revisits"]).revisits);
+        // One break has no room to return to.
+        assert!(!opts(&["--breaks", "1"]).revisits);
+        assert!(Cli::try_parse_from(["demo", "--loop-pairs", "101"]).is_err());
+    }
 }
