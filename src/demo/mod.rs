@@ -100,6 +100,8 @@ pub struct DemoLoops {
     /// Seconds of the loop-pairs reconstruct (loop stage and mapper; extraction and
     /// sequential matching are reused).
     pub seconds: f64,
+    /// Later visits of a room already seen in the clip (`synth --revisits`: 1 for A B A).
+    pub revisits: usize,
     /// Sequential matching alone, then with loop pairs.
     pub runs: Vec<LoopRun>,
 }
@@ -114,6 +116,8 @@ pub struct LoopRun {
     /// Frames with a pose after registration (baseline or COLMAP).
     pub posed_frames: usize,
     pub frames_from_colmap: usize,
+    /// Later visits of a room that share a sub-model with an earlier visit of it.
+    pub revisits_joined: usize,
     pub qwp: Option<f64>,
     pub succ: Option<f64>,
 }
@@ -386,8 +390,16 @@ async fn loop_pairs_row(
     let found: crate::loops::LoopPairsReport =
         serde_json::from_value(read_json(&l.ws_loops.join(crate::pipeline::reconstruct::plan::LOOP_REPORT))?)
             .context("reading the loop-pairs report")?;
-    let run = |name: &str, reg_dir: &Path, row: &DemoRow| -> anyhow::Result<LoopRun> {
+    let clip_json = read_json(&l.clip.join("clip.json"))?;
+    let (revisits, _) = revisits_joined(&clip_json, &[])?;
+    let run = |name: &str, ws: &Path, reg_dir: &Path, row: &DemoRow| -> anyhow::Result<LoopRun> {
         let reg = read_json(&reg_dir.join("registration.json"))?;
+        let models = crate::colmap::model::read_sparse(&ws.join("sparse"))
+            .with_context(|| format!("reading {}", ws.join("sparse").display()))?;
+        let frames: Vec<Vec<usize>> = models
+            .iter()
+            .map(|(_, m)| m.images.values().filter_map(|im| crate::poses::frame_index_from_name(&im.name)).collect())
+            .collect();
         let count = |k: &str| reg[k].as_u64().unwrap_or(0) as usize;
         Ok(LoopRun {
             name: name.to_string(),
@@ -395,17 +407,51 @@ async fn loop_pairs_row(
             registered_submodels: count("num_registered"),
             posed_frames: row.posed_frames,
             frames_from_colmap: count("frames_from_colmap"),
+            revisits_joined: revisits_joined(&clip_json, &frames)?.1,
             qwp: row.scores.qwp,
             succ: row.scores.succ,
         })
     };
     let plain = rows.iter().find(|r| r.name == "COLMAP + registration").context("no plain COLMAP row")?;
     let runs = vec![
-        run("sequential matching", &l.reg_good, plain)?,
-        run(&format!("+ loop pairs (K = {})", opts.loop_pairs), &l.reg_loops, &row)?,
+        run("sequential matching", &l.ws, &l.reg_good, plain)?,
+        run(&format!("+ loop pairs (K = {})", opts.loop_pairs), &l.ws_loops, &l.reg_loops, &row)?,
     ];
     rows.push(row);
-    Ok(DemoLoops { top_k: opts.loop_pairs, candidates: found.candidates, verified: found.verified, seconds, runs })
+    Ok(DemoLoops {
+        top_k: opts.loop_pairs,
+        candidates: found.candidates,
+        verified: found.verified,
+        seconds,
+        revisits,
+        runs,
+    })
+}
+
+/// The later visits of rooms already seen in the clip (from `clip.json`'s `part_rooms`), and
+/// how many of them share a sub-model (`models`: each sub-model's frame indices) with an
+/// earlier visit of the same room.
+fn revisits_joined(clip_json: &serde_json::Value, models: &[Vec<usize>]) -> anyhow::Result<(usize, usize)> {
+    let numbers = |key: &str| -> anyhow::Result<Vec<Option<u64>>> {
+        let a = clip_json[key].as_array().with_context(|| format!("clip.json has no `{key}` list"))?;
+        Ok(a.iter().map(|v| v.as_u64()).collect())
+    };
+    let rooms: Vec<u64> = numbers("part_rooms")?.into_iter().collect::<Option<_>>().context("clip.json: part_rooms")?;
+    // Break frames belong to no part (null).
+    let frame_part = numbers("frame_part")?;
+    let earlier_same_room = |p: usize, q: usize| q < p && p < rooms.len() && rooms[q] == rooms[p];
+    let later = (0..rooms.len()).filter(|&p| (0..p).any(|q| earlier_same_room(p, q))).count();
+    let mut joined = std::collections::BTreeSet::new();
+    for frames in models {
+        let parts: std::collections::BTreeSet<usize> =
+            frames.iter().filter_map(|&f| frame_part.get(f).copied().flatten()).map(|p| p as usize).collect();
+        for &p in &parts {
+            if parts.iter().any(|&q| earlier_same_room(p, q)) {
+                joined.insert(p);
+            }
+        }
+    }
+    Ok((later, joined.len()))
 }
 
 /// The columns of the method's Table 1 (the first is the row's name).
@@ -443,11 +489,11 @@ pub fn table(results: &DemoResults) -> String {
 }
 
 /// The columns of the loop-pairs comparison (the first is the run's name).
-pub(crate) const LOOPS_HEADER: [&str; 6] =
-    ["COLMAP", "sub-models", "registered sub-models", "frames with a pose", "QwP (%)", "Succ (%)"];
+pub(crate) const LOOPS_HEADER: [&str; 7] =
+    ["COLMAP", "sub-models", "registered sub-models", "frames with a pose", "revisits joined", "QwP (%)", "Succ (%)"];
 
 /// Each run's cells under [`LOOPS_HEADER`].
-pub(crate) fn loops_cells(loops: &DemoLoops) -> Vec<[String; 6]> {
+pub(crate) fn loops_cells(loops: &DemoLoops) -> Vec<[String; 7]> {
     let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.1}"));
     loops
         .runs
@@ -458,6 +504,7 @@ pub(crate) fn loops_cells(loops: &DemoLoops) -> Vec<[String; 6]> {
                 r.submodels.to_string(),
                 r.registered_submodels.to_string(),
                 r.posed_frames.to_string(),
+                format!("{} of {}", r.revisits_joined, loops.revisits),
                 f(r.qwp),
                 f(r.succ),
             ]
@@ -467,7 +514,7 @@ pub(crate) fn loops_cells(loops: &DemoLoops) -> Vec<[String; 6]> {
 
 /// The markdown table of the loop-pairs comparison, with a line on the candidates.
 pub fn loops_table(loops: &DemoLoops) -> String {
-    let mut s = format!("| {} |\n|---|---|---|---|---|---|\n", LOOPS_HEADER.join(" | "));
+    let mut s = format!("| {} |\n|---|---|---|---|---|---|---|\n", LOOPS_HEADER.join(" | "));
     for row in loops_cells(loops) {
         s += &format!("| {} |\n", row.join(" | "));
     }
@@ -586,6 +633,7 @@ mod tests {
             registered_submodels: 2,
             posed_frames: 180,
             frames_from_colmap: 150,
+            revisits_joined: 3 - submodels,
             qwp,
             succ: Some(50.0),
         };
@@ -594,16 +642,33 @@ mod tests {
             candidates: 40,
             verified: 38,
             seconds: 61.4,
+            revisits: 1,
             runs: vec![run("sequential matching", 3, Some(75.0)), run("+ loop pairs (K = 3)", 2, None)],
         };
         let md = loops_table(&loops);
         let lines: Vec<&str> = md.lines().collect();
         assert_eq!(
             lines[0],
-            "| COLMAP | sub-models | registered sub-models | frames with a pose | QwP (%) | Succ (%) |"
+            "| COLMAP | sub-models | registered sub-models | frames with a pose | revisits joined | QwP (%) | Succ (%) |"
         );
-        assert_eq!(lines[2], "| sequential matching | 3 | 2 | 180 | 75.0 | 50.0 |");
-        assert_eq!(lines[3], "| + loop pairs (K = 3) | 2 | 2 | 180 | – | 50.0 |");
+        assert_eq!(lines[2], "| sequential matching | 3 | 2 | 180 | 0 of 1 | 75.0 | 50.0 |");
+        assert_eq!(lines[3], "| + loop pairs (K = 3) | 2 | 2 | 180 | 1 of 1 | – | 50.0 |");
         assert!(md.contains("40 candidates, 38 verified by COLMAP; 61 s"), "{md}");
+    }
+
+    #[test]
+    fn revisits_joined_counts_later_visits_sharing_a_model_with_an_earlier_one() {
+        // Rooms A B A B; frames 0-1 part 0, 2 a break, 3-4 part 1, 5-6 part 2, 7 part 3.
+        let clip = serde_json::json!({
+            "part_rooms": [0, 1, 0, 1],
+            "frame_part": [0, 0, null, 1, 1, 2, 2, 3],
+        });
+        assert_eq!(revisits_joined(&clip, &[]).unwrap(), (2, 0));
+        // One model per visit: nothing joined; A's visits in one model: one joined.
+        assert_eq!(revisits_joined(&clip, &[vec![0, 1], vec![3, 4], vec![5, 6], vec![7]]).unwrap(), (2, 0));
+        assert_eq!(revisits_joined(&clip, &[vec![0, 6], vec![3, 4], vec![7]]).unwrap(), (2, 1));
+        // A break frame and frames past the clip count for no visit; B A in one model joins nothing.
+        assert_eq!(revisits_joined(&clip, &[vec![2, 4, 5, 99]]).unwrap(), (2, 0));
+        assert!(revisits_joined(&serde_json::json!({}), &[]).is_err());
     }
 }
