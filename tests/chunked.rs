@@ -15,7 +15,7 @@ use vq3d_colmap::colmap::model::{read_model, read_sparse};
 use vq3d_colmap::pipeline::chunked::merge::{keypoints_in_two_tracks, max_reprojection_error};
 use vq3d_colmap::pipeline::reconstruct::ReconstructReport;
 
-const CLIP240: &[&str] = &["--frames", "240", "--width", "320", "--height", "240", "--seed", "1"];
+const CLIP240: &[&str] = &["--frames", "240", "--width", "320", "--height", "240", "--seed", "7"];
 const CUT240: &[&str] = &["--chunk-frames", "80", "--chunk-overlap", "20"];
 
 /// `reconstruct` on a copy of `prepared` with `extra` arguments; returns (workspace, report).

@@ -44,8 +44,8 @@ pub struct Piece {
 pub struct MergeOptions {
     /// Pieces are joined only where they share at least this many registered images.
     pub min_shared: usize,
-    /// Inlier threshold of the similarity, as a fraction of the shared centres' spread (RMS
-    /// distance from their centroid), with a floor of 1e-6 model units.
+    /// Inlier threshold of the similarity, as a fraction of the spread of the first piece's
+    /// centres (RMS distance from their centroid), with a floor of 1e-6 model units.
     pub centre_threshold: f64,
     /// Rotation threshold of the similarity, degrees.
     pub rotation_threshold_deg: f64,
@@ -55,7 +55,7 @@ pub struct MergeOptions {
 
 impl Default for MergeOptions {
     fn default() -> Self {
-        Self { min_shared: 5, centre_threshold: 0.05, rotation_threshold_deg: 3.0, max_reproj_error: 4.0 }
+        Self { min_shared: 5, centre_threshold: 0.01, rotation_threshold_deg: 3.0, max_reproj_error: 4.0 }
     }
 }
 
@@ -68,8 +68,8 @@ pub struct EdgeReport {
     pub shared_frames: usize,
     pub inliers: usize,
     pub accepted: bool,
-    /// Centre residual RMS of the inliers after the similarity, as a fraction of the shared
-    /// centres' spread.
+    /// Centre residual RMS of the inliers after the similarity, as a fraction of the spread
+    /// of `a`'s centres.
     pub centre_rms_rel: Option<f64>,
     /// Median rotation residual of the inliers, degrees.
     pub rotation_median_deg: Option<f64>,
@@ -232,7 +232,8 @@ pub fn merge_pieces(pieces: &[Piece], opts: &MergeOptions) -> (Vec<Reconstructio
         });
         models.push(model);
     }
-    let mut idx: Vec<usize> = (0..models.len()).collect();
+    // A piece whose every frame went to another model leaves nothing.
+    let mut idx: Vec<usize> = (0..models.len()).filter(|&i| !models[i].images.is_empty()).collect();
     idx.sort_by_key(|&i| (std::cmp::Reverse(models[i].images.len()), i));
     let models: Vec<Reconstruction> = idx.iter().map(|&i| models[i].clone()).collect();
     report.models = idx.iter().map(|&i| report.models[i].clone()).collect();
@@ -255,10 +256,14 @@ fn fit_edge(
         .iter()
         .map(|id| a.images[id].cam_from_world.rotation.inverse() * b.images[id].cam_from_world.rotation)
         .collect();
-    let centroid = dst.iter().sum::<Vector3<f64>>() / dst.len() as f64;
-    let spread = (dst.iter().map(|d| (d - centroid).norm_squared()).sum::<f64>() / dst.len() as f64).sqrt();
+    // The scale of the threshold: the spread of all of `a`'s centres. The shared frames' own
+    // spread would do when the camera walks, but a head turning in place puts them within
+    // centimetres of each other, and a threshold relative to that refuses good joins.
+    let all: Vec<Vector3<f64>> = a.images.values().map(|im| im.cam_from_world.center()).collect();
+    let centroid = all.iter().sum::<Vector3<f64>>() / all.len() as f64;
+    let spread = (all.iter().map(|d| (d - centroid).norm_squared()).sum::<f64>() / all.len() as f64).sqrt();
     if !(spread.is_finite() && spread > 0.0) {
-        return Err("the shared frames' centres coincide".into());
+        return Err("the piece's centres coincide".into());
     }
     let ro = RansacOptions { max_error: (opts.centre_threshold * spread).max(1e-6), seed: 15, ..Default::default() };
     let max_rot = opts.rotation_threshold_deg.to_radians();
