@@ -282,6 +282,10 @@ fn fit_edge(
     Ok((r.model, r.num_inliers, rms, rot_med))
 }
 
+/// A merged track's candidate position: (observations within the error, their error sum, those
+/// observations with their errors, colour, position).
+type Candidate = (usize, f64, Vec<(TrackElement, f64)>, [u8; 3], Vector3<f64>);
+
 #[derive(Default)]
 struct BuildStats {
     merged: usize,
@@ -399,7 +403,7 @@ fn build_model(
             candidates.push((sim(p).transform_point(&pt.xyz), pt.rgb));
         }
         // The member position that most observations agree with (then the lowest error).
-        let mut best: Option<(usize, f64, Vec<(TrackElement, f64)>, [u8; 3], Vector3<f64>)> = None;
+        let mut best: Option<Candidate> = None;
         for (xyz, rgb) in &candidates {
             let mut ok = Vec::new();
             let mut sum = 0.0;

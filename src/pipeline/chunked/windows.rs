@@ -30,7 +30,7 @@ impl ChunkOptions {
         if self.frames < 10 {
             return Err(format!("--chunk-frames {} is too small: a window needs at least 10 frames", self.frames));
         }
-        if self.overlap >= self.frames / 2 + 1 || self.overlap == 0 {
+        if self.overlap > self.frames / 2 || self.overlap == 0 {
             return Err(format!(
                 "--chunk-overlap {} must be at least 1 and at most half of --chunk-frames {}",
                 self.overlap, self.frames
