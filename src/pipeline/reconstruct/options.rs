@@ -297,6 +297,32 @@ mod tests {
     use super::*;
 
     #[test]
+    fn chunking_comes_from_the_profile_then_the_command_line() {
+        use crate::colmap::profile::Profile;
+        let long = Profile::load("long").unwrap();
+        let egoloc = Profile::load("egoloc").unwrap();
+        let d = ReconstructOptions::default();
+        let c = resolve_chunking(&d, &long).unwrap().unwrap();
+        assert_eq!((c.frames, c.overlap, c.parallel, c.final_ba), (120, 30, 2, true));
+        assert_eq!(resolve_chunking(&d, &egoloc).unwrap(), None);
+        let o = ReconstructOptions { chunk_frames: Some(0), ..Default::default() };
+        assert_eq!(resolve_chunking(&o, &long).unwrap(), None);
+        let o = ReconstructOptions {
+            chunk_frames: Some(80),
+            chunk_overlap: Some(20),
+            parallel_chunks: Some(3),
+            no_final_ba: true,
+            ..Default::default()
+        };
+        let c = resolve_chunking(&o, &egoloc).unwrap().unwrap();
+        assert_eq!((c.frames, c.overlap, c.parallel, c.final_ba), (80, 20, 3, false));
+        let o = ReconstructOptions { chunk_frames: Some(80), chunk_overlap: Some(50), ..Default::default() };
+        assert!(resolve_chunking(&o, &egoloc).unwrap_err().to_string().contains("at most half"));
+        let o = ReconstructOptions { chunk_step: ChunkStep::Merge, ..Default::default() };
+        assert!(resolve_chunking(&o, &egoloc).unwrap_err().to_string().contains("need chunked mapping"));
+    }
+
+    #[test]
     fn input_errors_name_the_problem() {
         let o = ReconstructOptions { images: Some("/nonexistent/frames".into()), ..Default::default() };
         assert!(validate(&o).unwrap_err().to_string().contains("/nonexistent/frames"));
