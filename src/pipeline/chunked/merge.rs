@@ -466,6 +466,15 @@ fn build_model(
     (model, stats)
 }
 
+/// How far (pixels) `xyz` projects from the observation `t` in `model`; `None` when the image,
+/// camera or keypoint is missing or the point is behind the camera.
+pub fn observation_error(model: &Reconstruction, xyz: &Vector3<f64>, t: &TrackElement) -> Option<f64> {
+    let im = model.images.get(&t.image_id)?;
+    let cam = model.cameras.get(&im.camera_id)?;
+    let xy = im.points2d.get(t.point2d_idx as usize)?.xy;
+    Some((cam.project(&im.cam_from_world.transform_point(xyz))? - xy).norm())
+}
+
 /// Drops every observation that reprojects farther than `max_error` pixels (or behind its
 /// camera), and points left with fewer than two: the final check after bundle adjustment.
 /// Returns (observations dropped, points dropped).
@@ -477,11 +486,7 @@ pub fn filter_observations(model: &mut Reconstruction, max_error: f64) -> (usize
         let mut keep = Vec::new();
         let mut sum = 0.0;
         for t in &p.track {
-            let e = model.images.get(&t.image_id).and_then(|im| {
-                let cam = model.cameras.get(&im.camera_id)?;
-                let xy = im.points2d.get(t.point2d_idx as usize)?.xy;
-                Some((cam.project(&im.cam_from_world.transform_point(&p.xyz))? - xy).norm())
-            });
+            let e = observation_error(model, &p.xyz, t);
             match e {
                 Some(e) if e <= max_error => {
                     keep.push(*t);
@@ -525,11 +530,7 @@ pub fn max_reprojection_error(model: &Reconstruction) -> Option<f64> {
     let mut worst: f64 = 0.0;
     for p in model.points3d.values() {
         for t in &p.track {
-            let im = model.images.get(&t.image_id)?;
-            let cam = model.cameras.get(&im.camera_id)?;
-            let xy = im.points2d.get(t.point2d_idx as usize)?.xy;
-            let e = (cam.project(&im.cam_from_world.transform_point(&p.xyz))? - xy).norm();
-            worst = worst.max(e);
+            worst = worst.max(observation_error(model, &p.xyz, t)?);
         }
     }
     Some(worst)

@@ -384,14 +384,9 @@ pub async fn merge_and_adjust(
 pub fn mean_reproj_error(m: &Reconstruction) -> Option<f64> {
     let (mut sum, mut n) = (0.0, 0usize);
     for p in m.points3d.values() {
-        for t in &p.track {
-            let Some(im) = m.images.get(&t.image_id) else { continue };
-            let Some(cam) = m.cameras.get(&im.camera_id) else { continue };
-            let Some(q) = im.points2d.get(t.point2d_idx as usize) else { continue };
-            if let Some(uv) = cam.project(&im.cam_from_world.transform_point(&p.xyz)) {
-                sum += (uv - q.xy).norm();
-                n += 1;
-            }
+        for e in p.track.iter().filter_map(|t| merge::observation_error(m, &p.xyz, t)) {
+            sum += e;
+            n += 1;
         }
     }
     (n > 0).then(|| sum / n as f64)
