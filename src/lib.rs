@@ -9,6 +9,7 @@ pub mod colmap;
 pub mod compare;
 pub mod demo;
 pub mod ego4d;
+pub mod engine;
 pub mod fingerprint;
 pub mod geometry;
 pub mod io_util;

@@ -81,6 +81,14 @@ pub struct ReconstructArgs {
     /// COLMAP executable.
     #[arg(long, default_value = "colmap")]
     pub colmap: PathBuf,
+    /// Who runs the stages: `colmap` (the binary, 3.8 on Debian 12) or `pycolmap` (COLMAP 4.x's
+    /// Python package; profile options are translated to its names, see docs/engines.md).
+    #[arg(long, value_enum, default_value_t = crate::engine::Engine::Colmap)]
+    pub engine: crate::engine::Engine,
+    /// pycolmap's Python interpreter (default: $VQ3D_PYCOLMAP_PYTHON, else
+    /// /opt/vq3d-colmap/pycolmap-venv/bin/python as docker/install-deps.sh makes it).
+    #[arg(long, value_name = "PATH")]
+    pub pycolmap_python: Option<PathBuf>,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -121,6 +129,8 @@ impl ReconstructArgs {
             timeout,
             extra_options: self.colmap_option.iter().map(|s| parse_colmap_option(s)).collect::<anyhow::Result<_>>()?,
             colmap: self.colmap.clone(),
+            engine: self.engine,
+            pycolmap_python: self.pycolmap_python.clone(),
             progress: !self.no_progress,
             ..Default::default()
         })
@@ -187,6 +197,12 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
         flag("colmap-option", format!("{stage}:{name}={value}").into());
     }
     flag("colmap", opts.colmap.clone().into());
+    if opts.engine != crate::engine::Engine::Colmap {
+        flag("engine", opts.engine.name().into());
+    }
+    if let Some(p) = &opts.pycolmap_python {
+        flag("pycolmap-python", p.into());
+    }
     if !opts.progress {
         a.push("--no-progress".into());
     }
@@ -270,6 +286,8 @@ mod tests {
             matcher: Some(crate::colmap::profile::Matcher::Exhaustive),
             timeout: Some(Duration::from_millis(12_500)),
             extra_options: vec![("mapper".into(), "Mapper.min_num_matches".into(), "20".into())],
+            engine: crate::engine::Engine::Pycolmap,
+            pycolmap_python: Some("/venv/bin/python".into()),
             progress: false,
             ..Default::default()
         };

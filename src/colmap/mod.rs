@@ -4,5 +4,6 @@
 pub mod camera_models;
 pub mod database;
 pub mod model;
+pub mod options_version;
 pub mod profile;
 pub mod runner;

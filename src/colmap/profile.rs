@@ -3,6 +3,7 @@
 //! ```toml
 //! description = "one line: what this profile is for"
 //! matcher = "sequential"            # or "exhaustive"
+//! mapper_type = "incremental"       # or "global" (COLMAP 4.x's global mapper: --engine pycolmap)
 //! [feature_extractor]
 //! SiftExtraction.max_num_features = 2048
 //! [matching]                        # options for whichever matcher runs (SiftMatching.*)
@@ -23,12 +24,15 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub use super::options_version::MapperKind;
+
 /// The profiles shipped with the crate (file name stem, TOML text).
 pub const BUILTIN: &[(&str, &str)] = &[
     ("egoloc", include_str!("../../colmap-profiles/egoloc.toml")),
     ("colmap-default", include_str!("../../colmap-profiles/colmap-default.toml")),
     ("exhaustive", include_str!("../../colmap-profiles/exhaustive.toml")),
     ("fast", include_str!("../../colmap-profiles/fast.toml")),
+    ("global", include_str!("../../colmap-profiles/global.toml")),
 ];
 
 /// The stage tables a profile may have.
@@ -75,6 +79,10 @@ pub struct Profile {
     pub matcher: Matcher,
     /// Stage table → ordered `(option, value)` pairs.
     pub stages: BTreeMap<String, Vec<(String, String)>>,
+    /// `mapper_type = "global"`: the global mapper (GLOMAP, merged into COLMAP 4.0) instead
+    /// of the incremental one.
+    #[serde(default)]
+    pub mapper_type: MapperKind,
     /// `loop_pairs = K`: after matching, K native loop-closure candidates per image, matched
     /// and verified by `matches_importer` (0 or absent: off). See `docs/loops.md`.
     #[serde(default)]
@@ -106,6 +114,17 @@ impl Profile {
                         }
                     }
                 }
+                "mapper_type" => {
+                    p.mapper_type = match v.as_str() {
+                        Some("incremental") => MapperKind::Incremental,
+                        Some("global") => MapperKind::Global,
+                        _ => {
+                            return Err(invalid(format!(
+                                "`mapper_type` must be \"incremental\" or \"global\", not {v}"
+                            )));
+                        }
+                    }
+                }
                 "loop_pairs" => {
                     let k = v
                         .as_integer()
@@ -122,7 +141,7 @@ impl Profile {
                 other => {
                     let near = STAGE_TABLES
                         .iter()
-                        .chain(["description", "matcher", "loop_pairs"].iter())
+                        .chain(["description", "matcher", "mapper_type", "loop_pairs"].iter())
                         .min_by_key(|c| strsim::levenshtein(other, c))
                         .copied()
                         .unwrap_or("mapper");

@@ -21,7 +21,8 @@ pub enum RunnerError {
     #[error("`{program} -h` printed no version line (first line: {line:?}); expected `COLMAP X.Y …`")]
     Version { program: String, line: String },
     #[error(
-        "option `--{option}` is not an option of `colmap {command}` ({version}){}",
+        "option `--{option}` is not an option of `colmap {command}` ({version}){}{}",
+        super::options_version::added_in(option).map(|(a, b)| format!(", which predates COLMAP {a}.{b} that added it")).unwrap_or_default(),
         suggestion.as_ref().map(|s| format!("; did you mean `--{s}`?")).unwrap_or_default()
     )]
     UnknownOption { command: String, option: String, suggestion: Option<String>, version: String },
@@ -85,22 +86,7 @@ impl std::fmt::Display for ColmapVersion {
     }
 }
 
-/// Options renamed between COLMAP versions: `(old name, new name, version that renamed it)`.
-/// Applied in whichever direction the installed binary needs.
-pub const RENAMED_OPTIONS: &[(&str, &str, (u32, u32))] = &[
-    ("SiftExtraction.use_gpu", "FeatureExtraction.use_gpu", (3, 13)),
-    ("SiftExtraction.gpu_index", "FeatureExtraction.gpu_index", (3, 13)),
-    ("SiftExtraction.num_threads", "FeatureExtraction.num_threads", (3, 13)),
-    ("SiftExtraction.max_image_size", "FeatureExtraction.max_image_size", (3, 13)),
-    ("SiftMatching.use_gpu", "FeatureMatching.use_gpu", (3, 13)),
-    ("SiftMatching.gpu_index", "FeatureMatching.gpu_index", (3, 13)),
-    ("SiftMatching.num_threads", "FeatureMatching.num_threads", (3, 13)),
-    ("SiftMatching.guided_matching", "FeatureMatching.guided_matching", (3, 13)),
-    ("SiftMatching.max_num_matches", "FeatureMatching.max_num_matches", (3, 13)),
-    ("Mapper.ba_global_images_ratio", "Mapper.ba_global_frames_ratio", (3, 12)),
-    ("Mapper.ba_global_images_freq", "Mapper.ba_global_frames_freq", (3, 12)),
-    ("Mapper.ba_local_max_num_images", "Mapper.ba_local_max_num_frames", (3, 12)),
-];
+pub use super::options_version::RENAMED_OPTIONS;
 
 /// The option names one COLMAP command accepts (without the leading `--`).
 #[derive(Clone, Debug, Default)]
@@ -284,7 +270,7 @@ pub fn parse_progress(kind: ProgressKind, line: &str, total_images: u64) -> Opti
         let b = b.split(['/', ',']).next()?;
         Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
     }
-    let line = line.trim();
+    let line = strip_glog_prefix(line.trim());
     match kind {
         ProgressKind::Files => line.strip_prefix("Processed file").and_then(bracket),
         ProgressKind::Matching => {
@@ -298,15 +284,29 @@ pub fn parse_progress(kind: ProgressKind, line: &str, total_images: u64) -> Opti
                     (a.trim().parse().ok()?, na.trim().parse().ok()?, b.trim().parse().ok()?, nb.trim().parse().ok()?);
                 Some(((a.saturating_sub(1)) * nb + b, na * nb))
             } else {
-                line.strip_prefix("Matching image").and_then(bracket)
+                // COLMAP ≥ 3.12 (pycolmap): `Processing image [i/N]`.
+                line.strip_prefix("Matching image").or_else(|| line.strip_prefix("Processing image")).and_then(bracket)
             }
         }
         ProgressKind::Registering => {
             let rest = line.strip_prefix("Registering image #")?;
-            let count = rest.split_once('(')?.1.split_once(')')?.0.trim().parse().ok()?;
+            // 3.8: `(count)`; ≥ 3.12: `(num_reg_frames=count)`.
+            let inner = rest.split_once('(')?.1.split_once(')')?.0;
+            let count = inner.rsplit('=').next()?.trim().parse().ok()?;
             Some((count, total_images.max(count)))
         }
         ProgressKind::None => None,
+    }
+}
+
+/// A line without glog's `I20261216 17:27:43.044527 140344 file.cc:270] ` header (COLMAP ≥ 3.12
+/// logs progress through glog; 3.8 prints it bare).
+fn strip_glog_prefix(line: &str) -> &str {
+    let b = line.as_bytes();
+    let glog = b.len() > 10 && matches!(b[0], b'I' | b'W' | b'E' | b'F') && b[1..9].iter().all(u8::is_ascii_digit);
+    match line.split_once("] ") {
+        Some((_, rest)) if glog => rest.trim(),
+        _ => line,
     }
 }
 
@@ -472,5 +472,13 @@ mod tests {
         assert_eq!(parse_progress(ProgressKind::Matching, "Matching block [2/3, 1/3] in 1.2s", 0), Some((4, 9)));
         assert_eq!(parse_progress(ProgressKind::Registering, "Registering image #14 (5)", 60), Some((5, 60)));
         assert_eq!(parse_progress(ProgressKind::Registering, "  => Image sees 3 / 4 points", 60), None);
+        // COLMAP 4.x (pycolmap), through glog.
+        let g = "I20261216 17:27:43.044527 140344230389440 feature_extraction.cc:270] Processed file [1/20]";
+        assert_eq!(parse_progress(ProgressKind::Files, g, 0), Some((1, 20)));
+        let g = "I20261216 17:27:45.616583 140344272352960 pairing.cc:562] Processing image [4/20]";
+        assert_eq!(parse_progress(ProgressKind::Matching, g, 0), Some((4, 20)));
+        let g =
+            "I20261216 17:27:47.380003 1403446 incremental_pipeline.cc:620] Registering image #10 (num_reg_frames=2)";
+        assert_eq!(parse_progress(ProgressKind::Registering, g, 20), Some((2, 20)));
     }
 }

@@ -91,6 +91,8 @@ pub struct ClipFields {
     pub video: Option<PathBuf>,
     pub images: Option<PathBuf>,
     pub profile: Option<String>,
+    /// `reconstruct --engine`: `colmap` (default) or `pycolmap`.
+    pub engine: Option<crate::engine::Engine>,
     pub camera_model: Option<String>,
     pub camera_params: Option<CameraParams>,
     pub stride: Option<u32>,
@@ -145,6 +147,8 @@ pub struct ClipSpec {
     pub id: String,
     pub input: ClipInput,
     pub profile: String,
+    #[serde(default)]
+    pub engine: crate::engine::Engine,
     pub camera_model: Option<String>,
     pub camera_params: Option<String>,
     pub stride: Option<u32>,
@@ -308,6 +312,7 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         id: id.clone(),
         input,
         profile: pick!(profile).unwrap_or_else(|| DEFAULT_PROFILE.to_string()),
+        engine: pick!(engine).unwrap_or_default(),
         camera_model: pick!(camera_model),
         camera_params: pick!(camera_params).map(|c| c.to_text()),
         stride,

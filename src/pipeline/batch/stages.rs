@@ -72,6 +72,9 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
                 ClipInput::Images(d) => a.extend([os("--images"), os(d)]),
             }
             a.extend([os("--workspace"), os(ws), os("--profile"), os(&c.profile)]);
+            if c.engine != crate::engine::Engine::Colmap {
+                a.extend([os("--engine"), os(c.engine.name())]);
+            }
             a.extend([os("--threads"), os(ctx.threads.to_string())]);
             if let Some(m) = &c.camera_model {
                 a.extend([os("--camera-model"), os(m)]);
@@ -238,6 +241,7 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         images,
         workspace: ctx.workspace.clone(),
         profile: c.profile.clone(),
+        engine: c.engine,
         camera_model: c.camera_model.clone(),
         camera_params,
         intrinsics: c.scan.as_ref().and(c.intrinsics.clone()),

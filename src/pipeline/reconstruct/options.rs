@@ -55,6 +55,12 @@ pub struct ReconstructOptions {
     /// table is one of `feature_extractor`, `matching`, `sequential_matcher`, `exhaustive_matcher`,
     /// `mapper`.
     pub extra_options: Vec<(String, String, String)>,
+    /// Who runs the stages: the COLMAP binary or pycolmap ([`crate::engine`]).
+    #[serde(default)]
+    pub engine: crate::engine::Engine,
+    /// pycolmap's Python (default: `VQ3D_PYCOLMAP_PYTHON`, else the install script's venv).
+    #[serde(default)]
+    pub pycolmap_python: Option<PathBuf>,
     /// The COLMAP executable.
     pub colmap: PathBuf,
     pub ffmpeg: PathBuf,
@@ -90,6 +96,8 @@ impl Default for ReconstructOptions {
             loop_pairs: None,
             timeout: None,
             extra_options: Vec::new(),
+            engine: crate::engine::Engine::Colmap,
+            pycolmap_python: None,
             colmap: PathBuf::from("colmap"),
             ffmpeg: PathBuf::from("ffmpeg"),
             ffprobe: PathBuf::from("ffprobe"),

@@ -37,6 +37,10 @@ pub struct ReconstructReport {
     pub profile: String,
     pub profile_description: String,
     pub matcher: Option<Matcher>,
+    /// `colmap` or `pycolmap` (absent in reports written before there were two engines).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub engine: String,
+    /// The detected version: `COLMAP 3.8`, or `pycolmap 4.2.1`.
     pub colmap_version: String,
     pub colmap_banner: String,
     /// The `scan_to_intrinsics.json` given with `--intrinsics`, and the fixed RADIAL_FISHEYE

@@ -25,7 +25,10 @@ use super::options::ReconstructOptions;
 struct Prepared {
     paths: Paths,
     stages: StageOptions,
-    colmap: Colmap,
+    /// The program that runs the stages (`colmap`, or pycolmap's Python).
+    program: std::path::PathBuf,
+    /// With `--engine pycolmap`: the probed installation (it plans its own stages).
+    pycolmap: Option<crate::engine::pycolmap::Pycolmap>,
     fixed_camera: Option<FixedCamera>,
     ground_truth: Option<ground_truth::GroundTruth>,
 }
@@ -59,6 +62,25 @@ async fn prepare(
         ),
         None => None,
     };
+    if opts.engine == crate::engine::Engine::Pycolmap {
+        let paths = Paths::new(ws, opts);
+        let (stages, py) = prepare_pycolmap(opts, &profile, &paths, fixed_camera.as_ref(), report).await?;
+        return Ok(Prepared {
+            paths,
+            stages,
+            program: py.python.clone(),
+            pycolmap: Some(py),
+            fixed_camera,
+            ground_truth,
+        });
+    }
+    report.engine = crate::engine::Engine::Colmap.name().into();
+    if profile.mapper_type == crate::colmap::profile::MapperKind::Global {
+        return Err(ReconstructError::Input(format!(
+            "profile {} runs the global mapper, which COLMAP's CLI has only from 4.0 (`global_mapper`); vq3d-colmap runs it through pycolmap: add --engine pycolmap",
+            profile.name
+        )));
+    }
     let mut colmap = Colmap::detect(&opts.colmap).await?;
     report.colmap_version = colmap.version.to_string();
     report.colmap_banner = colmap.version.banner.clone();
@@ -85,7 +107,40 @@ async fn prepare(
         tracing::info!("{n}");
     }
     report.option_notes = notes;
-    Ok(Prepared { paths, stages, colmap, fixed_camera, ground_truth })
+    Ok(Prepared { paths, stages, program: colmap.program, pycolmap: None, fixed_camera, ground_truth })
+}
+
+/// `--engine pycolmap`: probes the installation, builds the stages' option lists as for the
+/// CLI and translates them to pycolmap's names (refusing what it does not have).
+async fn prepare_pycolmap(
+    opts: &ReconstructOptions,
+    profile: &Profile,
+    paths: &Paths,
+    fixed_camera: Option<&FixedCamera>,
+    report: &mut ReconstructReport,
+) -> Result<(StageOptions, crate::engine::pycolmap::Pycolmap), ReconstructError> {
+    use crate::engine::pycolmap::{Pycolmap, python_path};
+    report.engine = crate::engine::Engine::Pycolmap.name().into();
+    if let Some(v) = &opts.vocab_tree {
+        return Err(ReconstructError::Input(format!(
+            "--vocab-tree {}: COLMAP 4.x reads faiss vocabulary trees, not 3.8's FLANN ones; loop detection is not offered with --engine pycolmap",
+            v.display()
+        )));
+    }
+    let py = Pycolmap::detect(&python_path(opts.pycolmap_python.as_deref()))
+        .await
+        .map_err(|e| ReconstructError::Input(e.to_string()))?;
+    report.colmap_version = py.version();
+    report.colmap_banner = format!("{} ({})", py.version(), py.python.display());
+    // CUDA: pycolmap's wheels for Linux are CPU builds; the driver passes Device.cpu.
+    let mut stages = plan::stage_options(opts, profile, false, paths, fixed_camera)?;
+    report.matcher = Some(stages.matcher);
+    let t = py.translate(&mut stages, profile.mapper_type).map_err(|e| ReconstructError::Input(e.to_string()))?;
+    for n in &t.notes {
+        tracing::info!("{n}");
+    }
+    report.option_notes = t.notes;
+    Ok((stages, py))
 }
 
 /// The run itself; `reconstruct` wraps it with the report.
@@ -137,8 +192,11 @@ pub(super) async fn run(
     let mut input_fp = Fingerprint::new("input");
     frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
 
-    let plan =
-        plan::colmap_stages(&prep.colmap.program, prep.stages, &input_fp.finish(), frame_map.frames.len() as u64);
+    let n = frame_map.frames.len() as u64;
+    let plan = match &prep.pycolmap {
+        Some(py) => py.stages(prep.stages, &input_fp.finish(), n, &paths.logs).map_err(ws_err(&paths.logs))?,
+        None => plan::colmap_stages(&prep.program, prep.stages, &input_fp.finish(), n),
+    };
     colmap_stages(opts, &plan, paths, &mut cancel, report, &mut manifest).await?;
     drop(source);
     let _ = std::fs::remove_dir_all(&paths.staging);

@@ -1,0 +1,231 @@
+# vq3d-colmap's pycolmap driver: runs one reconstruction stage through COLMAP 4.x's Python
+# package. Kept beside src/engine/pycolmap/mod.rs and embedded in the binary with include_str!;
+# `reconstruct --engine pycolmap` writes it to WS/logs/ and runs it once per stage, as a child
+# process of the same orchestrator as the COLMAP CLI (own process group, log, cancellation).
+#
+#   python driver.py --stage probe
+#       prints {"pycolmap": VERSION, "groups": {group: {dotted.leaf: {"kind", "default",
+#       "members"}}}}: every option the stages below can set, from pycolmap's own todict().
+#   python driver.py --stage features|matching|mapping --database_path DB [--image_path DIR]
+#       [--image_list_path FILE] [--output_path DIR] [--matcher sequential|exhaustive]
+#       [--mapper incremental|global] [--camera_mode auto|single|per_folder|per_image]
+#       [--GROUP.leaf.path VALUE ...]
+#
+# Options arrive already translated from COLMAP's CLI names and checked against the probe by
+# the Rust side; here each value is converted to the type of the option's default, so that a
+# value pycolmap would reject fails with the option's name. COLMAP's own log (glog, stderr) is
+# moved to stdout so that its progress lines (`Processed file [i/N]`, `Processing image [i/N]`,
+# `Registering image #k (num_reg_frames=n)`) reach the progress parser.
+import json
+import os
+import sys
+
+sys.stdout.reconfigure(line_buffering=True)
+
+PLAIN = {"stage", "database_path", "image_path", "image_list_path", "output_path", "matcher", "mapper",
+         "camera_mode"}
+
+
+def fail(msg):
+    print(f"vq3d-pycolmap: error: {msg}", flush=True)
+    sys.exit(2)
+
+
+def parse_args(argv):
+    plain, opts = {}, []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if not a.startswith("--") or i + 1 >= len(argv):
+            fail(f"expected `--name value` pairs, got {a!r}")
+        name, value = a[2:], argv[i + 1]
+        if name in PLAIN:
+            plain[name] = value
+        else:
+            opts.append((name, value))
+        i += 2
+    return plain, opts
+
+
+def option_objects(pycolmap, matcher, mapper):
+    """The option objects of every group, as the stages pass them to pycolmap."""
+    pairing = pycolmap.SequentialPairingOptions() if matcher == "sequential" else pycolmap.ExhaustivePairingOptions()
+    mapping = pycolmap.IncrementalPipelineOptions() if mapper == "incremental" else pycolmap.GlobalPipelineOptions()
+    return {
+        "reader": pycolmap.ImageReaderOptions(),
+        "extraction": pycolmap.FeatureExtractionOptions(),
+        "matching": pycolmap.FeatureMatchingOptions(),
+        "verification": pycolmap.TwoViewGeometryOptions(),
+        "pairing": pairing,
+        "mapping": mapping,
+    }
+
+
+def kind_of(v):
+    if isinstance(v, bool):
+        return "bool", None
+    if isinstance(v, int):
+        return "int", None
+    if isinstance(v, float):
+        return "float", None
+    if isinstance(v, str):
+        return "str", None
+    members = getattr(type(v), "__members__", None)
+    if members:
+        return "enum", sorted(members)
+    return "other", None
+
+
+def leaves(obj, prefix, out):
+    for key in sorted(obj.todict()):
+        v = getattr(obj, key)
+        name = f"{prefix}.{key}" if prefix else key
+        if hasattr(v, "todict") and not hasattr(type(v), "__members__"):
+            leaves(v, name, out)
+        else:
+            kind, members = kind_of(v)
+            out[name] = {"kind": kind, "default": str(v), "members": members}
+
+
+def probe(pycolmap):
+    groups = {}
+    for matcher, mapper in (("sequential", "incremental"), ("exhaustive", "global")):
+        for g, obj in option_objects(pycolmap, matcher, mapper).items():
+            key = g
+            if g == "pairing":
+                key = f"pairing_{matcher}"
+            elif g == "mapping":
+                key = f"mapping_{mapper}"
+            if key in groups:
+                continue
+            out = {}
+            leaves(obj, "", out)
+            groups[key] = out
+    print(json.dumps({"pycolmap": pycolmap.__version__, "groups": groups}, sort_keys=True))
+
+
+def convert(name, current, text):
+    if isinstance(current, bool):
+        low = text.strip().lower()
+        if low in ("1", "true"):
+            return True
+        if low in ("0", "false"):
+            return False
+        fail(f"option --{name}: {text!r} is not a boolean (0/1/true/false)")
+    try:
+        if isinstance(current, int):
+            return int(text)
+        if isinstance(current, float):
+            return float(text)
+    except ValueError:
+        fail(f"option --{name}: {text!r} is not a {type(current).__name__}")
+    if isinstance(current, str):
+        return text
+    members = getattr(type(current), "__members__", None)
+    if members:
+        short = text.split(".")[-1]
+        if short in members:
+            return members[short]
+        fail(f"option --{name}: {text!r} is none of {', '.join(sorted(members))}")
+    fail(f"option --{name}: cannot be set from the command line (type {type(current).__name__})")
+
+
+def apply(objs, name, text):
+    group, _, path = name.partition(".")
+    if group not in objs or not path:
+        fail(f"option --{name}: unknown group `{group}` (groups: {', '.join(objs)})")
+    target = objs[group]
+    parts = path.split(".")
+    for p in parts[:-1]:
+        if not hasattr(target, p):
+            fail(f"option --{name}: `{p}` is not in pycolmap's {type(target).__name__}")
+        target = getattr(target, p)
+    leaf = parts[-1]
+    if not hasattr(target, leaf):
+        fail(f"option --{name}: `{leaf}` is not in pycolmap's {type(target).__name__}")
+    setattr(target, leaf, convert(name, getattr(target, leaf), text))
+
+
+def settle_database(db):
+    """COLMAP 4 opens its database in WAL mode; fold the log back into the file and return it
+    to a rollback journal, so that the database is one file again (the orchestrator moves
+    `database.db` from staging into place, and copies it, without its `-wal`/`-shm`)."""
+    import sqlite3
+
+    con = sqlite3.connect(db)
+    try:
+        con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        mode = con.execute("PRAGMA journal_mode=DELETE").fetchone()[0]
+    finally:
+        con.close()
+    if mode.lower() != "delete":
+        fail(f"{db}: could not leave WAL mode (journal_mode is {mode})")
+
+
+def need(plain, key):
+    if key not in plain:
+        fail(f"--{key} is required for --stage {plain.get('stage')}")
+    return plain[key]
+
+
+def main():
+    plain, opts = parse_args(sys.argv[1:])
+    stage = plain.get("stage")
+    if stage == "probe":
+        import pycolmap
+
+        probe(pycolmap)
+        return
+    # COLMAP's C++ log goes to stderr; join it to stdout (same order as printed).
+    os.dup2(1, 2)
+    import pycolmap
+
+    matcher = plain.get("matcher", "sequential")
+    mapper = plain.get("mapper", "incremental")
+    objs = option_objects(pycolmap, matcher, mapper)
+    for name, value in opts:
+        apply(objs, name, value)
+    device = pycolmap.Device.cpu
+    print(f"vq3d-pycolmap: pycolmap {pycolmap.__version__}, stage {stage}", flush=True)
+    db = need(plain, "database_path")
+    if stage == "features":
+        names = []
+        if "image_list_path" in plain:
+            with open(plain["image_list_path"], encoding="utf-8") as f:
+                names = [line.strip() for line in f if line.strip()]
+        modes = {"auto": "AUTO", "single": "SINGLE", "per_folder": "PER_FOLDER", "per_image": "PER_IMAGE"}
+        mode = modes.get(plain.get("camera_mode", "single"))
+        if mode is None:
+            fail(f"--camera_mode {plain['camera_mode']!r}: one of {', '.join(modes)}")
+        pycolmap.extract_features(db, need(plain, "image_path"), image_names=names,
+                                  camera_mode=getattr(pycolmap.CameraMode, mode),
+                                  reader_options=objs["reader"], extraction_options=objs["extraction"],
+                                  device=device)
+    elif stage == "matching":
+        match = pycolmap.match_sequential if matcher == "sequential" else pycolmap.match_exhaustive
+        match(db, matching_options=objs["matching"], pairing_options=objs["pairing"],
+              verification_options=objs["verification"], device=device)
+    elif stage == "mapping":
+        out = need(plain, "output_path")
+        os.makedirs(out, exist_ok=True)
+        if mapper == "incremental":
+            recs = pycolmap.incremental_mapping(db, need(plain, "image_path"), out, options=objs["mapping"])
+        else:
+            recs = pycolmap.global_mapping(db, need(plain, "image_path"), out, options=objs["mapping"])
+        if not recs:
+            fail("the mapper made no model (too few verified matches?)")
+        # Each sub-model in its own folder 0..n-1, in the order pycolmap numbered them; write
+        # them ourselves so that the folder holds exactly what was returned.
+        for i, k in enumerate(sorted(recs)):
+            d = os.path.join(out, str(i))
+            os.makedirs(d, exist_ok=True)
+            recs[k].write(d)
+            print(f"vq3d-pycolmap: model {i}: {recs[k].num_reg_images()} registered images, "
+                  f"{recs[k].num_points3D()} points", flush=True)
+    else:
+        fail(f"--stage {stage!r}: one of probe, features, matching, mapping")
+    settle_database(db)
+
+
+if __name__ == "__main__":
+    main()
