@@ -35,7 +35,6 @@ pub const RENAMED_OPTIONS: &[(&str, &str, (u32, u32))] = &[
     // 3.12: images → frames (rigs).
     ("Mapper.ba_global_images_ratio", "Mapper.ba_global_frames_ratio", (3, 12)),
     ("Mapper.ba_global_images_freq", "Mapper.ba_global_frames_freq", (3, 12)),
-    ("Mapper.ba_local_max_num_images", "Mapper.ba_local_max_num_frames", (3, 12)),
     ("Mapper.snapshot_images_freq", "Mapper.snapshot_frames_freq", (3, 12)),
     ("Mapper.fix_existing_images", "Mapper.fix_existing_frames", (3, 12)),
     // 3.13: options shared by every feature type left `Sift*`.
