@@ -21,6 +21,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
             } else {
                 println!("{}: {}", p.name, p.description);
                 println!("matcher: {:?}", p.matcher);
+                println!("mapper: {}", p.mapper_type.name());
                 for (stage, opts) in &p.stages {
                     println!("[{stage}]");
                     for (k, v) in opts {

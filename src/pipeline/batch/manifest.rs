@@ -457,6 +457,18 @@ camera_params = [1.0, 2.5, 3]
     }
 
     #[test]
+    fn engine_from_defaults_or_clip_and_bad_names_refused() {
+        let m = parse_toml(
+            "[defaults]\nengine = 'pycolmap'\n[[clip]]\nid='a'\nimages='a'\n[[clip]]\nid='b'\nimages='b'\nengine='colmap'\n",
+        )
+        .unwrap();
+        assert_eq!(m.clips[0].engine, crate::engine::Engine::Pycolmap);
+        assert_eq!(m.clips[1].engine, crate::engine::Engine::Colmap);
+        let e = parse_toml("[[clip]]\nid='a'\nimages='a'\nengine='glomap'\n").unwrap_err().to_string();
+        assert!(e.contains("glomap"), "{e}");
+    }
+
+    #[test]
     fn json_same_as_toml() {
         let j = Manifest::parse(
             r#"{"clips":[{"id":"a","images":"a/images","profile":"fast","stages":["reconstruct"]}]}"#,
