@@ -20,8 +20,12 @@ use std::path::{Path, PathBuf};
 
 use crate::colmap::options_version::{self, MapperKind, OptionError, PycolmapListing, StageKind};
 use crate::colmap::profile::Matcher;
+use crate::colmap::profile::Profile;
 use crate::colmap::runner::{ProgressKind, StageCommand};
-use crate::pipeline::reconstruct::plan::{Planned, StageOptions, stage_fingerprint};
+use crate::ego4d::intrinsics::FixedCamera;
+use crate::pipeline::reconstruct::options::ReconstructOptions;
+use crate::pipeline::reconstruct::plan::{self, Paths, Planned, StageOptions, stage_fingerprint};
+use crate::pipeline::reconstruct::{ReconstructError, ReconstructReport};
 use crate::process;
 
 /// The driver script, as built into the binary.
@@ -54,6 +58,38 @@ pub enum PycolmapError {
     Option(#[from] OptionError),
     #[error("--engine pycolmap: {0}")]
     Unsupported(String),
+}
+
+/// `reconstruct --engine pycolmap`, before the workspace is touched: probes the installation,
+/// builds the stages' option lists as for the CLI and translates them to pycolmap's names (refusing what it does not have).
+pub async fn prepare(
+    opts: &ReconstructOptions,
+    profile: &Profile,
+    paths: &Paths,
+    fixed_camera: Option<&FixedCamera>,
+    report: &mut ReconstructReport,
+) -> Result<(StageOptions, Pycolmap), ReconstructError> {
+    report.engine = crate::engine::Engine::Pycolmap.name().into();
+    if let Some(v) = &opts.vocab_tree {
+        return Err(ReconstructError::Input(format!(
+            "--vocab-tree {}: COLMAP 4.x reads faiss vocabulary trees, not 3.8's FLANN ones; loop detection is not offered with --engine pycolmap",
+            v.display()
+        )));
+    }
+    let py = Pycolmap::detect(&python_path(opts.pycolmap_python.as_deref()))
+        .await
+        .map_err(|e| ReconstructError::Input(e.to_string()))?;
+    report.colmap_version = py.version();
+    report.colmap_banner = format!("{} ({})", py.version(), py.python.display());
+    // CUDA: pycolmap's wheels for Linux are CPU builds; the driver passes Device.cpu.
+    let mut stages = plan::stage_options(opts, profile, false, paths, fixed_camera)?;
+    report.matcher = Some(stages.matcher);
+    let t = py.translate(&mut stages, profile.mapper_type).map_err(|e| ReconstructError::Input(e.to_string()))?;
+    for n in &t.notes {
+        tracing::info!("{n}");
+    }
+    report.option_notes = t.notes;
+    Ok((stages, py))
 }
 
 /// A pycolmap installation that answered the probe.

@@ -64,7 +64,8 @@ async fn prepare(
     };
     if opts.engine == crate::engine::Engine::Pycolmap {
         let paths = Paths::new(ws, opts);
-        let (stages, py) = prepare_pycolmap(opts, &profile, &paths, fixed_camera.as_ref(), report).await?;
+        let (stages, py) =
+            crate::engine::pycolmap::prepare(opts, &profile, &paths, fixed_camera.as_ref(), report).await?;
         return Ok(Prepared {
             paths,
             stages,
@@ -108,39 +109,6 @@ async fn prepare(
     }
     report.option_notes = notes;
     Ok(Prepared { paths, stages, program: colmap.program, pycolmap: None, fixed_camera, ground_truth })
-}
-
-/// `--engine pycolmap`: probes the installation, builds the stages' option lists as for the
-/// CLI and translates them to pycolmap's names (refusing what it does not have).
-async fn prepare_pycolmap(
-    opts: &ReconstructOptions,
-    profile: &Profile,
-    paths: &Paths,
-    fixed_camera: Option<&FixedCamera>,
-    report: &mut ReconstructReport,
-) -> Result<(StageOptions, crate::engine::pycolmap::Pycolmap), ReconstructError> {
-    use crate::engine::pycolmap::{Pycolmap, python_path};
-    report.engine = crate::engine::Engine::Pycolmap.name().into();
-    if let Some(v) = &opts.vocab_tree {
-        return Err(ReconstructError::Input(format!(
-            "--vocab-tree {}: COLMAP 4.x reads faiss vocabulary trees, not 3.8's FLANN ones; loop detection is not offered with --engine pycolmap",
-            v.display()
-        )));
-    }
-    let py = Pycolmap::detect(&python_path(opts.pycolmap_python.as_deref()))
-        .await
-        .map_err(|e| ReconstructError::Input(e.to_string()))?;
-    report.colmap_version = py.version();
-    report.colmap_banner = format!("{} ({})", py.version(), py.python.display());
-    // CUDA: pycolmap's wheels for Linux are CPU builds; the driver passes Device.cpu.
-    let mut stages = plan::stage_options(opts, profile, false, paths, fixed_camera)?;
-    report.matcher = Some(stages.matcher);
-    let t = py.translate(&mut stages, profile.mapper_type).map_err(|e| ReconstructError::Input(e.to_string()))?;
-    for n in &t.notes {
-        tracing::info!("{n}");
-    }
-    report.option_notes = t.notes;
-    Ok((stages, py))
 }
 
 /// The run itself; `reconstruct` wraps it with the report.
