@@ -160,15 +160,28 @@ fn copy_ws(from: &Path, to: &Path) {
     }
 }
 
-/// Processes whose process group is `pgid` (from /proc/<pid>/stat).
+/// Live processes (not zombies, which are dead and only wait for their reaper) whose process
+/// group is `pgid`, from /proc/<pid>/stat; asked again for up to 3 s while any are left, since a
+/// signalled grandchild may still be on its way out when our child has been reaped.
 fn processes_in_group(pgid: u32) -> Vec<u32> {
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let left = live_in_group(pgid);
+        if left.is_empty() || Instant::now() > deadline {
+            return left;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn live_in_group(pgid: u32) -> Vec<u32> {
     let mut out = Vec::new();
     for e in std::fs::read_dir("/proc").unwrap().flatten() {
         let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
         let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else { continue };
         let Some(rest) = stat.rsplit_once(')').map(|(_, r)| r) else { continue };
         let f: Vec<&str> = rest.split_whitespace().collect();
-        if f.get(2).and_then(|g| g.parse::<u32>().ok()) == Some(pgid) {
+        if f.first() != Some(&"Z") && f.get(2).and_then(|g| g.parse::<u32>().ok()) == Some(pgid) {
             out.push(pid);
         }
     }
@@ -306,4 +319,38 @@ fn a_missing_interpreter_and_global_without_pycolmap_stop_before_the_workspace()
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("global mapper") && err.contains("--engine pycolmap"), "{err}");
     assert!(!ws.exists());
+}
+
+/// A timeout inside a pycolmap stage ends its process group (a wrapper makes every real stage,
+/// not the option probe, wait first, so the timeout lands inside the first stage however fast
+/// the machine is), exits 124 and commits nothing.
+#[test]
+fn a_timeout_in_a_pycolmap_stage_kills_it_and_commits_nothing() {
+    let Some(py) = common::require_pycolmap("pycolmap_timeout") else { return };
+    let clip = common::clip60();
+    let tmp = tempfile::tempdir().unwrap();
+    let wrapper = tmp.path().join("slow-python");
+    std::fs::write(
+        &wrapper,
+        format!(
+            "#!/bin/sh\ncase \"$*\" in *'--stage probe'*) ;; *) sleep 60 ;; esac\nexec '{}' \"$@\"\n",
+            py.display()
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let ws = tmp.path().join("ws");
+    let t0 = Instant::now();
+    let out = common::run_bin(args(&clip.join("images"), &ws, &wrapper, &["--profile", "fast", "--timeout", "3"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(124), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(50), "the wrapper's sleep was not killed");
+    assert!(err.contains("feature_extractor: interrupted (timeout)"), "{err}");
+    let r = json(&ws.join("report.json"));
+    assert_eq!((r["status"].as_str(), r["failed_stage"].as_str()), (Some("timeout"), Some("feature_extractor")));
+    assert!(!ws.join("database.db").exists() && !ws.join(".staging").exists());
+    let log = std::fs::read_to_string(ws.join("logs/feature_extractor.log")).unwrap();
+    let pid: u32 = log.split_whitespace().nth(4).unwrap().parse().unwrap();
+    assert_eq!(processes_in_group(pid), Vec::<u32>::new(), "processes left in the stage's group");
 }
