@@ -354,3 +354,31 @@ fn a_timeout_in_a_pycolmap_stage_kills_it_and_commits_nothing() {
     let pid: u32 = log.split_whitespace().nth(4).unwrap().parse().unwrap();
     assert_eq!(processes_in_group(pid), Vec::<u32>::new(), "processes left in the stage's group");
 }
+
+/// `batch` takes `engine` from a manifest's defaults: the clip's workspace is pycolmap's.
+#[test]
+fn a_batch_manifest_runs_its_clip_with_the_engine_it_names() {
+    let Some(py) = common::require_pycolmap("pycolmap_batch_engine") else { return };
+    let clip = common::batch_clip("batch-pycolmap", 5);
+    let tmp = tempfile::tempdir().unwrap();
+    let manifest = tmp.path().join("clips.toml");
+    std::fs::write(
+        &manifest,
+        format!(
+            "out = \"{}\"\n[defaults]\nprofile = \"fast\"\nengine = \"pycolmap\"\n[[clip]]\nid = \"a\"\nimages = \"{}\"\nstages = [\"reconstruct\"]\n",
+            tmp.path().join("runs").display(),
+            clip.join("images").display()
+        ),
+    )
+    .unwrap();
+    let out = Command::new(common::bin())
+        .args(["batch".as_ref(), manifest.as_os_str(), "--jobs".as_ref(), "1".as_ref()])
+        .env("VQ3D_PYCOLMAP_PYTHON", &py)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r = json(&tmp.path().join("runs/a/report.json"));
+    assert_eq!((r["status"].as_str(), r["engine"].as_str()), (Some("ok"), Some("pycolmap")), "{r}");
+    assert_eq!(r["colmap_version"], "pycolmap 4.2.1");
+    assert!(r["model"]["registered_total"].as_u64().unwrap() >= 20, "{}", r["model"]);
+}
