@@ -222,6 +222,12 @@ def main():
             recs[k].write(d)
             print(f"vq3d-pycolmap: model {i}: {recs[k].num_reg_images()} registered images, "
                   f"{recs[k].num_points3D()} points", flush=True)
+        for name in os.listdir(out):
+            # A numbered folder pycolmap wrote but did not return is not a result.
+            if name.isdigit() and int(name) >= len(recs):
+                import shutil
+
+                shutil.rmtree(os.path.join(out, name))
     else:
         fail(f"--stage {stage!r}: one of probe, features, matching, mapping")
     settle_database(db)
