@@ -46,7 +46,15 @@ fn args(images: &Path, ws: &Path, py: &Path, extra: &[&str]) -> Vec<std::ffi::Os
 fn clip60_pycolmap(py: &Path, profile: &str) -> PathBuf {
     let clip = common::clip60();
     let gt = clip.join("gt/poses.json");
-    common::cached(&format!("clip60-pycolmap-{profile}"), |dir| {
+    // Keyed by the driver's text too: its fingerprint is part of every stage's, so a workspace
+    // cached with another driver would rerun where these tests expect reuse.
+    let driver = {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        vq3d_colmap::engine::pycolmap::DRIVER.hash(&mut h);
+        h.finish()
+    };
+    common::cached(&format!("clip60-pycolmap-{profile}-{driver:016x}"), |dir| {
         let gt = gt.display().to_string();
         common::run_ok(args(&clip.join("images"), dir, py, &["--profile", profile, "--ground-truth", &gt]));
     })
