@@ -144,6 +144,11 @@ impl Pycolmap {
                 "loop pairs (--loop-pairs, or the profile's `loop_pairs`) are matched by COLMAP 3.8's matches_importer; turn them off (--loop-pairs 0) or use --engine colmap".into(),
             ));
         }
+        if stages.chunking.is_some() {
+            return Err(PycolmapError::Unsupported(
+                "chunked mapping (--chunk-frames, or the profile's `[chunking]`) runs COLMAP 3.8's mapper per window and its bundle_adjuster; use --engine colmap for it".into(),
+            ));
+        }
         let sequential = stages.matcher == Matcher::Sequential;
         let mut t = Translation::default();
         for (kind, list) in [
@@ -214,7 +219,7 @@ impl Pycolmap {
                 keyed.command = format!("{} {} driver {driver_fp}", self.version(), name);
                 let fingerprint = stage_fingerprint(&prev, &keyed);
                 prev = fingerprint.clone();
-                Planned { name, program: self.python.clone(), cmd, fingerprint, loops: None }
+                Planned { name, program: self.python.clone(), cmd, fingerprint, loops: None, chunked: None }
             })
             .collect())
     }
