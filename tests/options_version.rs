@@ -162,6 +162,12 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
     for profile in Profile::builtins() {
         let mut plan = plan_of(&profile);
         let matcher = plan.matcher;
+        if plan.chunking.is_some() {
+            // Chunked mapping runs 3.8's mapper per window: refused, saying so.
+            let e = engine.translate(&mut plan, profile.mapper_type).unwrap_err().to_string();
+            assert!(e.contains("chunked mapping") && e.contains("--engine colmap"), "profile {}: {e}", profile.name);
+            continue;
+        }
         engine.translate(&mut plan, profile.mapper_type).unwrap_or_else(|e| panic!("profile {}: {e}", profile.name));
         for list in [&plan.feature_extractor, &plan.matching, &plan.mapper] {
             for (name, _) in list {
