@@ -107,6 +107,14 @@ pub struct ReconstructArgs {
     /// COLMAP executable.
     #[arg(long, default_value = "colmap")]
     pub colmap: PathBuf,
+    /// Who runs the stages: `colmap` (the binary, 3.8 on Debian 12) or `pycolmap` (COLMAP 4.x's
+    /// Python package; profile options are translated to its names, see docs/engines.md).
+    #[arg(long, value_enum, default_value_t = crate::engine::Engine::Colmap)]
+    pub engine: crate::engine::Engine,
+    /// pycolmap's Python interpreter (default: $VQ3D_PYCOLMAP_PYTHON, else
+    /// /opt/vq3d-colmap/pycolmap-venv/bin/python as docker/install-deps.sh makes it).
+    #[arg(long, value_name = "PATH")]
+    pub pycolmap_python: Option<PathBuf>,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -157,6 +165,8 @@ impl ReconstructArgs {
             timeout,
             extra_options: self.colmap_option.iter().map(|s| parse_colmap_option(s)).collect::<anyhow::Result<_>>()?,
             colmap: self.colmap.clone(),
+            engine: self.engine,
+            pycolmap_python: self.pycolmap_python.clone(),
             progress: !self.no_progress,
             ..Default::default()
         })
@@ -236,6 +246,12 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     }
     for (stage, name, value) in &opts.extra_options {
         flag("colmap-option", format!("{stage}:{name}={value}").into());
+    }
+    if opts.engine != crate::engine::Engine::Colmap {
+        flag("engine", opts.engine.name().into());
+    }
+    if let Some(p) = &opts.pycolmap_python {
+        flag("pycolmap-python", p.into());
     }
     flag("colmap", opts.colmap.clone().into());
     match opts.chunk_step {
@@ -346,6 +362,8 @@ mod tests {
             timeout: Some(Duration::from_millis(12_500)),
             loop_pairs: Some(3),
             extra_options: vec![("mapper".into(), "Mapper.min_num_matches".into(), "20".into())],
+            engine: crate::engine::Engine::Pycolmap,
+            pycolmap_python: Some("/venv/bin/python".into()),
             progress: false,
             chunk_frames: Some(80),
             chunk_overlap: Some(20),

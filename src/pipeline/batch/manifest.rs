@@ -93,6 +93,8 @@ pub struct ClipFields {
     pub video: Option<PathBuf>,
     pub images: Option<PathBuf>,
     pub profile: Option<String>,
+    /// `reconstruct --engine`: `colmap` (default) or `pycolmap`.
+    pub engine: Option<crate::engine::Engine>,
     pub camera_model: Option<String>,
     pub camera_params: Option<CameraParams>,
     pub stride: Option<u32>,
@@ -152,6 +154,8 @@ pub struct ClipSpec {
     pub id: String,
     pub input: ClipInput,
     pub profile: String,
+    #[serde(default)]
+    pub engine: crate::engine::Engine,
     pub camera_model: Option<String>,
     pub camera_params: Option<String>,
     pub stride: Option<u32>,
@@ -324,6 +328,7 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         id: id.clone(),
         input,
         profile: pick!(profile).unwrap_or_else(|| DEFAULT_PROFILE.to_string()),
+        engine: pick!(engine).unwrap_or_default(),
         camera_model: pick!(camera_model),
         camera_params: pick!(camera_params).map(|c| c.to_text()),
         stride,
@@ -467,6 +472,18 @@ camera_params = [1.0, 2.5, 3]
         assert_eq!(m.clips[1].stages, Stage::ALL.to_vec());
         assert_eq!(m.clips[1].camera_params.as_deref(), Some("1,2.5,3"));
         assert_eq!(m.clips[1].reference.as_deref(), Some(Path::new("/data/ref.json")));
+    }
+
+    #[test]
+    fn engine_from_defaults_or_clip_and_bad_names_refused() {
+        let m = parse_toml(
+            "[defaults]\nengine = 'pycolmap'\n[[clip]]\nid='a'\nimages='a'\n[[clip]]\nid='b'\nimages='b'\nengine='colmap'\n",
+        )
+        .unwrap();
+        assert_eq!(m.clips[0].engine, crate::engine::Engine::Pycolmap);
+        assert_eq!(m.clips[1].engine, crate::engine::Engine::Colmap);
+        let e = parse_toml("[[clip]]\nid='a'\nimages='a'\nengine='glomap'\n").unwrap_err().to_string();
+        assert!(e.contains("glomap"), "{e}");
     }
 
     #[test]

@@ -26,7 +26,10 @@ use crate::pipeline::chunked::stage::{ChunkedReport, ChunkedStage};
 struct Prepared {
     paths: Paths,
     stages: StageOptions,
-    colmap: Colmap,
+    /// The program that runs the stages (`colmap`, or pycolmap's Python).
+    program: std::path::PathBuf,
+    /// With `--engine pycolmap`: the probed installation (it plans its own stages).
+    pycolmap: Option<crate::engine::pycolmap::Pycolmap>,
     fixed_camera: Option<FixedCamera>,
     ground_truth: Option<ground_truth::GroundTruth>,
 }
@@ -60,6 +63,26 @@ async fn prepare(
         ),
         None => None,
     };
+    if opts.engine == crate::engine::Engine::Pycolmap {
+        let paths = Paths::new(ws, opts);
+        let (stages, py) =
+            crate::engine::pycolmap::prepare(opts, &profile, &paths, fixed_camera.as_ref(), report).await?;
+        return Ok(Prepared {
+            paths,
+            stages,
+            program: py.python.clone(),
+            pycolmap: Some(py),
+            fixed_camera,
+            ground_truth,
+        });
+    }
+    report.engine = crate::engine::Engine::Colmap.name().into();
+    if profile.mapper_type == crate::colmap::profile::MapperKind::Global {
+        return Err(ReconstructError::Input(format!(
+            "profile {} runs the global mapper, which COLMAP's CLI has only from 4.0 (`global_mapper`); vq3d-colmap runs it through pycolmap: add --engine pycolmap",
+            profile.name
+        )));
+    }
     let mut colmap = Colmap::detect(&opts.colmap).await?;
     report.colmap_version = colmap.version.to_string();
     report.colmap_banner = colmap.version.banner.clone();
@@ -93,7 +116,7 @@ async fn prepare(
         tracing::info!("{n}");
     }
     report.option_notes = notes;
-    Ok(Prepared { paths, stages, colmap, fixed_camera, ground_truth })
+    Ok(Prepared { paths, stages, program: colmap.program, pycolmap: None, fixed_camera, ground_truth })
 }
 
 /// The run itself; `reconstruct` wraps it with the report.
@@ -148,8 +171,11 @@ pub(super) async fn run(
     let mut input_fp = Fingerprint::new("input");
     frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
 
-    let plan =
-        plan::colmap_stages(&prep.colmap.program, prep.stages, &input_fp.finish(), frame_map.frames.len() as u64);
+    let n = frame_map.frames.len() as u64;
+    let plan = match &prep.pycolmap {
+        Some(py) => py.stages(prep.stages, &input_fp.finish(), n, &paths.logs).map_err(ws_err(&paths.logs))?,
+        None => plan::colmap_stages(&prep.program, prep.stages, &input_fp.finish(), n),
+    };
     colmap_stages(opts, &plan, paths, &frame_map, &mut cancel, report, &mut manifest).await?;
     drop(source);
     if opts.chunk_step == ChunkStep::Prepare {
@@ -467,8 +493,7 @@ async fn window_step(
     report.num_frames = frame_map.frames.len();
     let mut input_fp = Fingerprint::new("input");
     frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
-    let plan =
-        plan::colmap_stages(&prep.colmap.program, prep.stages, &input_fp.finish(), frame_map.frames.len() as u64);
+    let plan = plan::colmap_stages(&prep.program, prep.stages, &input_fp.finish(), frame_map.frames.len() as u64);
     for p in plan.iter().filter(|p| p.name != "mapper") {
         if !manifest.is_done(p.name, &p.fingerprint) || !paths.db.is_file() {
             return Err(not_prepared(p.name, &paths.ws));
