@@ -51,7 +51,11 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     let clip = common::synth_clip("chunk240", CLIP240);
     let images = clip.join("images");
     let gt = clip.join("gt/sparse/0");
-    let prep = common::prepared("chunk240-prepared", &images, CUT240);
+    // One thread for features and matching. On one database the chunked result repeated
+    // (0.045-0.046% of the path in three runs), but a database matched elsewhere with two
+    // threads once gave a window that bent (5.5%); one thread is meant to make the database
+    // the same on every run (COLMAP 3.8's CPU matcher draws from a shared generator).
+    let prep = common::prepared("chunk240-prepared-t1", &images, &[CUT240, &["--threads", "1"]].concat());
     let tmp = tempfile::tempdir().unwrap();
     let (_, single) = run_on_copy(&prep, tmp.path(), "single", &images, &gt, &[]);
     let (ws, chunked) = run_on_copy(&prep, tmp.path(), "chunked", &images, &gt, CUT240);
