@@ -267,8 +267,39 @@ fn fit_edge(
     }
     let ro = RansacOptions { max_error: (opts.centre_threshold * spread).max(1e-6), seed: 15, ..Default::default() };
     let max_rot = opts.rotation_threshold_deg.to_radians();
-    let r = ransac_sim3_oriented(&src, &dst, &rots, &ro, max_rot)
-        .ok_or_else(|| "no similarity fits the shared frames".to_string())?;
+    // The similarity comes from the 3D points both pieces triangulated (the same observation
+    // in both), when there are enough: they spread through the scene, so the scale is well
+    // determined even when the shared frames' centres lie close together (a head turning in
+    // place), where a fit on the centres alone got the scale wrong by enough to bend a merged
+    // model by metres. The shared frames then check it: a frame is an inlier when its centre
+    // and rotation agree with that similarity.
+    let model = match shared_points(a, b) {
+        (ps, pd) if ps.len() >= 20 => {
+            let po = RansacOptions { max_error: 2.0 * ro.max_error, ..ro };
+            crate::geometry::ransac::ransac_sim3(&ps, &pd, &po).map(|r| r.model)
+        }
+        _ => None,
+    };
+    let model = match model {
+        Some(m) => m,
+        None => {
+            ransac_sim3_oriented(&src, &dst, &rots, &ro, max_rot)
+                .ok_or_else(|| "no similarity fits the shared frames".to_string())?
+                .model
+        }
+    };
+    let inliers: Vec<bool> = (0..shared.len())
+        .map(|i| {
+            (model.transform_point(&src[i]) - dst[i]).norm() <= ro.max_error
+                && model.rotation.angle_to(&rots[i]) <= max_rot
+        })
+        .collect();
+    let r = crate::geometry::ransac::RansacResult {
+        model,
+        num_inliers: inliers.iter().filter(|&&x| x).count(),
+        inliers,
+        iterations: 0,
+    };
     let inl: Vec<usize> = (0..shared.len()).filter(|&i| r.inliers[i]).collect();
     if inl.is_empty() {
         return Err("no shared frame agrees with a similarity".into());
@@ -280,6 +311,22 @@ fn fit_edge(
     let mut rot: Vec<f64> = inl.iter().map(|&i| r.model.rotation.angle_to(&rots[i]).to_degrees()).collect();
     let rot_med = crate::geometry::robust::median_in_place(&mut rot).unwrap_or(f64::NAN);
     Ok((r.model, r.num_inliers, rms, rot_med))
+}
+
+/// Positions (in `b`, in `a`) of the 3D points that hold one same observation in both pieces.
+fn shared_points(a: &Reconstruction, b: &Reconstruction) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    let mut pairs: BTreeSet<(u64, u64)> = BTreeSet::new();
+    for pb in b.points3d.values() {
+        for t in &pb.track {
+            let Some(q) = a.images.get(&t.image_id).and_then(|im| im.points2d.get(t.point2d_idx as usize)) else {
+                continue;
+            };
+            if let Some(pa) = q.point3d().filter(|id| a.points3d.contains_key(id)) {
+                pairs.insert((pa, pb.id));
+            }
+        }
+    }
+    pairs.iter().map(|(pa, pb)| (b.points3d[pb].xyz, a.points3d[pa].xyz)).unzip()
 }
 
 /// A merged track's candidate position: (observations within the error, their error sum, those
