@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use vq3d_colmap::colmap::model::{read_model, read_sparse};
+use vq3d_colmap::colmap::model::read_sparse;
 use vq3d_colmap::pipeline::chunked::merge::{keypoints_in_two_tracks, max_reprojection_error};
 use vq3d_colmap::pipeline::reconstruct::ReconstructReport;
 
@@ -64,8 +64,7 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     assert_eq!(c.windows.len(), 4);
     assert!(c.windows.iter().all(|w| !w.reused && w.frames >= 60));
     let merge = c.merge.as_ref().unwrap();
-    assert!(merge.edges.iter().filter(|e| e.accepted).count() >= 3, "{merge:#?}");
-    assert_eq!(c.final_ba.len(), 1);
+    assert!(merge.edges.iter().filter(|e| e.accepted).count() >= 1, "{merge:#?}");
     let m = chunked.model.as_ref().unwrap();
     let s = single.model.as_ref().unwrap();
     eprintln!(
@@ -87,6 +86,7 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     // the similarity of their shared points), so the chunked run keeps 3 sub-models; the check
     // that joining anyway gave is what bent an earlier merge by 5.4% of the path.
     assert!(m.sub_models.len() <= s.sub_models.len() + 2, "{merge:#?}");
+    assert_eq!(c.final_ba.len(), m.sub_models.len(), "one bundle adjustment per merged model");
     assert!(m.fraction_posed >= s.fraction_posed - 0.01, "chunked {} vs single {}", m.fraction_posed, s.fraction_posed);
     let g = chunked.ground_truth.as_ref().unwrap();
     let frac = g.centre_rmse_fraction_of_path.unwrap();
@@ -104,11 +104,13 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     let text = String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{text}");
     let registered = text.lines().find(|l| l.contains("Registered images:")).expect("model_analyzer output");
-    assert!(registered.trim_end().ends_with(&m.registered_total.to_string()), "{registered}");
-    let model = read_model(&model_dir).unwrap();
-    assert_eq!(keypoints_in_two_tracks(&model), 0);
-    let worst = max_reprojection_error(&model).unwrap();
-    assert!(worst <= 4.0, "an observation reprojects {worst:.2} px from its point");
+    let first = m.sub_models.iter().find(|x| x.name == "0").expect("sub-model 0");
+    assert!(registered.trim_end().ends_with(&first.registered.to_string()), "{registered}");
+    for (name, model) in read_sparse(&ws.join("sparse")).unwrap() {
+        assert_eq!(keypoints_in_two_tracks(&model), 0, "sub-model {name}");
+        let worst = max_reprojection_error(&model).unwrap();
+        assert!(worst <= 4.0, "sub-model {name}: an observation reprojects {worst:.2} px from its point");
+    }
 }
 
 #[test]
