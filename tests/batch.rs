@@ -40,6 +40,12 @@ fn colmap_processes_under(dir: &Path) -> Vec<String> {
     let needle = dir.display().to_string();
     let mut found = Vec::new();
     for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        // A zombie has left nothing running; its parent has not collected it yet.
+        let zombie = std::fs::read_to_string(e.path().join("stat"))
+            .is_ok_and(|s| s.rsplit_once(')').is_some_and(|(_, rest)| rest.trim_start().starts_with('Z')));
+        if zombie {
+            continue;
+        }
         if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
             let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
             if cmd.contains("colmap") && cmd.contains(&needle) && !cmd.contains("vq3d-colmap") {
@@ -128,6 +134,12 @@ fn three_clips_one_corrupt_interrupt_and_resume() {
     let mut err = String::new();
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
     assert_eq!(status.code(), Some(130), "interrupted batch: {status}\n{err}");
+    // SIGKILL is delivered at once but a dying COLMAP leaves /proc a moment later (on a loaded
+    // machine once after the batch had exited): a live one after 5 s is a survivor.
+    let t_gone = Instant::now();
+    while !colmap_processes_under(&out).is_empty() && t_gone.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
     assert!(
         colmap_processes_under(&out).is_empty(),
         "COLMAP survived the interruption: {:?}",
