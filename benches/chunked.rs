@@ -76,16 +76,22 @@ struct Row {
     rmse_pct: Option<f64>,
 }
 
-fn measure(sparse: &Path, images: &Path, gt: &GroundTruth) -> (f64, usize, Option<f64>, Option<f64>) {
-    let frames = map_image_folder(images, 1).unwrap();
-    let stats = vq3d_colmap::pipeline::reconstruct::stats::model_stats(sparse, frames.frames.len()).unwrap();
-    let g = compare_to_ground_truth(sparse, &frames, gt).unwrap();
-    (
-        stats.fraction_posed,
-        stats.sub_models.len(),
-        g.centre_rmse.map(|r| r * 1000.0),
-        g.centre_rmse_fraction_of_path.map(|f| f * 100.0),
-    )
+/// A row for the model in `sparse`, mapped in `wall_s`: registered fraction, sub-models and
+/// centre RMSE against the truth.
+fn measured(frames: usize, method: &'static str, wall_s: f64, sparse: &Path, images: &Path, gt: &GroundTruth) -> Row {
+    let map = map_image_folder(images, 1).unwrap();
+    let stats = vq3d_colmap::pipeline::reconstruct::stats::model_stats(sparse, map.frames.len()).unwrap();
+    let g = compare_to_ground_truth(sparse, &map, gt).unwrap();
+    Row {
+        frames,
+        method,
+        wall_s,
+        lower_bound: false,
+        registered: stats.fraction_posed,
+        submodels: stats.sub_models.len(),
+        rmse_mm: g.centre_rmse.map(|r| r * 1000.0),
+        rmse_pct: g.centre_rmse_fraction_of_path.map(|f| f * 100.0),
+    }
 }
 
 async fn run(opts: ReconstructOptions) -> Result<ReconstructReport, String> {
@@ -172,19 +178,7 @@ async fn main() {
         let r = run(ReconstructOptions { timeout: Some(Duration::from_secs(limit)), ..base(&ws) }).await;
         let wall = t0.elapsed().as_secs_f64();
         let row = match r {
-            Ok(_) => {
-                let (reg, subs, mm, pct) = measure(&ws.join("sparse"), &images, &gt);
-                Row {
-                    frames: n,
-                    method: "single",
-                    wall_s: wall,
-                    lower_bound: false,
-                    registered: reg,
-                    submodels: subs,
-                    rmse_mm: mm,
-                    rmse_pct: pct,
-                }
-            }
+            Ok(_) => measured(n, "single", wall, &ws.join("sparse"), &images, &gt),
             Err(e) => {
                 println!("single mapper stopped: {e}");
                 Row {
@@ -228,17 +222,7 @@ async fn main() {
             c.merge.as_ref().map_or(0, |m| m.tracks_dropped),
             c.final_ba_wall_s
         );
-        let (reg, subs, mm, pct) = measure(&ws.join("sparse"), &images, &gt);
-        let row = Row {
-            frames: n,
-            method: "chunked",
-            wall_s: wall,
-            lower_bound: false,
-            registered: reg,
-            submodels: subs,
-            rmse_mm: mm,
-            rmse_pct: pct,
-        };
+        let row = measured(n, "chunked", wall, &ws.join("sparse"), &images, &gt);
         print_row(&row);
         rows.push(row);
 
@@ -246,17 +230,7 @@ async fn main() {
             let ws = root.join(format!("{method}{n}"));
             copy_ws(&prep, &ws);
             let wall = hierarchical(&ws, &images, leaves);
-            let (reg, subs, mm, pct) = measure(&ws.join("sparse"), &images, &gt);
-            let row = Row {
-                frames: n,
-                method,
-                wall_s: wall,
-                lower_bound: false,
-                registered: reg,
-                submodels: subs,
-                rmse_mm: mm,
-                rmse_pct: pct,
-            };
+            let row = measured(n, method, wall, &ws.join("sparse"), &images, &gt);
             print_row(&row);
             rows.push(row);
         }

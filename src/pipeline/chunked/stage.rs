@@ -18,8 +18,8 @@ use super::windows::{ChunkOptions, Window};
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::{get_option, set_option};
 use crate::colmap::runner::{self, ProgressKind, RunnerError, StageCommand};
-use crate::pipeline::reconstruct::ReconstructError;
 use crate::pipeline::reconstruct::manifest::Fingerprint;
+use crate::pipeline::reconstruct::{ReconstructError, ws_err};
 use crate::process::Cancel;
 
 pub const CHUNKS: &str = "chunks";
@@ -134,10 +134,6 @@ impl ChunkedStage {
     }
 }
 
-fn ws_err(p: &Path) -> impl FnOnce(std::io::Error) -> ReconstructError + '_ {
-    move |source| ReconstructError::Workspace { path: p.to_path_buf(), source }
-}
-
 fn stage_err(message: String) -> ReconstructError {
     ReconstructError::Stage { stage: "mapper".into(), message }
 }
@@ -216,7 +212,8 @@ pub async fn map_window(stage: &ChunkedStage, w: Window, mut cancel: Cancel) -> 
     Ok(r)
 }
 
-fn has_model(sparse: &Path) -> bool {
+/// Whether a mapper's output folder holds at least one model (`k/images.bin` or `.txt`).
+pub(crate) fn has_model(sparse: &Path) -> bool {
     std::fs::read_dir(sparse)
         .map(|rd| rd.flatten().any(|e| e.path().join("images.bin").is_file() || e.path().join("images.txt").is_file()))
         .unwrap_or(false)

@@ -20,7 +20,7 @@ use crate::pipeline::lock::{WorkspaceLock, lock_workspace};
 use crate::process::{self, Cancel, CancelSource};
 
 use super::options::{ChunkStep, ReconstructOptions};
-use crate::pipeline::chunked::stage::{ChunkedReport, ChunkedStage};
+use crate::pipeline::chunked::stage::{ChunkedReport, ChunkedStage, has_model};
 
 /// Everything checked and resolved before the workspace is touched.
 struct Prepared {
@@ -577,12 +577,6 @@ fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
     }
     crate::io_util::commit_dir(&paths.stage_sparse, &paths.sparse)
         .map_err(|e| format!("moving the model into {}: {e}", paths.sparse.display()))
-}
-
-fn has_model(sparse: &Path) -> bool {
-    std::fs::read_dir(sparse)
-        .map(|rd| rd.flatten().any(|e| e.path().join("images.bin").is_file() || e.path().join("images.txt").is_file()))
-        .unwrap_or(false)
 }
 
 fn clear_matches(db: &Path) -> Result<(), String> {
