@@ -214,9 +214,24 @@ def main():
             recs = pycolmap.global_mapping(db, need(plain, "image_path"), out, options=objs["mapping"])
         if not recs:
             fail("the mapper made no model (too few verified matches?)")
+        # COLMAP 4 may register a frame in more than one sub-model: a failed first start can
+        # leave a small model whose frames all reappear in a later, larger one (seen here: a
+        # 5-frame model beside the full 60-frame one, in one run of three). Such a model adds
+        # nothing and would be registered to the scan twice, so it is dropped, and said so.
+        frames = {k: set(recs[k].reg_image_ids()) for k in recs}
+        keep = []
+        for k in sorted(recs):
+            bigger = [j for j in recs if j != k and frames[k] <= frames[j]
+                      and (len(frames[j]) > len(frames[k]) or j < k)]
+            if bigger:
+                print(f"vq3d-pycolmap: dropped a sub-model of {len(frames[k])} registered images: "
+                      f"all of them are in a larger one", flush=True)
+            else:
+                keep.append(k)
         # Each sub-model in its own folder 0..n-1, in the order pycolmap numbered them; write
         # them ourselves so that the folder holds exactly what was returned.
-        for i, k in enumerate(sorted(recs)):
+        recs = {k: recs[k] for k in keep}
+        for i, k in enumerate(keep):
             d = os.path.join(out, str(i))
             os.makedirs(d, exist_ok=True)
             recs[k].write(d)
