@@ -38,8 +38,10 @@ RUN if [ -n "$PREBUILT" ]; then \
 # ---- runtime -------------------------------------------------------------------------------
 FROM ${RUNTIME_IMAGE} AS runtime
 COPY docker/install-deps.sh /usr/local/lib/vq3d-colmap/install-deps.sh
-RUN bash /usr/local/lib/vq3d-colmap/install-deps.sh --runtime \
- && rm -rf /var/lib/apt/lists/*
+# pycolmap's wheels when docker/build.sh downloaded them (see docker/wheels/README.md).
+COPY docker/wheels/ /tmp/vq3d-wheels/
+RUN VQ3D_WHEELS=/tmp/vq3d-wheels bash /usr/local/lib/vq3d-colmap/install-deps.sh --runtime \
+ && rm -rf /var/lib/apt/lists/* /tmp/vq3d-wheels
 COPY colmap-profiles/ /usr/local/share/vq3d-colmap/colmap-profiles/
 # Headless: COLMAP never needs a display with use_gpu 0; Qt must not look for one either.
 ENV QT_QPA_PLATFORM=offscreen \

@@ -112,12 +112,25 @@ else
   fi
   glibc=$(getconf GNU_LIBC_VERSION 2>/dev/null || echo unknown)
   echo "build.sh: runtime stage from $binary (built against $glibc; Debian 12 has glibc 2.36)"
-  mkdir -p "$ctx/docker"
+  mkdir -p "$ctx/docker/wheels"
   cp "$repo/docker/install-deps.sh" "$ctx/docker/"
   cp -r "$repo/colmap-profiles" "$ctx/"
   cp "$binary" "$ctx/vq3d-colmap"
   args+=(--build-arg "BUILDER_IMAGE=$runtime" --build-arg PREBUILT=vq3d-colmap)
 fi
+# pycolmap for the image, downloaded here: a container cannot verify PyPI's certificate on
+# these machines. Wheels for Debian 12's CPython 3.11 on x86-64, whatever this host runs.
+pycolmap_version=$(sed -n 's/^pycolmap_version=//p' "$repo/docker/install-deps.sh")
+mkdir -p "$ctx/docker/wheels"
+if python3 -m pip download -q --no-cache-dir --only-binary=:all: --python-version 3.11 \
+  --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
+  --platform manylinux2014_x86_64 -d "$ctx/docker/wheels" "pycolmap==$pycolmap_version" >"$ctx.pip.log" 2>&1; then
+  echo "build.sh: pycolmap $pycolmap_version wheels downloaded on this host ($(ls "$ctx/docker/wheels" | grep -c '\.whl$') files)"
+else
+  echo "build.sh: cannot download pycolmap's wheels here ($(tail -n 1 "$ctx.pip.log")); the image installs it from PyPI"
+  rm -f "$ctx"/docker/wheels/*.whl
+fi
+rm -f "$ctx.pip.log"
 t0=$SECONDS
 "$docker" build "${args[@]}" "$ctx" >"$ctx.log" 2>&1 \
   || { tail -n 40 "$ctx.log" >&2; rm -f "$ctx.log"; die "docker build failed (last lines above)"; }
@@ -128,12 +141,14 @@ if ((check)); then
   # The binary runs, as a non-root user, headless, and COLMAP and ffmpeg start.
   version=$("$docker" run --rm "$tag" --version)
   report=$("$docker" run --rm --entrypoint sh "$tag" -c \
-    'echo "uid $(id -u) QT_QPA_PLATFORM=$QT_QPA_PLATFORM"; colmap -h 2>&1 | head -n 1; ffmpeg -hide_banner -version | head -n 1')
+    'echo "uid $(id -u) QT_QPA_PLATFORM=$QT_QPA_PLATFORM"; colmap -h 2>&1 | head -n 1; ffmpeg -hide_banner -version | head -n 1
+     /opt/vq3d-colmap/pycolmap-venv/bin/python -c "import pycolmap; print(\"pycolmap\", pycolmap.__version__)"')
   uid=$(sed -n 's/^uid \([0-9]*\).*/\1/p' <<<"$report")
   [[ -n "$uid" && "$uid" != 0 ]] || die "check: the image runs as root or did not start: $report"
   grep -q 'QT_QPA_PLATFORM=offscreen' <<<"$report" || die "check: Qt is not headless: $report"
   grep -qi colmap <<<"$report" || die "check: colmap does not start in the image: $report"
   grep -q '^ffmpeg version' <<<"$report" || die "check: ffmpeg does not start in the image: $report"
+  grep -q "^pycolmap $pycolmap_version\$" <<<"$report" || die "check: pycolmap $pycolmap_version does not import in the image: $report"
   echo "build.sh: check ok: $version; $(tr '\n' ';' <<<"$report" | sed 's/;$//; s/;/; /g')"
 fi
 echo "build.sh: image $tag: $(mb "$tag")"

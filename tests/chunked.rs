@@ -55,14 +55,27 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     // (0.045-0.046% of the path in three runs), but a database matched elsewhere with two
     // threads once gave a window that bent (5.5%); one thread is meant to make the database
     // the same on every run (COLMAP 3.8's CPU matcher draws from a shared generator).
-    let prep = common::prepared("chunk240-prepared-t1", &images, &[CUT240, &["--threads", "1"]].concat());
+    let prep = common::prepared("chunk240-prepared-t1-cam", &images, &[CUT240, &["--threads", "1"]].concat());
     let tmp = tempfile::tempdir().unwrap();
     let (_, single) = run_on_copy(&prep, tmp.path(), "single", &images, &gt, &[]);
     let (ws, chunked) = run_on_copy(&prep, tmp.path(), "chunked", &images, &gt, CUT240);
 
     let c = chunked.chunked.as_ref().expect("report.json has `chunked`");
     assert_eq!(c.windows.len(), 4);
-    assert!(c.windows.iter().all(|w| !w.reused && w.frames >= 60));
+    // `--chunk-prepare` mapped window 0, whose camera the others keep.
+    assert!(c.windows.iter().all(|w| w.frames >= 60) && c.windows[1..].iter().all(|w| !w.reused), "{c:#?}");
+    let cam = c.camera.as_ref().expect("windows 1.. keep window 0's camera");
+    assert_eq!((cam.window, cam.registered), (0, c.windows[0].registered));
+    // The database's own camera row is back after the windows.
+    let row = |ws: &Path| vq3d_colmap::colmap::database::read_camera(&ws.join("database.db"), cam.camera_id).unwrap();
+    assert_eq!(row(&ws), row(&prep));
+    assert_eq!(row(&ws).params, cam.original_params);
+    for w in 1..4 {
+        let log = std::fs::read_to_string(ws.join(format!("chunks/{w:03}/mapper.log"))).unwrap();
+        // `# stage … pid N`, then the command line.
+        let cmd = log.lines().nth(1).unwrap_or("");
+        assert!(cmd.contains("--Mapper.ba_refine_focal_length 0"), "window {w}: {cmd}");
+    }
     let merge = c.merge.as_ref().unwrap();
     assert!(merge.edges.iter().filter(|e| e.accepted).count() >= 1, "{merge:#?}");
     let m = chunked.model.as_ref().unwrap();
@@ -80,12 +93,13 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
         c.windows_wall_s,
         c.final_ba_wall_s
     );
-    // The issue asks for one merged model. On this clip's database (one thread: the same in
-    // every run) the single mapper makes one model, but the windows' own intrinsics differ
-    // enough that two joins do not pass the merge's check (their shared frames disagree with
-    // the similarity of their shared points), so the chunked run keeps 3 sub-models; the check
-    // that joining anyway gave is what bent an earlier merge by 5.4% of the path.
-    assert!(m.sub_models.len() <= s.sub_models.len() + 2, "{merge:#?}");
+    // The issue asks for one merged model. Databases of this clip matched with one thread
+    // still differ from build to build; on three of them the windows with window 0's camera
+    // merged into 1, 1 and 2 models (0.076%, 0.085% and 0.40% of the path), where the single
+    // mapper made 2, 1 and 1. The 2: window 2 registered only 68 of its 80 frames, so it
+    // shares 8 with window 3, and no similarity carries both those frames and half of their
+    // 30 shared points. (Each window with its own intrinsics, the merge kept 2-3 models.)
+    assert!(m.sub_models.len() <= 2 && m.sub_models.len() <= s.sub_models.len() + 1, "{merge:#?}");
     assert_eq!(c.final_ba.len(), m.sub_models.len(), "one bundle adjustment per merged model");
     assert!(m.fraction_posed >= s.fraction_posed - 0.01, "chunked {} vs single {}", m.fraction_posed, s.fraction_posed);
     let g = chunked.ground_truth.as_ref().unwrap();
@@ -123,7 +137,7 @@ fn a_break_stays_two_models_an_interrupted_run_resumes_and_the_cluster_steps_agr
     let gt = clip.join("gt/sparse/0");
     let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(clip.join("clip.json")).unwrap()).unwrap();
     let (b0, b1) = (meta["breaks"][0][0].as_u64().unwrap() as usize, meta["breaks"][0][1].as_u64().unwrap() as usize);
-    let prep = common::prepared("chunk-break-prepared", &images, common::CUT_BREAK);
+    let prep = common::prepared("chunk-break-prepared-cam", &images, common::CUT_BREAK);
     let tmp = tempfile::tempdir().unwrap();
 
     // Uninterrupted.

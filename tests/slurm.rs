@@ -260,7 +260,7 @@ fn chunked_on_slurm(cluster: &Cluster) {
     let clip = common::synth_clip("chunk-break", common::CLIP_BREAK);
     let images = clip.join("images");
     let gt = clip.join("gt/sparse/0");
-    let prep = common::prepared("chunk-break-prepared", &images, common::CUT_BREAK);
+    let prep = common::prepared("chunk-break-prepared-cam", &images, common::CUT_BREAK);
     let work = tempfile::Builder::new().prefix("vq3d-slurm-chunked-").tempdir().unwrap();
     let args = |ws: &Path| -> Vec<String> {
         let mut a: Vec<String> = vec!["--images".into(), images.display().to_string()];

@@ -86,6 +86,10 @@ pub struct ReconstructArgs {
     /// Chunked mapping: skip the final `colmap bundle_adjuster` of the merged models.
     #[arg(long)]
     pub no_final_ba: bool,
+    /// Chunked mapping: let every window refine its own intrinsics instead of mapping the
+    /// windows after the first with the first window's camera.
+    #[arg(long)]
+    pub chunk_own_cameras: bool,
     /// Cluster runs, step 1: frames, features and matching only; prints the number of windows
     /// (`windows N`) for the array of --only-chunk tasks.
     #[arg(long, conflicts_with_all = ["only_chunk", "chunk_merge"])]
@@ -156,6 +160,7 @@ impl ReconstructArgs {
             chunk_overlap: self.chunk_overlap,
             parallel_chunks: self.parallel_chunks,
             no_final_ba: self.no_final_ba,
+            chunk_own_cameras: self.chunk_own_cameras,
             chunk_step: match (self.chunk_prepare, self.only_chunk, self.chunk_merge) {
                 (true, _, _) => ChunkStep::Prepare,
                 (_, Some(i), _) => ChunkStep::Window(i),
@@ -261,6 +266,9 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     }
     if opts.no_final_ba {
         a.push("--no-final-ba".into());
+    }
+    if opts.chunk_own_cameras {
+        a.push("--chunk-own-cameras".into());
     }
     if !opts.progress {
         a.push("--no-progress".into());
@@ -369,6 +377,7 @@ mod tests {
             chunk_overlap: Some(20),
             parallel_chunks: Some(3),
             no_final_ba: true,
+            chunk_own_cameras: true,
             chunk_step: ChunkStep::Window(2),
             ..Default::default()
         };

@@ -1,4 +1,4 @@
-//! COLMAP's `database.db` (SQLite), opened read-only: cameras, images (id ↔ name), keypoints
+//! COLMAP's `database.db` (SQLite), opened read-only (the one write is [`write_camera`]): cameras, images (id ↔ name), keypoints
 //! (f32, N×2/4/6), descriptors (u8, N×128), raw matches and two-view geometries (u32 N×2 blobs,
 //! `config`, F/E/H), addressed by `pair_id = min·2147483647 + max`. Columns are selected by
 //! name, so the extra columns and tables of newer COLMAP versions are ignored; a SQLite file
@@ -559,6 +559,49 @@ pub fn read_all_from_bytes(data: &[u8]) -> Result<usize, DatabaseError> {
         db.two_view_geometry(p.image_id2, p.image_id1)?;
     }
     Ok(images.len())
+}
+
+/// One camera row as the mapper starts from it: parameters and `prior_focal_length`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraRow {
+    pub params: Vec<f64>,
+    pub prior_focal_length: bool,
+}
+
+/// Reads camera `camera_id`'s row of the database at `path`.
+pub fn read_camera(path: &Path, camera_id: u32) -> Result<CameraRow, DatabaseError> {
+    let db = Database::open(path)?;
+    let cam = db
+        .cameras()?
+        .remove(&camera_id)
+        .ok_or_else(|| db.invalid("cameras", format!("camera_id {camera_id}"), "no such camera".into()))?;
+    let prior: i64 = db
+        .conn
+        .query_row("SELECT prior_focal_length FROM cameras WHERE camera_id = ?1", [camera_id], |r| r.get(0))
+        .map_err(db.sql("reading prior_focal_length"))?;
+    Ok(CameraRow { params: cam.params, prior_focal_length: prior != 0 })
+}
+
+/// Writes camera `camera_id`'s parameters and `prior_focal_length` into the database at `path`:
+/// chunked mapping's shared camera, which the windows' mappers start from and keep.
+pub fn write_camera(path: &Path, camera_id: u32, row: &CameraRow) -> Result<(), DatabaseError> {
+    let conn = Connection::open(path).map_err(|source| DatabaseError::Open { path: path.to_path_buf(), source })?;
+    let blob: Vec<u8> = row.params.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let n = conn
+        .execute(
+            "UPDATE cameras SET params = ?1, prior_focal_length = ?2 WHERE camera_id = ?3",
+            rusqlite::params![blob, row.prior_focal_length as i64, camera_id],
+        )
+        .map_err(|source| DatabaseError::Sql { path: path.to_path_buf(), what: "writing a camera".into(), source })?;
+    if n != 1 {
+        return Err(DatabaseError::Invalid {
+            path: path.to_path_buf(),
+            table: "cameras",
+            record: format!("camera_id {camera_id}"),
+            message: "no such camera".into(),
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]

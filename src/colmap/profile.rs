@@ -102,6 +102,7 @@ pub struct ChunkingTable {
     pub parallel: Option<usize>,
     pub min_shared: Option<usize>,
     pub final_ba: Option<bool>,
+    pub shared_camera: Option<bool>,
 }
 
 impl ChunkingTable {
@@ -120,14 +121,17 @@ impl ChunkingTable {
                 "overlap" => c.overlap = Some(count()?),
                 "parallel" => c.parallel = Some(count()?),
                 "min_shared" => c.min_shared = Some(count()?),
-                "final_ba" => {
-                    c.final_ba = Some(
-                        v.as_bool().ok_or_else(|| format!("[chunking] `final_ba` must be true or false, not {v}"))?,
-                    )
+                "final_ba" | "shared_camera" => {
+                    let b = v.as_bool().ok_or_else(|| format!("[chunking] `{k}` must be true or false, not {v}"))?;
+                    if k == "final_ba" {
+                        c.final_ba = Some(b);
+                    } else {
+                        c.shared_camera = Some(b);
+                    }
                 }
                 other => {
                     return Err(format!(
-                        "[chunking] has no key `{other}` (keys: frames, overlap, parallel, min_shared, final_ba)"
+                        "[chunking] has no key `{other}` (keys: frames, overlap, parallel, min_shared, final_ba, shared_camera)"
                     ));
                 }
             }

@@ -267,33 +267,65 @@ fn fit_edge(
     }
     let ro = RansacOptions { max_error: (opts.centre_threshold * spread).max(1e-6), seed: 15, ..Default::default() };
     let max_rot = opts.rotation_threshold_deg.to_radians();
-    // The similarity comes from the 3D points both pieces triangulated (the same observation
-    // in both), when there are enough: they spread through the scene, so the scale is well
-    // determined even when the shared frames' centres lie close together (a head turning in
-    // place), where a fit on the centres alone got the scale wrong by enough to bend a merged
-    // model by metres. The shared frames then check it: a frame is an inlier when its centre
-    // and rotation agree with that similarity.
-    let model = match shared_points(a, b) {
-        (ps, pd) if ps.len() >= 20 => {
-            let po = RansacOptions { max_error: 2.0 * ro.max_error, ..ro };
-            crate::geometry::ransac::ransac_sim3(&ps, &pd, &po).map(|r| r.model)
-        }
-        _ => None,
+    // Hypotheses: the similarity of the shared frames (centres and rotations), and the
+    // similarities of minimal sets of the 3D points both pieces triangulated (the same
+    // observation in both). Each is scored by how many of those points it carries onto each
+    // other within the reprojection error, in both pieces' images: the points spread through
+    // the scene, so they pin the scale even when the shared frames' centres lie close together
+    // (a head turning in place), where the frames alone got the scale wrong by enough to bend a
+    // merged model by metres; and a reprojection error, unlike a distance, does not let far,
+    // poorly triangulated points outvote near ones (a Euclidean fit on the points once missed
+    // the frames' scale by 13%). The shared frames then check the winner.
+    let frames_fit = ransac_sim3_oriented(&src, &dst, &rots, &ro, max_rot).map(|r| r.model);
+    let frame_inliers = |m: &Sim3| -> Vec<bool> {
+        (0..shared.len())
+            .map(|i| {
+                (m.transform_point(&src[i]) - dst[i]).norm() <= ro.max_error && m.rotation.angle_to(&rots[i]) <= max_rot
+            })
+            .collect()
     };
-    let model = match model {
-        Some(m) => m,
-        None => {
-            ransac_sim3_oriented(&src, &dst, &rots, &ro, max_rot)
-                .ok_or_else(|| "no similarity fits the shared frames".to_string())?
-                .model
+    let count = |v: &[bool]| v.iter().filter(|&&x| x).count();
+    let points = shared_points(a, b);
+    let use_points = points.len() >= MIN_SHARED_POINTS;
+    let px = opts.max_reproj_error;
+    // Candidates: the frames' robust fit, their plain least-squares fit (where the shared
+    // centres lie close together, the robust fit can pick a scale that lets most of them agree
+    // by shrinking), and the best fit on the points. Each is scored by the share of frames and
+    // the share of points that agree with it: a frames-only fit with the wrong scale carries no
+    // point, and a fit on a few points near one window's end carries no frame.
+    let mut candidates: Vec<Sim3> = frames_fit.into_iter().collect();
+    candidates.extend(crate::geometry::umeyama(&src, &dst, true));
+    if use_points && let Some((m, _)) = best_by_points(a, b, &points, frames_fit, px) {
+        // The points' scale and rotation with the frames' translation: where the shared
+        // points lie far from the cameras, they carry a similarity whose translation is
+        // centimetres off (reprojection barely sees it), and the frames then disagree.
+        let (cs, cd) = (centroid_of(&src), centroid_of(&dst));
+        candidates.push(Sim3 { translation: cd - m.scale * (m.rotation * cs), ..m });
+        candidates.push(m);
+    }
+    // A candidate must carry at least half of the shared points, when there are enough of
+    // them to judge: on the test clip, the frames' fits that shrank the scale carried none.
+    let score = |m: &Sim3| -> Option<f64> {
+        let f = count(&frame_inliers(m)) as f64 / shared.len() as f64;
+        if !use_points {
+            return Some(f);
         }
+        let p = agreeing_points(a, b, m, &points, px).len() as f64 / points.len() as f64;
+        (p >= 0.5).then_some(f + p)
     };
-    let inliers: Vec<bool> = (0..shared.len())
-        .map(|i| {
-            (model.transform_point(&src[i]) - dst[i]).norm() <= ro.max_error
-                && model.rotation.angle_to(&rots[i]) <= max_rot
+    let model = candidates
+        .iter()
+        .filter_map(|m| Some((score(m)?, *m)))
+        .fold(None, |best: Option<(f64, Sim3)>, (sc, m)| match best {
+            Some((b, _)) if b >= sc => best,
+            _ => Some((sc, m)),
         })
-        .collect();
+        .map(|(_, m)| m);
+    if use_points && model.is_none() {
+        return Err(format!("no similarity carries half of the {} shared 3D points within {px} px", points.len()));
+    }
+    let model = model.ok_or_else(|| "no similarity fits the shared frames".to_string())?;
+    let inliers = frame_inliers(&model);
     let r = crate::geometry::ransac::RansacResult {
         model,
         num_inliers: inliers.iter().filter(|&&x| x).count(),
@@ -313,8 +345,27 @@ fn fit_edge(
     Ok((r.model, r.num_inliers, rms, rot_med))
 }
 
-/// Positions (in `b`, in `a`) of the 3D points that hold one same observation in both pieces.
-fn shared_points(a: &Reconstruction, b: &Reconstruction) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+fn centroid_of(v: &[Vector3<f64>]) -> Vector3<f64> {
+    v.iter().sum::<Vector3<f64>>() / v.len().max(1) as f64
+}
+
+/// Fewer shared points than this leave the similarity to the shared frames alone.
+const MIN_SHARED_POINTS: usize = 20;
+/// Point triples drawn per edge.
+const POINT_HYPOTHESES: usize = 300;
+/// Observations per piece that judge a shared point (the first of its track).
+const OBSERVATIONS_PER_POINT: usize = 3;
+
+/// A 3D point both pieces triangulated: its position and a few observations in each.
+struct SharedPoint {
+    in_a: Vector3<f64>,
+    in_b: Vector3<f64>,
+    obs_a: Vec<TrackElement>,
+    obs_b: Vec<TrackElement>,
+}
+
+/// The 3D points that hold one same observation in both pieces.
+fn shared_points(a: &Reconstruction, b: &Reconstruction) -> Vec<SharedPoint> {
     let mut pairs: BTreeSet<(u64, u64)> = BTreeSet::new();
     for pb in b.points3d.values() {
         for t in &pb.track {
@@ -326,7 +377,111 @@ fn shared_points(a: &Reconstruction, b: &Reconstruction) -> (Vec<Vector3<f64>>, 
             }
         }
     }
-    pairs.iter().map(|(pa, pb)| (b.points3d[pb].xyz, a.points3d[pa].xyz)).unzip()
+    pairs
+        .iter()
+        .map(|(pa, pb)| {
+            let (pa, pb) = (&a.points3d[pa], &b.points3d[pb]);
+            SharedPoint {
+                in_a: pa.xyz,
+                in_b: pb.xyz,
+                obs_a: pa.track.iter().take(OBSERVATIONS_PER_POINT).copied().collect(),
+                obs_b: pb.track.iter().take(OBSERVATIONS_PER_POINT).copied().collect(),
+            }
+        })
+        .collect()
+}
+
+/// Whether `a_from_b` carries the shared point onto itself: `b`'s position reprojects within
+/// `max_px` in `a`'s images of it, and `a`'s in `b`'s.
+fn point_agrees(
+    a: &Reconstruction,
+    b: &Reconstruction,
+    a_from_b: &Sim3,
+    b_from_a: &Sim3,
+    p: &SharedPoint,
+    max_px: f64,
+) -> bool {
+    let in_a = a_from_b.transform_point(&p.in_b);
+    let in_b = b_from_a.transform_point(&p.in_a);
+    p.obs_a.iter().all(|t| observation_error(a, &in_a, t).is_some_and(|e| e <= max_px))
+        && p.obs_b.iter().all(|t| observation_error(b, &in_b, t).is_some_and(|e| e <= max_px))
+}
+
+/// Indices of the shared points `a_from_b` carries within `max_px`.
+fn agreeing_points(
+    a: &Reconstruction,
+    b: &Reconstruction,
+    a_from_b: &Sim3,
+    points: &[SharedPoint],
+    max_px: f64,
+) -> Vec<usize> {
+    let b_from_a = a_from_b.inverse();
+    (0..points.len()).filter(|&i| point_agrees(a, b, a_from_b, &b_from_a, &points[i], max_px)).collect()
+}
+
+/// The hypothesis (the frames' similarity, or one of minimal point sets, each refitted on the
+/// points it carries) that carries the most shared points within `max_px`.
+fn best_by_points(
+    a: &Reconstruction,
+    b: &Reconstruction,
+    points: &[SharedPoint],
+    frames_fit: Option<Sim3>,
+    max_px: f64,
+) -> Option<(Sim3, usize)> {
+    let src: Vec<Vector3<f64>> = points.iter().map(|p| p.in_b).collect();
+    let dst: Vec<Vector3<f64>> = points.iter().map(|p| p.in_a).collect();
+    // Refits weigh a point by its inverse squared distance from the camera that saw it first,
+    // so that a metre of depth error far away counts like a centimetre near.
+    let weight: Vec<f64> = points
+        .iter()
+        .map(|p| {
+            let d = p
+                .obs_a
+                .first()
+                .and_then(|t| a.images.get(&t.image_id))
+                .map(|im| (im.cam_from_world.center() - p.in_a).norm())
+                .unwrap_or(1.0);
+            1.0 / d.max(1e-9).powi(2)
+        })
+        .collect();
+    let refit = |inl: &[usize]| {
+        let s: Vec<_> = inl.iter().map(|&i| src[i]).collect();
+        let d: Vec<_> = inl.iter().map(|&i| dst[i]).collect();
+        let w: Vec<_> = inl.iter().map(|&i| weight[i]).collect();
+        crate::geometry::umeyama_weighted(&s, &d, &w)
+    };
+    let mut best: Option<(usize, Sim3)> = None;
+    let consider = |m: Sim3, best: &mut Option<(usize, Sim3)>| {
+        let mut m = m;
+        let mut inl = agreeing_points(a, b, &m, points, max_px);
+        // Local optimisation: refit on the agreeing points while that carries more of them.
+        for _ in 0..3 {
+            let Some(r) = (inl.len() >= 3).then(|| refit(&inl)).flatten() else { break };
+            let more = agreeing_points(a, b, &r, points, max_px);
+            if more.len() <= inl.len() {
+                break;
+            }
+            (m, inl) = (r, more);
+        }
+        if best.as_ref().is_none_or(|(n, _)| inl.len() > *n) {
+            *best = Some((inl.len(), m));
+        }
+    };
+    if let Some(m) = frames_fit {
+        consider(m, &mut best);
+    }
+    let mut rng = crate::geometry::ransac::SplitMix64::new(0x005E_ED0F_9017);
+    let n = points.len();
+    for _ in 0..POINT_HYPOTHESES {
+        let (i, j, k) = (rng.below(n), rng.below(n), rng.below(n));
+        if i == j || j == k || i == k {
+            continue;
+        }
+        if let Some(m) = crate::geometry::umeyama(&[src[i], src[j], src[k]], &[dst[i], dst[j], dst[k]], true) {
+            consider(m, &mut best);
+        }
+    }
+    best.filter(|(n, _)| *n >= 3).map(|(n, m)| (m, n))
 }
 
 /// A merged track's candidate position: (observations within the error, their error sum, those

@@ -10,6 +10,7 @@
 //! [`windows`] cuts the order; `stage` runs windows, merge and adjustment inside
 //! `reconstruct` (resumable per window, also one window at a time for a Slurm array).
 
+pub mod camera;
 pub mod merge;
 pub mod stage;
 pub mod windows;

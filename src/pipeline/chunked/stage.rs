@@ -2,7 +2,8 @@
 //! own, J at a time), the native merge, and one `colmap bundle_adjuster` per merged model,
 //! whose results land in the mapper stage's staging folder like a single mapper's.
 //!
-//! Workspace: `WS/chunks/windows.json` (the cut), and per window `WS/chunks/NNN/` with
+//! Workspace: `WS/chunks/windows.json` (the cut), `WS/chunks/camera.json` (the shared camera,
+//! [`super::camera`]: window 0 maps first and the others keep its camera), and per window `WS/chunks/NNN/` with
 //! `image_list.txt`, `mapper.log`, `sparse/k/` and `done.json` (fingerprint and figures,
 //! written last: a window counts as done only with it). A window's own `done.json` rather than
 //! the workspace manifest records it, so that Slurm array tasks mapping different windows of
@@ -13,6 +14,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use super::camera::{self, SharedCamera};
 use super::merge::{self, MergeOptions, MergeReport, Piece};
 use super::windows::{ChunkOptions, Window};
 use crate::colmap::model::{self, Reconstruction};
@@ -60,6 +62,9 @@ pub struct BundleAdjustmentReport {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ChunkedReport {
     pub options: ChunkOptions,
+    /// The camera windows 1.. mapped with, when they shared window 0's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<SharedCamera>,
     pub windows: Vec<WindowReport>,
     pub windows_wall_s: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -88,6 +93,8 @@ pub struct ChunkedStage {
     pub threads: usize,
     pub ws: PathBuf,
     pub env: Vec<(String, String)>,
+    /// Window 0's camera once it is mapped (see [`ChunkedStage::shares_camera`]).
+    pub camera: Option<SharedCamera>,
 }
 
 impl ChunkedStage {
@@ -103,21 +110,36 @@ impl ChunkedStage {
         self.chunks_dir().join(format!("{:03}", w.index))
     }
 
-    pub fn window_fingerprint(&self, w: &Window) -> String {
+    /// Whether windows 1.. map with window 0's camera: asked for, and the mapper would refine
+    /// intrinsics (with a fixed camera they are shared already).
+    pub fn shares_camera(&self) -> bool {
+        self.chunk.shared_camera && camera::refines_intrinsics(&self.mapper_options)
+    }
+
+    /// Whether window `w` keeps the shared camera.
+    fn keeps_camera(&self, w: &Window) -> bool {
+        w.index > 0 && self.shares_camera()
+    }
+
+    /// `None` for a window that keeps a shared camera not known yet.
+    pub fn window_fingerprint(&self, w: &Window) -> Option<String> {
         let mut f = Fingerprint::new("chunk");
         f.field(&self.mapper_fingerprint).field(&w.start.to_string()).field(&w.end.to_string());
         for n in &self.names[w.start..w.end] {
             f.field(n);
         }
-        f.finish()
+        if self.keeps_camera(w) {
+            f.field(&self.camera.as_ref()?.fingerprint_field());
+        }
+        Some(f.finish())
     }
 
     /// The window's record when it finished with today's fingerprint and its model is there.
     pub fn done(&self, w: &Window) -> Option<WindowReport> {
+        let fingerprint = self.window_fingerprint(w)?;
         let dir = self.window_dir(w);
         let r: WindowReport = serde_json::from_slice(&std::fs::read(dir.join(DONE)).ok()?).ok()?;
-        (r.fingerprint == self.window_fingerprint(w) && dir.join("sparse").is_dir())
-            .then_some(WindowReport { reused: true, ..r })
+        (r.fingerprint == fingerprint && dir.join("sparse").is_dir()).then_some(WindowReport { reused: true, ..r })
     }
 
     /// Writes `WS/chunks/windows.json` (what `--chunk-prepare` leaves for a cluster's array).
@@ -129,9 +151,103 @@ impl ChunkedStage {
         Ok(w)
     }
 
-    fn threads_per_window(&self) -> usize {
+    pub fn threads_per_window(&self) -> usize {
         (self.threads / self.chunk.parallel.max(1)).max(1)
     }
+
+    fn db(&self) -> PathBuf {
+        get_option(&self.mapper_options, "database_path")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| self.ws.join("database.db"))
+    }
+
+    /// Reads `camera.json` when it comes from window 0 as mapped now.
+    pub fn load_camera(&mut self) {
+        if !self.shares_camera() {
+            return;
+        }
+        let w0 = self.windows()[0];
+        self.camera = match (SharedCamera::load(&self.chunks_dir()), self.done(&w0)) {
+            (Some(c), Some(r0)) if c.window_fingerprint == r0.fingerprint => Some(c),
+            _ => None,
+        };
+    }
+
+    /// Puts the database's camera row back and forgets `camera.json` (before window 0 maps
+    /// again).
+    fn forget_camera(&mut self) -> Result<(), ReconstructError> {
+        if let Some(c) = SharedCamera::load(&self.chunks_dir()) {
+            c.restore(&self.db()).map_err(stage_err)?;
+            let p = SharedCamera::path(&self.chunks_dir());
+            std::fs::remove_file(&p).map_err(ws_err(&p))?;
+        }
+        self.camera = None;
+        Ok(())
+    }
+
+    /// Writes the shared camera into the database (nothing when it is there, or not shared).
+    pub fn apply_camera(&self) -> Result<(), ReconstructError> {
+        match &self.camera {
+            Some(c) => c.apply(&self.db()).map_err(stage_err),
+            None => Ok(()),
+        }
+    }
+
+    /// Puts the database's camera row back after the windows.
+    pub fn restore_camera(&self) -> Result<(), ReconstructError> {
+        match &self.camera {
+            Some(c) => c.restore(&self.db()).map_err(stage_err),
+            None => Ok(()),
+        }
+    }
+}
+
+/// When windows share a camera: maps window 0 (all threads; reused when done) and takes its
+/// camera (`camera.json`); with `apply`, writes it into the database for the others (a
+/// cluster's prepare step does not: the database stays as matched until a window needs it).
+/// Returns window 0's record.
+pub async fn ensure_camera(
+    stage: &mut ChunkedStage,
+    cancel: &Cancel,
+    apply: bool,
+) -> Result<Option<WindowReport>, ReconstructError> {
+    if !stage.shares_camera() {
+        return Ok(None);
+    }
+    let w0 = stage.windows()[0];
+    let r0 = match stage.done(&w0) {
+        Some(r) => r,
+        None => {
+            stage.forget_camera()?;
+            map_window(stage, w0, stage.threads, cancel.clone()).await?
+        }
+    };
+    stage.load_camera();
+    if stage.camera.is_none() {
+        let subs = read_window(stage, &r0)?;
+        let c = SharedCamera::from_window(&stage.db(), 0, &r0.fingerprint, &subs).map_err(stage_err)?;
+        c.save(&stage.chunks_dir()).map_err(stage_err)?;
+        tracing::info!(
+            "chunks: windows 1.. keep window 0's camera ({} {:?}, from {} frames)",
+            c.model,
+            c.params,
+            c.registered
+        );
+        stage.camera = Some(c);
+    }
+    if apply {
+        stage.apply_camera()?;
+    }
+    Ok(Some(r0))
+}
+
+/// A mapped window's sub-models.
+fn read_window(stage: &ChunkedStage, r: &WindowReport) -> Result<Vec<(String, Reconstruction)>, ReconstructError> {
+    if r.submodels == 0 {
+        return Ok(Vec::new());
+    }
+    let w = Window { index: r.index, start: r.start, end: r.end };
+    model::read_sparse(&stage.window_dir(&w).join("sparse")).map_err(|e| stage_err(format!("window {}: {e}", r.index)))
 }
 
 fn stage_err(message: String) -> ReconstructError {
@@ -139,11 +255,34 @@ fn stage_err(message: String) -> ReconstructError {
 }
 
 /// Maps one window into `WS/chunks/NNN/` (reused when done). The database is only read.
-pub async fn map_window(stage: &ChunkedStage, w: Window, mut cancel: Cancel) -> Result<WindowReport, ReconstructError> {
+pub async fn map_window(
+    stage: &ChunkedStage,
+    w: Window,
+    threads: usize,
+    mut cancel: Cancel,
+) -> Result<WindowReport, ReconstructError> {
     if let Some(r) = stage.done(&w) {
         tracing::info!("chunks: window {} reused", w.index);
         return Ok(r);
     }
+    let fingerprint = match (stage.window_fingerprint(&w), &stage.camera) {
+        (Some(f), Some(c)) if stage.keeps_camera(&w) => {
+            if c.db_state(&stage.db()).map_err(stage_err)? != camera::DbState::Shared {
+                return Err(stage_err(format!(
+                    "window {}: the database does not hold window 0's camera yet (`--chunk-prepare` or `--only-chunk 0` writes it)",
+                    w.index
+                )));
+            }
+            f
+        }
+        (Some(f), _) => f,
+        (None, _) => {
+            return Err(stage_err(format!(
+                "window {} keeps window 0's camera, and window 0 is not mapped yet: map it first (`--chunk-prepare` maps it, or `--only-chunk 0`)",
+                w.index
+            )));
+        }
+    };
     let dir = stage.window_dir(&w);
     let staging = dir.join(".staging");
     let sparse = dir.join("sparse");
@@ -159,7 +298,12 @@ pub async fn map_window(stage: &ChunkedStage, w: Window, mut cancel: Cancel) -> 
     let mut options = stage.mapper_options.clone();
     set_option(&mut options, "output_path", staging.display().to_string());
     set_option(&mut options, "image_list_path", list.display().to_string());
-    set_option(&mut options, "Mapper.num_threads", stage.threads_per_window().to_string());
+    set_option(&mut options, "Mapper.num_threads", threads.to_string());
+    if stage.keeps_camera(&w) {
+        for (k, v) in SharedCamera::mapper_options() {
+            set_option(&mut options, k, v.to_string());
+        }
+    }
     let cmd = StageCommand {
         stage: format!("chunk_{:03}", w.index),
         command: "mapper".into(),
@@ -196,7 +340,7 @@ pub async fn map_window(stage: &ChunkedStage, w: Window, mut cancel: Cancel) -> 
         submodels: subs.len(),
         wall_s: run.wall_s,
         reused: false,
-        fingerprint: stage.window_fingerprint(&w),
+        fingerprint,
         log,
     };
     let done = dir.join(DONE);
@@ -222,31 +366,36 @@ pub(crate) fn has_model(sparse: &Path) -> bool {
 /// Maps every window not yet done, `parallel` at a time; the first failure stops the others
 /// (dropping a running task kills its mapper's process group).
 pub async fn map_windows(
-    stage: &ChunkedStage,
+    stage: &mut ChunkedStage,
     cancel: &Cancel,
     bar: &indicatif::ProgressBar,
 ) -> Result<Vec<WindowReport>, ReconstructError> {
     let all = stage.windows();
     bar.set_length(all.len() as u64);
     let mut reports: Vec<Option<WindowReport>> = vec![None; all.len()];
+    if let Some(r0) = ensure_camera(stage, cancel, true).await? {
+        reports[0] = Some(r0);
+    }
+    let stage = &*stage;
     let mut todo = Vec::new();
-    for w in &all {
+    for w in all.iter().skip(usize::from(reports[0].is_some())) {
         match stage.done(w) {
             Some(r) => reports[w.index] = Some(r),
             None => todo.push(*w),
         }
     }
     let done_before = all.len() - todo.len();
+    let threads = stage.threads_per_window();
     bar.set_position(done_before as u64);
     if done_before > 0 {
-        tracing::info!("chunks: {done_before} of {} windows reused", all.len());
+        tracing::info!("chunks: {done_before} of {} windows done", all.len());
     }
     let mut set = tokio::task::JoinSet::new();
     let mut next = todo.into_iter();
     let spawn = |set: &mut tokio::task::JoinSet<_>, w: Window| {
         let stage = stage.clone();
         let cancel = cancel.clone();
-        set.spawn(async move { map_window(&stage, w, cancel).await });
+        set.spawn(async move { map_window(&stage, w, threads, cancel).await });
     };
     for w in next.by_ref().take(stage.chunk.parallel.max(1)) {
         spawn(&mut set, w);
@@ -263,11 +412,14 @@ pub async fn map_windows(
             spawn(&mut set, w);
         }
     }
+    stage.restore_camera()?;
     Ok(reports.into_iter().flatten().collect())
 }
 
 /// Windows not done yet (for `--chunk-merge`, which maps nothing itself).
 pub fn missing_windows(stage: &ChunkedStage) -> Vec<Window> {
+    let mut stage = stage.clone();
+    stage.load_camera();
     stage.windows().into_iter().filter(|w| stage.done(w).is_none()).collect()
 }
 
@@ -275,13 +427,7 @@ pub fn missing_windows(stage: &ChunkedStage) -> Vec<Window> {
 pub fn read_pieces(stage: &ChunkedStage, windows: &[WindowReport]) -> Result<Vec<Piece>, ReconstructError> {
     let mut pieces = Vec::new();
     for r in windows {
-        let w = Window { index: r.index, start: r.start, end: r.end };
-        let sparse = stage.window_dir(&w).join("sparse");
-        if r.submodels == 0 {
-            continue;
-        }
-        let subs = model::read_sparse(&sparse).map_err(|e| stage_err(format!("window {}: {e}", r.index)))?;
-        for (sub, m) in subs {
+        for (sub, m) in read_window(stage, r)? {
             pieces.push(Piece { window: r.index, sub, model: m });
         }
     }
@@ -402,7 +548,10 @@ pub async fn run_chunked(
     let t0 = Instant::now();
     report.options = stage.chunk.clone();
     stage.write_windows()?;
-    let windows = map_windows(stage, cancel, bar).await?;
+    let mut stage = stage.clone();
+    let windows = map_windows(&mut stage, cancel, bar).await?;
+    let stage = &stage;
+    report.camera = stage.camera.clone();
     report.windows_wall_s = windows.iter().filter(|w| !w.reused).map(|w| w.wall_s).sum();
     report.windows = windows.clone();
     merge_and_adjust(stage, &windows, out, staging, cancel, report).await?;

@@ -16,11 +16,19 @@ pub struct ChunkOptions {
     pub min_shared: usize,
     /// Refine each merged model with `colmap bundle_adjuster`.
     pub final_ba: bool,
+    /// Map every window after the first with the first window's camera, fixed (see
+    /// `stage::SharedCamera`); off, each window refines its own intrinsics.
+    #[serde(default = "yes")]
+    pub shared_camera: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for ChunkOptions {
     fn default() -> Self {
-        Self { frames: 120, overlap: 30, parallel: 2, min_shared: 5, final_ba: true }
+        Self { frames: 120, overlap: 30, parallel: 2, min_shared: 5, final_ba: true, shared_camera: true }
     }
 }
 

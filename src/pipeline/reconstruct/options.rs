@@ -62,6 +62,9 @@ pub struct ReconstructOptions {
     /// Skip the final bundle adjustment of merged models.
     #[serde(default)]
     pub no_final_ba: bool,
+    /// Chunked mapping: every window refines its own intrinsics (no shared camera).
+    #[serde(default)]
+    pub chunk_own_cameras: bool,
     /// Which part of a chunked run this call does (all of it, or one step of a cluster run).
     #[serde(default)]
     pub chunk_step: ChunkStep,
@@ -114,6 +117,7 @@ impl Default for ReconstructOptions {
             chunk_overlap: None,
             parallel_chunks: None,
             no_final_ba: false,
+            chunk_own_cameras: false,
             chunk_step: ChunkStep::All,
             timeout: None,
             extra_options: Vec::new(),
@@ -171,6 +175,7 @@ pub fn resolve_chunking(
         parallel: opts.parallel_chunks.or(t.parallel).unwrap_or(d.parallel),
         min_shared: t.min_shared.unwrap_or(d.min_shared),
         final_ba: !opts.no_final_ba && t.final_ba.unwrap_or(d.final_ba),
+        shared_camera: !opts.chunk_own_cameras && t.shared_camera.unwrap_or(d.shared_camera),
     };
     c.validate().map_err(ReconstructError::Input)?;
     Ok(Some(c))

@@ -307,16 +307,23 @@ async fn colmap_stages(
             continue;
         }
         if let Some(c) = &p.chunked {
-            let stage = chunked_stage(opts, p, c, paths, frame_map);
+            let mut stage = chunked_stage(opts, p, c, paths, frame_map);
             match opts.chunk_step {
                 ChunkStep::Prepare => {
                     let windows = stage.write_windows()?;
+                    // Window 0 gives the others its camera: it maps here, before the array.
+                    let w0 = crate::pipeline::chunked::stage::ensure_camera(&mut stage, cancel, false).await?;
                     tracing::info!(
                         "chunks: the database is ready; {} windows to map (--only-chunk 0..{}), then --chunk-merge",
                         windows.len(),
                         windows.len().saturating_sub(1)
                     );
-                    report.chunked = Some(ChunkedReport { options: c.options.clone(), ..Default::default() });
+                    report.chunked = Some(ChunkedReport {
+                        options: c.options.clone(),
+                        camera: stage.camera.clone(),
+                        windows: w0.into_iter().collect(),
+                        ..Default::default()
+                    });
                     report.chunk_windows = windows.len();
                     return Ok(());
                 }
@@ -467,6 +474,7 @@ fn chunked_stage(
         threads,
         ws: paths.ws.clone(),
         env: vec![("GLOG_log_dir".to_string(), paths.logs.display().to_string())],
+        camera: None,
     }
 }
 
@@ -503,7 +511,7 @@ async fn window_step(
     else {
         return Err(ReconstructError::Input("--only-chunk needs chunked mapping".into()));
     };
-    let stage = chunked_stage(opts, p, c, paths, &frame_map);
+    let mut stage = chunked_stage(opts, p, c, paths, &frame_map);
     let windows = stage.windows();
     let Some(w) = windows.get(index).copied() else {
         return Err(ReconstructError::Input(format!(
@@ -522,10 +530,23 @@ async fn window_step(
     if let Some(t) = opts.timeout {
         source.with_timeout(t.saturating_sub(start.elapsed()));
     }
-    let r = crate::pipeline::chunked::stage::map_window(&stage, w, cancel).await?;
+    // Window 0 maps with every thread and then gives its camera to the others; they need it.
+    let r = if index == 0 && stage.shares_camera() {
+        crate::pipeline::chunked::stage::ensure_camera(&mut stage, &cancel, false).await?.expect("a shared camera")
+    } else {
+        stage.load_camera();
+        stage.apply_camera()?;
+        let threads = stage.threads_per_window();
+        crate::pipeline::chunked::stage::map_window(&stage, w, threads, cancel).await?
+    };
     report.children_wall_s += if r.reused { 0.0 } else { r.wall_s };
     report.chunk_windows = windows.len();
-    report.chunked = Some(ChunkedReport { options: c.options.clone(), windows: vec![r], ..Default::default() });
+    report.chunked = Some(ChunkedReport {
+        options: c.options.clone(),
+        camera: stage.camera.clone(),
+        windows: vec![r],
+        ..Default::default()
+    });
     report.status = "ok".into();
     let path = dir.join(super::REPORT);
     crate::io_util::write_json_atomic(&path, &*report).map_err(ws_err(&path))?;
