@@ -763,6 +763,13 @@ mod tests {
     /// A walk along x past a wall of points at z = 6: `n` frames looking down +z, every point
     /// seen by every frame that projects it into the 320×240 image.
     fn scene(n: usize) -> Reconstruction {
+        scene_with(n, |i| {
+            (Vector3::new(0.1 * i as f64, 0.02 * (i as f64 * 0.5).sin(), 0.0), 0.05 * (i as f64 * 0.3).sin())
+        })
+    }
+
+    /// [`scene`] with frame `i`'s centre and yaw from `pose(i)`.
+    fn scene_with(n: usize, pose: impl Fn(usize) -> (Vector3<f64>, f64)) -> Reconstruction {
         let cam = Camera {
             id: 1,
             model: CameraModel::Pinhole,
@@ -784,8 +791,7 @@ mod tests {
         let mut tracks: Vec<Vec<TrackElement>> = vec![Vec::new(); pts.len()];
         for i in 0..n {
             let id = i as u32 + 1;
-            let yaw = 0.05 * (i as f64 * 0.3).sin();
-            let centre = Vector3::new(0.1 * i as f64, 0.02 * (i as f64 * 0.5).sin(), 0.0);
+            let (centre, yaw) = pose(i);
             let rotation = UnitQuaternion::from_euler_angles(0.0, yaw, 0.0);
             let cam_from_world = Rigid3 { rotation, translation: -(rotation * centre) };
             let mut points2d = Vec::new();
@@ -901,6 +907,40 @@ mod tests {
         let rmse =
             (src.iter().zip(&dst).map(|(a, b)| (s.transform_point(a) - b).norm_squared()).sum::<f64>() / 60.0).sqrt();
         assert!(rmse < 1e-6, "{rmse}");
+    }
+
+    #[test]
+    fn a_head_turning_in_place_gets_its_scale_from_the_shared_points() {
+        // Frames 21-30 (the overlap) turn the head on the spot: their centres lie within 2 mm,
+        // so any scale keeps them together and only the points can tell the true one.
+        let truth = scene_with(50, |i| {
+            let x = match i {
+                0..=20 => 0.1 * i as f64,
+                21..=29 => 2.0 + 0.0002 * (i - 20) as f64,
+                _ => 2.0 + 0.1 * (i - 29) as f64,
+            };
+            let yaw = if (21..=29).contains(&i) { 0.04 * (i as f64 - 25.0) } else { 0.0 };
+            (Vector3::new(x, 0.0, 0.0), yaw)
+        });
+        let a_from_world = sim(1.0, 0.0, [0.0; 3]);
+        let mut pieces =
+            vec![piece(&truth, 1..=30, &a_from_world, 0), piece(&truth, 21..=50, &sim(0.4, 0.7, [1.0, 2.0, -3.0]), 1)];
+        // Each mapper places the turning frames a millimetre apart from the other's (0.4 mm
+        // in piece 1's units): a fit on those centres alone gets the scale wrong.
+        for (k, im) in pieces[1].model.images.iter_mut().filter(|(id, _)| (21..=30).contains(*id)) {
+            let c = im.cam_from_world.center();
+            let d = 0.0004 * Vector3::new(((k * 7) % 5) as f64 - 2.0, ((k * 3) % 5) as f64 - 2.0, 0.0) / 2.0;
+            im.cam_from_world.translation = -(im.cam_from_world.rotation * (c + d));
+        }
+        let (models, report) = merge_pieces(&pieces, &MergeOptions::default());
+        assert_eq!(models.len(), 1, "{report:#?}");
+        let e = &report.edges[0];
+        assert!((e.scale.unwrap() - 1.0 / 0.4).abs() < 1e-3, "{e:#?}");
+        // Every frame where the truth has it, in piece 0's frame.
+        for im in models[0].images.values() {
+            let want = a_from_world.transform_point(&truth.images[&im.id].cam_from_world.center());
+            assert!((im.cam_from_world.center() - want).norm() < 5e-3, "frame {}", im.id);
+        }
     }
 
     #[test]
