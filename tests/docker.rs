@@ -238,6 +238,7 @@ fn image_runs_demo_and_batch_on_a_mounted_folder() {
     let Some(engine) = Engine::get(test) else { return };
     let build = docker_support::build_image();
     assert!(build.contains("check ok") && build.contains(&format!("image {IMAGE}: ")), "{build}");
+    assert!(build.contains("; pycolmap 4.2.1"), "the image's pycolmap: {build}");
     let label = format!("vq3d-colmap-test={}", std::process::id());
     let euid = unsafe { libc::geteuid() };
     let work = tempfile::Builder::new().prefix("vq3d-docker-").tempdir().unwrap();
@@ -294,6 +295,10 @@ fn image_runs_demo_and_batch_on_a_mounted_folder() {
             std::fs::copy(e.path(), images.join(e.file_name())).unwrap();
         }
         manifest += &format!("[[clip]]\nid = \"d{i}\"\nimages = \"clips/d{i}\"\n");
+        // The second clip through the image's pycolmap (COLMAP 4.2.1), the second engine.
+        if i == 1 {
+            manifest += "engine = \"pycolmap\"\n";
+        }
     }
     std::fs::write(batch_host.join("clips.toml"), manifest).unwrap();
     if euid == 0 {
@@ -316,6 +321,11 @@ fn image_runs_demo_and_batch_on_a_mounted_folder() {
         assert_eq!(r["status"], "ok", "{r:#}");
         let frac = r["registered_fraction"].as_f64().unwrap();
         assert!(frac >= 0.8, "clip d{i}: registered fraction {frac}");
+    }
+    for (i, engine) in [(0, "colmap"), (1, "pycolmap")] {
+        let r: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(batch_host.join(format!("runs/d{i}/report.json"))).unwrap()).unwrap();
+        assert_eq!(r["engine"], engine, "clip d{i}");
     }
     for f in ["summary.csv", "summary.md"] {
         let text = std::fs::read_to_string(batch_host.join("runs").join(f)).unwrap();

@@ -22,6 +22,8 @@
 //! ground_truth = "gt/sparse/0"          # reconstruct --ground-truth: centre RMSE in the summary
 //! loop_pairs = 3                        # reconstruct --loop-pairs: native loop-closure pairs
 //! # vocab_tree = "trees/vocab.bin"      # or COLMAP's own loop detection with a tree
+//! chunk_frames = 120                    # reconstruct --chunk-frames: chunked mapping (long clips)
+//! chunk_overlap = 30                    # --chunk-overlap; parallel_chunks = 2: --parallel-chunks
 //! stages = ["reconstruct", "register", "localize", "evaluate"]
 //! ```
 
@@ -121,6 +123,12 @@ pub struct ClipFields {
     pub loop_pairs: Option<usize>,
     /// `reconstruct --vocab-tree FILE`: COLMAP's own loop detection with that tree.
     pub vocab_tree: Option<PathBuf>,
+    /// `reconstruct --chunk-frames N` (0 turns off a profile's chunking).
+    pub chunk_frames: Option<usize>,
+    /// `reconstruct --chunk-overlap K`.
+    pub chunk_overlap: Option<usize>,
+    /// `reconstruct --parallel-chunks J`.
+    pub parallel_chunks: Option<usize>,
     /// `localize --frame`.
     pub query_frame: Option<FrameChoice>,
     /// `localize --depth-source`.
@@ -173,6 +181,12 @@ pub struct ClipSpec {
     pub ground_truth: Option<PathBuf>,
     pub loop_pairs: Option<usize>,
     pub vocab_tree: Option<PathBuf>,
+    #[serde(default)]
+    pub chunk_frames: Option<usize>,
+    #[serde(default)]
+    pub chunk_overlap: Option<usize>,
+    #[serde(default)]
+    pub parallel_chunks: Option<usize>,
     pub query_frame: Option<FrameChoice>,
     pub depth_source: Option<DepthSource>,
     pub convention: Option<Convention>,
@@ -320,6 +334,26 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
     if let Some(k) = pick!(loop_pairs) {
         crate::pipeline::limits::check_loop_pairs(k).map_err(|e| format!("{who}: `loop_pairs` {e}"))?;
     }
+    // The chunking numbers on their own; against each other (and a profile's `[chunking]`)
+    // when reconstruct resolves them.
+    if let Some(n) = pick!(chunk_frames)
+        && n != 0
+        && n < 10
+    {
+        return Err(format!("{who}: `chunk_frames` {n} is too small: a window needs at least 10 frames (0 turns chunking off)"));
+    }
+    if pick!(chunk_overlap) == Some(0) {
+        return Err(format!("{who}: `chunk_overlap` must be at least 1"));
+    }
+    if pick!(parallel_chunks) == Some(0) {
+        return Err(format!("{who}: `parallel_chunks` must be at least 1"));
+    }
+    if let (Some(n), Some(k)) = (pick!(chunk_frames), pick!(chunk_overlap))
+        && n != 0
+        && k > n / 2
+    {
+        return Err(format!("{who}: `chunk_overlap` {k} must be at most half of `chunk_frames` {n}"));
+    }
     if pick!(vocab_tree).is_some() && pick!(matcher) == Some(Matcher::Exhaustive) {
         // COLMAP's loop detection is an option of the sequential matcher only.
         return Err(format!("{who}: `vocab_tree` is for the sequential matcher, not `matcher = \"exhaustive\"`"));
@@ -346,6 +380,9 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         ground_truth: p(pick!(ground_truth)),
         loop_pairs: pick!(loop_pairs),
         vocab_tree: p(pick!(vocab_tree)),
+        chunk_frames: pick!(chunk_frames),
+        chunk_overlap: pick!(chunk_overlap),
+        parallel_chunks: pick!(parallel_chunks),
         query_frame: pick!(query_frame),
         depth_source: pick!(depth_source),
         convention: pick!(convention),
@@ -572,6 +609,27 @@ images = "b/images"
         // RADIAL_FISHEYE spelled out agrees with the scan's camera.
         parse_toml("[[clip]]\nid='a'\nimages='x'\nscan='s'\nintrinsics='i.json'\ncamera_model='radial_fisheye'\n")
             .unwrap();
+    }
+
+    #[test]
+    fn chunking_keys_from_defaults_or_clip_and_bad_numbers_refused() {
+        let m = parse_toml(
+            "[defaults]\nchunk_frames = 120\n[[clip]]\nid='a'\nimages='x'\nchunk_overlap = 20\nparallel_chunks = 3\n[[clip]]\nid='b'\nimages='y'\nchunk_frames = 0\n",
+        )
+        .unwrap();
+        let c = &m.clips[0];
+        assert_eq!((c.chunk_frames, c.chunk_overlap, c.parallel_chunks), (Some(120), Some(20), Some(3)));
+        assert_eq!((m.clips[1].chunk_frames, m.clips[1].chunk_overlap), (Some(0), None));
+        for (bad, needle) in [
+            ("chunk_frames = 5", "`chunk_frames` 5 is too small"),
+            ("chunk_overlap = 0", "`chunk_overlap` must be at least 1"),
+            ("parallel_chunks = 0", "`parallel_chunks` must be at least 1"),
+            ("chunk_frames = 40\nchunk_overlap = 30", "`chunk_overlap` 30 must be at most half of `chunk_frames` 40"),
+            ("chunk_frames = -1", "chunk_frames"),
+        ] {
+            let e = parse_toml(&format!("[[clip]]\nid='a'\nimages='x'\n{bad}\n")).unwrap_err().to_string();
+            assert!(e.contains(needle) && e.contains("m.toml"), "{bad}: {e}");
+        }
     }
 
     #[test]

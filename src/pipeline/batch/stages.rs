@@ -109,6 +109,13 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(v) = &c.vocab_tree {
                 a.extend([os("--vocab-tree"), os(v)]);
             }
+            for (flag, v) in
+                [("--chunk-frames", c.chunk_frames), ("--chunk-overlap", c.chunk_overlap), ("--parallel-chunks", c.parallel_chunks)]
+            {
+                if let Some(v) = v {
+                    a.extend([os(flag), os(v.to_string())]);
+                }
+            }
         }
         Stage::Register => {
             a.push(os("register"));
@@ -255,6 +262,9 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         ground_truth: c.ground_truth.clone(),
         loop_pairs: c.loop_pairs,
         vocab_tree: c.vocab_tree.clone(),
+        chunk_frames: c.chunk_frames,
+        chunk_overlap: c.chunk_overlap,
+        parallel_chunks: c.parallel_chunks,
         threads: Some(ctx.threads),
         stride: c.stride.map(|s| s as usize),
         fps: c.fps,
@@ -446,6 +456,24 @@ depth = "depth"
         let l = strings(child_args(Stage::Localize, &c));
         assert_eq!(value(&l, "--resolution"), Some("1440x1080"));
         assert_eq!(value(&l, "--poses"), Some(register_dir(d.path()).join("poses.json").to_str().unwrap()));
+    }
+
+    #[test]
+    fn chunking_reaches_reconstruct_and_its_fingerprint() {
+        let d = tempfile::tempdir().unwrap();
+        let base = "[[clip]]\nid = \"c\"\nimages = \"f\"\n";
+        let with = format!("{base}chunk_frames = 100\nchunk_overlap = 25\nparallel_chunks = 4\n");
+        let c = ctx(&with, d.path());
+        let a = strings(child_args(Stage::Reconstruct, &c));
+        assert_eq!(value(&a, "--chunk-frames"), Some("100"));
+        assert_eq!(value(&a, "--chunk-overlap"), Some("25"));
+        assert_eq!(value(&a, "--parallel-chunks"), Some("4"));
+        let o = reconstruct_options(&c).unwrap();
+        assert_eq!((o.chunk_frames, o.chunk_overlap, o.parallel_chunks), (Some(100), Some(25), Some(4)));
+        let plain = ctx(base, d.path());
+        assert!(!strings(child_args(Stage::Reconstruct, &plain)).iter().any(|x| x.starts_with("--chunk")));
+        let r = PipelineRunner { bin: "vq3d-colmap".into() };
+        assert_ne!(r.fingerprint(Stage::Reconstruct, &c), r.fingerprint(Stage::Reconstruct, &plain));
     }
 
     #[test]
