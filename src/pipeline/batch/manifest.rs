@@ -340,7 +340,9 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         && n != 0
         && n < 10
     {
-        return Err(format!("{who}: `chunk_frames` {n} is too small: a window needs at least 10 frames (0 turns chunking off)"));
+        return Err(format!(
+            "{who}: `chunk_frames` {n} is too small: a window needs at least 10 frames (0 turns chunking off)"
+        ));
     }
     if pick!(chunk_overlap) == Some(0) {
         return Err(format!("{who}: `chunk_overlap` must be at least 1"));

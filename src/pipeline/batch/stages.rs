@@ -109,9 +109,11 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(v) = &c.vocab_tree {
                 a.extend([os("--vocab-tree"), os(v)]);
             }
-            for (flag, v) in
-                [("--chunk-frames", c.chunk_frames), ("--chunk-overlap", c.chunk_overlap), ("--parallel-chunks", c.parallel_chunks)]
-            {
+            for (flag, v) in [
+                ("--chunk-frames", c.chunk_frames),
+                ("--chunk-overlap", c.chunk_overlap),
+                ("--parallel-chunks", c.parallel_chunks),
+            ] {
                 if let Some(v) = v {
                     a.extend([os(flag), os(v.to_string())]);
                 }

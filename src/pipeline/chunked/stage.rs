@@ -161,15 +161,22 @@ impl ChunkedStage {
             .unwrap_or_else(|| self.ws.join("database.db"))
     }
 
-    /// Reads `camera.json` when it comes from window 0 as mapped now.
+    /// Reads `camera.json` when it comes from window 0 as mapped now. A window 0 that
+    /// registered nothing (a clip starting on a bare wall) has no camera to give: then every
+    /// window refines its own, as with `--chunk-own-cameras`.
     pub fn load_camera(&mut self) {
         if !self.shares_camera() {
             return;
         }
         let w0 = self.windows()[0];
-        self.camera = match (SharedCamera::load(&self.chunks_dir()), self.done(&w0)) {
-            (Some(c), Some(r0)) if c.window_fingerprint == r0.fingerprint => Some(c),
-            _ => None,
+        self.camera = match self.done(&w0) {
+            Some(r0) if r0.registered == 0 => {
+                tracing::warn!("chunks: window 0 registered no frame; every window refines its own camera");
+                self.chunk.shared_camera = false;
+                None
+            }
+            Some(r0) => SharedCamera::load(&self.chunks_dir()).filter(|c| c.window_fingerprint == r0.fingerprint),
+            None => None,
         };
     }
 
@@ -223,6 +230,9 @@ pub async fn ensure_camera(
         }
     };
     stage.load_camera();
+    if !stage.shares_camera() {
+        return Ok(Some(r0));
+    }
     if stage.camera.is_none() {
         let subs = read_window(stage, &r0)?;
         let c = SharedCamera::from_window(&stage.db(), 0, &r0.fingerprint, &subs).map_err(stage_err)?;
@@ -551,10 +561,72 @@ pub async fn run_chunked(
     let mut stage = stage.clone();
     let windows = map_windows(&mut stage, cancel, bar).await?;
     let stage = &stage;
+    // Without a camera from window 0, `shared_camera` is off now.
+    report.options = stage.chunk.clone();
     report.camera = stage.camera.clone();
     report.windows_wall_s = windows.iter().filter(|w| !w.reused).map(|w| w.wall_s).sum();
     report.windows = windows.clone();
     merge_and_adjust(stage, &windows, out, staging, cancel, report).await?;
     report.wall_s = t0.elapsed().as_secs_f64();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stage(ws: &Path) -> ChunkedStage {
+        ChunkedStage {
+            program: "colmap".into(),
+            mapper_options: vec![("database_path".into(), ws.join("database.db").display().to_string())],
+            ba_options: Vec::new(),
+            names: (0..100).map(|i| format!("frame_{i:06}.jpg")).collect(),
+            mapper_fingerprint: "mapper".into(),
+            chunk: ChunkOptions { frames: 40, overlap: 10, ..Default::default() },
+            threads: 2,
+            ws: ws.to_path_buf(),
+            env: Vec::new(),
+            camera: None,
+        }
+    }
+
+    #[test]
+    fn windows_keeping_the_camera_wait_for_it_and_a_window_0_without_frames_frees_them() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut s = stage(tmp.path());
+        assert!(s.shares_camera());
+        let w = s.windows();
+        assert!(s.window_fingerprint(&w[0]).is_some());
+        assert!(s.window_fingerprint(&w[1]).is_none(), "window 1 keeps a camera nobody has yet");
+        // Window 0 mapped, registering nothing.
+        let r0 = WindowReport {
+            index: 0,
+            start: w[0].start,
+            end: w[0].end,
+            frames: w[0].len(),
+            fingerprint: s.window_fingerprint(&w[0]).unwrap(),
+            ..Default::default()
+        };
+        let dir = s.window_dir(&w[0]);
+        std::fs::create_dir_all(dir.join("sparse")).unwrap();
+        crate::io_util::write_json_atomic(&dir.join(DONE), &r0).unwrap();
+        s.load_camera();
+        assert!(!s.shares_camera() && s.camera.is_none());
+        assert!(s.window_fingerprint(&w[1]).is_some());
+        // With its own camera, window 1's fingerprint differs from one keeping a camera.
+        let mut kept = stage(tmp.path());
+        kept.camera = Some(SharedCamera {
+            camera_id: 1,
+            model: "SIMPLE_RADIAL".into(),
+            params: vec![200.0, 160.0, 120.0, 0.0],
+            original_params: vec![384.0, 160.0, 120.0, 0.0],
+            original_prior_focal_length: false,
+            window: 0,
+            sub_model: "0".into(),
+            registered: 40,
+            window_fingerprint: "f".into(),
+        });
+        assert_ne!(kept.window_fingerprint(&w[1]), s.window_fingerprint(&w[1]));
+        assert_eq!(kept.window_fingerprint(&w[0]), s.window_fingerprint(&w[0]));
+    }
 }
