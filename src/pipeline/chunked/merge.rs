@@ -324,6 +324,22 @@ fn fit_edge(
     if use_points && model.is_none() {
         return Err(format!("no similarity carries half of the {} shared 3D points within {px} px", points.len()));
     }
+    // Without enough shared points the frames alone must fix the scale, and they cannot when
+    // they lie within a few thresholds of each other (a head turning in place): any scale
+    // keeps them together. Seen at 960 frames: 6 shared frames within 11 mm and 1 shared
+    // point gave a scale of 0.33 that bent the merged model by 0.75 m, and two sub-models of
+    // one window sharing 8 such frames (and no point) a scale of 0.
+    let own = centroid_of(&dst);
+    let shared_spread = (dst.iter().map(|d| (d - own).norm_squared()).sum::<f64>() / dst.len() as f64).sqrt();
+    if !use_points && shared_spread < MIN_SPREAD_IN_THRESHOLDS * ro.max_error {
+        return Err(format!(
+            "the {} shared frames lie within {:.3} of each other ({:.1}% of the piece's spread), too close to fix the scale, and share {} 3D points (need {MIN_SHARED_POINTS})",
+            shared.len(),
+            shared_spread,
+            100.0 * shared_spread / spread,
+            points.len()
+        ));
+    }
     let model = model.ok_or_else(|| "no similarity fits the shared frames".to_string())?;
     let inliers = frame_inliers(&model);
     let r = crate::geometry::ransac::RansacResult {
@@ -348,6 +364,10 @@ fn fit_edge(
 fn centroid_of(v: &[Vector3<f64>]) -> Vector3<f64> {
     v.iter().sum::<Vector3<f64>>() / v.len().max(1) as f64
 }
+
+/// Without enough shared points, the shared frames' centres must spread over at least this many
+/// inlier thresholds (RMS from their centroid) to fix the scale.
+const MIN_SPREAD_IN_THRESHOLDS: f64 = 3.0;
 
 /// Fewer shared points than this leave the similarity to the shared frames alone.
 const MIN_SHARED_POINTS: usize = 20;

@@ -39,6 +39,10 @@ pub struct WindowReport {
     pub submodels: usize,
     pub wall_s: f64,
     pub reused: bool,
+    /// Mapped again refining its own intrinsics (it registered under half its frames with
+    /// window 0's camera), and that run kept.
+    #[serde(default)]
+    pub retried_own_camera: bool,
     pub fingerprint: String,
     pub log: PathBuf,
 }
@@ -305,38 +309,38 @@ pub async fn map_window(
     let text: String = stage.names[w.start..w.end].iter().map(|n| format!("{n}\n")).collect();
     crate::io_util::write_bytes_atomic(&list, text.as_bytes()).map_err(ws_err(&list))?;
 
-    let mut options = stage.mapper_options.clone();
-    set_option(&mut options, "output_path", staging.display().to_string());
-    set_option(&mut options, "image_list_path", list.display().to_string());
-    set_option(&mut options, "Mapper.num_threads", threads.to_string());
-    if stage.keeps_camera(&w) {
-        for (k, v) in SharedCamera::mapper_options() {
-            set_option(&mut options, k, v.to_string());
+    let keeps = stage.keeps_camera(&w);
+    let log = dir.join("mapper.log");
+    let (mut wall_s, mut subs) = run_window(stage, &w, &list, &staging, &log, threads, keeps, &mut cancel).await?;
+    // A window that registers under half its frames with window 0's camera is mapped again
+    // refining its own, and the run that registers more is kept. Seen at 960 frames: a window
+    // whose fixed-camera start found a weak initial pair registered 13 of 120 frames; with its
+    // own intrinsics, all 120.
+    let mut retried_own_camera = false;
+    if keeps && 2 * registered_frames(&subs) < w.len() {
+        tracing::warn!(
+            "chunks: window {} registered {} of {} frames with window 0's camera; mapping it again with its own",
+            w.index,
+            registered_frames(&subs),
+            w.len()
+        );
+        let retry = dir.join(".staging-own-camera");
+        if retry.exists() {
+            std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
+        }
+        std::fs::create_dir_all(&retry).map_err(ws_err(&retry))?;
+        let log2 = dir.join("mapper-own-camera.log");
+        let (wall2, subs2) = run_window(stage, &w, &list, &retry, &log2, threads, false, &mut cancel).await?;
+        wall_s += wall2;
+        if registered_frames(&subs2) > registered_frames(&subs) {
+            std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
+            std::fs::rename(&retry, &staging).map_err(ws_err(&staging))?;
+            subs = subs2;
+            retried_own_camera = true;
+        } else {
+            std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
         }
     }
-    let cmd = StageCommand {
-        stage: format!("chunk_{:03}", w.index),
-        command: "mapper".into(),
-        options,
-        extra_args: Vec::new(),
-        progress: ProgressKind::Registering,
-        total_images: w.len() as u64,
-    };
-    let log = dir.join("mapper.log");
-    tracing::info!(
-        "chunks: window {} (frames {}..{}) {}",
-        w.index,
-        w.start,
-        w.end,
-        crate::process::shell_join(&cmd.argv(&stage.program))
-    );
-    let bar = indicatif::ProgressBar::hidden();
-    let run = runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, &log, &bar, &mut cancel).await?;
-    let subs = if has_model(&staging) {
-        model::read_sparse(&staging).map_err(|e| stage_err(format!("window {}: {e}", w.index)))?
-    } else {
-        Vec::new()
-    };
     if sparse.exists() {
         std::fs::remove_dir_all(&sparse).map_err(ws_err(&sparse))?;
     }
@@ -346,10 +350,11 @@ pub async fn map_window(
         start: w.start,
         end: w.end,
         frames: w.len(),
-        registered: subs.iter().map(|(_, m)| m.images.len()).sum(),
+        registered: registered_frames(&subs),
         submodels: subs.len(),
-        wall_s: run.wall_s,
+        wall_s,
         reused: false,
+        retried_own_camera,
         fingerprint,
         log,
     };
@@ -364,6 +369,58 @@ pub async fn map_window(
         r.submodels
     );
     Ok(r)
+}
+
+/// Frames registered in at least one of `subs` (COLMAP may register a frame in two).
+fn registered_frames(subs: &[(String, Reconstruction)]) -> usize {
+    subs.iter().flat_map(|(_, m)| m.images.keys()).collect::<std::collections::BTreeSet<_>>().len()
+}
+
+/// One `colmap mapper` over window `w`'s frames into `out`; with `keep_camera`, the shared
+/// camera fixed. Returns (seconds, sub-models).
+#[allow(clippy::too_many_arguments)]
+async fn run_window(
+    stage: &ChunkedStage,
+    w: &Window,
+    list: &Path,
+    out: &Path,
+    log: &Path,
+    threads: usize,
+    keep_camera: bool,
+    cancel: &mut Cancel,
+) -> Result<(f64, Vec<(String, Reconstruction)>), ReconstructError> {
+    let mut options = stage.mapper_options.clone();
+    set_option(&mut options, "output_path", out.display().to_string());
+    set_option(&mut options, "image_list_path", list.display().to_string());
+    set_option(&mut options, "Mapper.num_threads", threads.to_string());
+    if keep_camera {
+        for (k, v) in SharedCamera::mapper_options() {
+            set_option(&mut options, k, v.to_string());
+        }
+    }
+    let cmd = StageCommand {
+        stage: format!("chunk_{:03}", w.index),
+        command: "mapper".into(),
+        options,
+        extra_args: Vec::new(),
+        progress: ProgressKind::Registering,
+        total_images: w.len() as u64,
+    };
+    tracing::info!(
+        "chunks: window {} (frames {}..{}) {}",
+        w.index,
+        w.start,
+        w.end,
+        crate::process::shell_join(&cmd.argv(&stage.program))
+    );
+    let bar = indicatif::ProgressBar::hidden();
+    let run = runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, log, &bar, cancel).await?;
+    let subs = if has_model(out) {
+        model::read_sparse(out).map_err(|e| stage_err(format!("window {}: {e}", w.index)))?
+    } else {
+        Vec::new()
+    };
+    Ok((run.wall_s, subs))
 }
 
 /// Whether a mapper's output folder holds at least one model (`k/images.bin` or `.txt`).
