@@ -8,8 +8,8 @@
 //! disagreed by 1% of a window's extent after the best similarity, and the merge rightly refused
 //! to join them (3 models where the single mapper made 1). With one camera, the same two windows
 //! agreed to 0.1–0.3%. The final bundle adjustment of each merged model refines that one camera
-//! over the whole model, as the profile allows. A window that registers under half its frames
-//! with the shared camera is mapped again with its own (`stage::map_window`).
+//! over the whole model, as the profile allows. A window that registers under half its frames,
+//! or splits, with the shared camera is mapped again with its own (`stage::map_window`).
 //!
 //! Why the database and not `colmap mapper --input_path` with a model holding only the camera:
 //! the mapper uses an input model's camera for its first initialisation attempt only; when that

@@ -312,17 +312,20 @@ pub async fn map_window(
     let keeps = stage.keeps_camera(&w);
     let log = dir.join("mapper.log");
     let (mut wall_s, mut subs) = run_window(stage, &w, &list, &staging, &log, threads, keeps, &mut cancel).await?;
-    // A window that registers under half its frames with window 0's camera is mapped again
-    // refining its own, and the run that registers more is kept. Seen at 960 frames: a window
-    // whose fixed-camera start found a weak initial pair registered 13 of 120 frames; with its
-    // own intrinsics, all 120.
+    // A window that registers under half its frames, or splits, with window 0's camera is
+    // mapped again refining its own, and the run whose largest sub-model is larger is kept.
+    // Seen at 960 frames: a window whose fixed-camera start found a weak initial pair
+    // registered 13 of 120 frames, and 88 with its own intrinsics; on a 240-frame database, a
+    // window split into 24 + 76 frames (registering 20 twice), both bent by 0.2-0.5 m, where
+    // its own intrinsics gave one model of 80 at 13 mm.
     let mut retried_own_camera = false;
-    if keeps && 2 * registered_frames(&subs) < w.len() {
+    if keeps && (subs.len() > 1 || 2 * registered_frames(&subs) < w.len()) {
         tracing::warn!(
-            "chunks: window {} registered {} of {} frames with window 0's camera; mapping it again with its own",
+            "chunks: window {} registered {} of {} frames in {} sub-model(s) with window 0's camera; mapping it again with its own",
             w.index,
             registered_frames(&subs),
-            w.len()
+            w.len(),
+            subs.len()
         );
         let retry = dir.join(".staging-own-camera");
         if retry.exists() {
@@ -332,7 +335,7 @@ pub async fn map_window(
         let log2 = dir.join("mapper-own-camera.log");
         let (wall2, subs2) = run_window(stage, &w, &list, &retry, &log2, threads, false, &mut cancel).await?;
         wall_s += wall2;
-        if registered_frames(&subs2) > registered_frames(&subs) {
+        if largest(&subs2) > largest(&subs) {
             std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
             std::fs::rename(&retry, &staging).map_err(ws_err(&staging))?;
             subs = subs2;
@@ -369,6 +372,11 @@ pub async fn map_window(
         r.submodels
     );
     Ok(r)
+}
+
+/// Frames of the largest of `subs`.
+fn largest(subs: &[(String, Reconstruction)]) -> usize {
+    subs.iter().map(|(_, m)| m.images.len()).max().unwrap_or(0)
 }
 
 /// Frames registered in at least one of `subs` (COLMAP may register a frame in two).
