@@ -94,9 +94,10 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
         c.final_ba_wall_s
     );
     // The issue asks for one merged model. Databases of this clip matched with one thread
-    // still differ from build to build; on three of them the windows with window 0's camera
-    // merged into 1, 1 and 2 models (0.076%, 0.085% and 0.40% of the path), where the single
-    // mapper made 2, 1 and 1. The 2: window 2 registered only 68 of its 80 frames, so it
+    // still differ from build to build; on four of them the windows with window 0's camera
+    // merged into 1, 1, 1 and 2 models (0.076%, 0.085%, 0.10% and 0.40% of the path), where
+    // the single mapper made 2, 1, 2 and 1. (The 0.10%: a window that split with the shared
+    // camera, mapped again with its own; before that retry, 1.26%.) The 2: window 2 registered only 68 of its 80 frames, so it
     // shares 8 with window 3, and no similarity carries both those frames and half of their
     // 30 shared points. (Each window with its own intrinsics, the merge kept 2-3 models.)
     assert!(m.sub_models.len() <= 2 && m.sub_models.len() <= s.sub_models.len() + 1, "{merge:#?}");
