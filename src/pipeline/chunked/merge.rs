@@ -7,10 +7,12 @@
 //! one point instead of lying side by side as `model_merger`'s duplicated layers do.
 //!
 //! Steps (pure, unit-tested on synthetic models):
-//! 1. Pieces sharing at least `min_shared` registered images are candidate edges. Each edge gets
-//!    a robust similarity from the shared images' centres *and* rotations
-//!    ([`ransac_sim3_oriented`]: works on the nearly straight paths of a walk), accepted with
-//!    enough inliers.
+//! 1. Pieces sharing at least `min_shared` registered images are candidate edges. Each edge's
+//!    similarity is the candidate (the shared images' fit on centres *and* rotations,
+//!    [`ransac_sim3_oriented`]; their plain fit; fits on the shared 3D points) that most shared
+//!    frames and points agree with, points judged by reprojection (see `fit_edge`); it is
+//!    accepted with enough agreeing frames, and refused where the frames cannot fix the scale
+//!    and too few points are shared.
 //! 2. Each connected set of pieces is one model: a maximum spanning tree (by inliers) from its
 //!    largest piece carries every piece into the root's frame.
 //! 3. A frame registered in several pieces keeps the pose of the piece in which it observes the

@@ -39,8 +39,8 @@ pub struct WindowReport {
     pub submodels: usize,
     pub wall_s: f64,
     pub reused: bool,
-    /// Mapped again refining its own intrinsics (it registered under half its frames with
-    /// window 0's camera), and that run kept.
+    /// Mapped again refining its own intrinsics (with window 0's camera it registered under
+    /// half its frames, or split), and that run kept.
     #[serde(default)]
     pub retried_own_camera: bool,
     pub fingerprint: String,
