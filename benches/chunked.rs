@@ -12,7 +12,9 @@
 //! similarity per sub-model (mm and % of the path). Then the ratios the issue asks for:
 //! chunked / single, chunked / the better hierarchical run, chunked growth per doubling.
 //! A single mapper longer than `VQ3D_BENCH_SINGLE_LIMIT_S` (default 7200) is stopped and
-//! reported as a lower bound. Prints `uptime` before and after.
+//! reported as a lower bound. `VQ3D_BENCH_SKIP` (e.g. `hier-default@1920,single@1920`) leaves
+//! rows out, for a session without the hours the largest size takes. Prints `uptime` before
+//! and after.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -125,6 +127,9 @@ async fn main() {
         .filter_map(|s| s.trim().parse().ok())
         .collect();
     let limit = std::env::var("VQ3D_BENCH_SINGLE_LIMIT_S").ok().and_then(|v| v.parse().ok()).unwrap_or(7200u64);
+    let skip: Vec<String> =
+        std::env::var("VQ3D_BENCH_SKIP").unwrap_or_default().split(',').map(|s| s.trim().to_string()).collect();
+    let skipped = |method: &str, n: usize| skip.contains(&format!("{method}@{n}"));
     let root = PathBuf::from(std::env::var("VQ3D_BENCH_DIR").unwrap_or_else(|_| "target/bench-chunked".into()));
     std::fs::create_dir_all(&root).unwrap();
     let profile_path = root.join("bench.toml");
@@ -172,29 +177,31 @@ async fn main() {
         );
 
         // Single mapper.
-        let ws = root.join(format!("single{n}"));
-        copy_ws(&prep, &ws);
-        let t0 = Instant::now();
-        let r = run(ReconstructOptions { timeout: Some(Duration::from_secs(limit)), ..base(&ws) }).await;
-        let wall = t0.elapsed().as_secs_f64();
-        let row = match r {
-            Ok(_) => measured(n, "single", wall, &ws.join("sparse"), &images, &gt),
-            Err(e) => {
-                println!("single mapper stopped: {e}");
-                Row {
-                    frames: n,
-                    method: "single",
-                    wall_s: wall,
-                    lower_bound: true,
-                    registered: f64::NAN,
-                    submodels: 0,
-                    rmse_mm: None,
-                    rmse_pct: None,
+        if !skipped("single", n) {
+            let ws = root.join(format!("single{n}"));
+            copy_ws(&prep, &ws);
+            let t0 = Instant::now();
+            let r = run(ReconstructOptions { timeout: Some(Duration::from_secs(limit)), ..base(&ws) }).await;
+            let wall = t0.elapsed().as_secs_f64();
+            let row = match r {
+                Ok(_) => measured(n, "single", wall, &ws.join("sparse"), &images, &gt),
+                Err(e) => {
+                    println!("single mapper stopped: {e}");
+                    Row {
+                        frames: n,
+                        method: "single",
+                        wall_s: wall,
+                        lower_bound: true,
+                        registered: f64::NAN,
+                        submodels: 0,
+                        rmse_mm: None,
+                        rmse_pct: None,
+                    }
                 }
-            }
-        };
-        print_row(&row);
-        rows.push(row);
+            };
+            print_row(&row);
+            rows.push(row);
+        }
 
         // Chunked (long's defaults).
         let ws = root.join(format!("chunked{n}"));
@@ -227,6 +234,9 @@ async fn main() {
         rows.push(row);
 
         for (method, leaves) in [("hier-default", None), ("hier-leaves", Some((cf, co)))] {
+            if skipped(method, n) {
+                continue;
+            }
             let ws = root.join(format!("{method}{n}"));
             copy_ws(&prep, &ws);
             let wall = hierarchical(&ws, &images, leaves);

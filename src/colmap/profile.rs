@@ -14,6 +14,8 @@
 //! ExhaustiveMatching.block_size = 50
 //! [mapper]
 //! Mapper.ba_global_max_num_iterations = 30
+//! [bundle_adjuster]                 # chunked mapping's final adjustment (default: the mapper's
+//! BundleAdjustment.max_num_iterations = 30   # global schedule and refine flags)
 //! ```
 //! Keys are COLMAP option names without the leading `--` (TOML dotted keys or sub-tables both
 //! work); values are passed as `--Section.option value` (booleans as 1/0). The profiles shipped
@@ -38,7 +40,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
 
 /// The stage tables a profile may have.
 pub const STAGE_TABLES: &[&str] =
-    &["feature_extractor", "matching", "sequential_matcher", "exhaustive_matcher", "mapper"];
+    &["feature_extractor", "matching", "sequential_matcher", "exhaustive_matcher", "mapper", "bundle_adjuster"];
 
 #[derive(Debug, thiserror::Error)]
 pub enum ProfileError {

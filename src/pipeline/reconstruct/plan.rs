@@ -84,14 +84,32 @@ pub struct StageOptions {
 }
 
 /// `bundle_adjuster`'s options for merged models: the mapper's choice of which intrinsics to
-/// refine (fixed intrinsics stay fixed), the rest COLMAP's defaults.
-pub fn bundle_adjuster_options(mapper: &[(String, String)]) -> Vec<(String, String)> {
+/// refine (fixed intrinsics stay fixed) and its global bundle adjustment's schedule (iterations
+/// and tolerances), then the profile's `[bundle_adjuster]` table and `--colmap-option
+/// bundle_adjuster:…` overrides.
+///
+/// Why the mapper's schedule: `bundle_adjuster`'s own defaults are 100 iterations with every
+/// tolerance at 0, so it always runs all 100; every window's model has already been through
+/// the mapper's global adjustments, and the merged model only needs its joins settled. At 960
+/// frames the 100-iteration adjustment was 97 s of a 347 s chunked run (docs/reconstruct.md).
+pub fn bundle_adjuster_options(
+    mapper: &[(String, String)],
+    profile: &Profile,
+    opts: &ReconstructOptions,
+) -> Vec<(String, String)> {
     let mut o = Vec::new();
     for what in ["refine_focal_length", "refine_principal_point", "refine_extra_params"] {
         if let Some(v) = get_option(mapper, &format!("Mapper.ba_{what}")) {
             o.push((format!("BundleAdjustment.{what}"), v.to_string()));
         }
     }
+    // COLMAP 3.8's mapper default for the global schedule is 50 iterations.
+    let iterations = get_option(mapper, "Mapper.ba_global_max_num_iterations").unwrap_or("50");
+    o.push(("BundleAdjustment.max_num_iterations".into(), iterations.to_string()));
+    if let Some(v) = get_option(mapper, "Mapper.ba_global_function_tolerance") {
+        o.push(("BundleAdjustment.function_tolerance".into(), v.to_string()));
+    }
+    merged(profile, opts, &["bundle_adjuster"], Vec::new()).into_iter().for_each(|(k, v)| set_option(&mut o, &k, v));
     o
 }
 
@@ -193,7 +211,8 @@ pub fn stage_options(
         (LoopOptions { top_k: k, window, ..Default::default() }, merged(profile, opts, &["matching"], imp))
     });
     let mapper = merged(profile, opts, &["mapper"], map);
-    let chunking = super::options::resolve_chunking(opts, profile)?.map(|c| (c, bundle_adjuster_options(&mapper)));
+    let chunking =
+        super::options::resolve_chunking(opts, profile)?.map(|c| (c, bundle_adjuster_options(&mapper, profile, opts)));
     Ok(StageOptions {
         matcher,
         feature_extractor: merged(profile, opts, &["feature_extractor"], fx),
@@ -475,5 +494,47 @@ mod tests {
         let profile = Profile::load(&opts.profile).unwrap();
         let e = stage_options(&opts, &profile, false, &Paths::new(Path::new("/ws"), &opts), None).unwrap_err();
         assert!(e.to_string().contains("needs a vocabulary tree"), "{e}");
+    }
+
+    #[test]
+    fn the_final_adjustment_follows_the_mappers_global_schedule_unless_told_otherwise() {
+        let ba = |profile: &str, extra: &[(&str, &str)], text: Option<&str>| {
+            let d = tempfile::tempdir().unwrap();
+            let name = match text {
+                Some(t) => {
+                    let p = d.path().join("p.toml");
+                    std::fs::write(&p, t).unwrap();
+                    p.display().to_string()
+                }
+                None => profile.to_string(),
+            };
+            let opts = ReconstructOptions {
+                images: Some("/f".into()),
+                profile: name,
+                chunk_frames: Some(40),
+                chunk_overlap: Some(10),
+                extra_options: extra
+                    .iter()
+                    .map(|(k, v)| ("bundle_adjuster".into(), k.to_string(), v.to_string()))
+                    .collect(),
+                ..Default::default()
+            };
+            let profile = Profile::load(&opts.profile).unwrap();
+            let o = stage_options(&opts, &profile, false, &Paths::new(Path::new("/ws"), &opts), None).unwrap();
+            o.chunking.expect("chunked").1
+        };
+        let egoloc = ba("egoloc", &[], None);
+        assert_eq!(get_option(&egoloc, "BundleAdjustment.max_num_iterations"), Some("30"));
+        // A mapper without a global schedule: COLMAP 3.8's mapper default, not bundle_adjuster's 100.
+        let plain = ba("colmap-default", &[], None);
+        assert_eq!(get_option(&plain, "BundleAdjustment.max_num_iterations"), Some("50"));
+        let table = "description = \"\"\nmatcher = \"sequential\"\n[mapper]\nMapper.ba_refine_focal_length = 0\n\
+                     Mapper.ba_global_function_tolerance = 0.001\n[bundle_adjuster]\nBundleAdjustment.max_num_iterations = 12\n";
+        let t = ba("", &[], Some(table));
+        assert_eq!(get_option(&t, "BundleAdjustment.max_num_iterations"), Some("12"));
+        assert_eq!(get_option(&t, "BundleAdjustment.function_tolerance"), Some("0.001"));
+        assert_eq!(get_option(&t, "BundleAdjustment.refine_focal_length"), Some("0"));
+        let cli = ba("", &[("BundleAdjustment.max_num_iterations", "7")], Some(table));
+        assert_eq!(get_option(&cli, "BundleAdjustment.max_num_iterations"), Some("7"));
     }
 }
