@@ -463,6 +463,20 @@ mod tests {
         assert!(note.is_some());
         let (n, note) = set.translate("Mapper.ba_global_images_ratio", &v38());
         assert_eq!((n.as_str(), note), ("Mapper.ba_global_images_ratio", None));
+        // COLMAP 4.0's bundle_adjuster: the solver's options under BundleAdjustmentCeres, the
+        // refine flags unchanged (the final adjustment of chunked mapping sets both).
+        let ba4 = OptionSet::parse(
+            "bundle_adjuster",
+            "  --BundleAdjustment.refine_focal_length arg (=1)\n  --BundleAdjustmentCeres.max_num_iterations arg (=100)\n",
+        );
+        let v4 = ColmapVersion::parse("COLMAP 4.0.0 (Commit abc without CUDA)").unwrap();
+        let (n, note) = ba4.translate("BundleAdjustment.max_num_iterations", &v4);
+        assert_eq!(n, "BundleAdjustmentCeres.max_num_iterations");
+        assert!(note.unwrap().contains("renamed in COLMAP 4.0"));
+        assert_eq!(
+            ba4.translate("BundleAdjustment.refine_focal_length", &v4).0,
+            "BundleAdjustment.refine_focal_length"
+        );
     }
 
     #[test]
