@@ -60,6 +60,34 @@ fn clip60_pycolmap(py: &Path, profile: &str) -> PathBuf {
     })
 }
 
+/// The matched pairs of a database (rows of `matches`, one per pair the matcher tried), counted
+/// by how many frames apart in name order their images are.
+fn matched_offsets(db: &Path) -> std::collections::BTreeMap<usize, usize> {
+    let c = rusqlite::Connection::open_with_flags(db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY).unwrap();
+    let mut names: Vec<(String, i64)> = c
+        .prepare("SELECT name, image_id FROM images")
+        .unwrap()
+        .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+        .unwrap()
+        .map(|r| r.unwrap())
+        .collect();
+    names.sort();
+    let index: std::collections::HashMap<i64, usize> = names.iter().enumerate().map(|(i, (_, id))| (*id, i)).collect();
+    let mut out = std::collections::BTreeMap::new();
+    let pairs: Vec<i64> = c
+        .prepare("SELECT pair_id FROM matches")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .map(|r| r.unwrap())
+        .collect();
+    for pair in pairs {
+        let (a, b) = (pair / 2147483647, pair % 2147483647);
+        *out.entry(index[&a].abs_diff(index[&b])).or_insert(0) += 1;
+    }
+    out
+}
+
 fn registered_per_model(ws: &Path) -> Vec<usize> {
     read_sparse(&ws.join("sparse")).unwrap().iter().map(|(_, r)| r.images.len()).collect()
 }
@@ -106,6 +134,16 @@ fn check_clip60(ws: &Path, profile: &str, max_rmse_fraction: Option<f64>) {
     let notes: Vec<&str> = r["option_notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
     if profile == "fast" {
         assert!(lines[0].contains("--extraction.sift.max_num_features 1536"), "{}", lines[0]);
+        // `fast`'s quadratic overlap 5 means COLMAP 3.8's pairs: the next 4 frames and the
+        // 2^k-th; COLMAP 4 alone would match the 2^k-th only (offsets 1, 2, 4, 8, 16).
+        assert!(lines[1].contains("--sequential_pairs 3.8"), "{}", lines[1]);
+        assert!(notes.iter().any(|n| n.contains("second, linear pass")), "{notes:?}");
+        let offsets = matched_offsets(&ws.join("database.db"));
+        let want: std::collections::BTreeSet<usize> = [1, 2, 3, 4, 8, 16].into();
+        assert_eq!(offsets.keys().copied().collect::<std::collections::BTreeSet<_>>(), want, "{offsets:?}");
+        for (d, n) in &offsets {
+            assert_eq!(*n, 60 - d, "pairs {d} frames apart");
+        }
         assert!(lines[2].contains("--mapping.ba_global_frames_ratio 1.4") && lines[2].contains("--mapper incremental"));
         assert!(
             notes.iter().any(|n| n.contains("`--Mapper.ba_global_images_ratio` → `--mapping.ba_global_frames_ratio`")),

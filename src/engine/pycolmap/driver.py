@@ -9,7 +9,12 @@
 #   python driver.py --stage features|matching|mapping --database_path DB [--image_path DIR]
 #       [--image_list_path FILE] [--output_path DIR] [--matcher sequential|exhaustive]
 #       [--mapper incremental|global] [--camera_mode auto|single|per_folder|per_image]
-#       [--GROUP.leaf.path VALUE ...]
+#       [--sequential_pairs 3.8|native] [--GROUP.leaf.path VALUE ...]
+#
+# `--sequential_pairs 3.8`: with quadratic overlap N, COLMAP 3.8-3.10 pair each image with the
+# next N-1 and with the 2^k-th (k < N); COLMAP >= 3.11 (commit 1b55b9a, #2711) with the 2^k-th
+# only. A second, linear pass over the next N-1 images adds 3.8's pairs (pairs already in the
+# database are not matched again), so a profile written for 3.8 matches the same pairs here.
 #
 # Options arrive already translated from COLMAP's CLI names and checked against the probe by
 # the Rust side; here each value is converted to the type of the option's default, so that a
@@ -23,7 +28,7 @@ import sys
 sys.stdout.reconfigure(line_buffering=True)
 
 PLAIN = {"stage", "database_path", "image_path", "image_list_path", "output_path", "matcher", "mapper",
-         "camera_mode"}
+         "camera_mode", "sequential_pairs"}
 
 
 def fail(msg):
@@ -205,6 +210,18 @@ def main():
         match = pycolmap.match_sequential if matcher == "sequential" else pycolmap.match_exhaustive
         match(db, matching_options=objs["matching"], pairing_options=objs["pairing"],
               verification_options=objs["verification"], device=device)
+        pairing = objs["pairing"]
+        if (matcher == "sequential" and plain.get("sequential_pairs") == "3.8" and pairing.quadratic_overlap
+                and pairing.overlap > 1):
+            import copy
+            linear = copy.deepcopy(pairing)
+            linear.quadratic_overlap = False
+            linear.loop_detection = False
+            linear.overlap = pairing.overlap - 1
+            print(f"vq3d-pycolmap: linear pass over the next {linear.overlap} images (COLMAP 3.8's "
+                  f"quadratic overlap {pairing.overlap} pairs)", flush=True)
+            pycolmap.match_sequential(db, matching_options=objs["matching"], pairing_options=linear,
+                                      verification_options=objs["verification"], device=device)
     elif stage == "mapping":
         out = need(plain, "output_path")
         os.makedirs(out, exist_ok=True)

@@ -166,7 +166,11 @@ impl Pycolmap {
             }
             match kind {
                 StageKind::Matching => {
-                    out.push(("matcher".into(), if sequential { "sequential" } else { "exhaustive" }.into()))
+                    out.push(("matcher".into(), if sequential { "sequential" } else { "exhaustive" }.into()));
+                    if sequential && quadratic_in_cli_names(list) {
+                        out.push(("sequential_pairs".into(), "3.8".into()));
+                        t.notes.push(QUADRATIC_NOTE.into());
+                    }
                 }
                 StageKind::Mapping => out.push(("mapper".into(), mapper.name().into())),
                 StageKind::Features => {}
@@ -223,4 +227,14 @@ impl Pycolmap {
             })
             .collect())
     }
+}
+
+/// What the driver's `--sequential_pairs 3.8` does, for `report.json`'s option notes.
+const QUADRATIC_NOTE: &str = "pycolmap matching: `SequentialMatching.quadratic_overlap` with overlap N pairs each frame with the next N-1 and the 2^k-th in COLMAP 3.8-3.10, with the 2^k-th only in COLMAP >= 3.11; a second, linear pass over the next N-1 frames matches 3.8's pairs (pairs already matched are skipped)";
+
+/// Whether a matching option list, in COLMAP's CLI names, turns on quadratic overlap: a
+/// profile written in those names means 3.8's pairs; one that sets pycolmap's
+/// `pairing.quadratic_overlap` itself gets COLMAP 4's.
+fn quadratic_in_cli_names(list: &[(String, String)]) -> bool {
+    list.iter().any(|(k, v)| k == "SequentialMatching.quadratic_overlap" && matches!(v.as_str(), "1" | "true"))
 }
