@@ -104,7 +104,7 @@ async fn renamed_and_newer_names_on_colmap_38() {
     }
     let mut colmap = Colmap::detect(Path::new("colmap")).await.unwrap();
     let mut all = BTreeSet::new();
-    for c in ["feature_extractor", "sequential_matcher", "mapper"] {
+    for c in ["feature_extractor", "sequential_matcher", "mapper", "bundle_adjuster"] {
         all.extend(colmap.options(c).await.unwrap().names.iter().cloned());
     }
     // The table's old names are real 3.8 options (a typo in the table would translate a valid
@@ -183,6 +183,7 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
                         "camera_mode",
                         "matcher",
                         "mapper",
+                        "sequential_pairs",
                     ];
                     assert!(plain.contains(&name.as_str()), "profile {}: stray driver argument {name}", profile.name);
                 }
@@ -202,6 +203,10 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
     }
     // The rename table's new names exist in pycolmap, in the struct their section maps to.
     for (old, new, _) in options_version::RENAMED_OPTIONS {
+        if old.starts_with("BundleAdjustment.") {
+            // `bundle_adjuster`'s options: only chunked mapping runs it, and not on pycolmap.
+            continue;
+        }
         let stage = match old.split('.').next().unwrap() {
             "SiftExtraction" => StageKind::Features,
             "SiftMatching" => StageKind::Matching,

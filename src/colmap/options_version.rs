@@ -48,15 +48,13 @@ pub const RENAMED_OPTIONS: &[(&str, &str, (u32, u32))] = &[
     ("SiftMatching.guided_matching", "FeatureMatching.guided_matching", (3, 13)),
     ("SiftMatching.max_num_matches", "FeatureMatching.max_num_matches", (3, 13)),
     // 4.0: `bundle_adjuster`'s solver options moved under the Ceres backend (option_manager.cc
-    // of the 4.0.0 tag; the refine_* flags stayed `BundleAdjustment.*`).
+    // of the 4.0.0 tag; the refine_* flags stayed `BundleAdjustment.*`). Its GPU options moved
+    // too, but 3.8 has none, and every old name here is a 3.8 option.
     ("BundleAdjustment.max_num_iterations", "BundleAdjustmentCeres.max_num_iterations", (4, 0)),
     ("BundleAdjustment.max_linear_solver_iterations", "BundleAdjustmentCeres.max_linear_solver_iterations", (4, 0)),
     ("BundleAdjustment.function_tolerance", "BundleAdjustmentCeres.function_tolerance", (4, 0)),
     ("BundleAdjustment.gradient_tolerance", "BundleAdjustmentCeres.gradient_tolerance", (4, 0)),
     ("BundleAdjustment.parameter_tolerance", "BundleAdjustmentCeres.parameter_tolerance", (4, 0)),
-    ("BundleAdjustment.use_gpu", "BundleAdjustmentCeres.use_gpu", (4, 0)),
-    ("BundleAdjustment.gpu_index", "BundleAdjustmentCeres.gpu_index", (4, 0)),
-    ("BundleAdjustment.min_num_images_gpu_solver", "BundleAdjustmentCeres.min_num_images_gpu_solver", (4, 0)),
 ];
 
 /// Options that appeared after 3.8: `(name, version that added it)`, so that refusing one on
