@@ -24,18 +24,28 @@ use vq3d_colmap::colmap::model::random::{RandomModel, random_rig_reconstruction}
 use vq3d_colmap::colmap::model::{ModelLayout, Reconstruction, SensorId, SensorType, read_model, write_model_bin};
 use vq3d_colmap::geometry::Rigid3;
 
-/// pycolmap 4.2.1's pipeline as a new user runs it (CPU; PINHOLE through `reader_options`).
+/// pycolmap 4.2.1's pipeline as a new user runs it (CPU; PINHOLE through `reader_options`), on
+/// one thread with a fixed seed: with its default threads it gave one model on 36 frames here in
+/// every run tried, but two (32 + 24 frames) once in CI, so the run is made repeatable, and the
+/// test below reads the number of sub-models from what pycolmap wrote rather than assuming one.
 const RECONSTRUCT_PY: &str = r#"
 import sys, pathlib, pycolmap
 images, ws = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
 db = ws / "database.db"
+pycolmap.set_random_seed(0)
 ro = pycolmap.ImageReaderOptions()
 ro.camera_model = "PINHOLE"
+eo = pycolmap.FeatureExtractionOptions()
+eo.num_threads = 1
+mo = pycolmap.FeatureMatchingOptions()
+mo.num_threads = 1
+po = pycolmap.IncrementalPipelineOptions()
+po.num_threads = 1
 pycolmap.extract_features(db, images, camera_mode=pycolmap.CameraMode.SINGLE, reader_options=ro,
-                          device=pycolmap.Device.cpu)
-pycolmap.match_sequential(db, device=pycolmap.Device.cpu)
+                          extraction_options=eo, device=pycolmap.Device.cpu)
+pycolmap.match_sequential(db, matching_options=mo, device=pycolmap.Device.cpu)
 (ws / "sparse").mkdir()
-recs = pycolmap.incremental_mapping(db, images, ws / "sparse")
+recs = pycolmap.incremental_mapping(db, images, ws / "sparse", options=po)
 print({k: r.num_reg_images() for k, r in recs.items()})
 "#;
 
@@ -99,7 +109,7 @@ const CLIP_ARGS: &[&str] = &["--frames", "36", "--width", "320", "--height", "24
 /// The clip and pycolmap's workspace (`database.db`, `sparse/0`), made once per run.
 fn pycolmap_workspace(py: &Path) -> (PathBuf, PathBuf) {
     let clip = common::synth_clip("pyclip36", CLIP_ARGS);
-    let ws = common::cached("pyclip36-pycolmap-4.2.1", |dir| {
+    let ws = common::cached("pyclip36-pycolmap-4.2.1-t1", |dir| {
         common::run_python(py, RECONSTRUCT_PY, &[&clip.join("images"), dir]);
     });
     (clip, ws)
@@ -367,20 +377,24 @@ fn inspect_compare_register_and_localize_run_on_a_pycolmap_model() {
     ] {
         assert_eq!(j[ours], st[key], "{ours}");
     }
+    // The sub-models pycolmap wrote (one in every run seen on one thread; not assumed).
+    let k =
+        std::fs::read_dir(&sparse).unwrap().filter(|e| e.as_ref().unwrap().path().join("rigs.bin").is_file()).count();
+    assert!(k >= 1);
     let text = common::run_ok(["inspect".as_ref(), sparse.as_os_str()]);
-    assert!(text.contains("Sparse folder") && text.contains("1 sub-models"), "{text}");
-    // compare against the clip's true cameras: every registered frame matched, a small error.
+    assert!(text.contains("Sparse folder") && text.contains(&format!("{k} sub-models")), "{text}");
+    // compare sub-model 0 against the clip's true cameras: every registered frame matched.
     let j: Value = serde_json::from_str(&common::run_ok([
         "compare".as_ref(),
         clip.join("gt/sparse/0").as_os_str(),
-        sparse.as_os_str(),
+        model.as_os_str(),
         "--json".as_ref(),
     ]))
     .unwrap();
     let n = st["reg_images"].as_u64().unwrap();
     assert_eq!(j["posed_in_both"].as_u64().unwrap(), n, "{j}");
     assert_eq!(j["b"]["points3d"], st["points"]);
-    // register through the simulated baseline: models/0 keeps pycolmap's layout, and pycolmap
+    // register sub-model 0 through the simulated baseline: models/0 keeps pycolmap's layout, and pycolmap
     // reads it; `--write-format 3.8` writes what COLMAP 3.8 reads.
     let tmp = tempfile::tempdir().unwrap();
     let (reg, reg38, baseline) = (tmp.path().join("reg"), tmp.path().join("reg38"), clip.join("baseline"));
@@ -388,7 +402,7 @@ fn inspect_compare_register_and_localize_run_on_a_pycolmap_model() {
         let mut args: Vec<&std::ffi::OsStr> = vec![
             "register".as_ref(),
             "--model".as_ref(),
-            sparse.as_os_str(),
+            model.as_os_str(),
             "--reference".as_ref(),
             baseline.as_os_str(),
             "--out".as_ref(),
