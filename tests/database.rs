@@ -319,3 +319,80 @@ fn rejects_files_that_are_not_colmap_databases() {
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a COLMAP database"));
 }
+
+/// A window's database ([`write_subset`]): the named images, their keypoints, the geometries
+/// among them, the rest of the schema as it was; the source untouched.
+#[test]
+fn a_subset_keeps_its_images_rows_and_the_schema() {
+    use vq3d_colmap::colmap::database::write_subset;
+    if !common::require_colmap("a_subset_keeps_its_images_rows_and_the_schema") {
+        return;
+    }
+    let src = colmap_database();
+    let before = std::fs::read(&src).unwrap();
+    let full = Database::open(&src).unwrap();
+    let images = full.images().unwrap();
+    assert_eq!(images.len(), 4);
+    let keep: Vec<String> = images[1..].iter().map(|i| i.name.clone()).collect();
+    let tmp = tempfile::tempdir().unwrap();
+    let dst = tmp.path().join("window.db");
+    std::fs::write(&dst, b"an older copy, replaced").unwrap();
+    let n = write_subset(&src, &dst, &keep).unwrap();
+    assert_eq!((n.images, n.keypoints, n.two_view_geometries), (3, 3, 3), "{n:?}");
+    let sub = Database::open(&dst).unwrap();
+    assert_eq!(sub.user_version(), full.user_version());
+    assert_eq!(sub.cameras().unwrap(), full.cameras().unwrap());
+    assert_eq!(sub.images().unwrap(), images[1..].to_vec());
+    for im in &images[1..] {
+        assert_eq!(sub.keypoints(im.id).unwrap(), full.keypoints(im.id).unwrap(), "image {}", im.id);
+        assert_eq!(sub.descriptors(im.id).unwrap(), None, "descriptors are left out");
+        for other in &images[1..] {
+            if other.id > im.id {
+                let g = sub.two_view_geometry(im.id, other.id).unwrap().expect("a pair of the subset");
+                let f = full.two_view_geometry(im.id, other.id).unwrap().unwrap();
+                assert_eq!((g.config, &g.inliers, g.f, g.e, g.h), (f.config, &f.inliers, f.f, f.e, f.h));
+                assert_eq!(sub.matches(im.id, other.id).unwrap(), None, "raw matches are left out");
+            }
+        }
+        assert_eq!(sub.two_view_geometry(images[0].id, im.id).unwrap(), None);
+    }
+    // The name index comes along (COLMAP looks images up by name).
+    let c = rusqlite::Connection::open(&dst).unwrap();
+    let indexes: i64 = c
+        .query_row("SELECT count(*) FROM sqlite_master WHERE type = 'index' AND sql IS NOT NULL", [], |r| r.get(0))
+        .unwrap();
+    let c0 = rusqlite::Connection::open(&src).unwrap();
+    let want: i64 = c0
+        .query_row("SELECT count(*) FROM sqlite_master WHERE type = 'index' AND sql IS NOT NULL", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(indexes, want);
+    drop((c, c0));
+    assert!(std::fs::read(&src).unwrap() == before, "the source database changed");
+    // A name the database does not have: an error naming it, before anything is written.
+    let e = write_subset(&src, &dst, &["nope.jpg".to_string()]).unwrap_err().to_string();
+    assert!(e.contains("nope.jpg") && e.contains("no such image"), "{e}");
+}
+
+#[test]
+fn a_subset_of_a_newer_schema_copies_its_extra_tables() {
+    use vq3d_colmap::colmap::database::write_subset;
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("database.db");
+    newer_schema_database(&src);
+    let c = rusqlite::Connection::open(&src).unwrap();
+    c.execute_batch("INSERT INTO rigs VALUES (1); INSERT INTO frames VALUES (7);").unwrap();
+    drop(c);
+    let dst = tmp.path().join("w.db");
+    let n = write_subset(&src, &dst, &["a.jpg".into(), "b.jpg".into()]).unwrap();
+    assert_eq!((n.images, n.keypoints, n.two_view_geometries), (2, 2, 1));
+    let sub = Database::open(&dst).unwrap();
+    assert_eq!(sub.user_version(), 3120);
+    assert_eq!(sub.cameras().unwrap()[&1].params, vec![300.0, 320.0, 240.0, 0.1, 0.01]);
+    assert_eq!(sub.two_view_geometry(1, 2).unwrap().unwrap().inliers, vec![[2, 1]]);
+    let c = rusqlite::Connection::open(&dst).unwrap();
+    let count = |t: &str| c.query_row(&format!("SELECT count(*) FROM {t}"), [], |r| r.get::<_, i64>(0)).unwrap();
+    assert_eq!((count("rigs"), count("frames"), count("images"), count("descriptors")), (1, 1, 2, 0));
+    // The extra column of `images` is kept.
+    let frame: i64 = c.query_row("SELECT frame_id FROM images WHERE name = 'b.jpg'", [], |r| r.get(0)).unwrap();
+    assert_eq!(frame, 7);
+}

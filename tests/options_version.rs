@@ -162,13 +162,34 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
     for profile in Profile::builtins() {
         let mut plan = plan_of(&profile);
         let matcher = plan.matcher;
-        if plan.chunking.is_some() {
-            // Chunked mapping runs 3.8's mapper per window: refused, saying so.
-            let e = engine.translate(&mut plan, profile.mapper_type).unwrap_err().to_string();
-            assert!(e.contains("chunked mapping") && e.contains("--engine colmap"), "profile {}: {e}", profile.name);
-            continue;
-        }
+        let cli_mapper = plan.mapper.clone();
         engine.translate(&mut plan, profile.mapper_type).unwrap_or_else(|e| panic!("profile {}: {e}", profile.name));
+        if let Some(c) = &plan.chunking {
+            // Chunked mapping keeps the mapper's list in CLI names for its windows, and a
+            // window's list (paths, threads, the shared camera's flags added) translates.
+            assert_eq!(c.cli_mapper.as_ref(), Some(&cli_mapper), "profile {}", profile.name);
+            let mut w = cli_mapper.clone();
+            for (k, v) in [
+                ("image_list_path", "/ws/chunks/001/image_list.txt"),
+                ("Mapper.num_threads", "1"),
+                ("Mapper.ba_refine_focal_length", "0"),
+                ("Mapper.ba_refine_extra_params", "0"),
+                ("Mapper.ba_refine_principal_point", "0"),
+            ] {
+                w.push((k.into(), v.into()));
+            }
+            let t = engine.translate_mapping(&w).unwrap_or_else(|e| panic!("profile {}: {e}", profile.name));
+            for (name, _) in &t {
+                if name.contains('.') {
+                    let todict = todict_name(name, matcher, profile.mapper_type);
+                    assert!(
+                        leaves.contains(&todict),
+                        "profile {}: window option {name} is not in todict()",
+                        profile.name
+                    );
+                }
+            }
+        }
         for list in [&plan.feature_extractor, &plan.matching, &plan.mapper] {
             for (name, _) in list {
                 if name.contains('.') {
@@ -184,6 +205,7 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
                         "matcher",
                         "mapper",
                         "sequential_pairs",
+                        "input_path",
                     ];
                     assert!(plain.contains(&name.as_str()), "profile {}: stray driver argument {name}", profile.name);
                 }

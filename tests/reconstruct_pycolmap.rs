@@ -8,6 +8,9 @@
 //! - SIGINT during the mapper kills the driver's whole process group, leaves no partial model,
 //!   and the rerun resumes at the mapper and ends like the uninterrupted run;
 //! - the global mapper keeps an `--intrinsics … --scan …` camera exactly;
+//! - chunked mapping on the pycolmap engine (windows of 30 / 10 over `fast`'s database): one
+//!   merged 4.x-layout model that pycolmap reads, as many frames as the single mapper, centre
+//!   RMSE ≤ 0.5% of the path, the clip's database left as it was;
 //! - a missing interpreter, and `global` without pycolmap, stop before the workspace exists.
 
 mod common;
@@ -190,6 +193,72 @@ fn global_on_clip60_registers_all() {
     let Some(py) = common::require_pycolmap("pycolmap_global_on_clip60") else { return };
     let ws = clip60_pycolmap(&py, "global");
     check_clip60(&ws, "global", None);
+}
+
+/// Chunked mapping through pycolmap on the canonical clip's `fast` database (features and
+/// matching reused): windows of 30 frames sharing 10, each mapped by pycolmap over its own
+/// copy of its frames' rows, merged natively and adjusted by pycolmap.
+#[test]
+fn chunked_mapping_runs_on_pycolmap_and_merges_into_one_model() {
+    let Some(py) = common::require_pycolmap("chunked_mapping_runs_on_pycolmap") else { return };
+    let single = clip60_pycolmap(&py, "fast");
+    let single_registered = json(&single.join("report.json"))["model"]["registered_total"].as_u64().unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let ws = tmp.path().join("ws");
+    copy_ws(&single, &ws);
+    std::fs::remove_dir_all(ws.join("sparse")).unwrap();
+    let db = ws.join("database.db");
+    let camera_before = vq3d_colmap::colmap::database::read_camera(&db, 1).unwrap();
+    let clip = common::clip60();
+    let gt = clip.join("gt/poses.json").display().to_string();
+    let extra =
+        ["--profile", "fast", "--chunk-frames", "30", "--chunk-overlap", "10", "--threads", "2", "--ground-truth", &gt];
+    common::run_ok(args(&clip.join("images"), &ws, &py, &extra));
+    let r = json(&ws.join("report.json"));
+    assert_eq!(r["status"], "ok", "{r}");
+    let stages = r["stages"].as_array().unwrap();
+    assert!(stages.iter().filter(|s| s["name"] != "mapper").all(|s| s["reused"] == true), "{}", r["stages"]);
+    let c = r["chunked"].clone();
+    let windows = c["windows"].as_array().unwrap();
+    assert_eq!(windows.len(), 3, "{c}");
+    for w in windows {
+        assert!(w["registered"].as_u64().unwrap() > 0, "{w}");
+        let dir = ws.join(format!("chunks/{:03}", w["index"].as_u64().unwrap()));
+        let log = std::fs::read_to_string(dir.join("mapper.log")).unwrap();
+        assert!(log.contains("vq3d-pycolmap: pycolmap 4.2.1, stage mapping"), "{log}");
+        // Each window's own database is gone once it is mapped.
+        assert!(!dir.join("window.db").exists() && !dir.join("window.db-wal").exists());
+    }
+    let ba = c["final_ba"].as_array().unwrap();
+    assert_eq!(ba.len(), 1, "{c}");
+    let log = std::fs::read_to_string(ba[0]["log"].as_str().unwrap()).unwrap();
+    assert!(log.contains("stage bundle_adjust") && log.contains("bundle adjustment of"), "{log}");
+    // The clip's database: its camera put back, and still a rollback-journal file (header
+    // bytes 18-19 are 1, 1; WAL mode makes them 2, 2), not switched to WAL by a window.
+    assert_eq!(vq3d_colmap::colmap::database::read_camera(&db, 1).unwrap(), camera_before);
+    let header = std::fs::read(&db).unwrap();
+    assert_eq!((header[18], header[19]), (1, 1), "database.db's journal mode");
+    assert!(!ws.join("database.db-wal").exists());
+    // One merged model in 4.x's layout, as many frames as the single mapper, within 0.5%.
+    let subs = read_sparse(&ws.join("sparse")).unwrap();
+    assert_eq!(subs.len(), 1, "{:?}", registered_per_model(&ws));
+    let (_, m) = &subs[0];
+    assert_eq!(m.layout, ModelLayout::Colmap312);
+    assert!(m.images.len() as u64 + 1 >= single_registered, "{} against {single_registered}", m.images.len());
+    let frac = r["ground_truth"]["centre_rmse_fraction_of_path"].as_f64().unwrap();
+    eprintln!(
+        "pycolmap chunked 30/10 on clip60: {} frames, centre RMSE {:.3}% of the path",
+        m.images.len(),
+        100.0 * frac
+    );
+    assert!(frac <= 0.005, "centre RMSE {:.3}% of the path", 100.0 * frac);
+    // pycolmap reads it, with the same frames and points.
+    let out = common::run_python(
+        &py,
+        "import sys, pycolmap\nr = pycolmap.Reconstruction(sys.argv[1])\nprint(r.num_reg_images(), r.num_points3D())\n",
+        &[&ws.join("sparse/0")],
+    );
+    assert_eq!(out.trim(), format!("{} {}", m.images.len(), m.points3d.len()));
 }
 
 /// Copies a workspace's files (not its images) so that a test can rerun in it.

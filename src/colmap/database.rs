@@ -1,4 +1,5 @@
-//! COLMAP's `database.db` (SQLite), opened read-only (the one write is [`write_camera`]): cameras, images (id ↔ name), keypoints
+//! COLMAP's `database.db` (SQLite), opened read-only (the writes are [`write_camera`] and the
+//! window copies of [`write_subset`]): cameras, images (id ↔ name), keypoints
 //! (f32, N×2/4/6), descriptors (u8, N×128), raw matches and two-view geometries (u32 N×2 blobs,
 //! `config`, F/E/H), addressed by `pair_id = min·2147483647 + max`. Columns are selected by
 //! name, so the extra columns and tables of newer COLMAP versions are ignored; a SQLite file
@@ -602,6 +603,112 @@ pub fn write_camera(path: &Path, camera_id: u32, row: &CameraRow) -> Result<(), 
         });
     }
     Ok(())
+}
+
+/// What [`write_subset`] copied.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct SubsetCounts {
+    pub images: usize,
+    pub keypoints: usize,
+    pub two_view_geometries: usize,
+}
+
+/// Tables whose rows belong to images (`image_id`) or pairs (`pair_id`): a subset keeps those
+/// of its images only; `descriptors` and `matches` (raw) are left empty, since a mapper reads
+/// neither. Every other table (cameras; COLMAP ≥ 3.12's rigs, frames, pose priors) is copied
+/// whole.
+const PER_IMAGE: [&str; 3] = ["images", "keypoints", "descriptors"];
+const PER_PAIR: [&str; 2] = ["matches", "two_view_geometries"];
+const LEFT_EMPTY: [&str; 2] = ["descriptors", "matches"];
+
+/// Writes into `dst` (replaced) a database with `src`'s schema (tables, indexes, `user_version`,
+/// whatever COLMAP version wrote it) holding only the images named in `names`, their keypoints,
+/// and the two-view geometries between two of them: a chunked window's own database, which its
+/// mapper can open (and COLMAP 4 switch to WAL mode) without touching the clip's database, and
+/// which is small (no descriptors, no raw matches). `src` is only read. A name that `src` does
+/// not have is an error naming it.
+pub fn write_subset(src: &Path, dst: &Path, names: &[String]) -> Result<SubsetCounts, DatabaseError> {
+    let db = Database::open(src)?;
+    let by_name = db.image_ids_by_name()?;
+    let mut ids = Vec::with_capacity(names.len());
+    for n in names {
+        let id = by_name.get(n).ok_or_else(|| db.invalid("images", format!("name {n}"), "no such image".into()))?;
+        ids.push(*id);
+    }
+    drop(db);
+    for ext in ["", "-wal", "-shm", "-journal"] {
+        let p = PathBuf::from(format!("{}{ext}", dst.display()));
+        if p.exists() {
+            std::fs::remove_file(&p).map_err(|e| DatabaseError::Open {
+                path: p.clone(),
+                source: rusqlite::Error::SqliteFailure(
+                    rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_CANTOPEN),
+                    Some(format!("cannot remove: {e}")),
+                ),
+            })?;
+        }
+    }
+    let sql = |what: &str| {
+        let what = what.to_string();
+        move |source| DatabaseError::Sql { path: dst.to_path_buf(), what: what.clone(), source }
+    };
+    let conn = Connection::open(dst).map_err(|source| DatabaseError::Open { path: dst.to_path_buf(), source })?;
+    let uri = format!("file:{}?mode=ro", src.display().to_string().replace('?', "%3f").replace('#', "%23"));
+    conn.execute("ATTACH DATABASE ?1 AS src", [uri]).map_err(sql("attaching the source database"))?;
+    let schema: Vec<(String, String, String)> = (|| {
+        let mut st = conn.prepare(
+            "SELECT type, name, sql FROM src.sqlite_master WHERE sql IS NOT NULL AND name NOT LIKE 'sqlite_%' \
+             ORDER BY CASE type WHEN 'table' THEN 0 ELSE 1 END, rowid",
+        )?;
+        st.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?.collect::<Result<Vec<_>, _>>()
+    })()
+    .map_err(sql("reading the source schema"))?;
+    let tx = conn.unchecked_transaction().map_err(sql("starting the copy"))?;
+    tx.execute_batch("CREATE TEMP TABLE subset_ids (id INTEGER PRIMARY KEY)").map_err(sql("the image list"))?;
+    {
+        let mut st = tx.prepare("INSERT INTO subset_ids (id) VALUES (?1)").map_err(sql("the image list"))?;
+        for id in &ids {
+            st.execute([id]).map_err(sql("the image list"))?;
+        }
+    }
+    let mut counts = SubsetCounts::default();
+    for (kind, name, create) in schema.iter() {
+        tx.execute_batch(create).map_err(sql(&format!("creating {kind} {name}")))?;
+        if kind != "table" || LEFT_EMPTY.contains(&name.as_str()) {
+            continue;
+        }
+        let filter = if PER_IMAGE.contains(&name.as_str()) {
+            " WHERE image_id IN (SELECT id FROM temp.subset_ids)".to_string()
+        } else if PER_PAIR.contains(&name.as_str()) {
+            format!(
+                " WHERE pair_id / {MAX_IMAGE_ID} IN (SELECT id FROM temp.subset_ids) AND pair_id % {MAX_IMAGE_ID} IN (SELECT id FROM temp.subset_ids)"
+            )
+        } else {
+            String::new()
+        };
+        let n = tx
+            .execute(&format!("INSERT INTO main.\"{name}\" SELECT * FROM src.\"{name}\"{filter}"), [])
+            .map_err(sql(&format!("copying table {name}")))?;
+        match name.as_str() {
+            "images" => counts.images = n,
+            "keypoints" => counts.keypoints = n,
+            "two_view_geometries" => counts.two_view_geometries = n,
+            _ => {}
+        }
+    }
+    let version: i64 = tx.query_row("PRAGMA src.user_version", [], |r| r.get(0)).map_err(sql("user_version"))?;
+    tx.execute_batch(&format!("PRAGMA main.user_version = {version}")).map_err(sql("user_version"))?;
+    tx.commit().map_err(sql("writing the copy"))?;
+    conn.execute_batch("DETACH DATABASE src").map_err(sql("detaching the source"))?;
+    if counts.images != ids.len() {
+        return Err(DatabaseError::Invalid {
+            path: src.to_path_buf(),
+            table: "images",
+            record: format!("{} names", ids.len()),
+            message: format!("copied {} rows", counts.images),
+        });
+    }
+    Ok(counts)
 }
 
 #[cfg(test)]

@@ -177,7 +177,7 @@ pub struct Translated {
 }
 
 /// Plain driver arguments (paths, the camera mode): never translated.
-pub const DRIVER_ARGS: &[&str] = &["database_path", "image_path", "image_list_path", "output_path"];
+pub const DRIVER_ARGS: &[&str] = &["database_path", "image_path", "image_list_path", "output_path", "input_path"];
 
 /// Geometry options 3.8 kept under `SiftMatching` (and 3.9+ under `TwoViewGeometry`), and
 /// where pycolmap's `TwoViewGeometryOptions` holds them.

@@ -10,6 +10,13 @@
 #       [--image_list_path FILE] [--output_path DIR] [--matcher sequential|exhaustive]
 #       [--mapper incremental|global] [--camera_mode auto|single|per_folder|per_image]
 #       [--sequential_pairs 3.8|native] [--GROUP.leaf.path VALUE ...]
+#   python driver.py --stage bundle_adjust --input_path MODEL --output_path DIR [--mapping.* ...]
+#       one global bundle adjustment of MODEL with the incremental mapper's global schedule
+#       (what `mapping.*` sets: intrinsics refined, iterations, tolerances, threads), written to
+#       DIR: chunked mapping's final adjustment of a merged model.
+#
+# `--image_list_path` in the mapping stage maps only the frames it lists (pycolmap's
+# `image_names`): a chunked window.
 #
 # `--sequential_pairs 3.8`: with quadratic overlap N, COLMAP 3.8-3.10 pair each image with the
 # next N-1 and with the 2^k-th (k < N); COLMAP >= 3.11 (commit 1b55b9a, #2711) with the 2^k-th
@@ -28,7 +35,7 @@ import sys
 sys.stdout.reconfigure(line_buffering=True)
 
 PLAIN = {"stage", "database_path", "image_path", "image_list_path", "output_path", "matcher", "mapper",
-         "camera_mode", "sequential_pairs"}
+         "camera_mode", "sequential_pairs", "input_path"}
 
 
 def fail(msg):
@@ -167,6 +174,25 @@ def settle_database(db):
         fail(f"{db}: could not leave WAL mode (journal_mode is {mode})")
 
 
+def read_list(path):
+    with open(path, encoding="utf-8") as f:
+        return [line.strip() for line in f if line.strip()]
+
+
+def bundle_adjust(pycolmap, plain, mapping):
+    """The final adjustment of a merged chunked model (see the header)."""
+    src, out = need(plain, "input_path"), need(plain, "output_path")
+    rec = pycolmap.Reconstruction(src)
+    ba = mapping.get_global_bundle_adjustment()
+    ba.ceres.solver_options.num_threads = mapping.num_threads
+    before = rec.compute_mean_reprojection_error()
+    pycolmap.bundle_adjustment(rec, ba)
+    print(f"vq3d-pycolmap: bundle adjustment of {rec.num_reg_images()} images, {rec.num_points3D()} points: "
+          f"mean reprojection error {before:.4f} -> {rec.compute_mean_reprojection_error():.4f} px", flush=True)
+    os.makedirs(out, exist_ok=True)
+    rec.write(out)
+
+
 def need(plain, key):
     if key not in plain:
         fail(f"--{key} is required for --stage {plain.get('stage')}")
@@ -192,12 +218,12 @@ def main():
         apply(objs, name, value)
     device = pycolmap.Device.cpu
     print(f"vq3d-pycolmap: pycolmap {pycolmap.__version__}, stage {stage}", flush=True)
+    if stage == "bundle_adjust":
+        bundle_adjust(pycolmap, plain, objs["mapping"])
+        return
     db = need(plain, "database_path")
     if stage == "features":
-        names = []
-        if "image_list_path" in plain:
-            with open(plain["image_list_path"], encoding="utf-8") as f:
-                names = [line.strip() for line in f if line.strip()]
+        names = read_list(plain["image_list_path"]) if "image_list_path" in plain else []
         modes = {"auto": "AUTO", "single": "SINGLE", "per_folder": "PER_FOLDER", "per_image": "PER_IMAGE"}
         mode = modes.get(plain.get("camera_mode", "single"))
         if mode is None:
@@ -225,6 +251,8 @@ def main():
     elif stage == "mapping":
         out = need(plain, "output_path")
         os.makedirs(out, exist_ok=True)
+        if "image_list_path" in plain:
+            objs["mapping"].image_names = read_list(plain["image_list_path"])
         if mapper == "incremental":
             recs = pycolmap.incremental_mapping(db, need(plain, "image_path"), out, options=objs["mapping"])
         else:
@@ -261,7 +289,7 @@ def main():
 
                 shutil.rmtree(os.path.join(out, name))
     else:
-        fail(f"--stage {stage!r}: one of probe, features, matching, mapping")
+        fail(f"--stage {stage!r}: one of probe, features, matching, mapping, bundle_adjust")
     settle_database(db)
 
 

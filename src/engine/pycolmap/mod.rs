@@ -23,8 +23,9 @@ use crate::colmap::profile::Matcher;
 use crate::colmap::profile::Profile;
 use crate::colmap::runner::{ProgressKind, StageCommand};
 use crate::ego4d::intrinsics::FixedCamera;
+use crate::pipeline::chunked::stage::WindowEngine;
 use crate::pipeline::reconstruct::options::ReconstructOptions;
-use crate::pipeline::reconstruct::plan::{self, Paths, Planned, StageOptions, stage_fingerprint};
+use crate::pipeline::reconstruct::plan::{self, ChunkedPlan, Paths, Planned, StageOptions, stage_fingerprint};
 use crate::pipeline::reconstruct::{ReconstructError, ReconstructReport};
 use crate::process;
 
@@ -84,6 +85,16 @@ pub async fn prepare(
     // CUDA: pycolmap's wheels for Linux are CPU builds; the driver passes Device.cpu.
     let mut stages = plan::stage_options(opts, profile, false, paths, fixed_camera)?;
     report.matcher = Some(stages.matcher);
+    // pycolmap's final adjustment of merged chunks takes the mapper's global schedule
+    // (`[mapper]`'s `Mapper.ba_global_*`); `bundle_adjuster`'s own options are 3.8's.
+    let ba_given = !profile.stage("bundle_adjuster").is_empty()
+        || opts.extra_options.iter().any(|(t, _, _)| t == "bundle_adjuster");
+    if ba_given {
+        return Err(ReconstructError::Input(format!(
+            "--engine pycolmap: profile {} or --colmap-option sets `bundle_adjuster` options, which are COLMAP 3.8's; pycolmap's final adjustment of merged chunks uses the mapper's global schedule (`Mapper.ba_global_max_num_iterations`, `Mapper.ba_global_function_tolerance`, … in `[mapper]`)",
+            profile.name
+        )));
+    }
     let t = py.translate(&mut stages, profile.mapper_type).map_err(|e| ReconstructError::Input(e.to_string()))?;
     for n in &t.notes {
         tracing::info!("{n}");
@@ -144,10 +155,16 @@ impl Pycolmap {
                 "loop pairs (--loop-pairs, or the profile's `loop_pairs`) are matched by COLMAP 3.8's matches_importer; turn them off (--loop-pairs 0) or use --engine colmap".into(),
             ));
         }
-        if stages.chunking.is_some() {
-            return Err(PycolmapError::Unsupported(
-                "chunked mapping (--chunk-frames, or the profile's `[chunking]`) runs COLMAP 3.8's mapper per window and its bundle_adjuster; use --engine colmap for it".into(),
-            ));
+        if let Some(c) = &mut stages.chunking {
+            if mapper != MapperKind::Incremental {
+                return Err(PycolmapError::Unsupported(
+                    "chunked mapping (--chunk-frames, or the profile's `[chunking]`) maps each window with the incremental mapper; the global mapper maps the whole clip at once (--chunk-frames 0, or a profile without `[chunking]`)".into(),
+                ));
+            }
+            // Windows and the final adjustment add their own options to the mapper's, in these
+            // names, and translate each list (checked here once, as the single mapper's).
+            c.cli_mapper = Some(stages.mapper.clone());
+            c.ba_options.clear();
         }
         let sequential = stages.matcher == Matcher::Sequential;
         let mut t = Translation::default();
@@ -178,6 +195,18 @@ impl Pycolmap {
             *list = out;
         }
         Ok(t)
+    }
+
+    /// A mapping option list in COLMAP's CLI names (a chunked window's, or a final adjustment's)
+    /// in the driver's names, checked against the probe.
+    pub fn translate_mapping(&self, list: &[(String, String)]) -> Result<Vec<(String, String)>, PycolmapError> {
+        let mut out = Vec::with_capacity(list.len());
+        for (k, v) in list {
+            let tr =
+                options_version::to_pycolmap(k, v, StageKind::Mapping, true, MapperKind::Incremental, &self.listing)?;
+            out.push((tr.to, tr.value));
+        }
+        Ok(out)
     }
 
     /// The stages as [`Planned`] commands of the orchestrator (names `feature_extractor`,
@@ -213,6 +242,8 @@ impl Pycolmap {
             ("matcher", mk("matcher", "matching", opts.matching, ProgressKind::Matching)),
             ("mapper", mk("mapper", "mapping", opts.mapper, ProgressKind::Registering)),
         ];
+        let mut chunking = opts.chunking;
+        let engine = WindowEngine::Pycolmap { pycolmap: self.clone(), script: script.clone() };
         let mut prev = input_fp.to_string();
         Ok(list
             .into_iter()
@@ -221,9 +252,17 @@ impl Pycolmap {
                 // what decide the result.
                 let mut keyed = cmd.clone();
                 keyed.command = format!("{} {} driver {driver_fp}", self.version(), name);
-                let fingerprint = stage_fingerprint(&prev, &keyed);
+                let mut fingerprint = stage_fingerprint(&prev, &keyed);
+                let mut chunked = None;
+                if name == "mapper"
+                    && let Some(c) = chunking.take()
+                {
+                    let (plan, f) = ChunkedPlan::new(fingerprint, c, engine.clone());
+                    chunked = Some(plan);
+                    fingerprint = f;
+                }
                 prev = fingerprint.clone();
-                Planned { name, program: self.python.clone(), cmd, fingerprint, loops: None, chunked: None }
+                Planned { name, program: self.python.clone(), cmd, fingerprint, loops: None, chunked }
             })
             .collect())
     }

@@ -79,11 +79,29 @@ pub struct ChunkedReport {
     pub wall_s: f64,
 }
 
+/// What maps the windows and adjusts the merged models.
+#[derive(Clone, Debug, Default)]
+pub enum WindowEngine {
+    /// `colmap mapper --image_list_path` over the clip's database, `colmap bundle_adjuster`.
+    #[default]
+    Colmap,
+    /// pycolmap's driver (`program` is its Python): `--stage mapping` with the window's frames
+    /// over the window's own copy of the database ([`crate::colmap::database::write_subset`]:
+    /// COLMAP 4 switches a database it opens to WAL mode, which windows sharing one file on a
+    /// cluster's network filesystem must not meet), and `--stage bundle_adjust`. Option lists
+    /// are written in COLMAP's CLI names and translated per command.
+    Pycolmap { pycolmap: crate::engine::pycolmap::Pycolmap, script: PathBuf },
+}
+
+/// A window's own database (pycolmap windows), removed once the window is mapped.
+const WINDOW_DB: &str = "window.db";
+
 /// Everything the chunked stage needs from the plan.
 #[derive(Clone, Debug)]
 pub struct ChunkedStage {
     pub program: PathBuf,
-    /// The single mapper's validated options (`database_path`, `image_path`, `output_path`, …).
+    /// The single mapper's validated options (`database_path`, `image_path`, `output_path`, …),
+    /// in COLMAP's CLI names whatever the engine.
     pub mapper_options: Vec<(String, String)>,
     /// `bundle_adjuster`'s validated options, without paths.
     pub ba_options: Vec<(String, String)>,
@@ -99,9 +117,33 @@ pub struct ChunkedStage {
     pub env: Vec<(String, String)>,
     /// Window 0's camera once it is mapped (see [`ChunkedStage::shares_camera`]).
     pub camera: Option<SharedCamera>,
+    pub engine: WindowEngine,
 }
 
 impl ChunkedStage {
+    /// The command for `options` (COLMAP CLI names): `colmap_command` for the CLI engine, the
+    /// driver's `driver_stage` (options translated to pycolmap's names) for pycolmap.
+    fn command(
+        &self,
+        stage: String,
+        colmap_command: &str,
+        driver_stage: &str,
+        options: Vec<(String, String)>,
+        progress: ProgressKind,
+        total_images: u64,
+    ) -> Result<StageCommand, ReconstructError> {
+        let (command, options) = match &self.engine {
+            WindowEngine::Colmap => (colmap_command.to_string(), options),
+            WindowEngine::Pycolmap { pycolmap, script } => {
+                let mut all = vec![("stage".to_string(), driver_stage.to_string())];
+                all.extend(pycolmap.translate_mapping(&options).map_err(|e| stage_err(format!("{stage}: {e}")))?);
+                all.push(("mapper".into(), "incremental".into()));
+                (script.display().to_string(), all)
+            }
+        };
+        Ok(StageCommand { stage, command, options, extra_args: Vec::new(), progress, total_images })
+    }
+
     pub fn windows(&self) -> Vec<Window> {
         super::windows(self.names.len(), self.chunk.frames, self.chunk.overlap)
     }
@@ -309,9 +351,20 @@ pub async fn map_window(
     let text: String = stage.names[w.start..w.end].iter().map(|n| format!("{n}\n")).collect();
     crate::io_util::write_bytes_atomic(&list, text.as_bytes()).map_err(ws_err(&list))?;
 
+    // pycolmap maps over the window's own copy of the database (see `WindowEngine`).
+    let window_db = match &stage.engine {
+        WindowEngine::Colmap => None,
+        WindowEngine::Pycolmap { .. } => {
+            let p = dir.join(WINDOW_DB);
+            crate::colmap::database::write_subset(&stage.db(), &p, &stage.names[w.start..w.end])
+                .map_err(|e| stage_err(format!("window {}: its database: {e}", w.index)))?;
+            Some(p)
+        }
+    };
+    let db = window_db.as_deref();
     let keeps = stage.keeps_camera(&w);
     let log = dir.join("mapper.log");
-    let (mut wall_s, mut subs) = run_window(stage, &w, &list, &staging, &log, threads, keeps, &mut cancel).await?;
+    let (mut wall_s, mut subs) = run_window(stage, &w, db, &list, &staging, &log, threads, keeps, &mut cancel).await?;
     // A window that registers under half its frames, or splits, with window 0's camera is
     // mapped again refining its own, and the run whose largest sub-model is larger is kept.
     // Seen at 960 frames: a window whose fixed-camera start found a weak initial pair
@@ -333,7 +386,7 @@ pub async fn map_window(
         }
         std::fs::create_dir_all(&retry).map_err(ws_err(&retry))?;
         let log2 = dir.join("mapper-own-camera.log");
-        let (wall2, subs2) = run_window(stage, &w, &list, &retry, &log2, threads, false, &mut cancel).await?;
+        let (wall2, subs2) = run_window(stage, &w, db, &list, &retry, &log2, threads, false, &mut cancel).await?;
         wall_s += wall2;
         if largest(&subs2) > largest(&subs) {
             std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
@@ -342,6 +395,11 @@ pub async fn map_window(
             retried_own_camera = true;
         } else {
             std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
+        }
+    }
+    if let Some(p) = &window_db {
+        for ext in ["", "-wal", "-shm"] {
+            let _ = std::fs::remove_file(format!("{}{ext}", p.display()));
         }
     }
     if sparse.exists() {
@@ -384,12 +442,13 @@ fn registered_frames(subs: &[(String, Reconstruction)]) -> usize {
     subs.iter().flat_map(|(_, m)| m.images.keys()).collect::<std::collections::BTreeSet<_>>().len()
 }
 
-/// One `colmap mapper` over window `w`'s frames into `out`; with `keep_camera`, the shared
-/// camera fixed. Returns (seconds, sub-models).
+/// One mapper over window `w`'s frames into `out` (over `db` instead of the clip's database
+/// when given); with `keep_camera`, the shared camera fixed. Returns (seconds, sub-models).
 #[allow(clippy::too_many_arguments)]
 async fn run_window(
     stage: &ChunkedStage,
     w: &Window,
+    db: Option<&Path>,
     list: &Path,
     out: &Path,
     log: &Path,
@@ -406,14 +465,17 @@ async fn run_window(
             set_option(&mut options, k, v.to_string());
         }
     }
-    let cmd = StageCommand {
-        stage: format!("chunk_{:03}", w.index),
-        command: "mapper".into(),
+    if let Some(db) = db {
+        set_option(&mut options, "database_path", db.display().to_string());
+    }
+    let cmd = stage.command(
+        format!("chunk_{:03}", w.index),
+        "mapper",
+        "mapping",
         options,
-        extra_args: Vec::new(),
-        progress: ProgressKind::Registering,
-        total_images: w.len() as u64,
-    };
+        ProgressKind::Registering,
+        w.len() as u64,
+    )?;
     tracing::info!(
         "chunks: window {} (frames {}..{}) {}",
         w.index,
@@ -551,17 +613,30 @@ pub async fn merge_and_adjust(
         let src = staging.join("merged").join(k.to_string());
         model::write_model_bin(m, &src).map_err(|e| stage_err(e.to_string()))?;
         std::fs::create_dir_all(&dst).map_err(ws_err(&dst))?;
-        let mut options = stage.ba_options.clone();
+        let mut options = match stage.engine {
+            WindowEngine::Colmap => stage.ba_options.clone(),
+            // pycolmap adjusts with the mapper's global schedule, from the mapper's options.
+            WindowEngine::Pycolmap { .. } => {
+                let mut o: Vec<(String, String)> = stage
+                    .mapper_options
+                    .iter()
+                    .filter(|(k, _)| !crate::colmap::options_version::DRIVER_ARGS.contains(&k.as_str()))
+                    .cloned()
+                    .collect();
+                set_option(&mut o, "Mapper.num_threads", stage.threads.to_string());
+                o
+            }
+        };
         set_option(&mut options, "input_path", src.display().to_string());
         set_option(&mut options, "output_path", dst.display().to_string());
-        let cmd = StageCommand {
-            stage: format!("bundle_adjuster_{k}"),
-            command: "bundle_adjuster".into(),
+        let cmd = stage.command(
+            format!("bundle_adjuster_{k}"),
+            "bundle_adjuster",
+            "bundle_adjust",
             options,
-            extra_args: Vec::new(),
-            progress: ProgressKind::None,
-            total_images: m.images.len() as u64,
-        };
+            ProgressKind::None,
+            m.images.len() as u64,
+        )?;
         let log = logs.join(format!("bundle_adjuster_{k}.log"));
         tracing::info!("chunks: {}", crate::process::shell_join(&cmd.argv(&stage.program)));
         let bar = indicatif::ProgressBar::hidden();
@@ -652,6 +727,7 @@ mod tests {
             ws: ws.to_path_buf(),
             env: Vec::new(),
             camera: None,
+            engine: WindowEngine::Colmap,
         }
     }
 

@@ -13,6 +13,7 @@ use crate::colmap::runner::{ProgressKind, StageCommand};
 use crate::ego4d::intrinsics::FixedCamera;
 use crate::loops::LoopOptions;
 use crate::pipeline::chunked::ChunkOptions;
+use crate::pipeline::chunked::stage::WindowEngine;
 use crate::pipeline::reconstruct::frames::IMAGE_LIST;
 
 /// Where everything of one workspace lives.
@@ -78,9 +79,21 @@ pub struct StageOptions {
     pub mapper: Vec<(String, String)>,
     /// With loop pairs: the finder's options and `matches_importer`'s option list.
     pub loops: Option<(LoopOptions, Vec<(String, String)>)>,
-    /// With chunked mapping: how the clip is cut, and `bundle_adjuster`'s option list (paths
-    /// are set per merged model).
-    pub chunking: Option<(ChunkOptions, Vec<(String, String)>)>,
+    /// With chunked mapping: how the clip is cut, and the final adjustment's options.
+    pub chunking: Option<Chunking>,
+}
+
+/// Chunked mapping in a plan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Chunking {
+    pub options: ChunkOptions,
+    /// `bundle_adjuster`'s option list (paths are set per merged model); the COLMAP CLI
+    /// engine's final adjustment.
+    pub ba_options: Vec<(String, String)>,
+    /// The mapper's option list in COLMAP's CLI names, kept by an engine that rewrites
+    /// [`StageOptions::mapper`] in its own names (pycolmap): windows add their paths, threads
+    /// and camera flags to it in these names and translate it each.
+    pub cli_mapper: Option<Vec<(String, String)>>,
 }
 
 /// `bundle_adjuster`'s options for merged models: the mapper's choice of which intrinsics to
@@ -211,8 +224,11 @@ pub fn stage_options(
         (LoopOptions { top_k: k, window, ..Default::default() }, merged(profile, opts, &["matching"], imp))
     });
     let mapper = merged(profile, opts, &["mapper"], map);
-    let chunking =
-        super::options::resolve_chunking(opts, profile)?.map(|c| (c, bundle_adjuster_options(&mapper, profile, opts)));
+    let chunking = super::options::resolve_chunking(opts, profile)?.map(|c| Chunking {
+        options: c,
+        ba_options: bundle_adjuster_options(&mapper, profile, opts),
+        cli_mapper: None,
+    });
     Ok(StageOptions {
         matcher,
         feature_extractor: merged(profile, opts, &["feature_extractor"], fx),
@@ -275,6 +291,33 @@ pub struct ChunkedPlan {
     pub options: ChunkOptions,
     pub ba_options: Vec<(String, String)>,
     pub windows_fingerprint: String,
+    /// What maps the windows and adjusts the merged models.
+    pub engine: WindowEngine,
+    /// The mapper's options in COLMAP's CLI names (see [`Chunking::cli_mapper`]); `None`: the
+    /// stage's own list is in them.
+    pub cli_mapper: Option<Vec<(String, String)>>,
+}
+
+impl ChunkedPlan {
+    /// The plan of a chunked mapper stage whose plain mapper has `fingerprint`; returns it with
+    /// the stage's fingerprint, which adds the cut, the merge settings and the final
+    /// adjustment's options (not how many windows run at a time, which changes no result).
+    pub fn new(fingerprint: String, c: Chunking, engine: WindowEngine) -> (Self, String) {
+        let mut f = Fingerprint::new("chunked");
+        let o = &c.options;
+        f.field(&fingerprint).field(&format!("{} {} {} {}", o.frames, o.overlap, o.min_shared, o.final_ba));
+        for (k, v) in &c.ba_options {
+            f.field(k).field(v);
+        }
+        let plan = ChunkedPlan {
+            options: c.options,
+            ba_options: c.ba_options,
+            windows_fingerprint: fingerprint,
+            engine,
+            cli_mapper: c.cli_mapper,
+        };
+        (plan, f.finish())
+    }
 }
 
 /// The COLMAP stages in order, with fingerprints chained from `input_fp` (the frames), for
@@ -314,17 +357,11 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
             }
             let mut chunked = None;
             if name == "mapper"
-                && let Some((c, ba)) = chunking.take()
+                && let Some(c) = chunking.take()
             {
-                // The merged result depends on the cut and the merge settings, not on how many
-                // windows ran at a time.
-                let mut f = Fingerprint::new("chunked");
-                f.field(&fingerprint).field(&format!("{} {} {} {}", c.frames, c.overlap, c.min_shared, c.final_ba));
-                for (k, v) in &ba {
-                    f.field(k).field(v);
-                }
-                chunked = Some(ChunkedPlan { options: c, ba_options: ba, windows_fingerprint: fingerprint });
-                fingerprint = f.finish();
+                let (plan, f) = ChunkedPlan::new(fingerprint, c, WindowEngine::Colmap);
+                chunked = Some(plan);
+                fingerprint = f;
             }
             prev = fingerprint.clone();
             Planned { name, program: program.to_path_buf(), cmd, fingerprint, loops, chunked }
@@ -521,7 +558,7 @@ mod tests {
             };
             let profile = Profile::load(&opts.profile).unwrap();
             let o = stage_options(&opts, &profile, false, &Paths::new(Path::new("/ws"), &opts), None).unwrap();
-            o.chunking.expect("chunked").1
+            o.chunking.expect("chunked").ba_options
         };
         let egoloc = ba("egoloc", &[], None);
         assert_eq!(get_option(&egoloc, "BundleAdjustment.max_num_iterations"), Some("30"));

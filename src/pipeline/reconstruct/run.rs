@@ -105,9 +105,9 @@ async fn prepare(
         *list = checked;
         notes.extend(n);
     }
-    if let Some((_, list)) = &mut stages.chunking {
-        let (checked, n) = colmap.prepare("bundle_adjuster", list).await?;
-        *list = checked;
+    if let Some(c) = &mut stages.chunking {
+        let (checked, n) = colmap.prepare("bundle_adjuster", &c.ba_options).await?;
+        c.ba_options = checked;
         notes.extend(n);
         // Each window's mapper reads its frames from a list.
         colmap.prepare("mapper", &[("image_list_path".into(), String::new())]).await?;
@@ -466,7 +466,7 @@ fn chunked_stage(
     let threads = opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     ChunkedStage {
         program: p.program.clone(),
-        mapper_options: p.cmd.options.clone(),
+        mapper_options: c.cli_mapper.clone().unwrap_or_else(|| p.cmd.options.clone()),
         ba_options: c.ba_options.clone(),
         names: frame_map.frames.iter().map(|f| f.file.clone()).collect(),
         mapper_fingerprint: c.windows_fingerprint.clone(),
@@ -475,6 +475,7 @@ fn chunked_stage(
         ws: paths.ws.clone(),
         env: vec![("GLOG_log_dir".to_string(), paths.logs.display().to_string())],
         camera: None,
+        engine: c.engine.clone(),
     }
 }
 
