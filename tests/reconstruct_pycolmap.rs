@@ -259,6 +259,27 @@ fn chunked_mapping_runs_on_pycolmap_and_merges_into_one_model() {
         &[&ws.join("sparse/0")],
     );
     assert_eq!(out.trim(), format!("{} {}", m.images.len(), m.points3d.len()));
+
+    // The cluster's steps on another copy: prepare (window 0), one window per call, merge.
+    let ws2 = tmp.path().join("ws2");
+    copy_ws(&single, &ws2);
+    std::fs::remove_dir_all(ws2.join("sparse")).unwrap();
+    let step = |extra: &[&str]| {
+        let mut a = vec!["--profile", "fast", "--chunk-frames", "30", "--chunk-overlap", "10", "--threads", "1"];
+        a.extend_from_slice(extra);
+        common::run_ok(args(&clip.join("images"), &ws2, &py, &a))
+    };
+    step(&["--chunk-prepare"]);
+    step(&["--only-chunk", "1"]);
+    step(&["--only-chunk", "2"]);
+    step(&["--chunk-merge", "--ground-truth", &gt]);
+    let r2 = json(&ws2.join("report.json"));
+    let subs2 = read_sparse(&ws2.join("sparse")).unwrap();
+    assert_eq!(subs2.len(), 1, "{}", r2["model"]);
+    assert_eq!(subs2[0].1.layout, ModelLayout::Colmap312);
+    assert!(subs2[0].1.images.len() as u64 + 1 >= single_registered);
+    let frac2 = r2["ground_truth"]["centre_rmse_fraction_of_path"].as_f64().unwrap();
+    assert!(frac2 <= 0.005, "cluster steps: centre RMSE {:.3}% of the path", 100.0 * frac2);
 }
 
 /// Copies a workspace's files (not its images) so that a test can rerun in it.

@@ -171,11 +171,7 @@ pub(super) async fn run(
     let mut input_fp = Fingerprint::new("input");
     frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
 
-    let n = frame_map.frames.len() as u64;
-    let plan = match &prep.pycolmap {
-        Some(py) => py.stages(prep.stages, &input_fp.finish(), n, &paths.logs).map_err(ws_err(&paths.logs))?,
-        None => plan::colmap_stages(&prep.program, prep.stages, &input_fp.finish(), n),
-    };
+    let plan = planned_stages(&prep, &input_fp.finish(), frame_map.frames.len() as u64)?;
     colmap_stages(opts, &plan, paths, &frame_map, &mut cancel, report, &mut manifest).await?;
     drop(source);
     if opts.chunk_step == ChunkStep::Prepare {
@@ -479,6 +475,16 @@ fn chunked_stage(
     }
 }
 
+/// The stages of the engine in use, fingerprinted from `input_fp` (pycolmap's write its driver
+/// to `logs/`).
+fn planned_stages(prep: &Prepared, input_fp: &str, num_frames: u64) -> Result<Vec<Planned>, ReconstructError> {
+    let paths = &prep.paths;
+    Ok(match &prep.pycolmap {
+        Some(py) => py.stages(prep.stages.clone(), input_fp, num_frames, &paths.logs).map_err(ws_err(&paths.logs))?,
+        None => plan::colmap_stages(&prep.program, prep.stages.clone(), input_fp, num_frames),
+    })
+}
+
 /// `--only-chunk I`: maps one window of a prepared workspace, under the window's own lock (so
 /// that array tasks map different windows of one workspace at once). Reads the database and
 /// the manifest, writes only into `WS/chunks/NNN/`.
@@ -502,7 +508,7 @@ async fn window_step(
     report.num_frames = frame_map.frames.len();
     let mut input_fp = Fingerprint::new("input");
     frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
-    let plan = plan::colmap_stages(&prep.program, prep.stages, &input_fp.finish(), frame_map.frames.len() as u64);
+    let plan = planned_stages(&prep, &input_fp.finish(), frame_map.frames.len() as u64)?;
     for p in plan.iter().filter(|p| p.name != "mapper") {
         if !manifest.is_done(p.name, &p.fingerprint) || !paths.db.is_file() {
             return Err(not_prepared(p.name, &paths.ws));
