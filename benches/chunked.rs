@@ -14,7 +14,9 @@
 //! A single mapper longer than `VQ3D_BENCH_SINGLE_LIMIT_S` (default 7200) is stopped and
 //! reported as a lower bound. `VQ3D_BENCH_SKIP` (e.g. `hier-default@1920,single@1920`) leaves
 //! rows out, for a session without the hours the largest size takes. Prints `uptime` before
-//! and after.
+//! and after. `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
+//! matching, single mapper and chunked windows; the `hierarchical_mapper` rows are 3.8's and
+//! left out), in `VQ3D_BENCH_DIR/pycolmap/`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -130,14 +132,23 @@ async fn main() {
     let skip: Vec<String> =
         std::env::var("VQ3D_BENCH_SKIP").unwrap_or_default().split(',').map(|s| s.trim().to_string()).collect();
     let skipped = |method: &str, n: usize| skip.contains(&format!("{method}@{n}"));
-    let root = PathBuf::from(std::env::var("VQ3D_BENCH_DIR").unwrap_or_else(|_| "target/bench-chunked".into()));
+    let engine = match std::env::var("VQ3D_BENCH_ENGINE").as_deref() {
+        Ok("pycolmap") => vq3d_colmap::engine::Engine::Pycolmap,
+        Ok("colmap") | Err(_) => vq3d_colmap::engine::Engine::Colmap,
+        Ok(other) => panic!("VQ3D_BENCH_ENGINE={other}: colmap or pycolmap"),
+    };
+    let pycolmap = engine == vq3d_colmap::engine::Engine::Pycolmap;
+    let mut root = PathBuf::from(std::env::var("VQ3D_BENCH_DIR").unwrap_or_else(|_| "target/bench-chunked".into()));
+    if pycolmap {
+        root = root.join("pycolmap");
+    }
     std::fs::create_dir_all(&root).unwrap();
     let profile_path = root.join("bench.toml");
     std::fs::write(&profile_path, PROFILE).unwrap();
     let profile = profile_path.display().to_string();
     let long = Profile::load("long").unwrap().chunking.unwrap();
     let (cf, co, cp) = (long.frames.unwrap(), long.overlap.unwrap(), long.parallel.unwrap());
-    println!("chunked mapping bench; load before: {}", uptime());
+    println!("chunked mapping bench, engine {}; load before: {}", engine.name(), uptime());
     println!("long profile: windows of {cf} overlapping by {co}, {cp} at a time");
     let mut rows: Vec<Row> = Vec::new();
     for &n in &sizes {
@@ -153,6 +164,7 @@ async fn main() {
             workspace: ws.to_path_buf(),
             profile: profile.clone(),
             progress: false,
+            engine,
             ..Default::default()
         };
         let prep = root.join(format!("prep{n}"));
@@ -234,7 +246,7 @@ async fn main() {
         rows.push(row);
 
         for (method, leaves) in [("hier-default", None), ("hier-leaves", Some((cf, co)))] {
-            if skipped(method, n) {
+            if skipped(method, n) || pycolmap {
                 continue;
             }
             let ws = root.join(format!("{method}{n}"));

@@ -2,7 +2,8 @@
 //! exhaustive matching and the incremental or global mapper through COLMAP 4.x's Python
 //! package, one stage per child process of [`crate::process`] (own process group, log,
 //! progress from COLMAP's glog lines, cancellation, timeout), into the same workspace,
-//! staging, manifest and report as the COLMAP CLI engine.
+//! staging, manifest and report as the COLMAP CLI engine. Chunked mapping's windows and final
+//! adjustments run through the same driver ([`crate::pipeline::chunked::stage::WindowEngine`]).
 //!
 //! The stages are run by a small driver script, `driver.py` beside this file, built into the
 //! binary (`include_str!`) so that an installed binary needs no extra file; at run time it is
