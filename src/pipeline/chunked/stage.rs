@@ -1,6 +1,7 @@
 //! Running chunked mapping inside `reconstruct`: the windows' mappers (each resumable on its
-//! own, J at a time), the native merge, and one `colmap bundle_adjuster` per merged model,
-//! whose results land in the mapper stage's staging folder like a single mapper's.
+//! own, J at a time), the native merge, and one bundle adjustment per merged model, whose
+//! results land in the mapper stage's staging folder like a single mapper's. COLMAP 3.8's CLI
+//! or pycolmap's driver runs the mappers and adjustments ([`WindowEngine`]).
 //!
 //! Workspace: `WS/chunks/windows.json` (the cut), `WS/chunks/camera.json` (the shared camera,
 //! [`super::camera`]: window 0 maps first and the others keep its camera), and per window `WS/chunks/NNN/` with
