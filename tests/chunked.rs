@@ -75,6 +75,11 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
         // `# stage … pid N`, then the command line.
         let cmd = log.lines().nth(1).unwrap_or("");
         assert!(cmd.contains("--Mapper.ba_refine_focal_length 0"), "window {w}: {cmd}");
+        // Over the window's own copy of its rows, deleted afterwards; no wait on a shared file.
+        let own = ws.join(format!("chunks/{w:03}/window.db"));
+        assert!(cmd.contains(&format!("--database_path {}", own.display())), "window {w}: {cmd}");
+        assert!(!own.exists(), "window {w}: window.db left behind");
+        assert!(!log.contains("database is locked"), "window {w}: {log}");
     }
     let merge = c.merge.as_ref().unwrap();
     assert!(merge.edges.iter().filter(|e| e.accepted).count() >= 1, "{merge:#?}");

@@ -1,10 +1,9 @@
 //! Chunked mapping for long clips: the frame order is cut into overlapping windows, each window
-//! is mapped by its own `colmap mapper --image_list_path` run over the clip's one database
-//! (so every window shares image ids and keypoints), and the windows' sub-models are merged
-//! natively ([`merge`]) and refined by one `colmap bundle_adjuster` per merged model. With
-//! `--engine pycolmap` each window is pycolmap's incremental mapping over its own copy of the
-//! database's rows for its frames, and the final adjustment is pycolmap's
-//! ([`stage::WindowEngine`]).
+//! is mapped by its own `colmap mapper --image_list_path` run over a copy of its frames' rows of
+//! the clip's one database (so every window shares image ids and keypoints), and the windows'
+//! sub-models are merged natively ([`merge`]) and refined by one `colmap bundle_adjuster` per
+//! merged model. With `--engine pycolmap` each window is pycolmap's incremental mapping and the
+//! final adjustment is pycolmap's ([`stage::WindowEngine`]).
 //!
 //! Why: COLMAP 3.8's incremental mapper grows about as n^1.9 in the frames of one model (its
 //! global bundle adjustments), so many small mappers and one final adjustment cost far less

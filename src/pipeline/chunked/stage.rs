@@ -80,22 +80,26 @@ pub struct ChunkedReport {
     pub wall_s: f64,
 }
 
-/// What maps the windows and adjusts the merged models.
+/// What maps the windows and adjusts the merged models. Either way a window maps over its own
+/// copy of its frames' rows of the clip's database ([`crate::colmap::database::write_subset`],
+/// [`WINDOW_DB`]): mappers open their database for writing, so windows starting together on
+/// one file waited on its lock (COLMAP 3.8 printed `SQLite error: database is locked`), COLMAP
+/// 4 switches a database it opens to WAL mode, which needs shared memory and so breaks for
+/// array tasks of several nodes on a network filesystem, and the clip's database stays as it
+/// was.
 #[derive(Clone, Debug, Default)]
 pub enum WindowEngine {
-    /// `colmap mapper --image_list_path` over the clip's database, `colmap bundle_adjuster`.
+    /// `colmap mapper --image_list_path`, `colmap bundle_adjuster`.
     #[default]
     Colmap,
-    /// pycolmap's driver (`program` is its Python): `--stage mapping` with the window's frames
-    /// over the window's own copy of the database ([`crate::colmap::database::write_subset`]:
-    /// COLMAP 4 switches a database it opens to WAL mode, which windows sharing one file on a
-    /// cluster's network filesystem must not meet), and `--stage bundle_adjust`. Option lists
-    /// are written in COLMAP's CLI names and translated per command.
+    /// pycolmap's driver (`program` is its Python): `--stage mapping` with the window's frames,
+    /// and `--stage bundle_adjust`. Option lists are written in COLMAP's CLI names and
+    /// translated per command.
     Pycolmap { pycolmap: crate::engine::pycolmap::Pycolmap, script: PathBuf },
 }
 
-/// A window's own database (pycolmap windows), removed once the window is mapped.
-const WINDOW_DB: &str = "window.db";
+/// A window's own database, removed once the window is mapped.
+pub const WINDOW_DB: &str = "window.db";
 
 /// Everything the chunked stage needs from the plan.
 #[derive(Clone, Debug)]
@@ -352,17 +356,11 @@ pub async fn map_window(
     let text: String = stage.names[w.start..w.end].iter().map(|n| format!("{n}\n")).collect();
     crate::io_util::write_bytes_atomic(&list, text.as_bytes()).map_err(ws_err(&list))?;
 
-    // pycolmap maps over the window's own copy of the database (see `WindowEngine`).
-    let window_db = match &stage.engine {
-        WindowEngine::Colmap => None,
-        WindowEngine::Pycolmap { .. } => {
-            let p = dir.join(WINDOW_DB);
-            crate::colmap::database::write_subset(&stage.db(), &p, &stage.names[w.start..w.end])
-                .map_err(|e| stage_err(format!("window {}: its database: {e}", w.index)))?;
-            Some(p)
-        }
-    };
-    let db = window_db.as_deref();
+    // The window maps over its own copy of the database (see `WindowEngine`).
+    let window_db = dir.join(WINDOW_DB);
+    crate::colmap::database::write_subset(&stage.db(), &window_db, &stage.names[w.start..w.end])
+        .map_err(|e| stage_err(format!("window {}: its database: {e}", w.index)))?;
+    let db = window_db.as_path();
     let keeps = stage.keeps_camera(&w);
     let log = dir.join("mapper.log");
     let (mut wall_s, mut subs) = run_window(stage, &w, db, &list, &staging, &log, threads, keeps, &mut cancel).await?;
@@ -398,10 +396,8 @@ pub async fn map_window(
             std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
         }
     }
-    if let Some(p) = &window_db {
-        for ext in ["", "-wal", "-shm"] {
-            let _ = std::fs::remove_file(format!("{}{ext}", p.display()));
-        }
+    for ext in ["", "-wal", "-shm", "-journal"] {
+        let _ = std::fs::remove_file(format!("{}{ext}", window_db.display()));
     }
     if sparse.exists() {
         std::fs::remove_dir_all(&sparse).map_err(ws_err(&sparse))?;
@@ -443,13 +439,13 @@ fn registered_frames(subs: &[(String, Reconstruction)]) -> usize {
     subs.iter().flat_map(|(_, m)| m.images.keys()).collect::<std::collections::BTreeSet<_>>().len()
 }
 
-/// One mapper over window `w`'s frames into `out` (over `db` instead of the clip's database
-/// when given); with `keep_camera`, the shared camera fixed. Returns (seconds, sub-models).
+/// One mapper over window `w`'s frames in `db` (the window's database) into `out`; with
+/// `keep_camera`, the shared camera fixed. Returns (seconds, sub-models).
 #[allow(clippy::too_many_arguments)]
 async fn run_window(
     stage: &ChunkedStage,
     w: &Window,
-    db: Option<&Path>,
+    db: &Path,
     list: &Path,
     out: &Path,
     log: &Path,
@@ -466,9 +462,7 @@ async fn run_window(
             set_option(&mut options, k, v.to_string());
         }
     }
-    if let Some(db) = db {
-        set_option(&mut options, "database_path", db.display().to_string());
-    }
+    set_option(&mut options, "database_path", db.display().to_string());
     let cmd = stage.command(
         format!("chunk_{:03}", w.index),
         "mapper",
