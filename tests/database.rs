@@ -377,7 +377,10 @@ fn a_subset_keeps_its_images_rows_and_the_schema() {
 fn a_subset_of_a_newer_schema_copies_its_extra_tables() {
     use vq3d_colmap::colmap::database::write_subset;
     let tmp = tempfile::tempdir().unwrap();
-    let src = tmp.path().join("database.db");
+    // A folder name that a SQLite URI must escape.
+    let dir = tmp.path().join("clip 50%41#1?");
+    std::fs::create_dir_all(&dir).unwrap();
+    let src = dir.join("database.db");
     newer_schema_database(&src);
     let c = rusqlite::Connection::open(&src).unwrap();
     c.execute_batch("INSERT INTO rigs VALUES (1); INSERT INTO frames VALUES (7);").unwrap();

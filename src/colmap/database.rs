@@ -653,7 +653,9 @@ pub fn write_subset(src: &Path, dst: &Path, names: &[String]) -> Result<SubsetCo
         move |source| DatabaseError::Sql { path: dst.to_path_buf(), what: what.clone(), source }
     };
     let conn = Connection::open(dst).map_err(|source| DatabaseError::Open { path: dst.to_path_buf(), source })?;
-    let uri = format!("file:{}?mode=ro", src.display().to_string().replace('?', "%3f").replace('#', "%23"));
+    // A URI, for `mode=ro`: `%`, `?` and `#` are escaped (RFC 3986), the rest is taken as is.
+    let escaped = src.display().to_string().replace('%', "%25").replace('?', "%3f").replace('#', "%23");
+    let uri = format!("file:{escaped}?mode=ro");
     conn.execute("ATTACH DATABASE ?1 AS src", [uri]).map_err(sql("attaching the source database"))?;
     let schema: Vec<(String, String, String)> = (|| {
         let mut st = conn.prepare(
