@@ -280,6 +280,23 @@ fn chunked_mapping_runs_on_pycolmap_and_merges_into_one_model() {
     assert!(subs2[0].1.images.len() as u64 + 1 >= single_registered);
     let frac2 = r2["ground_truth"]["centre_rmse_fraction_of_path"].as_f64().unwrap();
     assert!(frac2 <= 0.005, "cluster steps: centre RMSE {:.3}% of the path", 100.0 * frac2);
+
+    // Refused before a workspace exists: 3.8's `bundle_adjuster` options, and chunked global
+    // mapping, each saying what to do instead.
+    let ws3 = tmp.path().join("ws3");
+    for (extra, want) in [
+        (
+            &["--profile", "long", "--colmap-option", "bundle_adjuster:BundleAdjustment.max_num_iterations=5"][..],
+            "Mapper.ba_global_max_num_iterations",
+        ),
+        (&["--profile", "global", "--chunk-frames", "30", "--chunk-overlap", "10"][..], "incremental mapper"),
+    ] {
+        let out = common::run_bin(args(&clip.join("images"), &ws3, &py, extra));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{extra:?}: {err}");
+        assert!(err.contains(want), "{extra:?}: {err}");
+        assert!(!ws3.exists(), "{extra:?}");
+    }
 }
 
 /// Copies a workspace's files (not its images) so that a test can rerun in it.

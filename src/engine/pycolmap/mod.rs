@@ -87,10 +87,11 @@ pub async fn prepare(
     let mut stages = plan::stage_options(opts, profile, false, paths, fixed_camera)?;
     report.matcher = Some(stages.matcher);
     // pycolmap's final adjustment of merged chunks takes the mapper's global schedule
-    // (`[mapper]`'s `Mapper.ba_global_*`); `bundle_adjuster`'s own options are 3.8's.
+    // (`[mapper]`'s `Mapper.ba_global_*`); `bundle_adjuster`'s own options are 3.8's. Without
+    // chunking nothing adjusts at the end, and such options change nothing.
     let ba_given = !profile.stage("bundle_adjuster").is_empty()
         || opts.extra_options.iter().any(|(t, _, _)| t == "bundle_adjuster");
-    if ba_given {
+    if ba_given && stages.chunking.is_some() {
         return Err(ReconstructError::Input(format!(
             "--engine pycolmap: profile {} or --colmap-option sets `bundle_adjuster` options, which are COLMAP 3.8's; pycolmap's final adjustment of merged chunks uses the mapper's global schedule (`Mapper.ba_global_max_num_iterations`, `Mapper.ba_global_function_tolerance`, … in `[mapper]`)",
             profile.name
