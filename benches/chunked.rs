@@ -4,7 +4,8 @@
 //! sequential matching once with `fast`'s settings (`--chunk-prepare`), then the mapping stage
 //! alone on copies of that one database:
 //! - `single`: one `colmap mapper` with the method's (egoloc) mapper flags;
-//! - `chunked`: the `long` profile's windows (its `[chunking]`), merge and final BA included;
+//! - `chunked`: the `long` profile's windows (its `[chunking]` and its `[mapper]` schedule in each
+//!   window), merge and final BA included;
 //! - `hier-default`: `colmap hierarchical_mapper` with its defaults (leaves of 500), 2 workers;
 //! - `hier-leaves`: `hierarchical_mapper` with leaves of the chunk size and its overlap.
 //!
@@ -14,7 +15,8 @@
 //! A single mapper longer than `VQ3D_BENCH_SINGLE_LIMIT_S` (default 7200) is stopped and
 //! reported as a lower bound. `VQ3D_BENCH_SKIP` (e.g. `hier-default@1920,single@1920`) leaves
 //! rows out, for a session without the hours the largest size takes. Prints `uptime` before
-//! and after. `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
+//! and after. `VQ3D_BENCH_VARIANTS` adds chunked rows with more mapper options in the windows
+//! (`name:Mapper.opt=value;…`, comma-separated; rows `chunked-name`). `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
 //! matching, single mapper and chunked windows; the `hierarchical_mapper` rows are 3.8's and
 //! left out), in `VQ3D_BENCH_DIR/pycolmap/`.
 
@@ -48,6 +50,10 @@ Mapper.ba_global_max_refinements = 3
 Mapper.ba_global_points_freq = 200000
 "#;
 
+/// A sub-model within this centre RMSE of the truth (after its own similarity) is usable;
+/// the bent ones seen in these clips are 0.3–1 m, the others 2–40 mm.
+const GOOD_MODEL_M: f64 = 0.05;
+
 const EGOLOC_MAPPER: [(&str, &str); 4] = [
     ("Mapper.ba_global_max_num_iterations", "30"),
     ("Mapper.ba_global_images_ratio", "1.4"),
@@ -71,31 +77,53 @@ fn copy_ws(from: &Path, to: &Path) {
 
 struct Row {
     frames: usize,
-    method: &'static str,
+    method: String,
     wall_s: f64,
     lower_bound: bool,
     registered: f64,
     submodels: usize,
     rmse_mm: Option<f64>,
     rmse_pct: Option<f64>,
+    /// Fraction of the clip's frames in sub-models whose own centre RMSE is at most
+    /// `GOOD_MODEL_M`: registered and usable (a bent sub-model counts as registered above).
+    good: f64,
 }
 
 /// A row for the model in `sparse`, mapped in `wall_s`: registered fraction, sub-models and
 /// centre RMSE against the truth.
-fn measured(frames: usize, method: &'static str, wall_s: f64, sparse: &Path, images: &Path, gt: &GroundTruth) -> Row {
+fn measured(frames: usize, method: &str, wall_s: f64, sparse: &Path, images: &Path, gt: &GroundTruth) -> Row {
     let map = map_image_folder(images, 1).unwrap();
     let stats = vq3d_colmap::pipeline::reconstruct::stats::model_stats(sparse, map.frames.len()).unwrap();
     let g = compare_to_ground_truth(sparse, &map, gt).unwrap();
     Row {
         frames,
-        method,
+        method: method.to_string(),
         wall_s,
         lower_bound: false,
         registered: stats.fraction_posed,
         submodels: stats.sub_models.len(),
         rmse_mm: g.centre_rmse.map(|r| r * 1000.0),
         rmse_pct: g.centre_rmse_fraction_of_path.map(|f| f * 100.0),
+        good: good_frames(sparse, &g) as f64 / frames as f64,
     }
+}
+
+/// Distinct frames in the sub-models within `GOOD_MODEL_M` of the truth (3.8's single mapper
+/// lets sub-models share frames, so the per-model counts would count some twice).
+fn good_frames(sparse: &Path, g: &vq3d_colmap::pipeline::reconstruct::ground_truth::GroundTruthStats) -> usize {
+    let good: std::collections::HashSet<&str> = g
+        .sub_models
+        .iter()
+        .filter(|m| m.centre_rmse.is_some_and(|r| r <= GOOD_MODEL_M))
+        .map(|m| m.name.as_str())
+        .collect();
+    let mut names = std::collections::HashSet::new();
+    for (name, rec) in vq3d_colmap::colmap::model::read_sparse(sparse).unwrap() {
+        if good.contains(name.as_str()) {
+            names.extend(rec.images.into_values().map(|im| im.name));
+        }
+    }
+    names.len()
 }
 
 async fn run(opts: ReconstructOptions) -> Result<ReconstructReport, String> {
@@ -132,6 +160,22 @@ async fn main() {
     let skip: Vec<String> =
         std::env::var("VQ3D_BENCH_SKIP").unwrap_or_default().split(',').map(|s| s.trim().to_string()).collect();
     let skipped = |method: &str, n: usize| skip.contains(&format!("{method}@{n}"));
+    // `VQ3D_BENCH_VARIANTS="cheap:Mapper.ba_global_max_refinements=1;Mapper.x=y,other:…"`: more
+    // chunked rows, each with these mapper options on top of `long`'s in every window.
+    let mut chunked_rows: Vec<(String, Vec<(String, String)>)> = vec![("chunked".into(), Vec::new())];
+    for v in std::env::var("VQ3D_BENCH_VARIANTS").unwrap_or_default().split(',').filter(|v| !v.trim().is_empty()) {
+        let (name, opts) =
+            v.split_once(':').unwrap_or_else(|| panic!("VQ3D_BENCH_VARIANTS: {v:?} is not name:Option=value;…"));
+        let opts = opts
+            .split(';')
+            .map(|kv| {
+                let (k, val) =
+                    kv.split_once('=').unwrap_or_else(|| panic!("VQ3D_BENCH_VARIANTS: {kv:?} is not Option=value"));
+                (k.trim().to_string(), val.trim().to_string())
+            })
+            .collect();
+        chunked_rows.push((format!("chunked-{}", name.trim()), opts));
+    }
     let engine = match std::env::var("VQ3D_BENCH_ENGINE").as_deref() {
         Ok("pycolmap") => vq3d_colmap::engine::Engine::Pycolmap,
         Ok("colmap") | Err(_) => vq3d_colmap::engine::Engine::Colmap,
@@ -146,10 +190,14 @@ async fn main() {
     let profile_path = root.join("bench.toml");
     std::fs::write(&profile_path, PROFILE).unwrap();
     let profile = profile_path.display().to_string();
-    let long = Profile::load("long").unwrap().chunking.unwrap();
+    let long_profile = Profile::load("long").unwrap();
+    // The chunked rows map their windows with `long`'s mapper table (the bench profile's is
+    // egoloc's, for the single mapper), then a variant's options on top.
+    let long_mapper: Vec<(String, String)> = long_profile.stage("mapper").to_vec();
+    let long = long_profile.chunking.clone().unwrap();
     let (cf, co, cp) = (long.frames.unwrap(), long.overlap.unwrap(), long.parallel.unwrap());
     println!("chunked mapping bench, engine {}; load before: {}", engine.name(), uptime());
-    println!("long profile: windows of {cf} overlapping by {co}, {cp} at a time");
+    println!("long profile: windows of {cf} overlapping by {co}, {cp} at a time; in each window {long_mapper:?}");
     let mut rows: Vec<Row> = Vec::new();
     for &n in &sizes {
         let clip = root.join(format!("clip{n}"));
@@ -201,13 +249,14 @@ async fn main() {
                     println!("single mapper stopped: {e}");
                     Row {
                         frames: n,
-                        method: "single",
+                        method: "single".into(),
                         wall_s: wall,
                         lower_bound: true,
                         registered: f64::NAN,
                         submodels: 0,
                         rmse_mm: None,
                         rmse_pct: None,
+                        good: f64::NAN,
                     }
                 }
             };
@@ -215,35 +264,45 @@ async fn main() {
             rows.push(row);
         }
 
-        // Chunked (long's defaults).
-        let ws = root.join(format!("chunked{n}"));
-        copy_ws(&prep, &ws);
-        let t0 = Instant::now();
-        let r = run(ReconstructOptions {
-            chunk_frames: Some(cf),
-            chunk_overlap: Some(co),
-            parallel_chunks: Some(cp),
-            ..base(&ws)
-        })
-        .await
-        .unwrap();
-        let wall = t0.elapsed().as_secs_f64();
-        let c = r.chunked.as_ref().unwrap();
-        println!(
-            "  chunked detail: {} windows {:.0} s (sum of mapper walls), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), final BA {:.0} s",
-            c.windows.len(),
-            c.windows_wall_s,
-            c.merge.as_ref().map_or(0.0, |m| m.seconds),
-            c.merge.as_ref().map_or(0, |m| m.pieces),
-            c.merge.as_ref().map_or(0, |m| m.models.len()),
-            c.merge.as_ref().map_or(0, |m| m.tracks_merged),
-            c.merge.as_ref().map_or(0, |m| m.tracks_split),
-            c.merge.as_ref().map_or(0, |m| m.tracks_dropped),
-            c.final_ba_wall_s
-        );
-        let row = measured(n, "chunked", wall, &ws.join("sparse"), &images, &gt);
-        print_row(&row);
-        rows.push(row);
+        // Chunked: long's defaults, then each variant (extra window options) on the same database.
+        for (method, extra) in &chunked_rows {
+            if skipped(method, n) {
+                continue;
+            }
+            let ws = root.join(format!("{method}{n}"));
+            copy_ws(&prep, &ws);
+            let t0 = Instant::now();
+            let r = run(ReconstructOptions {
+                chunk_frames: Some(cf),
+                chunk_overlap: Some(co),
+                parallel_chunks: Some(cp),
+                extra_options: long_mapper
+                    .iter()
+                    .chain(extra)
+                    .map(|(k, v)| ("mapper".to_string(), k.clone(), v.clone()))
+                    .collect(),
+                ..base(&ws)
+            })
+            .await
+            .unwrap();
+            let wall = t0.elapsed().as_secs_f64();
+            let c = r.chunked.as_ref().unwrap();
+            println!(
+                "  {method} detail: {} windows {:.0} s (sum of mapper walls), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), final BA {:.0} s",
+                c.windows.len(),
+                c.windows_wall_s,
+                c.merge.as_ref().map_or(0.0, |m| m.seconds),
+                c.merge.as_ref().map_or(0, |m| m.pieces),
+                c.merge.as_ref().map_or(0, |m| m.models.len()),
+                c.merge.as_ref().map_or(0, |m| m.tracks_merged),
+                c.merge.as_ref().map_or(0, |m| m.tracks_split),
+                c.merge.as_ref().map_or(0, |m| m.tracks_dropped),
+                c.final_ba_wall_s
+            );
+            let row = measured(n, method, wall, &ws.join("sparse"), &images, &gt);
+            print_row(&row);
+            rows.push(row);
+        }
 
         for (method, leaves) in [("hier-default", None), ("hier-leaves", Some((cf, co)))] {
             if skipped(method, n) || pycolmap {
@@ -259,16 +318,19 @@ async fn main() {
         println!("  load after {n} frames: {}", uptime());
     }
 
-    println!("\n| frames | method | mapping wall s | registered | sub-models | centre RMSE mm | % of path |");
-    println!("|---|---|---|---|---|---|---|");
+    println!(
+        "\n| frames | method | mapping wall s | registered | in models ≤ 5 cm | sub-models | centre RMSE mm | % of path |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     for r in &rows {
         println!(
-            "| {} | {} | {}{:.0} | {:.1}% | {} | {} | {} |",
+            "| {} | {} | {}{:.0} | {:.1}% | {:.1}% | {} | {} | {} |",
             r.frames,
             r.method,
             if r.lower_bound { "> " } else { "" },
             r.wall_s,
             100.0 * r.registered,
+            100.0 * r.good,
             r.submodels,
             r.rmse_mm.map_or("-".into(), |v| format!("{v:.1}")),
             r.rmse_pct.map_or("-".into(), |v| format!("{v:.3}"))
@@ -277,32 +339,36 @@ async fn main() {
     let get = |n: usize, m: &str| rows.iter().find(|r| r.frames == n && r.method == m);
     println!();
     for &n in &sizes {
-        let (Some(s), Some(c)) = (get(n, "single"), get(n, "chunked")) else { continue };
+        let Some(s) = get(n, "single") else { continue };
         let hier = [get(n, "hier-default"), get(n, "hier-leaves")]
             .into_iter()
             .flatten()
             .min_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
-        println!(
-            "{n} frames: chunked/single wall {}{:.2} (target ≤ {}), registered {:+.1} points, RMSE ratio {}",
-            if s.lower_bound { "< " } else { "" },
-            c.wall_s / s.wall_s,
-            if n >= 1920 { "0.33" } else { "0.5" },
-            100.0 * (c.registered - s.registered),
-            match (c.rmse_mm, s.rmse_mm) {
-                (Some(a), Some(b)) => format!("{:.2} (target ≤ 1.5)", a / b),
-                _ => "-".into(),
-            }
-        );
-        if let Some(h) = hier {
+        for c in rows.iter().filter(|r| r.frames == n && r.method.starts_with("chunked")) {
             println!(
-                "  vs faster hierarchical ({}): wall {:.2}, RMSE {}",
-                h.method,
-                c.wall_s / h.wall_s,
-                match (c.rmse_mm, h.rmse_mm) {
-                    (Some(a), Some(b)) => format!("{:.2}", a / b),
+                "{n} frames, {}: chunked/single wall {}{:.2} (target ≤ {}), registered {:+.1} points ({:+.1} in models ≤ 5 cm), RMSE ratio {}",
+                c.method,
+                if s.lower_bound { "< " } else { "" },
+                c.wall_s / s.wall_s,
+                if n >= 1920 { "0.33" } else { "0.5" },
+                100.0 * (c.registered - s.registered),
+                100.0 * (c.good - s.good),
+                match (c.rmse_mm, s.rmse_mm) {
+                    (Some(a), Some(b)) => format!("{:.2} (target ≤ 1.5)", a / b),
                     _ => "-".into(),
                 }
             );
+            if let Some(h) = hier {
+                println!(
+                    "  vs faster hierarchical ({}): wall {:.2}, RMSE {}",
+                    h.method,
+                    c.wall_s / h.wall_s,
+                    match (c.rmse_mm, h.rmse_mm) {
+                        (Some(a), Some(b)) => format!("{:.2}", a / b),
+                        _ => "-".into(),
+                    }
+                );
+            }
         }
     }
     for w in sizes.windows(2) {
@@ -315,12 +381,13 @@ async fn main() {
 
 fn print_row(r: &Row) {
     println!(
-        "  {:>5} {:<13} {}{:>7.0} s  registered {:>5.1}%  sub-models {}  RMSE {} mm ({} % of path)  load {}",
+        "  {:>5} {:<13} {}{:>7.0} s  registered {:>5.1}% ({:.1}% in models ≤ 5 cm)  sub-models {}  RMSE {} mm ({} % of path)  load {}",
         r.frames,
         r.method,
         if r.lower_bound { ">" } else { " " },
         r.wall_s,
         100.0 * r.registered,
+        100.0 * r.good,
         r.submodels,
         r.rmse_mm.map_or("-".into(), |v| format!("{v:.1}")),
         r.rmse_pct.map_or("-".into(), |v| format!("{v:.3}")),

@@ -386,8 +386,16 @@ fn a_subset_of_a_newer_schema_copies_its_extra_tables() {
     c.execute_batch("INSERT INTO rigs VALUES (1); INSERT INTO frames VALUES (7);").unwrap();
     drop(c);
     let dst = tmp.path().join("w.db");
+    // Files left by an earlier window's mapper: a stale WAL must not be replayed into the new copy.
+    for ext in ["-wal", "-shm", "-journal"] {
+        std::fs::write(format!("{}{ext}", dst.display()), b"stale").unwrap();
+    }
     let n = write_subset(&src, &dst, &["a.jpg".into(), "b.jpg".into()]).unwrap();
     assert_eq!((n.images, n.keypoints, n.two_view_geometries), (2, 2, 1));
+    for ext in ["-wal", "-shm", "-journal"] {
+        let p = format!("{}{ext}", dst.display());
+        assert!(std::fs::read(&p).map_or(true, |b| b != b"stale"), "{p} was left as it was");
+    }
     let sub = Database::open(&dst).unwrap();
     assert_eq!(sub.user_version(), 3120);
     assert_eq!(sub.cameras().unwrap()[&1].params, vec![300.0, 320.0, 240.0, 0.1, 0.01]);
@@ -398,4 +406,21 @@ fn a_subset_of_a_newer_schema_copies_its_extra_tables() {
     // The extra column of `images` is kept.
     let frame: i64 = c.query_row("SELECT frame_id FROM images WHERE name = 'b.jpg'", [], |r| r.get(0)).unwrap();
     assert_eq!(frame, 7);
+}
+
+/// Removing a database with its SQLite side files: missing ones are fine; one that cannot be
+/// removed is named in the error.
+#[test]
+fn database_files_are_removed_with_their_side_files() {
+    use vq3d_colmap::colmap::database::remove_database_files;
+    let tmp = tempfile::tempdir().unwrap();
+    let db = tmp.path().join("window.db");
+    std::fs::write(&db, b"db").unwrap();
+    std::fs::write(tmp.path().join("window.db-wal"), b"wal").unwrap();
+    remove_database_files(&db).unwrap();
+    assert_eq!(std::fs::read_dir(tmp.path()).unwrap().count(), 0);
+    remove_database_files(&db).unwrap();
+    std::fs::create_dir(tmp.path().join("window.db-shm")).unwrap();
+    let (p, _) = remove_database_files(&db).unwrap_err();
+    assert_eq!(p, tmp.path().join("window.db-shm"));
 }

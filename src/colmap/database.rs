@@ -621,6 +621,21 @@ const PER_IMAGE: [&str; 3] = ["images", "keypoints", "descriptors"];
 const PER_PAIR: [&str; 2] = ["matches", "two_view_geometries"];
 const LEFT_EMPTY: [&str; 2] = ["descriptors", "matches"];
 
+/// Deletes a database file and the files SQLite keeps beside it (`-wal`, `-shm`, `-journal`),
+/// those that exist: a stale WAL next to a new file would be replayed into it. The error names
+/// the file that could not be removed.
+pub fn remove_database_files(path: &Path) -> Result<(), (PathBuf, std::io::Error)> {
+    for ext in ["", "-wal", "-shm", "-journal"] {
+        let p = PathBuf::from(format!("{}{ext}", path.display()));
+        match std::fs::remove_file(&p) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err((p, e)),
+        }
+    }
+    Ok(())
+}
+
 /// Writes into `dst` (replaced) a database with `src`'s schema (tables, indexes, `user_version`,
 /// whatever COLMAP version wrote it) holding only the images named in `names`, their keypoints,
 /// and the two-view geometries between two of them: a chunked window's own database, which its
@@ -636,18 +651,13 @@ pub fn write_subset(src: &Path, dst: &Path, names: &[String]) -> Result<SubsetCo
         ids.push(*id);
     }
     drop(db);
-    for ext in ["", "-wal", "-shm", "-journal"] {
-        let p = PathBuf::from(format!("{}{ext}", dst.display()));
-        if p.exists() {
-            std::fs::remove_file(&p).map_err(|e| DatabaseError::Open {
-                path: p.clone(),
-                source: rusqlite::Error::SqliteFailure(
-                    rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_CANTOPEN),
-                    Some(format!("cannot remove: {e}")),
-                ),
-            })?;
-        }
-    }
+    remove_database_files(dst).map_err(|(p, e)| DatabaseError::Open {
+        path: p,
+        source: rusqlite::Error::SqliteFailure(
+            rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_CANTOPEN),
+            Some(format!("cannot remove: {e}")),
+        ),
+    })?;
     let sql = |what: &str| {
         let what = what.to_string();
         move |source| DatabaseError::Sql { path: dst.to_path_buf(), what: what.clone(), source }

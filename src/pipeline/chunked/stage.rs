@@ -396,8 +396,10 @@ pub async fn map_window(
             std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
         }
     }
-    for ext in ["", "-wal", "-shm", "-journal"] {
-        let _ = std::fs::remove_file(format!("{}{ext}", window_db.display()));
+    // The window's model is safe in staging; a copy left behind only costs disk, so it is
+    // reported and the window still counts as done.
+    if let Err((p, e)) = crate::colmap::database::remove_database_files(&window_db) {
+        tracing::warn!("window {}: cannot remove {}: {e}", w.index, p.display());
     }
     if sparse.exists() {
         std::fs::remove_dir_all(&sparse).map_err(ws_err(&sparse))?;
