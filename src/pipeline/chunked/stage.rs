@@ -10,6 +10,7 @@
 //! the workspace manifest records it, so that Slurm array tasks mapping different windows of
 //! one workspace at the same time never write the same file.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -559,9 +560,21 @@ pub fn missing_windows(stage: &ChunkedStage) -> Vec<Window> {
 
 /// Reads the windows' sub-models as merge pieces.
 pub fn read_pieces(stage: &ChunkedStage, windows: &[WindowReport]) -> Result<Vec<Piece>, ReconstructError> {
+    let frame_of: HashMap<&str, usize> = stage.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
     let mut pieces = Vec::new();
     for r in windows {
-        for (sub, m) in read_window(stage, r)? {
+        for (sub, mut m) in read_window(stage, r)? {
+            let jumps = super::continuity::jumping_frames(&m, &frame_of);
+            if !jumps.is_empty() {
+                let names: Vec<&str> = jumps.iter().map(|id| m.images[id].name.as_str()).collect();
+                tracing::warn!(
+                    "chunks: window {} sub-model {sub}: dropped {} frame(s) lying far off their neighbours: {}",
+                    r.index,
+                    jumps.len(),
+                    names.join(", ")
+                );
+                super::continuity::remove_images(&mut m, &jumps);
+            }
             pieces.push(Piece { window: r.index, sub, model: m });
         }
     }
