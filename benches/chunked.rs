@@ -16,7 +16,8 @@
 //! reported as a lower bound. `VQ3D_BENCH_SKIP` (e.g. `hier-default@1920,single@1920`) leaves
 //! rows out, for a session without the hours the largest size takes. Prints `uptime` before
 //! and after. `VQ3D_BENCH_VARIANTS` adds chunked rows with more mapper options in the windows
-//! (`name:Mapper.opt=value;…`, comma-separated; rows `chunked-name`). `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
+//! (`name:Mapper.opt=value;…`, comma-separated; rows `chunked-name`; `register_leftovers=false`
+//! turns leftover registration off, e.g. `noleft:register_leftovers=false`). `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
 //! matching, single mapper and chunked windows; the `hierarchical_mapper` rows are 3.8's and
 //! left out), in `VQ3D_BENCH_DIR/pycolmap/`.
 
@@ -272,13 +273,16 @@ async fn main() {
             let ws = root.join(format!("{method}{n}"));
             copy_ws(&prep, &ws);
             let t0 = Instant::now();
+            // `register_leftovers=false` in a variant is the chunking switch, not a mapper option.
+            let no_leftovers = extra.iter().any(|(k, v)| k == "register_leftovers" && v == "false");
             let r = run(ReconstructOptions {
                 chunk_frames: Some(cf),
                 chunk_overlap: Some(co),
                 parallel_chunks: Some(cp),
+                no_register_leftovers: no_leftovers,
                 extra_options: long_mapper
                     .iter()
-                    .chain(extra)
+                    .chain(extra.iter().filter(|(k, _)| k != "register_leftovers"))
                     .map(|(k, v)| ("mapper".to_string(), k.clone(), v.clone()))
                     .collect(),
                 ..base(&ws)
@@ -287,8 +291,11 @@ async fn main() {
             .unwrap();
             let wall = t0.elapsed().as_secs_f64();
             let c = r.chunked.as_ref().unwrap();
+            let left = |f: fn(&vq3d_colmap::pipeline::chunked::leftovers::LeftoverReport) -> usize| {
+                c.leftovers.iter().map(f).sum::<usize>()
+            };
             println!(
-                "  {method} detail: {} windows {:.0} s (sum of mapper walls), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), final BA {:.0} s",
+                "  {method} detail: {} windows {:.0} s (sum of mapper walls), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps), final BA {:.0} s",
                 c.windows.len(),
                 c.windows_wall_s,
                 c.merge.as_ref().map_or(0.0, |m| m.seconds),
@@ -297,6 +304,10 @@ async fn main() {
                 c.merge.as_ref().map_or(0, |m| m.tracks_merged),
                 c.merge.as_ref().map_or(0, |m| m.tracks_split),
                 c.merge.as_ref().map_or(0, |m| m.tracks_dropped),
+                left(|l| l.registered),
+                left(|l| l.candidates),
+                c.leftovers.iter().map(|l| l.wall_s).sum::<f64>(),
+                left(|l| l.dropped.len()),
                 c.final_ba_wall_s
             );
             let row = measured(n, method, wall, &ws.join("sparse"), &images, &gt);

@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use vq3d_colmap::colmap::model::read_sparse;
+use vq3d_colmap::colmap::model::{read_sparse, write_model_bin};
+use vq3d_colmap::pipeline::chunked::continuity::remove_images;
 use vq3d_colmap::pipeline::chunked::merge::{keypoints_in_two_tracks, max_reprojection_error};
 use vq3d_colmap::pipeline::reconstruct::ReconstructReport;
 
@@ -58,7 +59,9 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     let prep = common::prepared("chunk240-prepared-t1-cam", &images, &[CUT240, &["--threads", "1"]].concat());
     let tmp = tempfile::tempdir().unwrap();
     let (_, single) = run_on_copy(&prep, tmp.path(), "single", &images, &gt, &[]);
-    let (ws, chunked) = run_on_copy(&prep, tmp.path(), "chunked", &images, &gt, CUT240);
+    // Leftover registration off here: it is run below, on frames taken out of a window.
+    let (ws, chunked) =
+        run_on_copy(&prep, tmp.path(), "chunked", &images, &gt, &[CUT240, &["--no-register-leftovers"]].concat());
 
     let c = chunked.chunked.as_ref().expect("report.json has `chunked`");
     assert_eq!(c.windows.len(), 4);
@@ -131,6 +134,93 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
         let worst = max_reprojection_error(&model).unwrap();
         assert!(worst <= 4.0, "sub-model {name}: an observation reprojects {worst:.2} px from its point");
     }
+    leftover_frames_are_registered_into_the_merged_model(&ws, &images, &clip, &chunked);
+}
+
+/// Frames 90-109 lie in window 1 alone: taken out of its sub-models, as if its mapper had not
+/// registered them, the merge leaves them out, and leftover registration (on by default) puts
+/// them back into the merged model where the truth has them. The windows are reused: only the
+/// merge runs again, as the option is part of its fingerprint.
+fn leftover_frames_are_registered_into_the_merged_model(
+    ws: &Path,
+    images: &Path,
+    clip: &Path,
+    before: &ReconstructReport,
+) {
+    let gap = 90..110;
+    let window1 = ws.join("chunks/001/sparse");
+    let mut removed = 0;
+    for (name, mut model) in read_sparse(&window1).unwrap() {
+        let ids: Vec<u32> =
+            model.images.values().filter(|im| gap.contains(&frame_index(&im.name))).map(|im| im.id).collect();
+        removed += ids.len();
+        remove_images(&mut model, &ids);
+        write_model_bin(&model, &window1.join(&name)).unwrap();
+    }
+    assert!(removed >= 18, "window 1 registered only {removed} of frames 90-109: no test of leftovers");
+    let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+    a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
+    a.extend(["--ground-truth".into(), clip.join("gt/sparse/0").display().to_string(), "--no-progress".into()]);
+    a.extend(CUT240.iter().map(|s| s.to_string()));
+    common::run_ok(a);
+    let r = ReconstructReport::read(&ws.join("report.json")).unwrap();
+    let c = r.chunked.as_ref().unwrap();
+    assert!(c.windows.iter().all(|w| w.reused), "only the merge runs again: {:#?}", c.windows);
+    let m = r.model.as_ref().unwrap();
+    let b = before.model.as_ref().unwrap();
+    let candidates: usize = c.leftovers.iter().map(|l| l.candidates).sum();
+    let registered: usize = c.leftovers.iter().map(|l| l.registered).sum();
+    eprintln!("leftovers: {:#?}", c.leftovers);
+    assert!(candidates >= removed, "{removed} frames taken out, {candidates} candidates");
+    assert!(c.leftovers.iter().all(|l| l.error.is_none()), "{:#?}", c.leftovers);
+    // Every frame taken out comes back (the others the windows left out may too).
+    let final_models = read_sparse(&ws.join("sparse")).unwrap();
+    let back = final_models
+        .iter()
+        .flat_map(|(_, m)| m.images.values())
+        .filter(|im| gap.contains(&frame_index(&im.name)))
+        .count();
+    assert_eq!(back, removed, "{registered} leftover frames registered");
+    assert!(m.registered_total >= b.registered_total, "{} after, {} before", m.registered_total, b.registered_total);
+    for (name, model) in &final_models {
+        assert_eq!(keypoints_in_two_tracks(model), 0, "sub-model {name}");
+        assert!(max_reprojection_error(model).unwrap() <= 4.0, "sub-model {name}");
+    }
+    // Where the truth has them: each within 1% of the path after the similarity of its
+    // sub-model (the windows' own frames are 0.1-0.4% off overall).
+    let csv_path = ws.join("leftovers.csv");
+    common::run_ok(vec![
+        "compare".into(),
+        clip.join("gt/poses.json").display().to_string(),
+        ws.join("sparse").display().to_string(),
+        "--per-frame".into(),
+        csv_path.display().to_string(),
+    ]);
+    let path_len = r.ground_truth.as_ref().unwrap().path_length;
+    let mut rd = csv::Reader::from_path(&csv_path).unwrap();
+    let h = rd.headers().unwrap().clone();
+    let col = |n: &str| h.iter().position(|x| x == n).unwrap();
+    let (name_c, err_c) = (col("name"), col("position_error"));
+    let (mut seen, mut worst) = (0, 0.0f64);
+    for row in rd.records() {
+        let row = row.unwrap();
+        if !gap.contains(&frame_index(&row[name_c])) || row[err_c].is_empty() {
+            continue;
+        }
+        let e: f64 = row[err_c].parse().unwrap();
+        assert!(
+            e <= 0.01 * path_len,
+            "{}: {e:.3} m from the truth ({:.2}% of the path)",
+            &row[name_c],
+            100.0 * e / path_len
+        );
+        seen += 1;
+        worst = worst.max(e);
+    }
+    eprintln!("leftover frames: worst {worst:.4} m from the truth ({:.3}% of the path)", 100.0 * worst / path_len);
+    assert_eq!(seen, removed, "compare matched {seen} of the {removed} frames");
+    let frac = r.ground_truth.as_ref().unwrap().centre_rmse_fraction_of_path.unwrap();
+    assert!(frac <= 0.005, "centre RMSE {:.3}% of the path after leftovers", 100.0 * frac);
 }
 
 #[test]

@@ -90,6 +90,10 @@ pub struct ReconstructArgs {
     /// windows after the first with the first window's camera.
     #[arg(long)]
     pub chunk_own_cameras: bool,
+    /// Chunked mapping: do not register the frames no window placed into the merged models
+    /// (`colmap image_registrator` and `point_triangulator` rounds before the final adjustment).
+    #[arg(long)]
+    pub no_register_leftovers: bool,
     /// Cluster runs, step 1: frames, features and matching only; prints the number of windows
     /// (`windows N`) for the array of --only-chunk tasks.
     #[arg(long, conflicts_with_all = ["only_chunk", "chunk_merge"])]
@@ -161,6 +165,7 @@ impl ReconstructArgs {
             parallel_chunks: self.parallel_chunks,
             no_final_ba: self.no_final_ba,
             chunk_own_cameras: self.chunk_own_cameras,
+            no_register_leftovers: self.no_register_leftovers,
             chunk_step: match (self.chunk_prepare, self.only_chunk, self.chunk_merge) {
                 (true, _, _) => ChunkStep::Prepare,
                 (_, Some(i), _) => ChunkStep::Window(i),
@@ -270,6 +275,9 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     if opts.chunk_own_cameras {
         a.push("--chunk-own-cameras".into());
     }
+    if opts.no_register_leftovers {
+        a.push("--no-register-leftovers".into());
+    }
     if !opts.progress {
         a.push("--no-progress".into());
     }
@@ -378,6 +386,7 @@ mod tests {
             parallel_chunks: Some(3),
             no_final_ba: true,
             chunk_own_cameras: true,
+            no_register_leftovers: true,
             chunk_step: ChunkStep::Window(2),
             ..Default::default()
         };

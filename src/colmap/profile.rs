@@ -105,6 +105,7 @@ pub struct ChunkingTable {
     pub min_shared: Option<usize>,
     pub final_ba: Option<bool>,
     pub shared_camera: Option<bool>,
+    pub register_leftovers: Option<bool>,
 }
 
 impl ChunkingTable {
@@ -123,17 +124,17 @@ impl ChunkingTable {
                 "overlap" => c.overlap = Some(count()?),
                 "parallel" => c.parallel = Some(count()?),
                 "min_shared" => c.min_shared = Some(count()?),
-                "final_ba" | "shared_camera" => {
+                "final_ba" | "shared_camera" | "register_leftovers" => {
                     let b = v.as_bool().ok_or_else(|| format!("[chunking] `{k}` must be true or false, not {v}"))?;
-                    if k == "final_ba" {
-                        c.final_ba = Some(b);
-                    } else {
-                        c.shared_camera = Some(b);
+                    match k.as_str() {
+                        "final_ba" => c.final_ba = Some(b),
+                        "shared_camera" => c.shared_camera = Some(b),
+                        _ => c.register_leftovers = Some(b),
                     }
                 }
                 other => {
                     return Err(format!(
-                        "[chunking] has no key `{other}` (keys: frames, overlap, parallel, min_shared, final_ba, shared_camera)"
+                        "[chunking] has no key `{other}` (keys: frames, overlap, parallel, min_shared, final_ba, shared_camera, register_leftovers)"
                     ));
                 }
             }

@@ -65,13 +65,7 @@ pub fn remove_images(model: &mut Reconstruction, ids: &[u32]) -> usize {
     let short: Vec<u64> = model.points3d.iter().filter(|(_, p)| p.track.len() < 2).map(|(k, _)| *k).collect();
     for k in &short {
         let p = model.points3d.remove(k).expect("listed above");
-        for t in &p.track {
-            if let Some(q) =
-                model.images.get_mut(&t.image_id).and_then(|im| im.points2d.get_mut(t.point2d_idx as usize))
-            {
-                q.point3d_id = INVALID_POINT3D_ID;
-            }
-        }
+        super::merge::unlink_keypoints(model, &p.track);
     }
     short.len()
 }

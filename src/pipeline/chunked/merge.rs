@@ -699,6 +699,17 @@ pub fn observation_error(model: &Reconstruction, xyz: &Vector3<f64>, t: &TrackEl
     Some((cam.project(&im.cam_from_world.transform_point(xyz))? - xy).norm())
 }
 
+/// Clears the `point3d_id` of each keypoint in `track` (observations taken out of a point's
+/// track, or the rest of a point removed): a keypoint must not name a point that no longer
+/// lists it.
+pub fn unlink_keypoints(model: &mut Reconstruction, track: &[TrackElement]) {
+    for t in track {
+        if let Some(q) = model.images.get_mut(&t.image_id).and_then(|im| im.points2d.get_mut(t.point2d_idx as usize)) {
+            q.point3d_id = INVALID_POINT3D_ID;
+        }
+    }
+}
+
 /// Drops every observation that reprojects farther than `max_error` pixels (or behind its
 /// camera), and points left with fewer than two: the final check after bundle adjustment.
 /// Returns (observations dropped, points dropped).
@@ -720,21 +731,9 @@ pub fn filter_observations(model: &mut Reconstruction, max_error: f64) -> (usize
             }
         }
         let removed: Vec<TrackElement> = p.track.iter().filter(|t| !keep.contains(t)).copied().collect();
-        for t in &removed {
-            if let Some(q) =
-                model.images.get_mut(&t.image_id).and_then(|im| im.points2d.get_mut(t.point2d_idx as usize))
-            {
-                q.point3d_id = INVALID_POINT3D_ID;
-            }
-        }
+        unlink_keypoints(model, &removed);
         if keep.len() < 2 {
-            for t in &keep {
-                if let Some(q) =
-                    model.images.get_mut(&t.image_id).and_then(|im| im.points2d.get_mut(t.point2d_idx as usize))
-                {
-                    q.point3d_id = INVALID_POINT3D_ID;
-                }
-            }
+            unlink_keypoints(model, &keep);
             obs += keep.len();
             model.points3d.remove(&id);
             pts += 1;

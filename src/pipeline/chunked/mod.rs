@@ -9,12 +9,14 @@
 //! global bundle adjustments), so many small mappers and one final adjustment cost far less
 //! than one mapper over a 2,400-frame clip.
 //!
-//! [`windows`] cuts the order; [`continuity`] drops frames a window misplaced; `stage` runs
+//! [`windows`] cuts the order; [`continuity`] drops frames a window misplaced; [`leftovers`]
+//! registers the frames no window placed into the merged models; `stage` runs
 //! windows, merge and adjustment inside
 //! `reconstruct` (resumable per window, also one window at a time for a Slurm array).
 
 pub mod camera;
 pub mod continuity;
+pub mod leftovers;
 pub mod merge;
 pub mod stage;
 pub mod windows;

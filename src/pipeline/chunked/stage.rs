@@ -17,6 +17,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use super::camera::{self, SharedCamera};
+use super::leftovers::{self, LeftoverReport};
 use super::merge::{self, MergeOptions, MergeReport, Piece};
 use super::windows::{ChunkOptions, Window};
 use crate::colmap::model::{self, Reconstruction};
@@ -75,10 +76,25 @@ pub struct ChunkedReport {
     pub windows_wall_s: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub merge: Option<MergeReport>,
+    /// Frames a window's sub-model placed far off their neighbours, removed before the merge
+    /// ([`super::continuity`]).
+    #[serde(default)]
+    pub continuity_dropped: Vec<ContinuityDrop>,
+    /// Leftover frames registered into each merged model ([`super::leftovers`]).
+    #[serde(default)]
+    pub leftovers: Vec<LeftoverReport>,
     pub final_ba: Vec<BundleAdjustmentReport>,
     pub final_ba_wall_s: f64,
     /// Windows, merge and adjustment: the chunked counterpart of the mapper's wall time.
     pub wall_s: f64,
+}
+
+/// Frames removed from one window's sub-model by the continuity check.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ContinuityDrop {
+    pub window: usize,
+    pub sub_model: String,
+    pub frames: Vec<String>,
 }
 
 /// What maps the windows and adjusts the merged models. Either way a window maps over its own
@@ -207,7 +223,7 @@ impl ChunkedStage {
         (self.threads / self.chunk.parallel.max(1)).max(1)
     }
 
-    fn db(&self) -> PathBuf {
+    pub(crate) fn db(&self) -> PathBuf {
         get_option(&self.mapper_options, "database_path")
             .map(PathBuf::from)
             .unwrap_or_else(|| self.ws.join("database.db"))
@@ -558,15 +574,20 @@ pub fn missing_windows(stage: &ChunkedStage) -> Vec<Window> {
     stage.windows().into_iter().filter(|w| stage.done(w).is_none()).collect()
 }
 
-/// Reads the windows' sub-models as merge pieces.
-pub fn read_pieces(stage: &ChunkedStage, windows: &[WindowReport]) -> Result<Vec<Piece>, ReconstructError> {
+/// Reads the windows' sub-models as merge pieces, each without the frames the continuity check
+/// drops (returned too).
+pub fn read_pieces(
+    stage: &ChunkedStage,
+    windows: &[WindowReport],
+) -> Result<(Vec<Piece>, Vec<ContinuityDrop>), ReconstructError> {
     let frame_of: HashMap<&str, usize> = stage.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
     let mut pieces = Vec::new();
+    let mut drops = Vec::new();
     for r in windows {
         for (sub, mut m) in read_window(stage, r)? {
             let jumps = super::continuity::jumping_frames(&m, &frame_of);
             if !jumps.is_empty() {
-                let names: Vec<&str> = jumps.iter().map(|id| m.images[id].name.as_str()).collect();
+                let names: Vec<String> = jumps.iter().map(|id| m.images[id].name.clone()).collect();
                 tracing::warn!(
                     "chunks: window {} sub-model {sub}: dropped {} frame(s) lying far off their neighbours: {}",
                     r.index,
@@ -574,11 +595,12 @@ pub fn read_pieces(stage: &ChunkedStage, windows: &[WindowReport]) -> Result<Vec
                     names.join(", ")
                 );
                 super::continuity::remove_images(&mut m, &jumps);
+                drops.push(ContinuityDrop { window: r.index, sub_model: sub.clone(), frames: names });
             }
             pieces.push(Piece { window: r.index, sub, model: m });
         }
     }
-    Ok(pieces)
+    Ok((pieces, drops))
 }
 
 /// The merge and the final bundle adjustments: writes the models into `out/0..k`.
@@ -590,7 +612,8 @@ pub async fn merge_and_adjust(
     cancel: &mut Cancel,
     report: &mut ChunkedReport,
 ) -> Result<(), ReconstructError> {
-    let pieces = read_pieces(stage, windows)?;
+    let (pieces, drops) = read_pieces(stage, windows)?;
+    report.continuity_dropped = drops;
     if pieces.is_empty() {
         return Err(stage_err(format!("none of the {} windows registered any frame", windows.len())));
     }
@@ -612,16 +635,38 @@ pub async fn merge_and_adjust(
     report.merge = Some(mreport);
     std::fs::create_dir_all(out).map_err(ws_err(out))?;
     let logs = stage.ws.join("logs");
-    for (k, m) in models.iter().enumerate() {
+    let candidates = match stage.engine {
+        WindowEngine::Colmap if stage.chunk.register_leftovers => {
+            leftovers::candidates(&models, &stage.names, stage.chunk.frames)
+        }
+        WindowEngine::Pycolmap { .. } if stage.chunk.register_leftovers => {
+            tracing::info!("chunks: leftover frames are registered on the colmap engine only");
+            vec![Vec::new(); models.len()]
+        }
+        _ => vec![Vec::new(); models.len()],
+    };
+    report.leftovers.clear();
+    for (k, merged) in models.into_iter().enumerate() {
         let dst = out.join(k.to_string());
+        let mut src = staging.join("merged").join(k.to_string());
+        model::write_model_bin(&merged, &src).map_err(|e| stage_err(e.to_string()))?;
+        let m = if candidates[k].is_empty() {
+            merged
+        } else {
+            let dir = staging.join("leftovers").join(k.to_string());
+            let (extended, r) = leftovers::register(stage, k, &src, &candidates[k], &dir, cancel).await?;
+            report.leftovers.push(r);
+            src = staging.join("extended").join(k.to_string());
+            model::write_model_bin(&extended, &src).map_err(|e| stage_err(e.to_string()))?;
+            extended
+        };
+        let m = &m;
         if !stage.chunk.final_ba {
             let mut m = m.clone();
             merge::filter_observations(&mut m, max_err);
             model::write_model_bin(&m, &dst).map_err(|e| stage_err(e.to_string()))?;
             continue;
         }
-        let src = staging.join("merged").join(k.to_string());
-        model::write_model_bin(m, &src).map_err(|e| stage_err(e.to_string()))?;
         std::fs::create_dir_all(&dst).map_err(ws_err(&dst))?;
         let mut options = match stage.engine {
             WindowEngine::Colmap => stage.ba_options.clone(),

@@ -20,6 +20,10 @@ pub struct ChunkOptions {
     /// `stage::SharedCamera`); off, each window refines its own intrinsics.
     #[serde(default = "yes")]
     pub shared_camera: bool,
+    /// Register the frames no window placed into the nearest merged model before its final
+    /// adjustment (`super::leftovers`).
+    #[serde(default = "yes")]
+    pub register_leftovers: bool,
 }
 
 fn yes() -> bool {
@@ -28,7 +32,15 @@ fn yes() -> bool {
 
 impl Default for ChunkOptions {
     fn default() -> Self {
-        Self { frames: 120, overlap: 30, parallel: 2, min_shared: 5, final_ba: true, shared_camera: true }
+        Self {
+            frames: 120,
+            overlap: 30,
+            parallel: 2,
+            min_shared: 5,
+            final_ba: true,
+            shared_camera: true,
+            register_leftovers: true,
+        }
     }
 }
 

@@ -65,6 +65,10 @@ pub struct ReconstructOptions {
     /// Chunked mapping: every window refines its own intrinsics (no shared camera).
     #[serde(default)]
     pub chunk_own_cameras: bool,
+    /// Chunked mapping: leave the frames no window registered out of the merged models instead
+    /// of registering them into the nearest one.
+    #[serde(default)]
+    pub no_register_leftovers: bool,
     /// Which part of a chunked run this call does (all of it, or one step of a cluster run).
     #[serde(default)]
     pub chunk_step: ChunkStep,
@@ -118,6 +122,7 @@ impl Default for ReconstructOptions {
             parallel_chunks: None,
             no_final_ba: false,
             chunk_own_cameras: false,
+            no_register_leftovers: false,
             chunk_step: ChunkStep::All,
             timeout: None,
             extra_options: Vec::new(),
@@ -176,6 +181,7 @@ pub fn resolve_chunking(
         min_shared: t.min_shared.unwrap_or(d.min_shared),
         final_ba: !opts.no_final_ba && t.final_ba.unwrap_or(d.final_ba),
         shared_camera: !opts.chunk_own_cameras && t.shared_camera.unwrap_or(d.shared_camera),
+        register_leftovers: !opts.no_register_leftovers && t.register_leftovers.unwrap_or(d.register_leftovers),
     };
     c.validate().map_err(ReconstructError::Input)?;
     Ok(Some(c))

@@ -305,7 +305,8 @@ impl ChunkedPlan {
     pub fn new(fingerprint: String, c: Chunking, engine: WindowEngine) -> (Self, String) {
         let mut f = Fingerprint::new("chunked");
         let o = &c.options;
-        f.field(&fingerprint).field(&format!("{} {} {} {}", o.frames, o.overlap, o.min_shared, o.final_ba));
+        f.field(&fingerprint)
+            .field(&format!("{} {} {} {} {}", o.frames, o.overlap, o.min_shared, o.final_ba, o.register_leftovers));
         for (k, v) in &c.ba_options {
             f.field(k).field(v);
         }

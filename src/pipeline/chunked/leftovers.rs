@@ -1,0 +1,263 @@
+//! Registering the frames no window placed into the merged models, before their final
+//! adjustment. A window that starts inside a head turn in place has no image pair with the
+//! parallax to start a model from (COLMAP 3.8 prints `No good initial image pair found`), so
+//! its frames end up in no model, although the merged model next to them has already
+//! triangulated much of what they see: on the 1,920-frame bench clip 119 frames were left so,
+//! in three stretches of 26–65 frames.
+//!
+//! Each leftover frame goes to the merged model with the nearest frame in clip order (at most a
+//! window's length away). For each model with candidates, rounds of `colmap image_registrator`
+//! (PnP against the model's points, no triangulation) and `colmap point_triangulator` (new
+//! points from the poses now known, a points-only adjustment) run over a database of the
+//! model's frames and its candidates ([`crate::colmap::database::write_subset`]), until a round
+//! registers nothing. Nothing here moves a pose the windows found; the final `bundle_adjuster`
+//! refines old and new together. A newly registered frame that the continuity check
+//! ([`super::continuity`]) finds far off its neighbours is removed again.
+
+use std::collections::{HashMap, HashSet};
+use std::path::Path;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::stage::ChunkedStage;
+use crate::colmap::model::{self, Reconstruction};
+use crate::colmap::profile::{get_option, set_option};
+use crate::colmap::runner::{self, ProgressKind, RunnerError, StageCommand};
+use crate::pipeline::reconstruct::ReconstructError;
+use crate::process::Cancel;
+
+/// Rounds of registration and triangulation per model at most (each round reaches the frames
+/// that see the points the round before triangulated).
+pub const MAX_ROUNDS: usize = 4;
+
+/// What registering leftover frames did for one merged model (`report.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LeftoverReport {
+    pub model: usize,
+    /// Frames in no model whose nearest model in clip order is this one.
+    pub candidates: usize,
+    /// Of those, registered and kept.
+    pub registered: usize,
+    /// Registered, then removed again by the continuity check (frame names).
+    pub dropped: Vec<String>,
+    pub rounds: usize,
+    pub wall_s: f64,
+    /// Why the rounds stopped early, when a COLMAP command failed (the model stays as the
+    /// merge left it, with the rounds that succeeded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// For each model, the clip frames (indices into `names`) in no model whose nearest registered
+/// frame in clip order belongs to it, at most `max_gap` frames away; a tie goes to the model with
+/// more frames.
+pub fn candidates(models: &[Reconstruction], names: &[String], max_gap: usize) -> Vec<Vec<usize>> {
+    let frame_of: HashMap<&str, usize> = names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
+    // owner[f]: the model holding frame f (the merge gives a frame one model at most).
+    let mut owner: Vec<Option<usize>> = vec![None; names.len()];
+    for (k, m) in models.iter().enumerate() {
+        for im in m.images.values() {
+            if let Some(&f) = frame_of.get(im.name.as_str()) {
+                owner[f].get_or_insert(k);
+            }
+        }
+    }
+    let mut out = vec![Vec::new(); models.len()];
+    for f in (0..names.len()).filter(|&f| owner[f].is_none()) {
+        let before = (0..f).rev().find_map(|g| owner[g].map(|k| (f - g, k)));
+        let after = (f + 1..names.len()).find_map(|g| owner[g].map(|k| (g - f, k)));
+        let best = match (before, after) {
+            (Some(b), Some(a)) if a.0 < b.0 || (a.0 == b.0 && models[a.1].images.len() > models[b.1].images.len()) => {
+                Some(a)
+            }
+            (Some(b), _) => Some(b),
+            (None, a) => a,
+        };
+        if let Some((_, k)) = best.filter(|(gap, _)| *gap <= max_gap) {
+            out[k].push(f);
+        }
+    }
+    out
+}
+
+/// Registers `candidates` (indices into the stage's frame names) into merged model `k`, whose
+/// files are in `src`; works in `dir` and returns the extended model. A failed COLMAP command
+/// ends the rounds with the model as the last good round left it (the error in the report);
+/// cancelling stops the run.
+pub async fn register(
+    stage: &ChunkedStage,
+    k: usize,
+    src: &Path,
+    candidates: &[usize],
+    dir: &Path,
+    cancel: &mut Cancel,
+) -> Result<(Reconstruction, LeftoverReport), ReconstructError> {
+    let t0 = Instant::now();
+    let err = |m: String| ReconstructError::Stage { stage: "mapper".into(), message: m };
+    let mut model = model::read_model(src).map_err(|e| err(format!("merged model {k}: {e}")))?;
+    let mut report = LeftoverReport { model: k, candidates: candidates.len(), ..Default::default() };
+    if candidates.is_empty() {
+        return Ok((model, report));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| err(format!("{}: {e}", dir.display())))?;
+    let before: HashSet<String> = model.images.values().map(|im| im.name.clone()).collect();
+    let mut names: Vec<String> = before.iter().cloned().collect();
+    names.extend(candidates.iter().map(|&f| stage.names[f].clone()));
+    names.sort();
+    let db = dir.join("leftovers.db");
+    crate::colmap::database::write_subset(&stage.db(), &db, &names)
+        .map_err(|e| err(format!("leftover frames of model {k}: {e}")))?;
+    // The mapper's own thresholds (abs_pose_*, filter_*, tri_*) apply; paths are this step's.
+    let mut options: Vec<(String, String)> =
+        stage.mapper_options.iter().filter(|(k, _)| k.starts_with("Mapper.")).cloned().collect();
+    set_option(&mut options, "Mapper.num_threads", stage.threads.to_string());
+    set_option(&mut options, "database_path", db.display().to_string());
+    let image_path = get_option(&stage.mapper_options, "image_path").map(str::to_string);
+    let logs = stage.ws.join("logs");
+    let mut current = src.to_path_buf();
+    let mut registered = model.images.len();
+    for round in 1..=MAX_ROUNDS {
+        let reg = dir.join(format!("round{round}_registered"));
+        let tri = dir.join(format!("round{round}_triangulated"));
+        for d in [&reg, &tri] {
+            let _ = std::fs::remove_dir_all(d);
+            std::fs::create_dir_all(d).map_err(|e| err(format!("{}: {e}", d.display())))?;
+        }
+        let mut o = options.clone();
+        set_option(&mut o, "input_path", current.display().to_string());
+        set_option(&mut o, "output_path", reg.display().to_string());
+        let name = format!("leftovers_{k}_round{round}_register");
+        if let Err(e) = run(stage, &name, "image_registrator", o, &logs, cancel).await? {
+            report.error = Some(e);
+            break;
+        }
+        let m = model::read_model(&reg).map_err(|e| err(format!("image_registrator output: {e}")))?;
+        report.rounds = round;
+        if m.images.len() <= registered {
+            break;
+        }
+        registered = m.images.len();
+        let mut o = options.clone();
+        if let Some(p) = &image_path {
+            set_option(&mut o, "image_path", p.clone());
+        }
+        set_option(&mut o, "input_path", reg.display().to_string());
+        set_option(&mut o, "output_path", tri.display().to_string());
+        let name = format!("leftovers_{k}_round{round}_triangulate");
+        match run(stage, &name, "point_triangulator", o, &logs, cancel).await? {
+            Ok(()) => {
+                current = tri;
+                model = model::read_model(&current).map_err(|e| err(format!("point_triangulator output: {e}")))?;
+            }
+            Err(e) => {
+                // The registered frames stand without new points; the next round would find
+                // nothing new to see.
+                model = m;
+                report.error = Some(e);
+                break;
+            }
+        }
+        if registered == names.len() {
+            break;
+        }
+    }
+    // Only frames this step added are judged: the windows' frames passed the check already.
+    let frame_of: HashMap<&str, usize> = stage.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
+    let jumps: Vec<u32> = super::continuity::jumping_frames(&model, &frame_of)
+        .into_iter()
+        .filter(|id| !before.contains(&model.images[id].name))
+        .collect();
+    report.dropped = jumps.iter().map(|id| model.images[id].name.clone()).collect();
+    super::continuity::remove_images(&mut model, &jumps);
+    report.registered = model.images.len() - before.len();
+    report.wall_s = t0.elapsed().as_secs_f64();
+    if let Err((p, e)) = crate::colmap::database::remove_database_files(&db) {
+        tracing::warn!("chunks: could not remove {}: {e}", p.display());
+    }
+    tracing::info!(
+        "chunks: model {k}: registered {} of {} leftover frame(s) in {} round(s), {:.1} s{}",
+        report.registered,
+        report.candidates,
+        report.rounds,
+        report.wall_s,
+        if report.dropped.is_empty() { String::new() } else { format!(" ({} dropped as jumps)", report.dropped.len()) }
+    );
+    Ok((model, report))
+}
+
+/// Runs one COLMAP command of this step: `Ok(Err(message))` when it failed (the caller keeps
+/// what it has), `Err` when cancelled.
+async fn run(
+    stage: &ChunkedStage,
+    name: &str,
+    command: &str,
+    options: Vec<(String, String)>,
+    logs: &Path,
+    cancel: &mut Cancel,
+) -> Result<Result<(), String>, ReconstructError> {
+    let cmd = StageCommand {
+        stage: name.to_string(),
+        command: command.to_string(),
+        options,
+        extra_args: Vec::new(),
+        progress: ProgressKind::None,
+        total_images: 0,
+    };
+    let log = logs.join(format!("{name}.log"));
+    tracing::info!("chunks: {}", crate::process::shell_join(&cmd.argv(&stage.program)));
+    let bar = indicatif::ProgressBar::hidden();
+    match runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, &log, &bar, cancel).await {
+        Ok(_) => Ok(Ok(())),
+        Err(e @ RunnerError::Cancelled { .. }) => Err(ReconstructError::Runner(e)),
+        Err(e) => {
+            tracing::warn!("chunks: {name} failed, keeping the model without it: {e}");
+            Ok(Err(format!("{command}: {e} (log {})", log.display())))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::colmap::model::Image;
+    use crate::geometry::Rigid3;
+
+    fn model_of(frames: &[usize]) -> Reconstruction {
+        let mut m = Reconstruction::default();
+        for &f in frames {
+            let id = f as u32 + 1;
+            m.images.insert(
+                id,
+                Image {
+                    id,
+                    cam_from_world: Rigid3::identity(),
+                    camera_id: 1,
+                    name: format!("f{f:03}.jpg"),
+                    points2d: Vec::new(),
+                },
+            );
+        }
+        m
+    }
+
+    #[test]
+    fn a_leftover_frame_goes_to_the_nearest_model_within_the_gap() {
+        let names: Vec<String> = (0..30).map(|f| format!("f{f:03}.jpg")).collect();
+        // Model 0: frames 0..10; model 1: 14..20 and 25; frames 10..14, 20..25, 26..30 left.
+        let a = model_of(&(0..10).collect::<Vec<_>>());
+        let mut frames_b: Vec<usize> = (14..20).collect();
+        frames_b.push(25);
+        let b = model_of(&frames_b);
+        let c = candidates(&[a.clone(), b.clone()], &names, 3);
+        // 10, 11 nearer model 0; 12 is 3 from model 0 and 2 from model 1; 13 nearer 1; 20..25
+        // and 26..29 within 3 of model 1's frames; 29 is 4 away and stays out.
+        assert_eq!(c[0], vec![10, 11]);
+        assert_eq!(c[1], vec![12, 13, 20, 21, 22, 23, 24, 26, 27, 28]);
+        // A tie goes to the larger model: frame 12 between frames 9 (model 0, 10 frames) and
+        // 15 (model 1 from 15, 5 frames) when both are 3 away.
+        let b2 = model_of(&(15..20).collect::<Vec<_>>());
+        let c = candidates(&[a, b2], &names, 3);
+        assert!(c[0].contains(&12) && !c[1].contains(&12));
+    }
+}
