@@ -81,13 +81,15 @@ pub fn candidates(models: &[Reconstruction], names: &[String], max_gap: usize) -
     out
 }
 
-/// Registers `candidates` (indices into the stage's frame names) into merged model `k`, whose
-/// files are in `src`; works in `dir` and returns the extended model. A failed COLMAP command
+/// Registers `candidates` (indices into the stage's frame names) into merged model `k`
+/// (`merged`, whose files the caller wrote to `src`); works in `dir` and returns the extended
+/// model. A failed COLMAP command
 /// ends the rounds with the model as the last good round left it (the error in the report);
 /// cancelling stops the run.
 pub async fn register(
     stage: &ChunkedStage,
     k: usize,
+    merged: Reconstruction,
     src: &Path,
     candidates: &[usize],
     dir: &Path,
@@ -95,7 +97,7 @@ pub async fn register(
 ) -> Result<(Reconstruction, LeftoverReport), ReconstructError> {
     let t0 = Instant::now();
     let err = |m: String| ReconstructError::Stage { stage: "mapper".into(), message: m };
-    let mut model = model::read_model(src).map_err(|e| err(format!("merged model {k}: {e}")))?;
+    let mut model = merged;
     let mut report = LeftoverReport { model: k, candidates: candidates.len(), ..Default::default() };
     if candidates.is_empty() {
         return Ok((model, report));

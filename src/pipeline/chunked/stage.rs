@@ -654,7 +654,7 @@ pub async fn merge_and_adjust(
             merged
         } else {
             let dir = staging.join("leftovers").join(k.to_string());
-            let (extended, r) = leftovers::register(stage, k, &src, &candidates[k], &dir, cancel).await?;
+            let (extended, r) = leftovers::register(stage, k, merged, &src, &candidates[k], &dir, cancel).await?;
             report.leftovers.push(r);
             src = staging.join("extended").join(k.to_string());
             model::write_model_bin(&extended, &src).map_err(|e| stage_err(e.to_string()))?;
