@@ -1,5 +1,5 @@
-//! COLMAP's `database.db` (SQLite), opened read-only (the writes are [`write_camera`] and the
-//! window copies of [`write_subset`]): cameras, images (id ↔ name), keypoints
+//! COLMAP's `database.db` (SQLite), opened read-only (the writes are [`write_camera`],
+//! [`clear_undefined_descriptors`] and the window copies of [`write_subset`]): cameras, images (id ↔ name), keypoints
 //! (f32, N×2/4/6), descriptors (u8, N×128), raw matches and two-view geometries (u32 N×2 blobs,
 //! `config`, F/E/H), addressed by `pair_id = min·2147483647 + max`. Columns are selected by
 //! name, so the extra columns and tables of newer COLMAP versions are ignored; a SQLite file
@@ -605,6 +605,56 @@ pub fn write_camera(path: &Path, camera_id: u32, row: &CameraRow) -> Result<(), 
     Ok(())
 }
 
+/// Sets to zero every descriptor row of the database at `path` whose bytes are all 0 or 255, and
+/// returns how many rows held a 255. COLMAP 3.8's CPU SIFT divides a descriptor by its L1 norm
+/// before the square root, so a keypoint whose patch has no gradient (a flat wall, the image
+/// border) gets a row of NaNs, and the cast of NaN to a byte is undefined: the same image gave
+/// `[255, 0, …]` in one run and `[0, 0, …]` in the next (the first value lies in the cast's
+/// unaligned, scalar part). One such row per image was enough to change a few matches and,
+/// through them, the mapper's models from run to run. Zero is what such a row holds in its other
+/// places, and a zero row is at the same distance from every descriptor, so the matcher's ratio test never
+/// accepts it: the database becomes a function of the images. A real descriptor cannot be all
+/// 0 and 255 (that needs at most four bins, each with a quarter of the L1 mass).
+pub fn clear_undefined_descriptors(path: &Path) -> Result<usize, DatabaseError> {
+    let conn = Connection::open(path).map_err(|source| DatabaseError::Open { path: path.to_path_buf(), source })?;
+    let sql = |what: &'static str| {
+        move |source| DatabaseError::Sql { path: path.to_path_buf(), what: what.to_string(), source }
+    };
+    let rows: Vec<(i64, i64, i64, Option<Vec<u8>>)> = (|| {
+        let mut st = conn.prepare("SELECT image_id, rows, cols, data FROM descriptors")?;
+        st.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?.collect::<Result<Vec<_>, _>>()
+    })()
+    .map_err(sql("reading descriptors"))?;
+    let tx = conn.unchecked_transaction().map_err(sql("starting the descriptor update"))?;
+    let mut cleared = 0;
+    for (image_id, n, cols, data) in rows {
+        let Some(mut data) = data else { continue };
+        let cols = usize::try_from(cols).unwrap_or(0);
+        if cols == 0 || usize::try_from(n).ok().and_then(|n| n.checked_mul(cols)) != Some(data.len()) {
+            return Err(DatabaseError::Invalid {
+                path: path.to_path_buf(),
+                table: "descriptors",
+                record: format!("image_id {image_id}"),
+                message: format!("{} bytes for {n} rows of {cols} columns", data.len()),
+            });
+        }
+        let mut changed = false;
+        for row in data.chunks_exact_mut(cols) {
+            if row.iter().all(|&v| v == 0 || v == 255) && row.contains(&255) {
+                row.fill(0);
+                cleared += 1;
+                changed = true;
+            }
+        }
+        if changed {
+            tx.execute("UPDATE descriptors SET data = ?1 WHERE image_id = ?2", rusqlite::params![data, image_id])
+                .map_err(sql("writing descriptors"))?;
+        }
+    }
+    tx.commit().map_err(sql("committing the descriptor update"))?;
+    Ok(cleared)
+}
+
 /// What [`write_subset`] copied.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct SubsetCounts {
@@ -733,5 +783,45 @@ mod tests {
         assert_eq!(pair_id(2, 1), MAX_IMAGE_ID + 2);
         assert_eq!(pair_from_id(pair_id(7, 3)), (3, 7));
         assert_eq!(pair_from_id(pair_id(2_147_483_646, 5)), (5, 2_147_483_646));
+    }
+
+    /// Rows of NaN cast to bytes (only 0 and 255) become zero; real rows and zero rows stay.
+    #[test]
+    fn undefined_descriptor_rows_are_zeroed() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("database.db");
+        let conn = Connection::open(&path).unwrap();
+        conn.execute_batch(
+            "CREATE TABLE descriptors (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB)",
+        )
+        .unwrap();
+        let row = |head: &[u8]| {
+            let mut r = vec![0u8; 128];
+            r[..head.len()].copy_from_slice(head);
+            r
+        };
+        let real = row(&[12, 255, 3, 40]);
+        let one: Vec<u8> = [row(&[255]), real.clone(), row(&[]), row(&[255, 255, 0, 255])].concat();
+        let insert = |id: i64, n: i64, data: &[u8]| {
+            conn.execute("INSERT INTO descriptors VALUES (?1, ?2, 128, ?3)", rusqlite::params![id, n, data]).unwrap();
+        };
+        insert(1, 4, &one);
+        insert(2, 1, &real);
+        conn.execute("INSERT INTO descriptors VALUES (3, 0, 128, NULL)", []).unwrap();
+        assert_eq!(clear_undefined_descriptors(&path).unwrap(), 2);
+        let data = |id: i64| -> Vec<u8> {
+            conn.query_row("SELECT data FROM descriptors WHERE image_id = ?1", [id], |r| r.get(0)).unwrap()
+        };
+        assert_eq!(data(1), [row(&[]), real.clone(), row(&[]), row(&[])].concat());
+        assert_eq!(data(2), real);
+        // Nothing left to clear.
+        assert_eq!(clear_undefined_descriptors(&path).unwrap(), 0);
+        // A blob of the wrong size names its image.
+        insert(4, 2, &real);
+        let e = clear_undefined_descriptors(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("table descriptors, image_id 4") && e.contains("128 bytes for 2 rows of 128 columns"),
+            "{e}"
+        );
     }
 }

@@ -424,6 +424,12 @@ async fn colmap_stages(
                     tracing::warn!("{w}");
                 }
                 report.warnings.extend(w);
+                // Before anything matches them: see `clear_undefined_descriptors` for why.
+                let n = crate::colmap::database::clear_undefined_descriptors(&paths.stage_db)
+                    .map_err(|e| stage_err(e.to_string()))?;
+                if n > 0 {
+                    tracing::info!("feature_extractor: {n} descriptor row(s) of a flat patch (NaN) set to zero");
+                }
             }
             "matcher" => checks::after_matching(&paths.stage_db).map_err(stage_err)?,
             _ => {}
