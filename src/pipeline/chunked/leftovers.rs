@@ -165,8 +165,7 @@ pub async fn register(
         }
     }
     // Only frames this step added are judged: the windows' frames passed the check already.
-    let frame_of: HashMap<&str, usize> = stage.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
-    let jumps: Vec<u32> = super::continuity::jumping_frames(&model, &frame_of)
+    let jumps: Vec<u32> = super::continuity::jumping_frames(&model, &stage.frame_of())
         .into_iter()
         .filter(|id| !before.contains(&model.images[id].name))
         .collect();
@@ -189,7 +188,9 @@ pub async fn register(
 }
 
 /// Runs one COLMAP command of this step: `Ok(Err(message))` when it failed (the caller keeps
-/// what it has), `Err` when cancelled.
+/// what it has), `Err` when cancelled. Built here rather than by `ChunkedStage::command`, whose
+/// pycolmap translation has no `image_registrator` or `point_triangulator` stage: the step runs
+/// on the COLMAP engine only.
 async fn run(
     stage: &ChunkedStage,
     name: &str,

@@ -46,8 +46,24 @@ pub struct WindowReport {
     /// half its frames, or split), and that run kept.
     #[serde(default)]
     pub retried_own_camera: bool,
+    /// Its first run held frames far off their neighbours, so it was mapped again without them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub remapped_without_jumps: Option<JumpRemap>,
     pub fingerprint: String,
     pub log: PathBuf,
+}
+
+/// A window mapped again without the frames its first run placed far off their neighbours.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JumpRemap {
+    /// The frames left out (names).
+    pub frames: Vec<String>,
+    /// Frames the first run registered, and the second.
+    pub registered_first: usize,
+    pub registered_second: usize,
+    /// Whether the second run was kept: it has no such frame and registers at least the first
+    /// run's frames less the ones left out.
+    pub kept: bool,
 }
 
 /// One final bundle adjustment.
@@ -164,6 +180,11 @@ impl ChunkedStage {
             }
         };
         Ok(StageCommand { stage, command, options, extra_args: Vec::new(), progress, total_images })
+    }
+
+    /// Each frame file name's place in the clip's order.
+    pub fn frame_of(&self) -> HashMap<&str, usize> {
+        self.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect()
     }
 
     pub fn windows(&self) -> Vec<Window> {
@@ -413,6 +434,51 @@ pub async fn map_window(
             std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
         }
     }
+    // A frame far off its neighbours in clip order (see `continuity`) is dropped before the
+    // merge anyway, but when it is one of the mapper's initial pair the whole window grew from a
+    // wrong relative pose. Seen on the 240-frame test clip: window 1 started from frames 100 and
+    // 108, put 108 0.85 m (40°) off, and the rest bent by 2° (105 mm from the truth); mapped
+    // again without frame 108 it started from 99 and 107 and came out at 11 mm. Mapping again
+    // costs one window's time and only happens for a window with such a frame.
+    let mut remapped_without_jumps = None;
+    let jumps = jumping_names(stage, &subs);
+    if !jumps.is_empty() {
+        tracing::warn!(
+            "chunks: window {} placed {} frame(s) far off their neighbours ({}); mapping it again without them",
+            w.index,
+            jumps.len(),
+            jumps.join(", ")
+        );
+        let retry = dir.join(".staging-without-jumps");
+        if retry.exists() {
+            std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
+        }
+        std::fs::create_dir_all(&retry).map_err(ws_err(&retry))?;
+        let list2 = dir.join("image_list_without_jumps.txt");
+        let text: String =
+            stage.names[w.start..w.end].iter().filter(|n| !jumps.contains(n)).map(|n| format!("{n}\n")).collect();
+        crate::io_util::write_bytes_atomic(&list2, text.as_bytes()).map_err(ws_err(&list2))?;
+        let log3 = dir.join("mapper-without-jumps.log");
+        let keeps2 = keeps && !retried_own_camera;
+        let (wall3, subs3) = run_window(stage, &w, db, &list2, &retry, &log3, threads, keeps2, &mut cancel).await?;
+        wall_s += wall3;
+        let (first, second) = (registered_frames(&subs), registered_frames(&subs3));
+        let kept = keep_second_run(first, jumps.len(), second, jumping_names(stage, &subs3).len());
+        tracing::info!(
+            "chunks: window {} without those frames: {second} registered (first run {first}); {}",
+            w.index,
+            if kept { "kept" } else { "first run kept" }
+        );
+        if kept {
+            std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
+            std::fs::rename(&retry, &staging).map_err(ws_err(&staging))?;
+            subs = subs3;
+        } else {
+            std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
+        }
+        remapped_without_jumps =
+            Some(JumpRemap { frames: jumps, registered_first: first, registered_second: second, kept });
+    }
     // The window's model is safe in staging; a copy left behind only costs disk, so it is
     // reported and the window still counts as done.
     if let Err((p, e)) = crate::colmap::database::remove_database_files(&window_db) {
@@ -432,6 +498,7 @@ pub async fn map_window(
         wall_s,
         reused: false,
         retried_own_camera,
+        remapped_without_jumps,
         fingerprint,
         log,
     };
@@ -449,6 +516,23 @@ pub async fn map_window(
 }
 
 /// Frames of the largest of `subs`.
+/// Whether a window's second run, mapped without the `left_out` frames its first run placed far
+/// off their neighbours, replaces the first: it must place no frame so, and register at least
+/// what the first run keeps after the merge drops those frames.
+fn keep_second_run(first: usize, left_out: usize, second: usize, second_jumps: usize) -> bool {
+    second_jumps == 0 && second + left_out >= first
+}
+
+/// Names of the frames that some sub-model of `subs` places far off their neighbours.
+fn jumping_names(stage: &ChunkedStage, subs: &[(String, Reconstruction)]) -> Vec<String> {
+    let frame_of = stage.frame_of();
+    let mut names = std::collections::BTreeSet::new();
+    for (_, m) in subs {
+        names.extend(super::continuity::jumping_frames(m, &frame_of).iter().map(|id| m.images[id].name.clone()));
+    }
+    names.into_iter().collect()
+}
+
 fn largest(subs: &[(String, Reconstruction)]) -> usize {
     subs.iter().map(|(_, m)| m.images.len()).max().unwrap_or(0)
 }
@@ -580,7 +664,7 @@ pub fn read_pieces(
     stage: &ChunkedStage,
     windows: &[WindowReport],
 ) -> Result<(Vec<Piece>, Vec<ContinuityDrop>), ReconstructError> {
-    let frame_of: HashMap<&str, usize> = stage.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
+    let frame_of = stage.frame_of();
     let mut pieces = Vec::new();
     let mut drops = Vec::new();
     for r in windows {
@@ -784,6 +868,17 @@ mod tests {
             camera: None,
             engine: WindowEngine::Colmap,
         }
+    }
+
+    #[test]
+    fn a_second_run_without_the_jumps_is_kept_only_when_clean_and_as_large() {
+        // 80 registered, 1 far off: 79 without it is as good, 78 is not.
+        assert!(keep_second_run(80, 1, 79, 0));
+        assert!(keep_second_run(80, 1, 80, 0));
+        assert!(!keep_second_run(80, 1, 78, 0));
+        // A second run with a jump of its own is not kept, however large.
+        assert!(!keep_second_run(80, 1, 80, 1));
+        assert!(keep_second_run(60, 3, 57, 0));
     }
 
     #[test]
