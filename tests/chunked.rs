@@ -84,6 +84,9 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
         assert!(!own.exists(), "window {w}: window.db left behind");
         assert!(!log.contains("database is locked"), "window {w}: {log}");
     }
+    for w in c.windows.iter().filter(|w| w.remapped_without_jumps.is_some()) {
+        eprintln!("window {} mapped again: {:?}", w.index, w.remapped_without_jumps);
+    }
     let merge = c.merge.as_ref().unwrap();
     assert!(merge.edges.iter().filter(|e| e.accepted).count() >= 1, "{merge:#?}");
     let m = chunked.model.as_ref().unwrap();
