@@ -152,14 +152,17 @@ fn leftover_frames_are_registered_into_the_merged_model(
 ) {
     let gap = 90..110;
     let window1 = ws.join("chunks/001/sparse");
-    let mut removed = 0;
+    // The names taken out. A frame of the gap that window 1 did not hold (one it was mapped
+    // again without, say) is a candidate too, and may come back with them.
+    let mut taken = std::collections::BTreeSet::new();
     for (name, mut model) in read_sparse(&window1).unwrap() {
         let ids: Vec<u32> =
             model.images.values().filter(|im| gap.contains(&frame_index(&im.name))).map(|im| im.id).collect();
-        removed += ids.len();
+        taken.extend(ids.iter().map(|id| model.images[id].name.clone()));
         remove_images(&mut model, &ids);
         write_model_bin(&model, &window1.join(&name)).unwrap();
     }
+    let removed = taken.len();
     assert!(removed >= 18, "window 1 registered only {removed} of frames 90-109: no test of leftovers");
     let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
     a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
@@ -178,11 +181,7 @@ fn leftover_frames_are_registered_into_the_merged_model(
     assert!(c.leftovers.iter().all(|l| l.error.is_none()), "{:#?}", c.leftovers);
     // Every frame taken out comes back (the others the windows left out may too).
     let final_models = read_sparse(&ws.join("sparse")).unwrap();
-    let back = final_models
-        .iter()
-        .flat_map(|(_, m)| m.images.values())
-        .filter(|im| gap.contains(&frame_index(&im.name)))
-        .count();
+    let back = final_models.iter().flat_map(|(_, m)| m.images.values()).filter(|im| taken.contains(&im.name)).count();
     assert_eq!(back, removed, "{registered} leftover frames registered");
     assert!(m.registered_total >= b.registered_total, "{} after, {} before", m.registered_total, b.registered_total);
     for (name, model) in &final_models {
@@ -207,7 +206,7 @@ fn leftover_frames_are_registered_into_the_merged_model(
     let (mut seen, mut worst) = (0, 0.0f64);
     for row in rd.records() {
         let row = row.unwrap();
-        if !gap.contains(&frame_index(&row[name_c])) || row[err_c].is_empty() {
+        if !taken.contains(&row[name_c]) || row[err_c].is_empty() {
             continue;
         }
         let e: f64 = row[err_c].parse().unwrap();
