@@ -454,16 +454,17 @@ pub async fn map_window(
             std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
         }
         std::fs::create_dir_all(&retry).map_err(ws_err(&retry))?;
-        let list2 = dir.join("image_list_without_jumps.txt");
+        let list_again = dir.join("image_list_without_jumps.txt");
         let text: String =
             stage.names[w.start..w.end].iter().filter(|n| !jumps.contains(n)).map(|n| format!("{n}\n")).collect();
-        crate::io_util::write_bytes_atomic(&list2, text.as_bytes()).map_err(ws_err(&list2))?;
-        let log3 = dir.join("mapper-without-jumps.log");
-        let keeps2 = keeps && !retried_own_camera;
-        let (wall3, subs3) = run_window(stage, &w, db, &list2, &retry, &log3, threads, keeps2, &mut cancel).await?;
-        wall_s += wall3;
-        let (first, second) = (registered_frames(&subs), registered_frames(&subs3));
-        let kept = keep_second_run(first, jumps.len(), second, jumping_names(stage, &subs3).len());
+        crate::io_util::write_bytes_atomic(&list_again, text.as_bytes()).map_err(ws_err(&list_again))?;
+        let log_again = dir.join("mapper-without-jumps.log");
+        let keeps_again = keeps && !retried_own_camera;
+        let (wall_again, subs_again) =
+            run_window(stage, &w, db, &list_again, &retry, &log_again, threads, keeps_again, &mut cancel).await?;
+        wall_s += wall_again;
+        let (first, second) = (registered_frames(&subs), registered_frames(&subs_again));
+        let kept = keep_second_run(first, jumps.len(), second, jumping_names(stage, &subs_again).len());
         tracing::info!(
             "chunks: window {} without those frames: {second} registered (first run {first}); {}",
             w.index,
@@ -472,7 +473,7 @@ pub async fn map_window(
         if kept {
             std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
             std::fs::rename(&retry, &staging).map_err(ws_err(&staging))?;
-            subs = subs3;
+            subs = subs_again;
         } else {
             std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
         }
@@ -515,7 +516,6 @@ pub async fn map_window(
     Ok(r)
 }
 
-/// Frames of the largest of `subs`.
 /// Whether a window's second run, mapped without the `left_out` frames its first run placed far
 /// off their neighbours, replaces the first: it must place no frame so, and register at least
 /// what the first run keeps after the merge drops those frames.
@@ -533,6 +533,7 @@ fn jumping_names(stage: &ChunkedStage, subs: &[(String, Reconstruction)]) -> Vec
     names.into_iter().collect()
 }
 
+/// Frames of the largest of `subs`.
 fn largest(subs: &[(String, Reconstruction)]) -> usize {
     subs.iter().map(|(_, m)| m.images.len()).max().unwrap_or(0)
 }
