@@ -1,6 +1,6 @@
 //! COLMAP's `database.db` (SQLite), opened read-only (the writes are [`write_camera`],
-//! [`clear_undefined_descriptors`] and the window copies of [`write_subset`]): cameras, images (id ↔ name), keypoints
-//! (f32, N×2/4/6), descriptors (u8, N×128), raw matches and two-view geometries (u32 N×2 blobs,
+//! [`clear_undefined_descriptors`] and the window copies of [`write_subset`]): cameras, images
+//! (id ↔ name), keypoints (f32, N×2/4/6), descriptors (u8, N×128), raw matches and two-view geometries (u32 N×2 blobs,
 //! `config`, F/E/H), addressed by `pair_id = min·2147483647 + max`. Columns are selected by
 //! name, so the extra columns and tables of newer COLMAP versions are ignored; a SQLite file
 //! without COLMAP's tables is rejected with a message saying so.
@@ -611,10 +611,11 @@ pub fn write_camera(path: &Path, camera_id: u32, row: &CameraRow) -> Result<(), 
 /// border) gets a row of NaNs, and the cast of NaN to a byte is undefined: the same image gave
 /// `[255, 0, …]` in one run and `[0, 0, …]` in the next (the first value lies in the cast's
 /// unaligned, scalar part). One such row per image was enough to change a few matches and,
-/// through them, the mapper's models from run to run. Zero is what such a row holds in its other
-/// places, and a zero row is at the same distance from every descriptor, so the matcher's ratio test never
-/// accepts it: the database becomes a function of the images. A real descriptor cannot be all
-/// 0 and 255 (that needs at most four bins, each with a quarter of the L1 mass).
+/// through them, the mapper's models from run to run. Zero is what such a row holds in its
+/// other places, and a zero row is at the same distance from every descriptor, so the matcher's
+/// ratio test never accepts it: the descriptors become a function of the images. A real
+/// descriptor cannot be all 0 and 255 (that needs at most four bins, each with a quarter of the
+/// L1 mass).
 pub fn clear_undefined_descriptors(path: &Path) -> Result<usize, DatabaseError> {
     let conn = Connection::open(path).map_err(|source| DatabaseError::Open { path: path.to_path_buf(), source })?;
     let sql = |what: &'static str| {

@@ -418,20 +418,14 @@ pub async fn map_window(
             subs.len()
         );
         let retry = dir.join(".staging-own-camera");
-        if retry.exists() {
-            std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
-        }
-        std::fs::create_dir_all(&retry).map_err(ws_err(&retry))?;
+        empty_dir(&retry)?;
         let log2 = dir.join("mapper-own-camera.log");
         let (wall2, subs2) = run_window(stage, &w, db, &list, &retry, &log2, threads, false, &mut cancel).await?;
         wall_s += wall2;
-        if largest(&subs2) > largest(&subs) {
-            std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
-            std::fs::rename(&retry, &staging).map_err(ws_err(&staging))?;
+        retried_own_camera = largest(&subs2) > largest(&subs);
+        keep_one(&staging, &retry, retried_own_camera)?;
+        if retried_own_camera {
             subs = subs2;
-            retried_own_camera = true;
-        } else {
-            std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
         }
     }
     // A frame far off its neighbours in clip order (see `continuity`) is dropped before the
@@ -450,10 +444,7 @@ pub async fn map_window(
             jumps.join(", ")
         );
         let retry = dir.join(".staging-without-jumps");
-        if retry.exists() {
-            std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
-        }
-        std::fs::create_dir_all(&retry).map_err(ws_err(&retry))?;
+        empty_dir(&retry)?;
         let list_again = dir.join("image_list_without_jumps.txt");
         let text: String =
             stage.names[w.start..w.end].iter().filter(|n| !jumps.contains(n)).map(|n| format!("{n}\n")).collect();
@@ -470,12 +461,9 @@ pub async fn map_window(
             w.index,
             if kept { "kept" } else { "first run kept" }
         );
+        keep_one(&staging, &retry, kept)?;
         if kept {
-            std::fs::remove_dir_all(&staging).map_err(ws_err(&staging))?;
-            std::fs::rename(&retry, &staging).map_err(ws_err(&staging))?;
             subs = subs_again;
-        } else {
-            std::fs::remove_dir_all(&retry).map_err(ws_err(&retry))?;
         }
         remapped_without_jumps =
             Some(JumpRemap { frames: jumps, registered_first: first, registered_second: second, kept });
@@ -514,6 +502,25 @@ pub async fn map_window(
         r.submodels
     );
     Ok(r)
+}
+
+/// `dir` created empty (what an interrupted run left there removed).
+fn empty_dir(dir: &Path) -> Result<(), ReconstructError> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).map_err(ws_err(dir))?;
+    }
+    std::fs::create_dir_all(dir).map_err(ws_err(dir))
+}
+
+/// After a window's second run into `retry`: with `second`, it replaces `staging`; otherwise it
+/// is removed.
+fn keep_one(staging: &Path, retry: &Path, second: bool) -> Result<(), ReconstructError> {
+    if second {
+        std::fs::remove_dir_all(staging).map_err(ws_err(staging))?;
+        std::fs::rename(retry, staging).map_err(ws_err(staging))
+    } else {
+        std::fs::remove_dir_all(retry).map_err(ws_err(retry))
+    }
 }
 
 /// Whether a window's second run, mapped without the `left_out` frames its first run placed far
