@@ -14,6 +14,7 @@ pub mod fingerprint;
 pub mod geometry;
 pub mod io_util;
 pub mod loops;
+pub mod matching;
 pub mod pipeline;
 pub mod poses;
 pub mod process;

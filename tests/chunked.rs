@@ -18,6 +18,9 @@ use vq3d_colmap::pipeline::reconstruct::ReconstructReport;
 
 const CLIP240: &[&str] = &["--frames", "240", "--width", "320", "--height", "240", "--seed", "7"];
 const CUT240: &[&str] = &["--chunk-frames", "80", "--chunk-overlap", "20"];
+/// The 240-frame test's databases: exact matching, so that the same images give the same
+/// database on every run and every machine with this COLMAP (see `src/matching`).
+const EXACT: &[&str] = &["--exact-matching"];
 
 /// `reconstruct` on a copy of `prepared` with `extra` arguments; returns (workspace, report).
 fn run_on_copy(
@@ -52,16 +55,27 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     let clip = common::synth_clip("chunk240", CLIP240);
     let images = clip.join("images");
     let gt = clip.join("gt/sparse/0");
-    // One thread for features and matching. On one database the chunked result repeated
-    // (0.045-0.046% of the path in three runs), but a database matched elsewhere with two
-    // threads once gave a window that bent (5.5%); one thread is meant to make the database
-    // the same on every run (COLMAP 3.8's CPU matcher draws from a shared generator).
-    let prep = common::prepared("chunk240-prepared-t1-cam", &images, &[CUT240, &["--threads", "1"]].concat());
+    // One thread for features and exact matching: the database is then the same on every run
+    // (COLMAP 3.8's own CPU matcher differs from run to run, and its SIFT differs in rows at
+    // the image's bottom edge, which `reconstruct` zeroes). The windows map on one thread each
+    // and the single mapper here too, so the models repeat as well.
+    let prep = common::prepared("chunk240-prepared-t1-exact", &images, &[CUT240, &["--threads", "1"], EXACT].concat());
     let tmp = tempfile::tempdir().unwrap();
-    let (_, single) = run_on_copy(&prep, tmp.path(), "single", &images, &gt, &[]);
+    let (_, single) = run_on_copy(&prep, tmp.path(), "single", &images, &gt, &[&["--threads", "1"], EXACT].concat());
     // Leftover registration off here: it is run below, on frames taken out of a window.
-    let (ws, chunked) =
-        run_on_copy(&prep, tmp.path(), "chunked", &images, &gt, &[CUT240, &["--no-register-leftovers"]].concat());
+    let (ws, chunked) = run_on_copy(
+        &prep,
+        tmp.path(),
+        "chunked",
+        &images,
+        &gt,
+        &[CUT240, &["--no-register-leftovers"], EXACT].concat(),
+    );
+    // The stages before the mapper were reused: same database.
+    for r in [&single, &chunked] {
+        let matcher = r.stages.iter().find(|x| x.name == "matcher").unwrap();
+        assert!(matcher.reused, "{matcher:?}");
+    }
 
     let c = chunked.chunked.as_ref().expect("report.json has `chunked`");
     assert_eq!(c.windows.len(), 4);
@@ -167,7 +181,7 @@ fn leftover_frames_are_registered_into_the_merged_model(
     let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
     a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
     a.extend(["--ground-truth".into(), clip.join("gt/sparse/0").display().to_string(), "--no-progress".into()]);
-    a.extend(CUT240.iter().map(|s| s.to_string()));
+    a.extend(CUT240.iter().chain(EXACT).map(|s| s.to_string()));
     common::run_ok(a);
     let r = ReconstructReport::read(&ws.join("report.json")).unwrap();
     let c = r.chunked.as_ref().unwrap();

@@ -72,6 +72,12 @@ pub struct ReconstructArgs {
     /// `loop_pairs`; 0 = off).
     #[arg(long, value_name = "K")]
     pub loop_pairs: Option<usize>,
+    /// Match descriptors exactly in Rust (every pair the matcher would try, COLMAP's ratio,
+    /// distance and cross-check tests) and verify them with `colmap matches_importer`: the same
+    /// images give the same database on every run, which COLMAP 3.8's own CPU matcher does not.
+    /// Slower on large images (also the profile's `exact_matching`).
+    #[arg(long)]
+    pub exact_matching: bool,
     /// Chunked mapping for long clips: map windows of N frames (overlapping by
     /// --chunk-overlap) with one mapper each, merge them natively and bundle-adjust the result
     /// (overrides the profile's [chunking]; 0 = one mapper over the whole clip).
@@ -160,6 +166,7 @@ impl ReconstructArgs {
             matcher: self.matcher,
             vocab_tree: self.vocab_tree.clone(),
             loop_pairs: self.loop_pairs,
+            exact_matching: self.exact_matching,
             chunk_frames: self.chunk_frames,
             chunk_overlap: self.chunk_overlap,
             parallel_chunks: self.parallel_chunks,
@@ -268,6 +275,9 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
         ChunkStep::Prepare => a.push("--chunk-prepare".into()),
         ChunkStep::Merge => a.push("--chunk-merge".into()),
         ChunkStep::All | ChunkStep::Window(_) => {}
+    }
+    if opts.exact_matching {
+        a.push("--exact-matching".into());
     }
     if opts.no_final_ba {
         a.push("--no-final-ba".into());
@@ -385,6 +395,7 @@ mod tests {
             chunk_overlap: Some(20),
             parallel_chunks: Some(3),
             no_final_ba: true,
+            exact_matching: true,
             chunk_own_cameras: true,
             no_register_leftovers: true,
             chunk_step: ChunkStep::Window(2),

@@ -605,43 +605,79 @@ pub fn write_camera(path: &Path, camera_id: u32, row: &CameraRow) -> Result<(), 
     Ok(())
 }
 
-/// Sets to zero every descriptor row of the database at `path` whose bytes are all 0 or 255, and
-/// returns how many rows held a 255. COLMAP 3.8's CPU SIFT divides a descriptor by its L1 norm
-/// before the square root, so a keypoint whose patch has no gradient (a flat wall, the image
-/// border) gets a row of NaNs, and the cast of NaN to a byte is undefined: the same image gave
-/// `[255, 0, …]` in one run and `[0, 0, …]` in the next (the first value lies in the cast's
-/// unaligned, scalar part). One such row per image was enough to change a few matches and,
-/// through them, the mapper's models from run to run. Zero is what such a row holds in its
-/// other places, and a zero row is at the same distance from every descriptor, so the matcher's
-/// ratio test never accepts it: the descriptors become a function of the images. A real
-/// descriptor cannot be all 0 and 255 (that needs at most four bins, each with a quarter of the
-/// L1 mass).
+/// Sets to zero the descriptor rows of the database at `path` that COLMAP 3.8's CPU SIFT does
+/// not compute reproducibly, and returns how many rows it changed.
+///
+/// Measured (docs/reconstruct.md, "Reproducibility"): three extractions of the same 240 images
+/// (320×240) gave identical keypoints, and descriptors that differed in 25 rows, all of
+/// keypoints on the image's bottom edge (0.0–5.1 px from it, at most 0.59 of the keypoint's
+/// scale). In those rows the first value was garbage (0 in one run, 132–164 in another, 255 in
+/// a third) and the rest were scaled by the normalisation to match: VLFeat reads past the end
+/// of the image there. One such row in a pair changed a match count, and through it the
+/// verified geometries and the mapper's models. Two rules, both functions of the keypoints:
+/// - a keypoint less than its scale from the bottom edge (the observed rows with a margin of
+///   1.7×; about 0.1% of the keypoints);
+/// - a row made only of 0 and 255 with at least one 255 (the garbage at its largest); a real
+///   descriptor cannot be that (it would need at most four bins holding all of the mass).
+///
+/// A zero row is at the same distance from every descriptor, so the ratio test never accepts
+/// it: such a keypoint matches nothing, in every run.
 pub fn clear_undefined_descriptors(path: &Path) -> Result<usize, DatabaseError> {
     let conn = Connection::open(path).map_err(|source| DatabaseError::Open { path: path.to_path_buf(), source })?;
     let sql = |what: &'static str| {
         move |source| DatabaseError::Sql { path: path.to_path_buf(), what: what.to_string(), source }
     };
-    let rows: Vec<(i64, i64, i64, Option<Vec<u8>>)> = (|| {
-        let mut st = conn.prepare("SELECT image_id, rows, cols, data FROM descriptors")?;
-        st.query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))?.collect::<Result<Vec<_>, _>>()
+    type Row = (i64, i64, i64, Option<Vec<u8>>, Option<i64>, Option<i64>, Option<Vec<u8>>, Option<i64>);
+    let rows: Vec<Row> = (|| {
+        let mut st = conn.prepare(
+            "SELECT d.image_id, d.rows, d.cols, d.data, k.rows, k.cols, k.data, c.height FROM descriptors d \
+             LEFT JOIN keypoints k ON k.image_id = d.image_id LEFT JOIN images i ON i.image_id = d.image_id \
+             LEFT JOIN cameras c ON c.camera_id = i.camera_id",
+        )?;
+        st.query_map([], |r| {
+            Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?, r.get(5)?, r.get(6)?, r.get(7)?))
+        })?
+        .collect::<Result<Vec<_>, _>>()
     })()
     .map_err(sql("reading descriptors"))?;
     let tx = conn.unchecked_transaction().map_err(sql("starting the descriptor update"))?;
     let mut cleared = 0;
-    for (image_id, n, cols, data) in rows {
+    for (image_id, n, cols, data, kn, kcols, kdata, height) in rows {
         let Some(mut data) = data else { continue };
+        let invalid = |table: &'static str, message: String| DatabaseError::Invalid {
+            path: path.to_path_buf(),
+            table,
+            record: format!("image_id {image_id}"),
+            message,
+        };
         let cols = usize::try_from(cols).unwrap_or(0);
         if cols == 0 || usize::try_from(n).ok().and_then(|n| n.checked_mul(cols)) != Some(data.len()) {
-            return Err(DatabaseError::Invalid {
-                path: path.to_path_buf(),
-                table: "descriptors",
-                record: format!("image_id {image_id}"),
-                message: format!("{} bytes for {n} rows of {cols} columns", data.len()),
-            });
+            return Err(invalid("descriptors", format!("{} bytes for {n} rows of {cols} columns", data.len())));
+        }
+        // Keypoints less than their scale from the bottom edge (needs the scale: 4 or 6 columns).
+        let mut at_edge = vec![false; data.len() / cols];
+        if let (Some(kn), Some(kc), Some(kd), Some(h)) = (kn, kcols, kdata, height) {
+            if kn != n || usize::try_from(kc).ok().and_then(|c| c.checked_mul(4 * kn as usize)) != Some(kd.len()) {
+                return Err(invalid(
+                    "keypoints",
+                    format!("{} bytes for {kn} rows of {kc} columns, beside {n} descriptor rows", kd.len()),
+                ));
+            }
+            let kc = kc as usize;
+            let v: Vec<f32> = kd.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            for (i, k) in v.chunks_exact(kc).enumerate() {
+                let scale = match kc {
+                    4 => k[2],
+                    6 => (k[2] * k[5] - k[3] * k[4]).abs().sqrt(),
+                    _ => continue,
+                };
+                at_edge[i] = (h as f32 - k[1]) < scale;
+            }
         }
         let mut changed = false;
-        for row in data.chunks_exact_mut(cols) {
-            if row.iter().all(|&v| v == 0 || v == 255) && row.contains(&255) {
+        for (row, edge) in data.chunks_exact_mut(cols).zip(at_edge) {
+            let garbage = row.iter().all(|&v| v == 0 || v == 255) && row.contains(&255);
+            if (garbage || edge) && row.iter().any(|&v| v != 0) {
                 row.fill(0);
                 cleared += 1;
                 changed = true;
@@ -786,14 +822,20 @@ mod tests {
         assert_eq!(pair_from_id(pair_id(2_147_483_646, 5)), (5, 2_147_483_646));
     }
 
-    /// Rows of NaN cast to bytes (only 0 and 255) become zero; real rows and zero rows stay.
+    /// Rows of garbage (only 0 and 255) and rows of keypoints within their scale of the bottom
+    /// edge become zero; real rows and zero rows stay.
     #[test]
     fn undefined_descriptor_rows_are_zeroed() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("database.db");
         let conn = Connection::open(&path).unwrap();
         conn.execute_batch(
-            "CREATE TABLE descriptors (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB)",
+            "CREATE TABLE descriptors (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
+             CREATE TABLE keypoints (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
+             CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER);
+             CREATE TABLE cameras (camera_id INTEGER PRIMARY KEY, model INTEGER, width INTEGER, height INTEGER);
+             INSERT INTO cameras VALUES (1, 2, 320, 240);
+             INSERT INTO images VALUES (1, 'a.jpg', 1), (2, 'b.jpg', 1), (5, 'e.jpg', 1);",
         )
         .unwrap();
         let row = |head: &[u8]| {
@@ -802,6 +844,18 @@ mod tests {
             r
         };
         let real = row(&[12, 255, 3, 40]);
+        // Image 5: (x, y, a11, a12, a21, a22) keypoints; scale 2 at 1.5 px and at 2.5 px from
+        // the bottom edge, and scale 4 at 3 px: the first and third are at the edge.
+        let kp: Vec<u8> = [
+            [10.0f32, 238.5, 2.0, 0.0, 0.0, 2.0],
+            [10.0, 237.5, 2.0, 0.0, 0.0, 2.0],
+            [9.0, 237.0, 0.0, 4.0, -4.0, 0.0],
+        ]
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+        conn.execute("INSERT INTO keypoints VALUES (5, 3, 6, ?1)", [&kp]).unwrap();
         let one: Vec<u8> = [row(&[255]), real.clone(), row(&[]), row(&[255, 255, 0, 255])].concat();
         let insert = |id: i64, n: i64, data: &[u8]| {
             conn.execute("INSERT INTO descriptors VALUES (?1, ?2, 128, ?3)", rusqlite::params![id, n, data]).unwrap();
@@ -809,12 +863,14 @@ mod tests {
         insert(1, 4, &one);
         insert(2, 1, &real);
         conn.execute("INSERT INTO descriptors VALUES (3, 0, 128, NULL)", []).unwrap();
-        assert_eq!(clear_undefined_descriptors(&path).unwrap(), 2);
+        insert(5, 3, &[real.clone(), real.clone(), real.clone()].concat());
+        assert_eq!(clear_undefined_descriptors(&path).unwrap(), 4);
         let data = |id: i64| -> Vec<u8> {
             conn.query_row("SELECT data FROM descriptors WHERE image_id = ?1", [id], |r| r.get(0)).unwrap()
         };
         assert_eq!(data(1), [row(&[]), real.clone(), row(&[]), row(&[])].concat());
         assert_eq!(data(2), real);
+        assert_eq!(data(5), [row(&[]), real.clone(), row(&[])].concat());
         // Nothing left to clear.
         assert_eq!(clear_undefined_descriptors(&path).unwrap(), 0);
         // A blob of the wrong size names its image.

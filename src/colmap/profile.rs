@@ -90,6 +90,10 @@ pub struct Profile {
     /// and verified by `matches_importer` (0 or absent: off). See `docs/loops.md`.
     #[serde(default)]
     pub loop_pairs: Option<usize>,
+    /// `exact_matching = true`: match in Rust by exact nearest neighbours and verify with
+    /// `matches_importer` (reproducible databases; see `src/matching`).
+    #[serde(default)]
+    pub exact_matching: Option<bool>,
     /// `[chunking]`: map the clip in overlapping windows and merge them (see
     /// `docs/reconstruct.md`); absent: one mapper over the whole clip.
     #[serde(default)]
@@ -186,6 +190,12 @@ impl Profile {
                         .ok_or_else(|| invalid(format!("`loop_pairs` must be an integer in 0..=100, not {v}")))?;
                     p.loop_pairs = Some(k as usize);
                 }
+                "exact_matching" => {
+                    p.exact_matching = Some(
+                        v.as_bool()
+                            .ok_or_else(|| invalid(format!("`exact_matching` must be true or false, not {v}")))?,
+                    );
+                }
                 "chunking" => p.chunking = Some(ChunkingTable::parse(v).map_err(invalid)?),
                 stage if STAGE_TABLES.contains(&stage) => {
                     let table = v.as_table().ok_or_else(|| invalid(format!("[{stage}] must be a table of options")))?;
@@ -196,7 +206,10 @@ impl Profile {
                 other => {
                     let near = STAGE_TABLES
                         .iter()
-                        .chain(["description", "matcher", "mapper_type", "loop_pairs", "chunking"].iter())
+                        .chain(
+                            ["description", "matcher", "mapper_type", "loop_pairs", "exact_matching", "chunking"]
+                                .iter(),
+                        )
                         .min_by_key(|c| strsim::levenshtein(other, c))
                         .copied()
                         .unwrap_or("mapper");

@@ -157,6 +157,11 @@ impl Pycolmap {
                 "loop pairs (--loop-pairs, or the profile's `loop_pairs`) are matched by COLMAP 3.8's matches_importer; turn them off (--loop-pairs 0) or use --engine colmap".into(),
             ));
         }
+        if stages.exact.is_some() {
+            return Err(PycolmapError::Unsupported(
+                "exact matching (--exact-matching, or the profile's `exact_matching`) is verified by COLMAP's CLI `matches_importer`; drop it or use --engine colmap".into(),
+            ));
+        }
         if let Some(c) = &mut stages.chunking {
             if mapper != MapperKind::Incremental {
                 return Err(PycolmapError::Unsupported(
@@ -264,7 +269,7 @@ impl Pycolmap {
                     fingerprint = f;
                 }
                 prev = fingerprint.clone();
-                Planned { name, program: self.python.clone(), cmd, fingerprint, loops: None, chunked }
+                Planned { name, program: self.python.clone(), cmd, fingerprint, loops: None, exact: None, chunked }
             })
             .collect())
     }

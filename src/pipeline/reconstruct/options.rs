@@ -49,6 +49,10 @@ pub struct ReconstructOptions {
     /// Native loop-closure pairs: K candidates per image after matching (overrides the
     /// profile's `loop_pairs`; 0 turns them off).
     pub loop_pairs: Option<usize>,
+    /// Exact matching in Rust, verified by `matches_importer` (also the profile's
+    /// `exact_matching`): the database becomes reproducible ([`crate::matching`]).
+    #[serde(default)]
+    pub exact_matching: bool,
     /// Chunked mapping: frames per window (overrides the profile's `[chunking]`; 0 = one
     /// mapper over the whole clip).
     #[serde(default)]
@@ -117,6 +121,7 @@ impl Default for ReconstructOptions {
             matcher: None,
             vocab_tree: None,
             loop_pairs: None,
+            exact_matching: false,
             chunk_frames: None,
             chunk_overlap: None,
             parallel_chunks: None,

@@ -12,6 +12,7 @@ use crate::colmap::profile::{Matcher, Profile, get_option, set_option};
 use crate::colmap::runner::{ProgressKind, StageCommand};
 use crate::ego4d::intrinsics::FixedCamera;
 use crate::loops::LoopOptions;
+use crate::matching::ExactPlan;
 use crate::pipeline::chunked::ChunkOptions;
 use crate::pipeline::chunked::stage::WindowEngine;
 use crate::pipeline::reconstruct::frames::IMAGE_LIST;
@@ -36,11 +37,15 @@ pub struct Paths {
     pub loop_report: PathBuf,
     pub stage_loop_pairs: PathBuf,
     pub stage_loop_report: PathBuf,
+    /// Exact matching's raw match list, read by `matches_importer` and removed after it.
+    pub stage_exact_matches: PathBuf,
 }
 
 /// File names of the loop-closure stage's outputs in the workspace.
 pub const LOOP_PAIRS: &str = "loop_pairs.txt";
 pub const LOOP_REPORT: &str = "loop_pairs.json";
+/// Exact matching's raw match list in staging.
+pub const EXACT_MATCHES: &str = "exact_matches.txt";
 
 impl Paths {
     pub fn new(ws: &Path, opts: &ReconstructOptions) -> Self {
@@ -61,6 +66,7 @@ impl Paths {
             loop_report: ws.join(LOOP_REPORT),
             stage_loop_pairs: staging.join(LOOP_PAIRS),
             stage_loop_report: staging.join(LOOP_REPORT),
+            stage_exact_matches: staging.join(EXACT_MATCHES),
             staging,
         }
     }
@@ -81,6 +87,16 @@ pub struct StageOptions {
     pub loops: Option<(LoopOptions, Vec<(String, String)>)>,
     /// With chunked mapping: how the clip is cut, and the final adjustment's options.
     pub chunking: Option<Chunking>,
+    /// With exact matching: the pairs and tests; `matching` is then `matches_importer`'s
+    /// list (raw mode), and the loop pairs are matched exactly too.
+    pub exact: Option<ExactPlan>,
+}
+
+impl StageOptions {
+    /// The COLMAP command of the matching stage.
+    pub fn matching_command(&self) -> &'static str {
+        if self.exact.is_some() { "matches_importer" } else { self.matcher.command() }
+    }
 }
 
 /// Chunked mapping in a plan.
@@ -207,15 +223,39 @@ pub fn stage_options(
     if let Some(cam) = fixed_camera {
         map.extend(cam.mapper_options());
     }
-    let matching = merged(profile, opts, &["matching", mtable], m);
+    let mut matching = merged(profile, opts, &["matching", mtable], m);
+    // The loop finder's sequential window: the matcher's overlap, whoever matches.
+    let loop_window = get_option(&matching, "SequentialMatching.overlap").and_then(|v| v.parse().ok()).unwrap_or(10);
+    let exact = if opts.exact_matching || profile.exact_matching == Some(true) {
+        if opts.vocab_tree.is_some() {
+            return Err(ReconstructError::Input(
+                "--exact-matching has no vocabulary-tree loop detection (--vocab-tree): use --loop-pairs K".into(),
+            ));
+        }
+        let (plan, rest) = ExactPlan::from_options(matcher, &matching)
+            .map_err(|e| ReconstructError::Input(format!("profile {}: {e}", profile.name)))?;
+        let mut imp = vec![
+            ("database_path".to_string(), s(&paths.stage_db)),
+            ("match_list_path".to_string(), s(&paths.stage_exact_matches)),
+            ("match_type".to_string(), "raw".to_string()),
+        ];
+        imp.extend(rest);
+        matching = imp;
+        Some(plan)
+    } else {
+        None
+    };
     // Loop pairs: matched with the clip's matching options (`[matching]`), never those of the
     // sequential or exhaustive matcher; the sequential window is the matcher's overlap.
     let loops = opts.loop_pairs.or(profile.loop_pairs).filter(|&k| k > 0).map(|k| {
-        let window = get_option(&matching, "SequentialMatching.overlap").and_then(|v| v.parse().ok()).unwrap_or(10);
+        let window = loop_window;
+        // With exact matching the candidates are matched in Rust as well, into a raw list.
+        let (list, kind) =
+            if exact.is_some() { (&paths.stage_exact_matches, "raw") } else { (&paths.stage_loop_pairs, "pairs") };
         let mut imp = vec![
             ("database_path".to_string(), s(&paths.stage_db)),
-            ("match_list_path".to_string(), s(&paths.stage_loop_pairs)),
-            ("match_type".to_string(), "pairs".to_string()),
+            ("match_list_path".to_string(), s(list)),
+            ("match_type".to_string(), kind.to_string()),
         ];
         if let Some(t) = &threads {
             imp.push(("SiftMatching.num_threads".into(), t.clone()));
@@ -236,6 +276,7 @@ pub fn stage_options(
         mapper,
         loops,
         chunking,
+        exact,
     })
 }
 
@@ -280,6 +321,9 @@ pub struct Planned {
     pub fingerprint: String,
     /// The loop-closure stage's finder options (its command is `matches_importer`).
     pub loops: Option<LoopOptions>,
+    /// Exact matching: the matcher stage's (and the loop stage's) matches are computed in
+    /// Rust before its `matches_importer` runs.
+    pub exact: Option<ExactPlan>,
     /// The mapper stage, chunked: the cut, `bundle_adjuster`'s options, and the plain
     /// mapper's fingerprint that the windows chain from (the stage's own `fingerprint` adds
     /// the merge settings).
@@ -332,13 +376,15 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
         progress,
         total_images: num_frames,
     };
+    let matching_command = opts.matching_command();
+    let exact = opts.exact.clone();
     let mut stages = vec![
         (
             "feature_extractor",
             mk("feature_extractor", "feature_extractor", opts.feature_extractor, ProgressKind::Files),
             None,
         ),
-        ("matcher", mk("matcher", opts.matcher.command(), opts.matching, ProgressKind::Matching), None),
+        ("matcher", mk("matcher", matching_command, opts.matching, ProgressKind::Matching), None),
     ];
     if let Some((lo, imp)) = opts.loops {
         stages.push(("loop_pairs", mk("loop_pairs", "matches_importer", imp, ProgressKind::Matching), Some(lo)));
@@ -350,6 +396,13 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
         .into_iter()
         .map(|(name, cmd, loops)| {
             let mut fingerprint = stage_fingerprint(&prev, &cmd);
+            let exact = exact.clone().filter(|_| name == "matcher" || name == "loop_pairs");
+            if let Some(e) = &exact {
+                // The pairs and tests decide the matches (the importer's options only verify).
+                let mut f = Fingerprint::new("exact_matching");
+                f.field(&fingerprint).field(&serde_json::to_string(e).unwrap_or_default());
+                fingerprint = f.finish();
+            }
             if let Some(lo) = &loops {
                 // The finder's options decide the pairs as much as COLMAP's do.
                 let mut f = Fingerprint::new("loop_pairs");
@@ -365,7 +418,7 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
                 fingerprint = f;
             }
             prev = fingerprint.clone();
-            Planned { name, program: program.to_path_buf(), cmd, fingerprint, loops, chunked }
+            Planned { name, program: program.to_path_buf(), cmd, fingerprint, loops, exact, chunked }
         })
         .collect()
 }

@@ -66,6 +66,9 @@ pub struct ReconstructReport {
     /// COLMAP verified, and their inliers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub loop_pairs: Option<crate::loops::LoopPairsReport>,
+    /// Exact matching (`--exact-matching`): pairs, matches and seconds of the native step.
+    #[serde(default)]
+    pub exact_matching: Option<crate::matching::ExactReport>,
     /// With chunked mapping: the windows, the merge graph and the final bundle adjustments.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub chunked: Option<crate::pipeline::chunked::stage::ChunkedReport>,

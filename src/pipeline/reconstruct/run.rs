@@ -91,9 +91,10 @@ async fn prepare(
     let mut stages = plan::stage_options(opts, &profile, colmap.version.cuda, &paths, fixed_camera.as_ref())?;
     report.matcher = Some(stages.matcher);
     let mut notes = Vec::new();
+    let matching_command = stages.matching_command();
     for (command, list) in [
         ("feature_extractor", &mut stages.feature_extractor),
-        (stages.matcher.command(), &mut stages.matching),
+        (matching_command, &mut stages.matching),
         ("mapper", &mut stages.mapper),
     ] {
         let (checked, n) = colmap.prepare(command, list).await?;
@@ -343,6 +344,8 @@ async fn colmap_stages(
             return Err(not_prepared(p.name, &paths.ws));
         }
         rerun = true;
+        // Seconds of a native step before the COLMAP command (exact matching).
+        let mut native_s = 0.0;
         invalidate_from(manifest, &paths.ws, stage_index(p.name))?;
         let stage_err = |message| ReconstructError::Stage { stage: p.name.into(), message };
         match p.name {
@@ -352,11 +355,25 @@ async fn colmap_stages(
             "matcher" => {
                 std::fs::copy(&paths.db, &paths.stage_db).map_err(ws_err(&paths.stage_db))?;
                 clear_matches(&paths.stage_db).map_err(stage_err)?;
+                if let Some(plan) = &p.exact {
+                    let r = exact_matches(p, paths, opts, cancel, ExactPairs::Plan(plan.clone())).await?;
+                    native_s = r.seconds;
+                    report.exact_matching = Some(r);
+                }
             }
             "loop_pairs" => {
                 // Matches are added to the sequential ones in a copy of the database.
                 std::fs::copy(&paths.db, &paths.stage_db).map_err(ws_err(&paths.stage_db))?;
-                loops_found = Some(find_loops(p, paths, cancel).await?);
+                let found = find_loops(p, paths, cancel).await?;
+                if let Some(plan) = &p.exact
+                    && !found.candidates.is_empty()
+                {
+                    let names = found.candidates.iter().map(|c| (c.image1.clone(), c.image2.clone())).collect();
+                    let r =
+                        exact_matches(p, paths, opts, cancel, ExactPairs::Named(names, plan.options.clone())).await?;
+                    native_s = r.seconds;
+                }
+                loops_found = Some(found);
             }
             _ => {
                 let _ = std::fs::remove_dir_all(&paths.stage_sparse);
@@ -400,6 +417,7 @@ async fn colmap_stages(
         bar.finish_and_clear();
         let mut run = run?;
         report.children_wall_s += run.wall_s;
+        run.wall_s += native_s;
         if let Some(found) = loops_found.take() {
             let verified =
                 crate::loops::verification(&paths.stage_db, &found.candidates).map_err(|e| stage_err(e.to_string()))?;
@@ -594,8 +612,52 @@ async fn find_loops(
     Ok(found)
 }
 
+/// Which pairs exact matching matches: the plan's (the matcher stage) or named ones (loop
+/// candidates, with the plan's tests).
+enum ExactPairs {
+    Plan(crate::matching::ExactPlan),
+    Named(Vec<(String, String)>, crate::matching::ExactOptions),
+}
+
+/// Exact matches of the staged database's pairs, written as the raw list `matches_importer`
+/// reads (on a blocking thread; a cancel stops it between batches).
+async fn exact_matches(
+    p: &Planned,
+    paths: &Paths,
+    opts: &ReconstructOptions,
+    cancel: &mut Cancel,
+    pairs: ExactPairs,
+) -> Result<crate::matching::ExactReport, ReconstructError> {
+    let stage_err = |message: String| ReconstructError::Stage { stage: p.name.into(), message };
+    let threads = opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (db, out, flag) = (paths.stage_db.clone(), paths.stage_exact_matches.clone(), stop.clone());
+    let task = tokio::task::spawn_blocking(move || match pairs {
+        ExactPairs::Plan(plan) => crate::matching::write_raw_matches(&db, &plan, &out, threads, &flag),
+        ExactPairs::Named(names, o) => crate::matching::write_raw_matches_for(&db, &names, &o, &out, threads, &flag),
+    });
+    let r = tokio::select! {
+        r = task => r.map_err(|e| stage_err(format!("exact matching: {e}")))?.map_err(|e| stage_err(e.to_string()))?,
+        reason = process::wait_cancelled(cancel) => {
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            return Err(RunnerError::Cancelled { stage: p.name.into(), reason }.into());
+        }
+    };
+    tracing::info!(
+        "{}: exact matching: {} pairs of {} images, {} matches, {:.1} s; verifying with matches_importer",
+        p.name,
+        r.pairs,
+        r.images,
+        r.matches,
+        r.seconds
+    );
+    Ok(r)
+}
+
 /// Moves a finished stage's output from staging into the workspace.
 fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
+    // The raw list is only the importer's input, and can be large.
+    let _ = std::fs::remove_file(&paths.stage_exact_matches);
     if stage == "loop_pairs" {
         for (from, to) in [(&paths.stage_loop_pairs, &paths.loop_pairs), (&paths.stage_loop_report, &paths.loop_report)]
         {
