@@ -118,14 +118,12 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
         c.windows_wall_s,
         c.final_ba_wall_s
     );
-    // The issue asks for one merged model. Databases of this clip matched with one thread
-    // still differ from build to build; on four of them the windows with window 0's camera
-    // merged into 1, 1, 1 and 2 models (0.076%, 0.085%, 0.10% and 0.40% of the path), where
-    // the single mapper made 2, 1, 2 and 1. (The 0.10%: a window that split with the shared
-    // camera, mapped again with its own; before that retry, 1.26%.) The 2: window 2 registered only 68 of its 80 frames, so it
-    // shares 8 with window 3, and no similarity carries both those frames and half of their
-    // 30 shared points. (Each window with its own intrinsics, the merge kept 2-3 models.)
-    assert!(m.sub_models.len() <= 2 && m.sub_models.len() <= s.sub_models.len() + 1, "{merge:#?}");
+    // The issue asks for one merged model. With exact matching this clip's database is the
+    // same on every run; on it the windows merge into 1 model at 0.070% of the path, where the
+    // single mapper makes 2 (188 and 60 frames) at 1.87%. (Earlier, on databases of COLMAP's
+    // own matcher, every clean build drew a new one: 1, 1, 1 and 2 models on four of them, and
+    // 2 of 11 mergings over 0.5% of the path; docs/reconstruct.md.)
+    assert_eq!(m.sub_models.len(), 1, "{merge:#?}");
     assert_eq!(c.final_ba.len(), m.sub_models.len(), "one bundle adjustment per merged model");
     assert!(m.fraction_posed >= s.fraction_posed - 0.01, "chunked {} vs single {}", m.fraction_posed, s.fraction_posed);
     let g = chunked.ground_truth.as_ref().unwrap();

@@ -45,16 +45,24 @@ fn read_json(p: &Path) -> Value {
     serde_json::from_slice(&std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
 }
 
+/// Exact matching and one thread: the same database and models on every run (COLMAP 3.8's
+/// own matcher gave a new draw per clean build, and one draw in CI failed this test).
+const REPRODUCIBLE: &[&str] = &["--exact-matching", "--threads", "1"];
+
 /// The `fast` reconstruction without loop pairs.
 fn baseline_ws(clip: &Path) -> PathBuf {
-    common::reconstructed("revisits120-fast", &clip.join("images"), &["--profile", "fast"])
+    common::reconstructed(
+        "revisits120-fast-exact",
+        &clip.join("images"),
+        &[&["--profile", "fast"], REPRODUCIBLE].concat(),
+    )
 }
 
 /// The same workspace, copied, rerun with `--loop-pairs 3`: extraction and matching are reused
 /// from the copy, so only the loop stage and the mapper run.
 fn loops_ws(clip: &Path) -> PathBuf {
     let base = baseline_ws(clip);
-    common::cached("revisits120-fast-loops3", |dir| {
+    common::cached("revisits120-fast-exact-loops3", |dir| {
         for f in ["database.db", "manifest.json", "frames.json", "image_list.txt"] {
             std::fs::copy(base.join(f), dir.join(f)).unwrap();
         }
@@ -69,6 +77,9 @@ fn loops_ws(clip: &Path) -> PathBuf {
             "--loop-pairs".as_ref(),
             "3".as_ref(),
             "--no-progress".as_ref(),
+            REPRODUCIBLE[0].as_ref(),
+            REPRODUCIBLE[1].as_ref(),
+            REPRODUCIBLE[2].as_ref(),
         ]);
     })
 }

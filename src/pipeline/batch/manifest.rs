@@ -22,6 +22,7 @@
 //! ground_truth = "gt/sparse/0"          # reconstruct --ground-truth: centre RMSE in the summary
 //! loop_pairs = 3                        # reconstruct --loop-pairs: native loop-closure pairs
 //! # vocab_tree = "trees/vocab.bin"      # or COLMAP's own loop detection with a tree
+//! # exact_matching = true               # reconstruct --exact-matching: reproducible database
 //! chunk_frames = 120                    # reconstruct --chunk-frames: chunked mapping (long clips)
 //! chunk_overlap = 30                    # --chunk-overlap; parallel_chunks = 2: --parallel-chunks
 //! stages = ["reconstruct", "register", "localize", "evaluate"]
@@ -123,6 +124,9 @@ pub struct ClipFields {
     pub loop_pairs: Option<usize>,
     /// `reconstruct --vocab-tree FILE`: COLMAP's own loop detection with that tree.
     pub vocab_tree: Option<PathBuf>,
+    /// `exact_matching = true`: `reconstruct --exact-matching` (reproducible databases).
+    #[serde(default)]
+    pub exact_matching: Option<bool>,
     /// `reconstruct --chunk-frames N` (0 turns off a profile's chunking).
     pub chunk_frames: Option<usize>,
     /// `reconstruct --chunk-overlap K`.
@@ -181,6 +185,8 @@ pub struct ClipSpec {
     pub ground_truth: Option<PathBuf>,
     pub loop_pairs: Option<usize>,
     pub vocab_tree: Option<PathBuf>,
+    #[serde(default)]
+    pub exact_matching: Option<bool>,
     #[serde(default)]
     pub chunk_frames: Option<usize>,
     #[serde(default)]
@@ -360,6 +366,11 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         // COLMAP's loop detection is an option of the sequential matcher only.
         return Err(format!("{who}: `vocab_tree` is for the sequential matcher, not `matcher = \"exhaustive\"`"));
     }
+    if pick!(vocab_tree).is_some() && pick!(exact_matching) == Some(true) {
+        return Err(format!(
+            "{who}: `exact_matching` has no vocabulary-tree loop detection (`vocab_tree`): use `loop_pairs`"
+        ));
+    }
     let mut spec = ClipSpec {
         id: id.clone(),
         input,
@@ -382,6 +393,7 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         ground_truth: p(pick!(ground_truth)),
         loop_pairs: pick!(loop_pairs),
         vocab_tree: p(pick!(vocab_tree)),
+        exact_matching: pick!(exact_matching),
         chunk_frames: pick!(chunk_frames),
         chunk_overlap: pick!(chunk_overlap),
         parallel_chunks: pick!(parallel_chunks),
@@ -632,6 +644,19 @@ images = "b/images"
             let e = parse_toml(&format!("[[clip]]\nid='a'\nimages='x'\n{bad}\n")).unwrap_err().to_string();
             assert!(e.contains(needle) && e.contains("m.toml"), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn exact_matching_reaches_the_clip_and_refuses_a_vocabulary_tree() {
+        let m = parse_toml("[defaults]\nexact_matching = true\n[[clip]]\nid='a'\nimages='x'\n[[clip]]\nid='b'\nimages='y'\nexact_matching = false\n")
+            .unwrap();
+        assert_eq!((m.clips[0].exact_matching, m.clips[1].exact_matching), (Some(true), Some(false)));
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nexact_matching = true\nvocab_tree='t.bin'\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("clip 0 (`a`)") && e.contains("`exact_matching` has no vocabulary-tree"), "{e}");
+        let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nexact_matching = 1\n").unwrap_err().to_string();
+        assert!(e.contains("exact_matching") && e.contains("m.toml"), "{e}");
     }
 
     #[test]

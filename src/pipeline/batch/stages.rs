@@ -109,6 +109,9 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(v) = &c.vocab_tree {
                 a.extend([os("--vocab-tree"), os(v)]);
             }
+            if c.exact_matching == Some(true) {
+                a.push(os("--exact-matching"));
+            }
             for (flag, v) in [
                 ("--chunk-frames", c.chunk_frames),
                 ("--chunk-overlap", c.chunk_overlap),
@@ -264,6 +267,7 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         ground_truth: c.ground_truth.clone(),
         loop_pairs: c.loop_pairs,
         vocab_tree: c.vocab_tree.clone(),
+        exact_matching: c.exact_matching == Some(true),
         chunk_frames: c.chunk_frames,
         chunk_overlap: c.chunk_overlap,
         parallel_chunks: c.parallel_chunks,
