@@ -308,6 +308,16 @@ mod tests {
     }
 
     #[test]
+    fn exact_matching_key_is_a_boolean() {
+        let p = Profile::parse("t", "description = \"\"\nmatcher = \"sequential\"\nexact_matching = true\n").unwrap();
+        assert_eq!(p.exact_matching, Some(true));
+        let e = Profile::parse("t", "description = \"\"\nexact_matching = 1\n").unwrap_err().to_string();
+        assert!(e.contains("`exact_matching` must be true or false, not 1"), "{e}");
+        let e = Profile::parse("t", "description = \"\"\nexact_matchin = true\n").unwrap_err().to_string();
+        assert!(e.contains("did you mean `exact_matching`"), "{e}");
+    }
+
+    #[test]
     fn loop_pairs_key_is_an_integer_in_range() {
         let p = Profile::parse("t", "description = \"\"\nmatcher = \"sequential\"\nloop_pairs = 3\n").unwrap();
         assert_eq!(p.loop_pairs, Some(3));

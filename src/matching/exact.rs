@@ -155,8 +155,9 @@ mod tests {
     #[test]
     fn mutual_nearest_neighbours_pass_and_ambiguous_ones_do_not() {
         // Clipping at 255 keeps these from norm 512; use small entries spread over axes.
-        let spread =
-            |seed: usize| -> Vec<u8> { (0..128).map(|k| if (k * 7 + seed * 13) % 5 == 0 { 90 } else { 0 }).collect() };
+        let spread = |seed: usize| -> Vec<u8> {
+            (0..128).map(|k| if (k * 7 + seed * 13).is_multiple_of(5) { 90 } else { 0 }).collect()
+        };
         let a = mat(&[spread(1), spread(2), spread(3)]);
         let b = mat(&[spread(2), spread(1), spread(3), spread(3)]);
         let m = match_pair(&a, &b, &ExactOptions::default());

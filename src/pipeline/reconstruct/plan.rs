@@ -232,8 +232,9 @@ pub fn stage_options(
                 "--exact-matching has no vocabulary-tree loop detection (--vocab-tree): use --loop-pairs K".into(),
             ));
         }
-        let (plan, rest) = ExactPlan::from_options(matcher, &matching)
-            .map_err(|e| ReconstructError::Input(format!("profile {}: {e}", profile.name)))?;
+        let (plan, rest) = ExactPlan::from_options(matcher, &matching).map_err(|e| {
+            ReconstructError::Input(format!("matching options (profile {}, --colmap-option): {e}", profile.name))
+        })?;
         let mut imp = vec![
             ("database_path".to_string(), s(&paths.stage_db)),
             ("match_list_path".to_string(), s(&paths.stage_exact_matches)),
@@ -569,6 +570,50 @@ mod tests {
         assert_eq!(plan(&from_profile, false).loops.map(|l| l.0.top_k), Some(4));
         let off = ReconstructOptions { loop_pairs: Some(0), ..from_profile };
         assert!(plan(&off, false).loops.is_none());
+    }
+
+    #[test]
+    fn exact_matching_makes_the_matcher_a_raw_import_with_its_own_fingerprint() {
+        let opts = ReconstructOptions {
+            images: Some("/frames".into()),
+            profile: "fast".into(),
+            loop_pairs: Some(3),
+            ..Default::default()
+        };
+        let colmap = colmap_stages(Path::new("colmap"), plan(&opts, false), "in", 10);
+        let p = plan(&ReconstructOptions { exact_matching: true, ..opts.clone() }, false);
+        let e = p.exact.clone().expect("exact plan");
+        assert_eq!(e.rule, crate::matching::PairRule::Sequential { overlap: 5, quadratic: true }, "fast's overlap");
+        assert_eq!(p.matching_command(), "matches_importer");
+        let get = |o: &[(String, String)], k: &str| get_option(o, k).map(str::to_string);
+        assert_eq!(get(&p.matching, "match_type").as_deref(), Some("raw"));
+        assert_eq!(get(&p.matching, "match_list_path").as_deref(), Some("/ws/.staging/exact_matches.txt"));
+        assert_eq!(get(&p.matching, "SiftMatching.max_num_matches").as_deref(), Some("4096"));
+        assert!(p.matching.iter().all(|(k, _)| !k.starts_with("SequentialMatching.")), "{:?}", p.matching);
+        // The loop candidates are matched exactly too, with the same window as before.
+        let (lo, imp) = p.loops.clone().unwrap();
+        assert_eq!(lo.window, 5);
+        assert_eq!(get(&imp, "match_type").as_deref(), Some("raw"));
+        assert_eq!(get(&imp, "match_list_path").as_deref(), Some("/ws/.staging/exact_matches.txt"));
+        let exact = colmap_stages(Path::new("colmap"), p, "in", 10);
+        assert_eq!(exact[1].cmd.command, "matches_importer");
+        assert!(exact[1].exact.is_some() && exact[2].exact.is_some() && exact[3].exact.is_none());
+        // Another database: every stage from the matcher on runs again.
+        assert_eq!(exact[0].fingerprint, colmap[0].fingerprint);
+        for i in 1..4 {
+            assert_ne!(exact[i].fingerprint, colmap[i].fingerprint, "stage {}", exact[i].name);
+        }
+        // A vocabulary tree and exact matching do not go together.
+        let tree = ReconstructOptions { exact_matching: true, vocab_tree: Some("/t.bin".into()), ..opts.clone() };
+        let profile = Profile::load("fast").unwrap();
+        let e = stage_options(&tree, &profile, false, &Paths::new(Path::new("/ws"), &tree), None).unwrap_err();
+        assert!(e.to_string().contains("--exact-matching has no vocabulary-tree loop detection"), "{e}");
+        // The profile key turns it on as the flag does.
+        let d = tempfile::tempdir().unwrap();
+        let prof = d.path().join("p.toml");
+        std::fs::write(&prof, "description = \"\"\nmatcher = \"exhaustive\"\nexact_matching = true\n").unwrap();
+        let from_profile = ReconstructOptions { profile: prof.display().to_string(), ..opts };
+        assert_eq!(plan(&from_profile, false).exact.map(|e| e.rule), Some(crate::matching::PairRule::Exhaustive));
     }
 
     #[test]
