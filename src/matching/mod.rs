@@ -135,28 +135,22 @@ pub struct ExactReport {
 /// COLMAP's sequential pairs), so memory stays bounded whatever the clip's length.
 const BATCH: usize = 64;
 
-/// Matches every pair of `db_path`'s images that `plan` names and writes them to `out` in
+/// Which pairs to match.
+#[derive(Clone, Debug)]
+pub enum PairSource {
+    /// The matcher's pairs over the images in name order.
+    Rule(PairRule),
+    /// Named pairs (loop-closure candidates); a name not in the database is an error.
+    Named(Vec<(String, String)>),
+}
+
+/// Matches the pairs of `db_path`'s images that `source` names and writes them to `out` in
 /// `matches_importer`'s raw format (`name1 name2`, then `i j` per match, then a blank line),
 /// on `threads` threads. `stop` is checked between batches. Images without descriptors match
 /// nothing, as in COLMAP's matcher.
 pub fn write_raw_matches(
     db_path: &Path,
-    plan: &ExactPlan,
-    out: &Path,
-    threads: usize,
-    stop: &AtomicBool,
-) -> Result<ExactReport, MatchError> {
-    let db = Database::open(db_path)?;
-    let mut images = db.images()?;
-    images.sort_by(|a, b| a.name.cmp(&b.name));
-    let pairs = plan.rule.pairs(images.len());
-    match_to_file(&db, &images, &pairs, &plan.options, out, threads, stop)
-}
-
-/// The same for named pairs (loop-closure candidates); a name not in the database is an error.
-pub fn write_raw_matches_for(
-    db_path: &Path,
-    names: &[(String, String)],
+    source: &PairSource,
     options: &ExactOptions,
     out: &Path,
     threads: usize,
@@ -165,12 +159,17 @@ pub fn write_raw_matches_for(
     let db = Database::open(db_path)?;
     let mut images = db.images()?;
     images.sort_by(|a, b| a.name.cmp(&b.name));
-    let index = |n: &str| {
-        images.binary_search_by(|im| im.name.as_str().cmp(n)).map_err(|_| {
-            MatchError::Options(format!("pair names image {n}, which {} does not hold", db_path.display()))
-        })
+    let pairs = match source {
+        PairSource::Rule(rule) => rule.pairs(images.len()),
+        PairSource::Named(names) => {
+            let index = |n: &str| {
+                images.binary_search_by(|im| im.name.as_str().cmp(n)).map_err(|_| {
+                    MatchError::Options(format!("pair names image {n}, which {} does not hold", db_path.display()))
+                })
+            };
+            names.iter().map(|(a, b)| Ok((index(a)?, index(b)?))).collect::<Result<Vec<_>, MatchError>>()?
+        }
     };
-    let pairs = names.iter().map(|(a, b)| Ok((index(a)?, index(b)?))).collect::<Result<Vec<_>, MatchError>>()?;
     match_to_file(&db, &images, &pairs, options, out, threads, stop)
 }
 
@@ -261,6 +260,82 @@ mod tests {
         assert_eq!(plan.rule, PairRule::Sequential { overlap: 10, quadratic: true });
         let (plan, _) = ExactPlan::from_options(Matcher::Exhaustive, &[]).unwrap();
         assert_eq!(plan.rule, PairRule::Exhaustive);
+    }
+
+    /// A COLMAP-shaped database of `n` images (`frame_00000i.jpg`, ids in reverse name order so
+    /// that name order is not id order); image i's 40 descriptors are a shared set rotated by i
+    /// places, so every pair of images has 40 - |i - j| exact matches; image 9 has none.
+    fn db(dir: &Path, n: usize) -> PathBuf {
+        let path = dir.join("database.db");
+        let conn = rusqlite::Connection::open(&path).unwrap();
+        conn.execute_batch(
+            "CREATE TABLE cameras (camera_id INTEGER PRIMARY KEY, model INTEGER, width INTEGER, height INTEGER, params BLOB, prior_focal_length INTEGER);
+             CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER);
+             CREATE TABLE keypoints (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
+             CREATE TABLE descriptors (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
+             CREATE TABLE matches (pair_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
+             CREATE TABLE two_view_geometries (pair_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB, config INTEGER, F BLOB, E BLOB, H BLOB, qvec BLOB, tvec BLOB);",
+        )
+        .unwrap();
+        let mut rng = crate::synth::rng::Rng::new(5);
+        // Random directions of norm 512, as SIFT's are.
+        let shared: Vec<Vec<u8>> = (0..60)
+            .map(|_| {
+                let v: Vec<f64> = (0..128).map(|_| if rng.f64() < 0.3 { rng.f64() } else { 0.0 }).collect();
+                let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+                v.iter().map(|x| (x / n * 512.0).round().min(255.0) as u8).collect()
+            })
+            .collect();
+        for i in 0..n {
+            let id = (n - i) as i64;
+            conn.execute("INSERT INTO images VALUES (?1, ?2, 1)", rusqlite::params![id, format!("frame_{i:06}.jpg")])
+                .unwrap();
+            if i == 9 {
+                continue;
+            }
+            let data: Vec<u8> = (0..40).flat_map(|k| shared[i + k].clone()).collect();
+            conn.execute("INSERT INTO descriptors VALUES (?1, 40, 128, ?2)", rusqlite::params![id, data]).unwrap();
+        }
+        path
+    }
+
+    #[test]
+    fn raw_match_list_names_each_pair_in_colmaps_order_with_its_matches() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = db(dir.path(), 12);
+        let out = dir.path().join("raw.txt");
+        let stop = AtomicBool::new(false);
+        let rule = PairSource::Rule(PairRule::Sequential { overlap: 3, quadratic: false });
+        let r = write_raw_matches(&path, &rule, &ExactOptions::default(), &out, 2, &stop).unwrap();
+        let text = std::fs::read_to_string(&out).unwrap();
+        let blocks: Vec<&str> = text.split("\n\n").filter(|b| !b.is_empty()).collect();
+        assert_eq!((r.images, r.pairs, blocks.len()), (12, 21, 21));
+        let (head, rest) = blocks[0].split_once('\n').unwrap();
+        assert_eq!(head, "frame_000000.jpg frame_000001.jpg");
+        // Image 1's descriptor k is image 0's k + 1: 39 matches, each `k+1 k`.
+        let m: Vec<&str> = rest.lines().collect();
+        assert_eq!(m.len(), 39);
+        assert!(m.iter().enumerate().all(|(k, l)| *l == format!("{} {k}", k + 1)), "{m:?}");
+        // Image 9 has no descriptors: its pairs are listed, empty.
+        assert!(text.contains("frame_000008.jpg frame_000009.jpg\n\n"), "{text}");
+        assert_eq!(r.pairs_with_matches, 21 - 4);
+        // The same again, byte for byte, on one thread.
+        let out1 = dir.path().join("raw1.txt");
+        write_raw_matches(&path, &rule, &ExactOptions::default(), &out1, 1, &stop).unwrap();
+        assert_eq!(std::fs::read(&out1).unwrap(), text.as_bytes());
+        // Named pairs; an unknown name is named.
+        let named = PairSource::Named(vec![("frame_000003.jpg".into(), "frame_000000.jpg".into())]);
+        let r = write_raw_matches(&path, &named, &ExactOptions::default(), &out, 1, &stop).unwrap();
+        assert_eq!((r.pairs, r.matches), (1, 37));
+        let bad = PairSource::Named(vec![("frame_000003.jpg".into(), "nope.jpg".into())]);
+        let e = write_raw_matches(&path, &bad, &ExactOptions::default(), &out, 1, &stop).unwrap_err().to_string();
+        assert!(e.contains("nope.jpg") && e.contains("database.db"), "{e}");
+        // A stop request ends it with an error.
+        stop.store(true, Ordering::Relaxed);
+        assert!(matches!(
+            write_raw_matches(&path, &rule, &ExactOptions::default(), &out, 1, &stop),
+            Err(MatchError::Stopped)
+        ));
     }
 
     #[test]

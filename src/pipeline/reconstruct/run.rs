@@ -15,6 +15,7 @@ use super::{ReconstructError, checks, ground_truth, options, stats, ws_err};
 use crate::colmap::profile::{Profile, STAGE_TABLES};
 use crate::colmap::runner::{self, Colmap, RunnerError};
 use crate::ego4d::intrinsics::FixedCamera;
+use crate::matching::PairSource;
 use crate::pipeline::frames::FrameMap;
 use crate::pipeline::lock::{WorkspaceLock, lock_workspace};
 use crate::process::{self, Cancel, CancelSource};
@@ -356,7 +357,8 @@ async fn colmap_stages(
                 std::fs::copy(&paths.db, &paths.stage_db).map_err(ws_err(&paths.stage_db))?;
                 clear_matches(&paths.stage_db).map_err(stage_err)?;
                 if let Some(plan) = &p.exact {
-                    let r = exact_matches(p, paths, opts, cancel, ExactPairs::Plan(plan.clone())).await?;
+                    let source = PairSource::Rule(plan.rule.clone());
+                    let r = exact_matches(p, paths, opts, cancel, source, plan.options.clone()).await?;
                     native_s = r.seconds;
                     report.exact_matching = Some(r);
                 }
@@ -370,7 +372,7 @@ async fn colmap_stages(
                 {
                     let names = found.candidates.iter().map(|c| (c.image1.clone(), c.image2.clone())).collect();
                     let r =
-                        exact_matches(p, paths, opts, cancel, ExactPairs::Named(names, plan.options.clone())).await?;
+                        exact_matches(p, paths, opts, cancel, PairSource::Named(names), plan.options.clone()).await?;
                     native_s = r.seconds;
                 }
                 loops_found = Some(found);
@@ -612,13 +614,6 @@ async fn find_loops(
     Ok(found)
 }
 
-/// Which pairs exact matching matches: the plan's (the matcher stage) or named ones (loop
-/// candidates, with the plan's tests).
-enum ExactPairs {
-    Plan(crate::matching::ExactPlan),
-    Named(Vec<(String, String)>, crate::matching::ExactOptions),
-}
-
 /// Exact matches of the staged database's pairs, written as the raw list `matches_importer`
 /// reads (on a blocking thread; a cancel stops it between batches).
 async fn exact_matches(
@@ -626,15 +621,15 @@ async fn exact_matches(
     paths: &Paths,
     opts: &ReconstructOptions,
     cancel: &mut Cancel,
-    pairs: ExactPairs,
+    source: PairSource,
+    options: crate::matching::ExactOptions,
 ) -> Result<crate::matching::ExactReport, ReconstructError> {
     let stage_err = |message: String| ReconstructError::Stage { stage: p.name.into(), message };
     let threads = opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let (db, out, flag) = (paths.stage_db.clone(), paths.stage_exact_matches.clone(), stop.clone());
-    let task = tokio::task::spawn_blocking(move || match pairs {
-        ExactPairs::Plan(plan) => crate::matching::write_raw_matches(&db, &plan, &out, threads, &flag),
-        ExactPairs::Named(names, o) => crate::matching::write_raw_matches_for(&db, &names, &o, &out, threads, &flag),
+    let task = tokio::task::spawn_blocking(move || {
+        crate::matching::write_raw_matches(&db, &source, &options, &out, threads, &flag)
     });
     let r = tokio::select! {
         r = task => r.map_err(|e| stage_err(format!("exact matching: {e}")))?.map_err(|e| stage_err(e.to_string()))?,
