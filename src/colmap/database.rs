@@ -810,6 +810,16 @@ pub fn write_subset(src: &Path, dst: &Path, names: &[String]) -> Result<SubsetCo
     Ok(counts)
 }
 
+/// The tables and columns [`Database::open`] requires, empty: unit tests build COLMAP-shaped
+/// databases on it.
+#[cfg(test)]
+pub(crate) const TEST_SCHEMA: &str = "CREATE TABLE cameras (camera_id INTEGER PRIMARY KEY, model INTEGER, width INTEGER, height INTEGER, params BLOB, prior_focal_length INTEGER);
+     CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER);
+     CREATE TABLE keypoints (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
+     CREATE TABLE descriptors (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
+     CREATE TABLE matches (pair_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
+     CREATE TABLE two_view_geometries (pair_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB, config INTEGER, F BLOB, E BLOB, H BLOB, qvec BLOB, tvec BLOB);";
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -268,15 +268,7 @@ mod tests {
     fn db(dir: &Path, n: usize) -> PathBuf {
         let path = dir.join("database.db");
         let conn = rusqlite::Connection::open(&path).unwrap();
-        conn.execute_batch(
-            "CREATE TABLE cameras (camera_id INTEGER PRIMARY KEY, model INTEGER, width INTEGER, height INTEGER, params BLOB, prior_focal_length INTEGER);
-             CREATE TABLE images (image_id INTEGER PRIMARY KEY, name TEXT, camera_id INTEGER);
-             CREATE TABLE keypoints (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
-             CREATE TABLE descriptors (image_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
-             CREATE TABLE matches (pair_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB);
-             CREATE TABLE two_view_geometries (pair_id INTEGER PRIMARY KEY, rows INTEGER, cols INTEGER, data BLOB, config INTEGER, F BLOB, E BLOB, H BLOB, qvec BLOB, tvec BLOB);",
-        )
-        .unwrap();
+        conn.execute_batch(crate::colmap::database::TEST_SCHEMA).unwrap();
         let mut rng = crate::synth::rng::Rng::new(5);
         // Random directions of norm 512, as SIFT's are.
         let shared: Vec<Vec<u8>> = (0..60)
