@@ -17,7 +17,11 @@
 //! rows out, for a session without the hours the largest size takes. Prints `uptime` before
 //! and after. `VQ3D_BENCH_VARIANTS` adds chunked rows with more mapper options in the windows
 //! (`name:Mapper.opt=value;…`, comma-separated; rows `chunked-name`; `register_leftovers=false`
-//! turns leftover registration off, e.g. `noleft:register_leftovers=false`). `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
+//! turns leftover registration off, e.g. `noleft:register_leftovers=false`; `stride=2` maps
+//! every second frame in the windows, `--chunk-stride 2`; `frames=60;overlap=15` change the
+//! windows' size). `VQ3D_BENCH_EXACT=1` matches with
+//! `--exact-matching` (the same database on every run, and 0.1× the matcher's time at these
+//! settings). `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
 //! matching, single mapper and chunked windows; the `hierarchical_mapper` rows are 3.8's and
 //! left out), in `VQ3D_BENCH_DIR/pycolmap/`.
 
@@ -127,6 +131,14 @@ fn good_frames(sparse: &Path, g: &vq3d_colmap::pipeline::reconstruct::ground_tru
     names.len()
 }
 
+/// A row maps the prepared database: its features and matching must have been reused, or the
+/// row's wall would hold them (and another database).
+fn same_database(r: &ReconstructReport, method: &str) {
+    for s in r.stages.iter().filter(|s| s.name == "feature_extractor" || s.name == "matcher") {
+        assert!(s.reused, "{method}: stage {} ran again instead of being reused ({:.0} s)", s.name, s.wall_s);
+    }
+}
+
 async fn run(opts: ReconstructOptions) -> Result<ReconstructReport, String> {
     reconstruct(&opts).await.map_err(|e| format!("{}: {e}", opts.workspace.display()))
 }
@@ -183,6 +195,7 @@ async fn main() {
         Ok(other) => panic!("VQ3D_BENCH_ENGINE={other}: colmap or pycolmap"),
     };
     let pycolmap = engine == vq3d_colmap::engine::Engine::Pycolmap;
+    let exact = std::env::var("VQ3D_BENCH_EXACT").is_ok_and(|v| v == "1");
     let mut root = PathBuf::from(std::env::var("VQ3D_BENCH_DIR").unwrap_or_else(|_| "target/bench-chunked".into()));
     if pycolmap {
         root = root.join("pycolmap");
@@ -197,7 +210,12 @@ async fn main() {
     let long_mapper: Vec<(String, String)> = long_profile.stage("mapper").to_vec();
     let long = long_profile.chunking.clone().unwrap();
     let (cf, co, cp) = (long.frames.unwrap(), long.overlap.unwrap(), long.parallel.unwrap());
-    println!("chunked mapping bench, engine {}; load before: {}", engine.name(), uptime());
+    println!(
+        "chunked mapping bench, engine {}{}; load before: {}",
+        engine.name(),
+        if exact { ", exact matching" } else { "" },
+        uptime()
+    );
     println!("long profile: windows of {cf} overlapping by {co}, {cp} at a time; in each window {long_mapper:?}");
     let mut rows: Vec<Row> = Vec::new();
     for &n in &sizes {
@@ -214,6 +232,9 @@ async fn main() {
             profile: profile.clone(),
             progress: false,
             engine,
+            // Every row keeps the prepared database: the matcher's options (exact or not) are
+            // part of its fingerprint.
+            exact_matching: exact,
             ..Default::default()
         };
         let prep = root.join(format!("prep{n}"));
@@ -245,7 +266,10 @@ async fn main() {
             let r = run(ReconstructOptions { timeout: Some(Duration::from_secs(limit)), ..base(&ws) }).await;
             let wall = t0.elapsed().as_secs_f64();
             let row = match r {
-                Ok(_) => measured(n, "single", wall, &ws.join("sparse"), &images, &gt),
+                Ok(r) => {
+                    same_database(&r, "single");
+                    measured(n, "single", wall, &ws.join("sparse"), &images, &gt)
+                }
                 Err(e) => {
                     println!("single mapper stopped: {e}");
                     Row {
@@ -273,16 +297,24 @@ async fn main() {
             let ws = root.join(format!("{method}{n}"));
             copy_ws(&prep, &ws);
             let t0 = Instant::now();
-            // `register_leftovers=false` in a variant is the chunking switch, not a mapper option.
+            // `register_leftovers=false` and `stride=S` in a variant are chunking settings, not
+            // mapper options.
             let no_leftovers = extra.iter().any(|(k, v)| k == "register_leftovers" && v == "false");
+            let number = |key: &str| {
+                extra.iter().find(|(k, _)| k == key).map(|(_, v)| {
+                    v.parse::<usize>().unwrap_or_else(|_| panic!("VQ3D_BENCH_VARIANTS: {key}={v} is not a number"))
+                })
+            };
+            let chunking_keys = ["register_leftovers", "stride", "frames", "overlap"];
             let r = run(ReconstructOptions {
-                chunk_frames: Some(cf),
-                chunk_overlap: Some(co),
+                chunk_frames: Some(number("frames").unwrap_or(cf)),
+                chunk_overlap: Some(number("overlap").unwrap_or(co)),
                 parallel_chunks: Some(cp),
                 no_register_leftovers: no_leftovers,
+                chunk_stride: number("stride"),
                 extra_options: long_mapper
                     .iter()
-                    .chain(extra.iter().filter(|(k, _)| k != "register_leftovers"))
+                    .chain(extra.iter().filter(|(k, _)| !chunking_keys.contains(&k.as_str())))
                     .map(|(k, v)| ("mapper".to_string(), k.clone(), v.clone()))
                     .collect(),
                 ..base(&ws)
@@ -290,6 +322,7 @@ async fn main() {
             .await
             .unwrap();
             let wall = t0.elapsed().as_secs_f64();
+            same_database(&r, method);
             let c = r.chunked.as_ref().unwrap();
             let left = |f: fn(&vq3d_colmap::pipeline::chunked::leftovers::LeftoverReport) -> usize| {
                 c.leftovers.iter().map(f).sum::<usize>()

@@ -1,6 +1,7 @@
 //! Chunked mapping with the real COLMAP and the real binary: a 240-frame clip mapped in
 //! windows of 80 overlapping by 20 merges into one model as good as the single mapper's on the
-//! same database; a clip with a break stays two models, neither spanning it; a run interrupted
+//! same database (and windows of every second frame, the others registered afterwards, into
+//! models as good); a clip with a break stays two models, neither spanning it; a run interrupted
 //! during its second window resumes with the first reused; and the three cluster steps
 //! (`--chunk-prepare`, `--only-chunk I` at the same time, `--chunk-merge`) give the model the
 //! one-process run gives.
@@ -59,7 +60,7 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     // (COLMAP 3.8's own CPU matcher differs from run to run, and its SIFT differs in rows at
     // the image's bottom edge, which `reconstruct` zeroes). The windows map on one thread each
     // and the single mapper here too, so the models repeat as well.
-    let prep = common::prepared("chunk240-prepared-t1-exact", &images, &[CUT240, &["--threads", "1"], EXACT].concat());
+    let prep = common::prepared("chunk240-prepared-t1-exact-report", &images, &[CUT240, &["--threads", "1"], EXACT].concat());
     let tmp = tempfile::tempdir().unwrap();
     let (_, single) = run_on_copy(&prep, tmp.path(), "single", &images, &gt, &[&["--threads", "1"], EXACT].concat());
     // Leftover registration off here: it is run below, on frames taken out of a window.
@@ -75,6 +76,9 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     for r in [&single, &chunked] {
         let matcher = r.stages.iter().find(|x| x.name == "matcher").unwrap();
         assert!(matcher.reused, "{matcher:?}");
+        // A reused matcher still reports what exact matching did (kept with the database).
+        let e = r.exact_matching.as_ref().expect("report.json's exact_matching with the matcher reused");
+        assert!(e.pairs > 1000 && e.matches > 0, "{e:?}");
     }
 
     let c = chunked.chunked.as_ref().expect("report.json has `chunked`");
@@ -150,6 +154,72 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
         assert!(worst <= 4.0, "sub-model {name}: an observation reprojects {worst:.2} px from its point");
     }
     leftover_frames_are_registered_into_the_merged_model(&ws, &images, &clip, &chunked);
+    keyframe_windows_register_the_frames_between(&prep, tmp.path(), &images, &gt, &single);
+}
+
+/// `--chunk-stride 2`: the windows map keyframes only (every second frame where the frames
+/// two apart share enough matches; 40 per window, so about the 80-frame span above), and the
+/// frames between are registered afterwards into the merged models, as good as the single
+/// mapper's count on the same database and within the RMSE bound.
+fn keyframe_windows_register_the_frames_between(
+    prep: &Path,
+    tmp: &Path,
+    images: &Path,
+    gt: &Path,
+    single: &ReconstructReport,
+) {
+    let extra = [&["--chunk-frames", "40", "--chunk-overlap", "10", "--chunk-stride", "2"], EXACT].concat();
+    let (ws, r) = run_on_copy(prep, tmp, "stride2", images, gt, &extra);
+    let c = r.chunked.as_ref().unwrap();
+    assert_eq!(c.options.stride, 2);
+    assert_eq!(c.windows.len(), 4, "{:#?}", c.windows);
+    // Keyframes at most 2 apart (1 where frames two apart share under 100 inliers), and far
+    // fewer than the frames: the windows map about half the clip.
+    let mut mapped = std::collections::BTreeSet::new();
+    for w in &c.windows {
+        let list = std::fs::read_to_string(ws.join(format!("chunks/{:03}/image_list.txt", w.index))).unwrap();
+        let frames: Vec<usize> = list.lines().map(frame_index).collect();
+        assert!(frames.windows(2).all(|p| p[1] > p[0] && p[1] - p[0] <= 2), "window {}: {frames:?}", w.index);
+        assert!(frames.iter().all(|f| (w.start..w.end).contains(f)), "window {}: {frames:?}", w.index);
+        assert_eq!(frames.len(), w.frames);
+        mapped.extend(frames);
+    }
+    eprintln!("stride 2: {} keyframes of 240", mapped.len());
+    assert!(mapped.len() <= 150, "{} of 240 frames mapped in the windows", mapped.len());
+    let candidates: usize = c.leftovers.iter().map(|l| l.candidates).sum();
+    let registered: usize = c.leftovers.iter().map(|l| l.registered).sum();
+    let m = r.model.as_ref().unwrap();
+    let s = single.model.as_ref().unwrap();
+    let g = r.ground_truth.as_ref().unwrap();
+    eprintln!(
+        "stride 2: {}/{} in {} sub-model(s), {:.1} s (windows {:.1} s, leftovers {registered} of {candidates} in {:.1} s, BA {:.1} s), centre RMSE {:.4} m ({:.3}%)",
+        m.registered_total,
+        m.num_frames,
+        m.sub_models.len(),
+        c.wall_s,
+        c.windows_wall_s,
+        c.leftovers.iter().map(|l| l.wall_s).sum::<f64>(),
+        c.final_ba_wall_s,
+        g.centre_rmse.unwrap(),
+        100.0 * g.centre_rmse_fraction_of_path.unwrap()
+    );
+    assert!(
+        candidates + mapped.len() >= 235,
+        "the frames between keyframes are left to the leftovers: {candidates} candidates"
+    );
+    assert!(
+        m.fraction_posed >= s.fraction_posed - 0.01,
+        "stride 2 {} vs single {}",
+        m.fraction_posed,
+        s.fraction_posed
+    );
+    assert!(m.sub_models.len() <= 2, "{:#?}", c.merge);
+    let frac = g.centre_rmse_fraction_of_path.unwrap();
+    assert!(frac <= 0.005, "stride 2: centre RMSE {:.3}% of the path", 100.0 * frac);
+    for (name, model) in read_sparse(&ws.join("sparse")).unwrap() {
+        assert_eq!(keypoints_in_two_tracks(&model), 0, "stride 2, sub-model {name}");
+        assert!(max_reprojection_error(&model).unwrap() <= 4.0, "stride 2, sub-model {name}");
+    }
 }
 
 /// Frames 90-109 lie in window 1 alone: taken out of its sub-models, as if its mapper had not

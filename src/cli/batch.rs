@@ -37,10 +37,6 @@ pub struct Args {
     pub summarize: Option<PathBuf>,
 }
 
-fn cores() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
 /// (jobs, threads per job) from the options and the core count.
 pub fn split_cores(jobs: Option<usize>, threads: Option<usize>, cores: usize) -> (usize, usize) {
     match (jobs, threads) {
@@ -81,7 +77,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         .out
         .or_else(|| manifest.out.clone())
         .with_context(|| format!("no output folder: pass --out DIR or set `out = \"DIR\"` in {}", path.display()))?;
-    let (jobs, threads_per_job) = split_cores(args.jobs, args.threads_per_job, cores());
+    let (jobs, threads_per_job) = split_cores(args.jobs, args.threads_per_job, crate::process::cores());
     let opts = BatchOptions { out: out.clone(), jobs, threads_per_job, index: args.index, resume: args.resume };
     let runner = Arc::new(batch::stages::PipelineRunner::from_env().context("cannot find the vq3d-colmap binary")?);
     tracing::info!(

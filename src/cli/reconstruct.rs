@@ -89,6 +89,11 @@ pub struct ReconstructArgs {
     /// Windows mapped at the same time; the threads are split between them (default 2).
     #[arg(long, value_name = "J", value_parser = super::values::count)]
     pub parallel_chunks: Option<usize>,
+    /// Chunked mapping: the windows map every S-th frame (the keyframes; --chunk-frames and
+    /// --chunk-overlap count them), and the frames between are registered into the merged
+    /// models afterwards by PnP against the keyframes' points (default 1, or the profile's).
+    #[arg(long, value_name = "S", value_parser = super::values::count)]
+    pub chunk_stride: Option<usize>,
     /// Chunked mapping: skip the final `colmap bundle_adjuster` of the merged models.
     #[arg(long)]
     pub no_final_ba: bool,
@@ -170,6 +175,7 @@ impl ReconstructArgs {
             chunk_frames: self.chunk_frames,
             chunk_overlap: self.chunk_overlap,
             parallel_chunks: self.parallel_chunks,
+            chunk_stride: self.chunk_stride,
             no_final_ba: self.no_final_ba,
             chunk_own_cameras: self.chunk_own_cameras,
             no_register_leftovers: self.no_register_leftovers,
@@ -254,6 +260,9 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     }
     if let Some(j) = opts.parallel_chunks {
         flag("parallel-chunks", j.to_string().into());
+    }
+    if let Some(s) = opts.chunk_stride {
+        flag("chunk-stride", s.to_string().into());
     }
     if let ChunkStep::Window(i) = opts.chunk_step {
         flag("only-chunk", i.to_string().into());

@@ -105,6 +105,7 @@ pub struct Profile {
 pub struct ChunkingTable {
     pub frames: Option<usize>,
     pub overlap: Option<usize>,
+    pub stride: Option<usize>,
     pub parallel: Option<usize>,
     pub min_shared: Option<usize>,
     pub final_ba: Option<bool>,
@@ -126,6 +127,7 @@ impl ChunkingTable {
             match k.as_str() {
                 "frames" => c.frames = Some(count()?),
                 "overlap" => c.overlap = Some(count()?),
+                "stride" => c.stride = Some(count()?),
                 "parallel" => c.parallel = Some(count()?),
                 "min_shared" => c.min_shared = Some(count()?),
                 "final_ba" | "shared_camera" | "register_leftovers" => {
@@ -138,7 +140,7 @@ impl ChunkingTable {
                 }
                 other => {
                     return Err(format!(
-                        "[chunking] has no key `{other}` (keys: frames, overlap, parallel, min_shared, final_ba, shared_camera, register_leftovers)"
+                        "[chunking] has no key `{other}` (keys: frames, overlap, stride, parallel, min_shared, final_ba, shared_camera, register_leftovers)"
                     ));
                 }
             }

@@ -31,9 +31,10 @@ impl Default for ExactOptions {
     }
 }
 
-/// One image's descriptors, ready for the product: `rows` (n × 128) and its transpose.
+/// One image's descriptors as a `dim × n` matrix (each descriptor one column). A pair's
+/// product needs one side as rows: that side is transposed per pair (n × 128 values against
+/// the n² × 128 of the product), so a batch holds each image's descriptors once.
 pub struct DescriptorMatrix {
-    rows: DMatrix<f32>,
     cols: DMatrix<f32>,
 }
 
@@ -41,13 +42,11 @@ impl DescriptorMatrix {
     /// From `n × dim` row-major u8 values.
     pub fn new(data: &[u8], dim: usize) -> Self {
         let n = data.len().checked_div(dim).unwrap_or(0);
-        let rows = DMatrix::from_fn(n, dim, |i, j| data[i * dim + j] as f32);
-        let cols = rows.transpose();
-        Self { rows, cols }
+        Self { cols: DMatrix::from_fn(dim, n, |j, i| data[i * dim + j] as f32) }
     }
 
     pub fn len(&self) -> usize {
-        self.rows.nrows()
+        self.cols.ncols()
     }
 
     pub fn is_empty(&self) -> bool {
@@ -55,7 +54,7 @@ impl DescriptorMatrix {
     }
 
     pub fn dim(&self) -> usize {
-        self.rows.ncols()
+        self.cols.nrows()
     }
 }
 
@@ -108,7 +107,7 @@ pub fn match_pair(a: &DescriptorMatrix, b: &DescriptorMatrix, o: &ExactOptions) 
     }
     // n_a × n_b similarities, column-major: column j is every descriptor of `a` against
     // descriptor j of `b`.
-    let dots = &a.rows * &b.cols;
+    let dots = a.cols.transpose() * &b.cols;
     let (na, nb) = (a.len(), b.len());
     let mut best_a = vec![Best::NONE; na];
     let mut best_b = vec![Best::NONE; nb];
@@ -195,7 +194,7 @@ mod tests {
     fn products_are_exact_integers() {
         let a: Vec<u8> = (0..128).map(|k| 255 - (k % 3) as u8).collect();
         let m = DescriptorMatrix::new(&a, 128);
-        let dot = (&m.rows * &m.cols)[(0, 0)];
+        let dot = (m.cols.transpose() * &m.cols)[(0, 0)];
         let exact: u64 = a.iter().map(|&x| x as u64 * x as u64).sum();
         assert_eq!(dot as u64, exact);
         assert!(match_pair(&m, &DescriptorMatrix::new(&[], 128), &ExactOptions::default()).is_empty());

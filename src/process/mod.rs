@@ -27,6 +27,12 @@ use tokio::sync::watch;
 
 pub use signals::{CancelSource, wait_cancelled};
 
+/// The cores this process may use: the default thread count of every stage, and what `batch`
+/// splits between its jobs.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 /// Why a run was stopped from outside.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

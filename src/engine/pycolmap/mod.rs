@@ -163,6 +163,12 @@ impl Pycolmap {
             ));
         }
         if let Some(c) = &mut stages.chunking {
+            if c.options.stride > 1 {
+                return Err(PycolmapError::Unsupported(format!(
+                    "--chunk-stride {} registers the frames between keyframes with COLMAP's CLI `image_registrator` and `point_triangulator`; drop it (--chunk-stride 1) or use --engine colmap",
+                    c.options.stride
+                )));
+            }
             if mapper != MapperKind::Incremental {
                 return Err(PycolmapError::Unsupported(
                     "chunked mapping (--chunk-frames, or the profile's `[chunking]`) maps each window with the incremental mapper; the global mapper maps the whole clip at once (--chunk-frames 0, or a profile without `[chunking]`)".into(),

@@ -25,6 +25,7 @@
 //! # exact_matching = true               # reconstruct --exact-matching: reproducible database
 //! chunk_frames = 120                    # reconstruct --chunk-frames: chunked mapping (long clips)
 //! chunk_overlap = 30                    # --chunk-overlap; parallel_chunks = 2: --parallel-chunks
+//! # chunk_stride = 2                    # --chunk-stride: windows map every second frame
 //! stages = ["reconstruct", "register", "localize", "evaluate"]
 //! ```
 
@@ -133,6 +134,8 @@ pub struct ClipFields {
     pub chunk_overlap: Option<usize>,
     /// `reconstruct --parallel-chunks J`.
     pub parallel_chunks: Option<usize>,
+    /// `reconstruct --chunk-stride S`.
+    pub chunk_stride: Option<usize>,
     /// `localize --frame`.
     pub query_frame: Option<FrameChoice>,
     /// `localize --depth-source`.
@@ -193,6 +196,8 @@ pub struct ClipSpec {
     pub chunk_overlap: Option<usize>,
     #[serde(default)]
     pub parallel_chunks: Option<usize>,
+    #[serde(default)]
+    pub chunk_stride: Option<usize>,
     pub query_frame: Option<FrameChoice>,
     pub depth_source: Option<DepthSource>,
     pub convention: Option<Convention>,
@@ -356,6 +361,14 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
     if pick!(parallel_chunks) == Some(0) {
         return Err(format!("{who}: `parallel_chunks` must be at least 1"));
     }
+    if let Some(s) = pick!(chunk_stride)
+        && !(1..=crate::pipeline::chunked::windows::MAX_STRIDE).contains(&s)
+    {
+        return Err(format!(
+            "{who}: `chunk_stride` {s} must be between 1 and {}",
+            crate::pipeline::chunked::windows::MAX_STRIDE
+        ));
+    }
     if let (Some(n), Some(k)) = (pick!(chunk_frames), pick!(chunk_overlap))
         && n != 0
         && k > n / 2
@@ -397,6 +410,7 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         chunk_frames: pick!(chunk_frames),
         chunk_overlap: pick!(chunk_overlap),
         parallel_chunks: pick!(parallel_chunks),
+        chunk_stride: pick!(chunk_stride),
         query_frame: pick!(query_frame),
         depth_source: pick!(depth_source),
         convention: pick!(convention),
@@ -628,16 +642,19 @@ images = "b/images"
     #[test]
     fn chunking_keys_from_defaults_or_clip_and_bad_numbers_refused() {
         let m = parse_toml(
-            "[defaults]\nchunk_frames = 120\n[[clip]]\nid='a'\nimages='x'\nchunk_overlap = 20\nparallel_chunks = 3\n[[clip]]\nid='b'\nimages='y'\nchunk_frames = 0\n",
+            "[defaults]\nchunk_frames = 120\n[[clip]]\nid='a'\nimages='x'\nchunk_overlap = 20\nparallel_chunks = 3\nchunk_stride = 2\n[[clip]]\nid='b'\nimages='y'\nchunk_frames = 0\n",
         )
         .unwrap();
         let c = &m.clips[0];
         assert_eq!((c.chunk_frames, c.chunk_overlap, c.parallel_chunks), (Some(120), Some(20), Some(3)));
+        assert_eq!((c.chunk_stride, m.clips[1].chunk_stride), (Some(2), None));
         assert_eq!((m.clips[1].chunk_frames, m.clips[1].chunk_overlap), (Some(0), None));
         for (bad, needle) in [
             ("chunk_frames = 5", "`chunk_frames` 5 is too small"),
             ("chunk_overlap = 0", "`chunk_overlap` must be at least 1"),
             ("parallel_chunks = 0", "`parallel_chunks` must be at least 1"),
+            ("chunk_stride = 0", "`chunk_stride` 0 must be between 1 and 8"),
+            ("chunk_stride = 9", "`chunk_stride` 9 must be between 1 and 8"),
             ("chunk_frames = 40\nchunk_overlap = 30", "`chunk_overlap` 30 must be at most half of `chunk_frames` 40"),
             ("chunk_frames = -1", "chunk_frames"),
         ] {

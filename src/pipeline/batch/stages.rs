@@ -116,6 +116,7 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
                 ("--chunk-frames", c.chunk_frames),
                 ("--chunk-overlap", c.chunk_overlap),
                 ("--parallel-chunks", c.parallel_chunks),
+                ("--chunk-stride", c.chunk_stride),
             ] {
                 if let Some(v) = v {
                     a.extend([os(flag), os(v.to_string())]);
@@ -271,6 +272,7 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         chunk_frames: c.chunk_frames,
         chunk_overlap: c.chunk_overlap,
         parallel_chunks: c.parallel_chunks,
+        chunk_stride: c.chunk_stride,
         threads: Some(ctx.threads),
         stride: c.stride.map(|s| s as usize),
         fps: c.fps,
@@ -468,14 +470,16 @@ depth = "depth"
     fn chunking_reaches_reconstruct_and_its_fingerprint() {
         let d = tempfile::tempdir().unwrap();
         let base = "[[clip]]\nid = \"c\"\nimages = \"f\"\n";
-        let with = format!("{base}chunk_frames = 100\nchunk_overlap = 25\nparallel_chunks = 4\n");
+        let with = format!("{base}chunk_frames = 100\nchunk_overlap = 25\nparallel_chunks = 4\nchunk_stride = 2\n");
         let c = ctx(&with, d.path());
         let a = strings(child_args(Stage::Reconstruct, &c));
         assert_eq!(value(&a, "--chunk-frames"), Some("100"));
         assert_eq!(value(&a, "--chunk-overlap"), Some("25"));
         assert_eq!(value(&a, "--parallel-chunks"), Some("4"));
+        assert_eq!(value(&a, "--chunk-stride"), Some("2"));
         let o = reconstruct_options(&c).unwrap();
         assert_eq!((o.chunk_frames, o.chunk_overlap, o.parallel_chunks), (Some(100), Some(25), Some(4)));
+        assert_eq!(o.chunk_stride, Some(2));
         let plain = ctx(base, d.path());
         assert!(!strings(child_args(Stage::Reconstruct, &plain)).iter().any(|x| x.starts_with("--chunk")));
         let r = PipelineRunner { bin: "vq3d-colmap".into() };

@@ -16,12 +16,15 @@ const MAX_JUMP_RATIO: f64 = 2.0;
 /// …and further than this fraction of the piece's extent (in a pause the neighbours hardly move,
 /// so the ratio alone would flag their noise).
 const MIN_JUMP_OF_EXTENT: f64 = 0.02;
-/// Neighbours count only this many clip frames away at most.
+/// Neighbours count only this many mapped frames away at most (clip frames times the keyframe
+/// stride): one missing neighbour is allowed.
 const MAX_NEIGHBOUR_GAP: usize = 2;
 
 /// Image ids of `model`'s frames that jump; `frame_of` gives each image name's place in the
-/// clip (names it lacks are left out).
-pub fn jumping_frames(model: &Reconstruction, frame_of: &HashMap<&str, usize>) -> Vec<u32> {
+/// clip (names it lacks are left out); `stride` is the step between the frames mapped (1: every
+/// frame, [`super::ChunkOptions::stride`] for a window's keyframes).
+pub fn jumping_frames(model: &Reconstruction, frame_of: &HashMap<&str, usize>, stride: usize) -> Vec<u32> {
+    let max_gap = MAX_NEIGHBOUR_GAP * stride.max(1);
     let mut seq: Vec<_> = model
         .images
         .values()
@@ -40,7 +43,7 @@ pub fn jumping_frames(model: &Reconstruction, frame_of: &HashMap<&str, usize>) -
     let mut out = Vec::new();
     for w in seq.windows(3) {
         let (p, i, n) = (&w[0], &w[1], &w[2]);
-        if i.0 - p.0 > MAX_NEIGHBOUR_GAP || n.0 - i.0 > MAX_NEIGHBOUR_GAP {
+        if i.0 - p.0 > max_gap || n.0 - i.0 > max_gap {
             continue;
         }
         let d = (i.2 - (p.2 + n.2) / 2.0).norm();
@@ -116,9 +119,9 @@ mod tests {
         let sway: Vec<(usize, Vector3<f64>)> =
             (0..20).map(|i| (i, Vector3::new(0.0, 0.02 * (i as f64).sin(), 0.0))).collect();
         let (m, names) = walk(20, 0.12, &sway);
-        assert!(jumping_frames(&m, &order(&names)).is_empty());
+        assert!(jumping_frames(&m, &order(&names), 1).is_empty());
         let (m, names) = walk(20, 0.12, &[(5, Vector3::new(0.0, 0.8, 0.0))]);
-        assert_eq!(jumping_frames(&m, &order(&names)), vec![6]);
+        assert_eq!(jumping_frames(&m, &order(&names), 1), vec![6]);
         // A pause: all frames within a millimetre, with some noise of their own.
         let noise: Vec<(usize, Vector3<f64>)> =
             (0..20).map(|i| (i, Vector3::new(1e-3 * ((i * 7) % 5) as f64, 0.0, 0.0))).collect();
@@ -126,12 +129,25 @@ mod tests {
         // A piece with some extent elsewhere, so that the pause is not the whole piece.
         m.images.get_mut(&20).unwrap().cam_from_world =
             Rigid3::new(UnitQuaternion::identity(), Vector3::new(-5.0, 0.0, 0.0));
-        assert!(jumping_frames(&m, &order(&names)).is_empty());
+        assert!(jumping_frames(&m, &order(&names), 1).is_empty());
         // A neighbour more than two frames away does not count.
         let (mut m, names) = walk(20, 0.12, &[(5, Vector3::new(0.0, 0.8, 0.0))]);
         m.images.remove(&5);
         m.images.remove(&4);
-        assert!(jumping_frames(&m, &order(&names)).is_empty());
+        assert!(jumping_frames(&m, &order(&names), 1).is_empty());
+        // Keyframes every second frame: neighbours two frames away count (frame 6, image 7,
+        // between frames 4 and 8), six do not (between frames 0 and 12), where with every frame
+        // mapped (stride 1) four would not have either.
+        // (Thrown 1.5 off: the neighbours are 0.48 apart now.)
+        let (mut m, names) = walk(20, 0.12, &[(6, Vector3::new(0.0, 1.5, 0.0))]);
+        for odd in (1..20).step_by(2) {
+            m.images.remove(&(odd as u32 + 1));
+        }
+        assert_eq!(jumping_frames(&m, &order(&names), 2), vec![7]);
+        for id in [3, 5, 9, 11] {
+            m.images.remove(&id);
+        }
+        assert!(jumping_frames(&m, &order(&names), 2).is_empty());
     }
 
     #[test]

@@ -165,7 +165,7 @@ pub async fn register(
         }
     }
     // Only frames this step added are judged: the windows' frames passed the check already.
-    let jumps: Vec<u32> = super::continuity::jumping_frames(&model, &stage.frame_of())
+    let jumps: Vec<u32> = super::continuity::jumping_frames(&model, &stage.frame_of(), 1)
         .into_iter()
         .filter(|id| !before.contains(&model.images[id].name))
         .collect();

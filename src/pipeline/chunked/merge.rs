@@ -303,6 +303,17 @@ fn fit_edge(
         // centimetres off (reprojection barely sees it), and the frames then disagree.
         let (cs, cd) = (centroid_of(&src), centroid_of(&dst));
         candidates.push(Sim3 { translation: cd - m.scale * (m.rotation * cs), ..m });
+        // The points' scale with the shared frames' own rotation (their Karcher mean) and
+        // translation. Where the shared frames lie close together (a pause) their centres
+        // cannot fix the scale, and the points' rotation can be degrees off when the points
+        // lie on one side of the view; each frame's own rotation is good to a fraction of a
+        // degree. Seen on the 240-frame test clip: 8 frames within 4 cm of each other, the
+        // frames' fit at scale 1.10 (the truth's 1.25) carried under half of the points, the
+        // points' fits (1.25) one frame's rotation of 8, so the edge was refused.
+        if let Some(r) = crate::geometry::rotavg::karcher_mean(&rots, 1e-12, 50) {
+            let rotation = r.rotation;
+            candidates.push(Sim3 { scale: m.scale, rotation, translation: cd - m.scale * (rotation * cs) });
+        }
         candidates.push(m);
     }
     // A candidate must carry at least half of the shared points, when there are enough of
@@ -315,6 +326,16 @@ fn fit_edge(
         let p = agreeing_points(a, b, m, &points, px).len() as f64 / points.len() as f64;
         (p >= 0.5).then_some(f + p)
     };
+    for m in &candidates {
+        tracing::debug!(
+            "merge: candidate scale {:.4}: {} of {} frames, {} of {} points agree",
+            m.scale,
+            count(&frame_inliers(m)),
+            shared.len(),
+            if use_points { agreeing_points(a, b, m, &points, px).len() } else { 0 },
+            points.len()
+        );
+    }
     let model = candidates
         .iter()
         .filter_map(|m| Some((score(m)?, *m)))

@@ -156,6 +156,9 @@ pub struct ChunkedStage {
     /// Window 0's camera once it is mapped (see [`ChunkedStage::shares_camera`]).
     pub camera: Option<SharedCamera>,
     pub engine: WindowEngine,
+    /// The frames windows map ([`super::windows::keyframes`], from the database's two-view
+    /// geometries: [`ChunkedStage::load_keyframes`]); empty: every frame.
+    pub keyframes: Vec<usize>,
 }
 
 impl ChunkedStage {
@@ -188,7 +191,55 @@ impl ChunkedStage {
     }
 
     pub fn windows(&self) -> Vec<Window> {
-        super::windows(self.names.len(), self.chunk.frames, self.chunk.overlap)
+        let n = self.names.len();
+        if self.keyframes.is_empty() {
+            super::windows(&(0..n).collect::<Vec<_>>(), n, self.chunk.frames, self.chunk.overlap)
+        } else {
+            super::windows(&self.keyframes, n, self.chunk.frames, self.chunk.overlap)
+        }
+    }
+
+    /// With a keyframe stride above 1, picks the keyframes from the clip database's verified
+    /// matches (every process of a cluster run reads the same database, so all agree).
+    pub fn load_keyframes(&mut self) -> Result<(), ReconstructError> {
+        self.keyframes.clear();
+        if self.chunk.stride <= 1 {
+            return Ok(());
+        }
+        let db = crate::colmap::database::Database::open(&self.db()).map_err(|e| stage_err(e.to_string()))?;
+        let ids = db.image_ids_by_name().map_err(|e| stage_err(e.to_string()))?;
+        let mut inliers: HashMap<(u32, u32), usize> = HashMap::new();
+        for p in db.two_view_geometry_counts().map_err(|e| stage_err(e.to_string()))? {
+            // config 1 is DEGENERATE: no geometry, whatever its rows.
+            if p.config >= 2 {
+                inliers.insert((p.image_id1.min(p.image_id2), p.image_id1.max(p.image_id2)), p.rows);
+            }
+        }
+        let id: Vec<Option<u32>> = self.names.iter().map(|n| ids.get(n).copied()).collect();
+        let between = |a: usize, b: usize| match (id[a], id[b]) {
+            (Some(x), Some(y)) => inliers.get(&(x.min(y), x.max(y))).copied().unwrap_or(0),
+            _ => 0,
+        };
+        self.keyframes = super::windows::keyframes(
+            self.names.len(),
+            self.chunk.stride,
+            super::windows::MIN_KEYFRAME_INLIERS,
+            between,
+        );
+        tracing::info!(
+            "chunks: {} keyframes of {} frames (stride {}; frames sharing under {} inliers with the one {} ahead stay keyframes)",
+            self.keyframes.len(),
+            self.names.len(),
+            self.chunk.stride,
+            super::windows::MIN_KEYFRAME_INLIERS,
+            self.chunk.stride
+        );
+        Ok(())
+    }
+
+    /// The file names of the frames window `w` maps, in clip order.
+    pub fn window_names(&self, w: &Window) -> Vec<String> {
+        w.frames.iter().map(|&f| self.names[f].clone()).collect()
     }
 
     pub fn chunks_dir(&self) -> PathBuf {
@@ -196,7 +247,11 @@ impl ChunkedStage {
     }
 
     pub fn window_dir(&self, w: &Window) -> PathBuf {
-        self.chunks_dir().join(format!("{:03}", w.index))
+        self.window_dir_of(w.index)
+    }
+
+    fn window_dir_of(&self, index: usize) -> PathBuf {
+        self.chunks_dir().join(format!("{index:03}"))
     }
 
     /// Whether windows 1.. map with window 0's camera: asked for, and the mapper would refine
@@ -214,8 +269,8 @@ impl ChunkedStage {
     pub fn window_fingerprint(&self, w: &Window) -> Option<String> {
         let mut f = Fingerprint::new("chunk");
         f.field(&self.mapper_fingerprint).field(&w.start.to_string()).field(&w.end.to_string());
-        for n in &self.names[w.start..w.end] {
-            f.field(n);
+        for n in self.window_names(w) {
+            f.field(&n);
         }
         if self.keeps_camera(w) {
             f.field(&self.camera.as_ref()?.fingerprint_field());
@@ -257,7 +312,7 @@ impl ChunkedStage {
         if !self.shares_camera() {
             return;
         }
-        let w0 = self.windows()[0];
+        let w0 = self.windows().remove(0);
         self.camera = match self.done(&w0) {
             Some(r0) if r0.registered == 0 => {
                 tracing::warn!("chunks: window 0 registered no frame; every window refines its own camera");
@@ -310,7 +365,7 @@ pub async fn ensure_camera(
     if !stage.shares_camera() {
         return Ok(None);
     }
-    let w0 = stage.windows()[0];
+    let w0 = stage.windows().remove(0);
     let r0 = match stage.done(&w0) {
         Some(r) => r,
         None => {
@@ -345,8 +400,8 @@ fn read_window(stage: &ChunkedStage, r: &WindowReport) -> Result<Vec<(String, Re
     if r.submodels == 0 {
         return Ok(Vec::new());
     }
-    let w = Window { index: r.index, start: r.start, end: r.end };
-    model::read_sparse(&stage.window_dir(&w).join("sparse")).map_err(|e| stage_err(format!("window {}: {e}", r.index)))
+    model::read_sparse(&stage.window_dir_of(r.index).join("sparse"))
+        .map_err(|e| stage_err(format!("window {}: {e}", r.index)))
 }
 
 fn stage_err(message: String) -> ReconstructError {
@@ -391,12 +446,13 @@ pub async fn map_window(
     std::fs::create_dir_all(&staging).map_err(ws_err(&staging))?;
     let _ = std::fs::remove_file(dir.join(DONE));
     let list = dir.join("image_list.txt");
-    let text: String = stage.names[w.start..w.end].iter().map(|n| format!("{n}\n")).collect();
+    let names = stage.window_names(&w);
+    let text: String = names.iter().map(|n| format!("{n}\n")).collect();
     crate::io_util::write_bytes_atomic(&list, text.as_bytes()).map_err(ws_err(&list))?;
 
     // The window maps over its own copy of the database (see `WindowEngine`).
     let window_db = dir.join(WINDOW_DB);
-    crate::colmap::database::write_subset(&stage.db(), &window_db, &stage.names[w.start..w.end])
+    crate::colmap::database::write_subset(&stage.db(), &window_db, &names)
         .map_err(|e| stage_err(format!("window {}: its database: {e}", w.index)))?;
     let db = window_db.as_path();
     let keeps = stage.keeps_camera(&w);
@@ -446,8 +502,7 @@ pub async fn map_window(
         let retry = dir.join(".staging-without-jumps");
         empty_dir(&retry)?;
         let list_again = dir.join("image_list_without_jumps.txt");
-        let text: String =
-            stage.names[w.start..w.end].iter().filter(|n| !jumps.contains(n)).map(|n| format!("{n}\n")).collect();
+        let text: String = names.iter().filter(|n| !jumps.contains(n)).map(|n| format!("{n}\n")).collect();
         crate::io_util::write_bytes_atomic(&list_again, text.as_bytes()).map_err(ws_err(&list_again))?;
         let log_again = dir.join("mapper-without-jumps.log");
         let keeps_again = keeps && !retried_own_camera;
@@ -535,7 +590,11 @@ fn jumping_names(stage: &ChunkedStage, subs: &[(String, Reconstruction)]) -> Vec
     let frame_of = stage.frame_of();
     let mut names = std::collections::BTreeSet::new();
     for (_, m) in subs {
-        names.extend(super::continuity::jumping_frames(m, &frame_of).iter().map(|id| m.images[id].name.clone()));
+        names.extend(
+            super::continuity::jumping_frames(m, &frame_of, stage.chunk.stride)
+                .iter()
+                .map(|id| m.images[id].name.clone()),
+        );
     }
     names.into_iter().collect()
 }
@@ -624,7 +683,7 @@ pub async fn map_windows(
     for w in all.iter().skip(usize::from(reports[0].is_some())) {
         match stage.done(w) {
             Some(r) => reports[w.index] = Some(r),
-            None => todo.push(*w),
+            None => todo.push(w.clone()),
         }
     }
     let done_before = all.len() - todo.len();
@@ -677,7 +736,7 @@ pub fn read_pieces(
     let mut drops = Vec::new();
     for r in windows {
         for (sub, mut m) in read_window(stage, r)? {
-            let jumps = super::continuity::jumping_frames(&m, &frame_of);
+            let jumps = super::continuity::jumping_frames(&m, &frame_of, stage.chunk.stride);
             if !jumps.is_empty() {
                 let names: Vec<String> = jumps.iter().map(|id| m.images[id].name.clone()).collect();
                 tracing::warn!(
@@ -875,6 +934,7 @@ mod tests {
             env: Vec::new(),
             camera: None,
             engine: WindowEngine::Colmap,
+            keyframes: Vec::new(),
         }
     }
 

@@ -63,6 +63,9 @@ pub struct ReconstructOptions {
     /// Windows mapped at the same time.
     #[serde(default)]
     pub parallel_chunks: Option<usize>,
+    /// Windows map every S-th frame; the rest are registered into the merged models.
+    #[serde(default)]
+    pub chunk_stride: Option<usize>,
     /// Skip the final bundle adjustment of merged models.
     #[serde(default)]
     pub no_final_ba: bool,
@@ -125,6 +128,7 @@ impl Default for ReconstructOptions {
             chunk_frames: None,
             chunk_overlap: None,
             parallel_chunks: None,
+            chunk_stride: None,
             no_final_ba: false,
             chunk_own_cameras: false,
             no_register_leftovers: false,
@@ -182,6 +186,7 @@ pub fn resolve_chunking(
     let c = crate::pipeline::chunked::ChunkOptions {
         frames: frames.unwrap_or(d.frames),
         overlap: opts.chunk_overlap.or(t.overlap).unwrap_or(d.overlap),
+        stride: opts.chunk_stride.or(t.stride).unwrap_or(d.stride),
         parallel: opts.parallel_chunks.or(t.parallel).unwrap_or(d.parallel),
         min_shared: t.min_shared.unwrap_or(d.min_shared),
         final_ba: !opts.no_final_ba && t.final_ba.unwrap_or(d.final_ba),
@@ -344,6 +349,17 @@ mod tests {
         assert!(resolve_chunking(&o, &egoloc).unwrap_err().to_string().contains("at most half"));
         let o = ReconstructOptions { chunk_step: ChunkStep::Merge, ..Default::default() };
         assert!(resolve_chunking(&o, &egoloc).unwrap_err().to_string().contains("need chunked mapping"));
+        // The keyframe stride: the command line over the profile's `[chunking] stride`.
+        let o =
+            ReconstructOptions { chunk_frames: Some(60), chunk_overlap: Some(15), chunk_stride: Some(2), ..d.clone() };
+        assert_eq!(resolve_chunking(&o, &egoloc).unwrap().unwrap().stride, 2);
+        let strided: Profile = Profile::parse("d", "[chunking]\nframes = 60\noverlap = 15\nstride = 3\n").unwrap();
+        assert_eq!(resolve_chunking(&d, &strided).unwrap().unwrap().stride, 3);
+        let o = ReconstructOptions { chunk_stride: Some(1), ..d.clone() };
+        assert_eq!(resolve_chunking(&o, &strided).unwrap().unwrap().stride, 1);
+        let o = ReconstructOptions { no_register_leftovers: true, ..d.clone() };
+        let e = resolve_chunking(&o, &strided).unwrap_err().to_string();
+        assert!(e.contains("--chunk-stride 3") && e.contains("--no-register-leftovers"), "{e}");
     }
 
     #[test]

@@ -39,6 +39,10 @@ pub struct Paths {
     pub stage_loop_report: PathBuf,
     /// Exact matching's raw match list, read by `matches_importer` and removed after it.
     pub stage_exact_matches: PathBuf,
+    /// Exact matching's figures (`report.json`'s `exact_matching`), committed with the
+    /// matcher's database so that a reused matcher stage reports them too.
+    pub exact_report: PathBuf,
+    pub stage_exact_report: PathBuf,
 }
 
 /// File names of the loop-closure stage's outputs in the workspace.
@@ -46,6 +50,8 @@ pub const LOOP_PAIRS: &str = "loop_pairs.txt";
 pub const LOOP_REPORT: &str = "loop_pairs.json";
 /// Exact matching's raw match list in staging.
 pub const EXACT_MATCHES: &str = "exact_matches.txt";
+/// Exact matching's figures in the workspace.
+pub const EXACT_REPORT: &str = "exact_matching.json";
 
 impl Paths {
     pub fn new(ws: &Path, opts: &ReconstructOptions) -> Self {
@@ -67,6 +73,8 @@ impl Paths {
             stage_loop_pairs: staging.join(LOOP_PAIRS),
             stage_loop_report: staging.join(LOOP_REPORT),
             stage_exact_matches: staging.join(EXACT_MATCHES),
+            exact_report: ws.join(EXACT_REPORT),
+            stage_exact_report: staging.join(EXACT_REPORT),
             staging,
         }
     }
@@ -352,6 +360,10 @@ impl ChunkedPlan {
         let o = &c.options;
         f.field(&fingerprint)
             .field(&format!("{} {} {} {} {}", o.frames, o.overlap, o.min_shared, o.final_ba, o.register_leftovers));
+        // Only a stride above 1 enters, so that workspaces mapped before it existed stay valid.
+        if o.stride > 1 {
+            f.field(&format!("stride {}", o.stride));
+        }
         for (k, v) in &c.ba_options {
             f.field(k).field(v);
         }

@@ -302,10 +302,15 @@ async fn colmap_stages(
                 report.loop_pairs =
                     std::fs::read(&paths.loop_report).ok().and_then(|b| serde_json::from_slice(&b).ok());
             }
+            if p.name == "matcher" && p.exact.is_some() {
+                // Absent for a workspace matched before the file was kept: then nothing is known.
+                report.exact_matching =
+                    std::fs::read(&paths.exact_report).ok().and_then(|b| serde_json::from_slice(&b).ok());
+            }
             continue;
         }
         if let Some(c) = &p.chunked {
-            let mut stage = chunked_stage(opts, p, c, paths, frame_map);
+            let mut stage = chunked_stage(opts, p, c, paths, frame_map)?;
             match opts.chunk_step {
                 ChunkStep::Prepare => {
                     let windows = stage.write_windows()?;
@@ -360,6 +365,8 @@ async fn colmap_stages(
                     let source = PairSource::Rule(plan.rule.clone());
                     let r = exact_matches(p, paths, opts, cancel, source, plan.options.clone()).await?;
                     native_s = r.seconds;
+                    crate::io_util::write_json_atomic(&paths.stage_exact_report, &r)
+                        .map_err(ws_err(&paths.stage_exact_report))?;
                     report.exact_matching = Some(r);
                 }
             }
@@ -389,7 +396,7 @@ async fn colmap_stages(
         report.failed_stage = Some(p.name.to_string());
         let nothing_to_import = loops_found.as_ref().is_some_and(|f| f.candidates.is_empty());
         let run = if let Some(c) = &p.chunked {
-            let stage = chunked_stage(opts, p, c, paths, frame_map);
+            let stage = chunked_stage(opts, p, c, paths, frame_map)?;
             let mut cr = ChunkedReport::default();
             let bar = runner::stage_bar(multi.as_ref(), "chunks");
             let r = crate::pipeline::chunked::stage::run_chunked(
@@ -484,9 +491,9 @@ fn chunked_stage(
     c: &plan::ChunkedPlan,
     paths: &Paths,
     frame_map: &FrameMap,
-) -> ChunkedStage {
-    let threads = opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    ChunkedStage {
+) -> Result<ChunkedStage, ReconstructError> {
+    let threads = opts.threads.unwrap_or_else(crate::process::cores);
+    let mut stage = ChunkedStage {
         program: p.program.clone(),
         mapper_options: c.cli_mapper.clone().unwrap_or_else(|| p.cmd.options.clone()),
         ba_options: c.ba_options.clone(),
@@ -498,7 +505,10 @@ fn chunked_stage(
         env: vec![("GLOG_log_dir".to_string(), paths.logs.display().to_string())],
         camera: None,
         engine: c.engine.clone(),
-    }
+        keyframes: Vec::new(),
+    };
+    stage.load_keyframes()?;
+    Ok(stage)
 }
 
 /// The stages of the engine in use, fingerprinted from `input_fp` (pycolmap's write its driver
@@ -544,9 +554,9 @@ async fn window_step(
     else {
         return Err(ReconstructError::Input("--only-chunk needs chunked mapping".into()));
     };
-    let mut stage = chunked_stage(opts, p, c, paths, &frame_map);
+    let mut stage = chunked_stage(opts, p, c, paths, &frame_map)?;
     let windows = stage.windows();
-    let Some(w) = windows.get(index).copied() else {
+    let Some(w) = windows.get(index).cloned() else {
         return Err(ReconstructError::Input(format!(
             "--only-chunk {index}: this clip of {} frames has {} windows (0..{})",
             frame_map.frames.len(),
@@ -625,7 +635,7 @@ async fn exact_matches(
     options: crate::matching::ExactOptions,
 ) -> Result<crate::matching::ExactReport, ReconstructError> {
     let stage_err = |message: String| ReconstructError::Stage { stage: p.name.into(), message };
-    let threads = opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads = opts.threads.unwrap_or_else(crate::process::cores);
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let (db, out, flag) = (paths.stage_db.clone(), paths.stage_exact_matches.clone(), stop.clone());
     let task = tokio::task::spawn_blocking(move || {
@@ -658,6 +668,19 @@ fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
         {
             std::fs::rename(from, to).map_err(|e| format!("moving {} into place: {e}", to.display()))?;
         }
+    }
+    if stage == "matcher" {
+        // Exact matching's figures go with the database they describe; without exact matching
+        // an older run's file would describe another database.
+        let moved = if paths.stage_exact_report.is_file() {
+            std::fs::rename(&paths.stage_exact_report, &paths.exact_report)
+        } else {
+            std::fs::remove_file(&paths.exact_report).or_else(|e| match e.kind() {
+                std::io::ErrorKind::NotFound => Ok(()),
+                _ => Err(e),
+            })
+        };
+        moved.map_err(|e| format!("{}: {e}", paths.exact_report.display()))?;
     }
     if stage != "mapper" {
         return std::fs::rename(&paths.stage_db, &paths.db)
