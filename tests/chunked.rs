@@ -60,7 +60,8 @@ fn windows_of_80_merge_into_one_model_as_good_as_the_single_mapper() {
     // (COLMAP 3.8's own CPU matcher differs from run to run, and its SIFT differs in rows at
     // the image's bottom edge, which `reconstruct` zeroes). The windows map on one thread each
     // and the single mapper here too, so the models repeat as well.
-    let prep = common::prepared("chunk240-prepared-t1-exact-report", &images, &[CUT240, &["--threads", "1"], EXACT].concat());
+    let prep =
+        common::prepared("chunk240-prepared-t1-exact-report", &images, &[CUT240, &["--threads", "1"], EXACT].concat());
     let tmp = tempfile::tempdir().unwrap();
     let (_, single) = run_on_copy(&prep, tmp.path(), "single", &images, &gt, &[&["--threads", "1"], EXACT].concat());
     // Leftover registration off here: it is run below, on frames taken out of a window.
