@@ -318,32 +318,32 @@ fn fit_edge(
     }
     // A candidate must carry at least half of the shared points, when there are enough of
     // them to judge: on the test clip, the frames' fits that shrank the scale carried none.
-    let score = |m: &Sim3| -> Option<f64> {
-        let f = count(&frame_inliers(m)) as f64 / shared.len() as f64;
-        if !use_points {
-            return Some(f);
-        }
-        let p = agreeing_points(a, b, m, &points, px).len() as f64 / points.len() as f64;
-        (p >= 0.5).then_some(f + p)
-    };
+    // Each is counted once; the counts are logged (debug) and scored.
+    let mut best: Option<(f64, Sim3)> = None;
     for m in &candidates {
+        let frames = count(&frame_inliers(m));
+        let agreeing = if use_points { agreeing_points(a, b, m, &points, px).len() } else { 0 };
         tracing::debug!(
-            "merge: candidate scale {:.4}: {} of {} frames, {} of {} points agree",
+            "merge: candidate scale {:.4}: {frames} of {} frames, {agreeing} of {} points agree",
             m.scale,
-            count(&frame_inliers(m)),
             shared.len(),
-            if use_points { agreeing_points(a, b, m, &points, px).len() } else { 0 },
             points.len()
         );
+        let f = frames as f64 / shared.len() as f64;
+        let sc = if use_points {
+            let p = agreeing as f64 / points.len() as f64;
+            if p < 0.5 {
+                continue;
+            }
+            f + p
+        } else {
+            f
+        };
+        if best.is_none_or(|(b, _)| sc > b) {
+            best = Some((sc, *m));
+        }
     }
-    let model = candidates
-        .iter()
-        .filter_map(|m| Some((score(m)?, *m)))
-        .fold(None, |best: Option<(f64, Sim3)>, (sc, m)| match best {
-            Some((b, _)) if b >= sc => best,
-            _ => Some((sc, m)),
-        })
-        .map(|(_, m)| m);
+    let model = best.map(|(_, m)| m);
     if use_points && model.is_none() {
         return Err(format!("no similarity carries half of the {} shared 3D points within {px} px", points.len()));
     }

@@ -20,6 +20,7 @@ use super::camera::{self, SharedCamera};
 use super::leftovers::{self, LeftoverReport};
 use super::merge::{self, MergeOptions, MergeReport, Piece};
 use super::windows::{ChunkOptions, Window};
+use crate::colmap::database::pair_id;
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::{get_option, set_option};
 use crate::colmap::runner::{self, ProgressKind, RunnerError, StageCommand};
@@ -157,7 +158,7 @@ pub struct ChunkedStage {
     pub camera: Option<SharedCamera>,
     pub engine: WindowEngine,
     /// The frames windows map ([`super::windows::keyframes`], from the database's two-view
-    /// geometries: [`ChunkedStage::load_keyframes`]); empty: every frame.
+    /// geometries: [`ChunkedStage::load_keyframes`]); every frame with a stride of 1.
     pub keyframes: Vec<usize>,
 }
 
@@ -191,33 +192,28 @@ impl ChunkedStage {
     }
 
     pub fn windows(&self) -> Vec<Window> {
-        let n = self.names.len();
-        if self.keyframes.is_empty() {
-            super::windows(&(0..n).collect::<Vec<_>>(), n, self.chunk.frames, self.chunk.overlap)
-        } else {
-            super::windows(&self.keyframes, n, self.chunk.frames, self.chunk.overlap)
-        }
+        super::windows(&self.keyframes, self.names.len(), self.chunk.frames, self.chunk.overlap)
     }
 
     /// With a keyframe stride above 1, picks the keyframes from the clip database's verified
     /// matches (every process of a cluster run reads the same database, so all agree).
     pub fn load_keyframes(&mut self) -> Result<(), ReconstructError> {
-        self.keyframes.clear();
         if self.chunk.stride <= 1 {
+            self.keyframes = (0..self.names.len()).collect();
             return Ok(());
         }
         let db = crate::colmap::database::Database::open(&self.db()).map_err(|e| stage_err(e.to_string()))?;
         let ids = db.image_ids_by_name().map_err(|e| stage_err(e.to_string()))?;
-        let mut inliers: HashMap<(u32, u32), usize> = HashMap::new();
+        let mut inliers: HashMap<u64, usize> = HashMap::new();
         for p in db.two_view_geometry_counts().map_err(|e| stage_err(e.to_string()))? {
             // config 1 is DEGENERATE: no geometry, whatever its rows.
             if p.config >= 2 {
-                inliers.insert((p.image_id1.min(p.image_id2), p.image_id1.max(p.image_id2)), p.rows);
+                inliers.insert(pair_id(p.image_id1, p.image_id2), p.rows);
             }
         }
         let id: Vec<Option<u32>> = self.names.iter().map(|n| ids.get(n).copied()).collect();
         let between = |a: usize, b: usize| match (id[a], id[b]) {
-            (Some(x), Some(y)) => inliers.get(&(x.min(y), x.max(y))).copied().unwrap_or(0),
+            (Some(x), Some(y)) => inliers.get(&pair_id(x, y)).copied().unwrap_or(0),
             _ => 0,
         };
         self.keyframes = super::windows::keyframes(
@@ -934,7 +930,7 @@ mod tests {
             env: Vec::new(),
             camera: None,
             engine: WindowEngine::Colmap,
-            keyframes: Vec::new(),
+            keyframes: (0..100).collect(),
         }
     }
 
