@@ -18,7 +18,8 @@ pub mod camera;
 pub mod continuity;
 pub mod leftovers;
 pub mod merge;
+pub mod scale;
 pub mod stage;
 pub mod windows;
 
-pub use windows::{ChunkOptions, Window, windows};
+pub use windows::{ChunkOptions, WINDOW_INIT_MIN_TRI_ANGLE_DEG, Window, windows};

@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use super::camera::{self, SharedCamera};
 use super::leftovers::{self, LeftoverReport};
 use super::merge::{self, MergeOptions, MergeReport, Piece};
+use super::scale::ScaleSplit;
 use super::windows::{ChunkOptions, Window};
 use crate::colmap::database::pair_id;
 use crate::colmap::model::{self, Reconstruction};
@@ -97,6 +98,9 @@ pub struct ChunkedReport {
     /// ([`super::continuity`]).
     #[serde(default)]
     pub continuity_dropped: Vec<ContinuityDrop>,
+    /// Sub-models cut at a scale break into pieces of their own ([`super::scale`]).
+    #[serde(default)]
+    pub scale_splits: Vec<ScaleSplit>,
     /// Leftover frames registered into each merged model ([`super::leftovers`]).
     #[serde(default)]
     pub leftovers: Vec<LeftoverReport>,
@@ -722,14 +726,15 @@ pub fn missing_windows(stage: &ChunkedStage) -> Vec<Window> {
 }
 
 /// Reads the windows' sub-models as merge pieces, each without the frames the continuity check
-/// drops (returned too).
+/// drops, and cut at its scale breaks ([`super::scale`]; the runs are pieces `w/s.0`, `w/s.1`, …).
 pub fn read_pieces(
     stage: &ChunkedStage,
     windows: &[WindowReport],
-) -> Result<(Vec<Piece>, Vec<ContinuityDrop>), ReconstructError> {
+) -> Result<(Vec<Piece>, Vec<ContinuityDrop>, Vec<ScaleSplit>), ReconstructError> {
     let frame_of = stage.frame_of();
     let mut pieces = Vec::new();
     let mut drops = Vec::new();
+    let mut splits = Vec::new();
     for r in windows {
         for (sub, mut m) in read_window(stage, r)? {
             let jumps = super::continuity::jumping_frames(&m, &frame_of, stage.chunk.stride);
@@ -744,10 +749,38 @@ pub fn read_pieces(
                 super::continuity::remove_images(&mut m, &jumps);
                 drops.push(ContinuityDrop { window: r.index, sub_model: sub.clone(), frames: names });
             }
-            pieces.push(Piece { window: r.index, sub, model: m });
+            match super::scale::split(&m, &frame_of, r.index, &sub) {
+                None => pieces.push(Piece { window: r.index, sub, model: m }),
+                Some((runs, split)) => {
+                    tracing::warn!(
+                        "chunks: window {} sub-model {sub}: cut at its scale breaks into runs {}{}",
+                        r.index,
+                        split
+                            .runs
+                            .iter()
+                            .map(|x| format!(
+                                "{}..{} (median depth {:.3})",
+                                x.first,
+                                x.last,
+                                x.median_depth.unwrap_or(f64::NAN)
+                            ))
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                        if split.dropped.is_empty() {
+                            String::new()
+                        } else {
+                            format!("; {} frame(s) of short runs dropped", split.dropped.len())
+                        }
+                    );
+                    for (j, model) in runs.into_iter().enumerate() {
+                        pieces.push(Piece { window: r.index, sub: format!("{sub}.{j}"), model });
+                    }
+                    splits.push(split);
+                }
+            }
         }
     }
-    Ok((pieces, drops))
+    Ok((pieces, drops, splits))
 }
 
 /// The merge and the final bundle adjustments: writes the models into `out/0..k`.
@@ -759,8 +792,9 @@ pub async fn merge_and_adjust(
     cancel: &mut Cancel,
     report: &mut ChunkedReport,
 ) -> Result<(), ReconstructError> {
-    let (pieces, drops) = read_pieces(stage, windows)?;
+    let (pieces, drops, splits) = read_pieces(stage, windows)?;
     report.continuity_dropped = drops;
+    report.scale_splits = splits;
     if pieces.is_empty() {
         return Err(stage_err(format!("none of the {} windows registered any frame", windows.len())));
     }

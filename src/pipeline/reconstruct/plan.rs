@@ -272,8 +272,16 @@ pub fn stage_options(
         imp.extend(gpu("SiftMatching.use_gpu", profile.stage("matching")));
         (LoopOptions { top_k: k, window, ..Default::default() }, merged(profile, opts, &["matching"], imp))
     });
-    let mapper = merged(profile, opts, &["mapper"], map);
-    let chunking = super::options::resolve_chunking(opts, profile)?.map(|c| Chunking {
+    let mut mapper = merged(profile, opts, &["mapper"], map);
+    let chunk_options = super::options::resolve_chunking(opts, profile)?;
+    if chunk_options.is_some() && get_option(&mapper, "Mapper.init_min_tri_angle").is_none() {
+        set_option(
+            &mut mapper,
+            "Mapper.init_min_tri_angle",
+            crate::pipeline::chunked::WINDOW_INIT_MIN_TRI_ANGLE_DEG.to_string(),
+        );
+    }
+    let chunking = chunk_options.map(|c| Chunking {
         options: c,
         ba_options: bundle_adjuster_options(&mapper, profile, opts),
         cli_mapper: None,
