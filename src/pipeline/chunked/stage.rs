@@ -725,12 +725,16 @@ pub fn missing_windows(stage: &ChunkedStage) -> Vec<Window> {
     stage.windows().into_iter().filter(|w| stage.done(w).is_none()).collect()
 }
 
+/// The merge's input: the pieces, and what reading them took out or cut.
+pub struct Pieces {
+    pub pieces: Vec<Piece>,
+    pub continuity_dropped: Vec<ContinuityDrop>,
+    pub scale_splits: Vec<ScaleSplit>,
+}
+
 /// Reads the windows' sub-models as merge pieces, each without the frames the continuity check
 /// drops, and cut at its scale breaks ([`super::scale`]; the runs are pieces `w/s.0`, `w/s.1`, …).
-pub fn read_pieces(
-    stage: &ChunkedStage,
-    windows: &[WindowReport],
-) -> Result<(Vec<Piece>, Vec<ContinuityDrop>, Vec<ScaleSplit>), ReconstructError> {
+pub fn read_pieces(stage: &ChunkedStage, windows: &[WindowReport]) -> Result<Pieces, ReconstructError> {
     let frame_of = stage.frame_of();
     let mut pieces = Vec::new();
     let mut drops = Vec::new();
@@ -780,7 +784,7 @@ pub fn read_pieces(
             }
         }
     }
-    Ok((pieces, drops, splits))
+    Ok(Pieces { pieces, continuity_dropped: drops, scale_splits: splits })
 }
 
 /// The merge and the final bundle adjustments: writes the models into `out/0..k`.
@@ -792,9 +796,9 @@ pub async fn merge_and_adjust(
     cancel: &mut Cancel,
     report: &mut ChunkedReport,
 ) -> Result<(), ReconstructError> {
-    let (pieces, drops, splits) = read_pieces(stage, windows)?;
-    report.continuity_dropped = drops;
-    report.scale_splits = splits;
+    let Pieces { pieces, continuity_dropped, scale_splits } = read_pieces(stage, windows)?;
+    report.continuity_dropped = continuity_dropped;
+    report.scale_splits = scale_splits;
     if pieces.is_empty() {
         return Err(stage_err(format!("none of the {} windows registered any frame", windows.len())));
     }
