@@ -21,6 +21,7 @@ use std::collections::HashMap;
 use serde::{Deserialize, Serialize};
 
 use crate::colmap::model::Reconstruction;
+use crate::geometry::robust::{median, median_in_place};
 
 /// A frame's median depth differing from the run before it by more than this factor (either
 /// way), confirmed by the frames after it, starts a new run.
@@ -54,14 +55,6 @@ pub struct ScaleRun {
     pub median_depth: Option<f64>,
 }
 
-fn median(v: &mut [f64]) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(v[v.len() / 2])
-}
-
 fn ratio(a: f64, b: f64) -> f64 {
     (a / b).max(b / a)
 }
@@ -80,7 +73,7 @@ pub fn median_depth(model: &Reconstruction, id: u32) -> Option<f64> {
     if z.len() < MIN_POINTS {
         return None;
     }
-    median(&mut z)
+    median_in_place(&mut z)
 }
 
 /// Cuts a sequence of frames' depths (in clip order; `None`: no depth) into runs of one scale:
@@ -92,10 +85,10 @@ pub fn runs(depths: &[Option<f64>]) -> Vec<Vec<usize>> {
     let mut current: Vec<usize> = Vec::new();
     let mut recent: Vec<f64> = Vec::new();
     for (i, d) in depths.iter().enumerate() {
-        if let (Some(d), Some(r)) = (d, median(&mut recent.clone())) {
-            let mut ahead: Vec<f64> = depths[i..].iter().flatten().take(CONFIRM).copied().collect();
+        if let (Some(d), Some(r)) = (d, median(&recent)) {
+            let ahead: Vec<f64> = depths[i..].iter().flatten().take(CONFIRM).copied().collect();
             // (Near the end, the depths there are.)
-            let confirmed = median(&mut ahead).is_some_and(|a| ratio(a, r) > MAX_DEPTH_RATIO);
+            let confirmed = median(&ahead).is_some_and(|a| ratio(a, r) > MAX_DEPTH_RATIO);
             if ratio(*d, r) > MAX_DEPTH_RATIO && confirmed {
                 out.push(std::mem::take(&mut current));
                 recent.clear();
@@ -143,12 +136,12 @@ pub fn split(
         let others: Vec<u32> = model.images.keys().filter(|id| !keep.contains(id)).copied().collect();
         let mut m = model.clone();
         super::continuity::remove_images(&mut m, &others);
-        let mut d: Vec<f64> = run.iter().filter_map(|&p| depths[p]).collect();
+        let d: Vec<f64> = run.iter().filter_map(|&p| depths[p]).collect();
         report.runs.push(ScaleRun {
             first: name(run[0]),
             last: name(run[run.len() - 1]),
             frames: run.len(),
-            median_depth: median(&mut d),
+            median_depth: median(&d),
         });
         models.push(m);
     }
@@ -230,8 +223,9 @@ mod tests {
         let frame_of: HashMap<&str, usize> = o.iter().map(|(k, v)| (k.as_str(), *v)).collect();
         let (models, report) = split(&m, &frame_of, 3, "0").expect("a break");
         assert_eq!(models.len(), 2);
-        // Frame 6 observes points of depth 5 (from frame 5) and 0.05 (its own): its median is
-        // the larger half's, so it stays with the first run; frame 7 starts the second.
+        // Frame 6 observes points of depth 5 (from frame 5) and 0.05 (its own), half each: its
+        // median (2.5) is within 8× of the run's 5, so it stays with the first run; frame 7
+        // starts the second.
         let frames = |m: &Reconstruction| {
             let mut v: Vec<usize> = m.images.values().map(|im| o[&im.name]).collect();
             v.sort();
