@@ -7,7 +7,8 @@
 //! - `chunked`: the `long` profile's windows (its `[chunking]` and its `[mapper]` schedule in each
 //!   window), merge and final BA included;
 //! - `hier-default`: `colmap hierarchical_mapper` with its defaults (leaves of 500), 2 workers;
-//! - `hier-leaves`: `hierarchical_mapper` with leaves of the chunk size and its overlap.
+//! - `hier-leaves`: `hierarchical_mapper` with leaves of the stretch a window covers (its
+//!   keyframes times the stride) and its overlap.
 //!
 //! Each row: wall seconds of mapping, registered fraction, sub-models, centre RMSE after a
 //! similarity per sub-model (mm and % of the path). Then the ratios the issue asks for:
@@ -158,8 +159,11 @@ fn hierarchical(ws: &Path, images: &Path, leaves: Option<(usize, usize)>) -> f64
     }
     let t0 = Instant::now();
     let o = c.output().unwrap();
+    let wall = t0.elapsed().as_secs_f64();
+    // Its log beside the model, for a row that registers little.
+    let _ = std::fs::write(ws.join("hierarchical_mapper.log"), [o.stdout.as_slice(), o.stderr.as_slice()].concat());
     assert!(o.status.success(), "hierarchical_mapper: {}", String::from_utf8_lossy(&o.stderr));
-    t0.elapsed().as_secs_f64()
+    wall
 }
 
 #[tokio::main]
@@ -210,13 +214,19 @@ async fn main() {
     let long_mapper: Vec<(String, String)> = long_profile.stage("mapper").to_vec();
     let long = long_profile.chunking.clone().unwrap();
     let (cf, co, cp) = (long.frames.unwrap(), long.overlap.unwrap(), long.parallel.unwrap());
+    let cs = long.stride.unwrap_or(1);
+    // The pycolmap engine has no leftover registration, so `long` maps every frame there: its
+    // windows cover the same stretch of the clip (as `resolve_chunking` does for the profile).
+    let (cf, co, cs) = if pycolmap { (cf * cs, co * cs, 1) } else { (cf, co, cs) };
     println!(
         "chunked mapping bench, engine {}{}; load before: {}",
         engine.name(),
         if exact { ", exact matching" } else { "" },
         uptime()
     );
-    println!("long profile: windows of {cf} overlapping by {co}, {cp} at a time; in each window {long_mapper:?}");
+    println!(
+        "long profile: windows of {cf} keyframes (stride {cs}) overlapping by {co}, {cp} at a time; in each window {long_mapper:?}"
+    );
     let mut rows: Vec<Row> = Vec::new();
     for &n in &sizes {
         let clip = root.join(format!("clip{n}"));
@@ -311,7 +321,7 @@ async fn main() {
                 chunk_overlap: Some(number("overlap").unwrap_or(co)),
                 parallel_chunks: Some(cp),
                 no_register_leftovers: no_leftovers,
-                chunk_stride: number("stride"),
+                chunk_stride: Some(number("stride").unwrap_or(cs)),
                 extra_options: long_mapper
                     .iter()
                     .chain(extra.iter().filter(|(k, _)| !chunking_keys.contains(&k.as_str())))
@@ -328,9 +338,12 @@ async fn main() {
                 c.leftovers.iter().map(f).sum::<usize>()
             };
             println!(
-                "  {method} detail: {} windows {:.0} s (sum of mapper walls), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps), final BA {:.0} s",
+                "  {method} detail: {} windows {:.0} s (sum of mapper walls), {} mapped again over every frame ({} kept, {:.0} s), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps), final BA {:.0} s",
                 c.windows.len(),
                 c.windows_wall_s,
+                c.every_frame.len(),
+                c.every_frame.iter().filter(|r| r.kept).count(),
+                c.every_frame.iter().filter(|r| !r.run.reused).map(|r| r.run.wall_s).sum::<f64>(),
                 c.merge.as_ref().map_or(0.0, |m| m.seconds),
                 c.merge.as_ref().map_or(0, |m| m.pieces),
                 c.merge.as_ref().map_or(0, |m| m.models.len()),
@@ -348,7 +361,8 @@ async fn main() {
             rows.push(row);
         }
 
-        for (method, leaves) in [("hier-default", None), ("hier-leaves", Some((cf, co)))] {
+        // Leaves of the stretch of clip a window covers (its keyframes times the stride).
+        for (method, leaves) in [("hier-default", None), ("hier-leaves", Some((cf * cs, co * cs)))] {
             if skipped(method, n) || pycolmap {
                 continue;
             }
@@ -384,10 +398,12 @@ async fn main() {
     println!();
     for &n in &sizes {
         let Some(s) = get(n, "single") else { continue };
+        // The better hierarchical run is the anchor: the one registering more frames (on this
+        // generator's 960-frame clip its defaults registered 1.4% in 22 s), then the faster.
         let hier = [get(n, "hier-default"), get(n, "hier-leaves")]
             .into_iter()
             .flatten()
-            .min_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
+            .max_by(|a, b| a.registered.total_cmp(&b.registered).then(b.wall_s.total_cmp(&a.wall_s)));
         for c in rows.iter().filter(|r| r.frames == n && r.method.starts_with("chunked")) {
             println!(
                 "{n} frames, {}: chunked/single wall {}{:.2} (target ≤ {}), registered {:+.1} points ({:+.1} in models ≤ 5 cm), RMSE ratio {}",
@@ -404,7 +420,7 @@ async fn main() {
             );
             if let Some(h) = hier {
                 println!(
-                    "  vs faster hierarchical ({}): wall {:.2}, RMSE {}",
+                    "  vs the better hierarchical run ({}): wall {:.2}, RMSE {}",
                     h.method,
                     c.wall_s / h.wall_s,
                     match (c.rmse_mm, h.rmse_mm) {

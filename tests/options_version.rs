@@ -22,11 +22,17 @@ use vq3d_colmap::pipeline::reconstruct::ReconstructOptions;
 use vq3d_colmap::pipeline::reconstruct::plan::{Paths, StageOptions, stage_options};
 
 fn plan_of(profile: &Profile) -> StageOptions {
+    plan_for(profile, vq3d_colmap::engine::Engine::Colmap)
+}
+
+/// The stage options for `engine` (a profile's keyframe stride gives way on pycolmap).
+fn plan_for(profile: &Profile, engine: vq3d_colmap::engine::Engine) -> StageOptions {
     let opts = ReconstructOptions {
         images: Some("/frames".into()),
         profile: profile.name.clone(),
         camera_model: Some("PINHOLE".into()),
         threads: Some(2),
+        engine,
         ..Default::default()
     };
     stage_options(&opts, profile, false, &Paths::new(Path::new("/ws"), &opts), None).unwrap()
@@ -160,7 +166,7 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
     assert_eq!(probed, leaves, "driver probe differs from todict()");
 
     for profile in Profile::builtins() {
-        let mut plan = plan_of(&profile);
+        let mut plan = plan_for(&profile, vq3d_colmap::engine::Engine::Pycolmap);
         let matcher = plan.matcher;
         let cli_mapper = plan.mapper.clone();
         engine.translate(&mut plan, profile.mapper_type).unwrap_or_else(|e| panic!("profile {}: {e}", profile.name));
@@ -264,7 +270,7 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
         "{msg}"
     );
     // An incremental-mapper option under the global mapper is refused, naming the mapper.
-    let mut plan = plan_of(&Profile::load("egoloc").unwrap());
+    let mut plan = plan_for(&Profile::load("egoloc").unwrap(), vq3d_colmap::engine::Engine::Pycolmap);
     let e = engine.translate(&mut plan, MapperKind::Global).unwrap_err().to_string();
     assert!(e.contains("`Mapper.ba_global_") && e.contains("global mapper"), "{e}");
     // A bad value is refused before anything runs, with the type pycolmap expects.

@@ -10,7 +10,8 @@
 //! than one mapper over a 2,400-frame clip.
 //!
 //! [`windows`] cuts the order; [`continuity`] drops frames a window misplaced; [`leftovers`]
-//! registers the frames no window placed into the merged models; `stage` runs
+//! registers the frames no window placed into the merged models; [`remap`] maps a keyframe
+//! window again over every frame where its pieces disagree with a neighbour's; `stage` runs
 //! windows, merge and adjustment inside
 //! `reconstruct` (resumable per window, also one window at a time for a Slurm array).
 
@@ -18,6 +19,7 @@ pub mod camera;
 pub mod continuity;
 pub mod leftovers;
 pub mod merge;
+pub mod remap;
 pub mod scale;
 pub mod stage;
 pub mod windows;

@@ -16,7 +16,7 @@
 //! the other windows' pieces by its own similarity. Runs shorter than [`MIN_RUN`] frames are
 //! dropped (the leftover registration may place their frames).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 
 use serde::{Deserialize, Serialize};
 
@@ -83,9 +83,10 @@ pub fn median_depth(model: &Reconstruction, id: u32) -> Option<f64> {
 pub fn runs(depths: &[Option<f64>]) -> Vec<Vec<usize>> {
     let mut out: Vec<Vec<usize>> = Vec::new();
     let mut current: Vec<usize> = Vec::new();
-    let mut recent: Vec<f64> = Vec::new();
+    // The current run's last RECENT depths, oldest first.
+    let mut recent: VecDeque<f64> = VecDeque::with_capacity(RECENT + 1);
     for (i, d) in depths.iter().enumerate() {
-        if let (Some(d), Some(r)) = (d, median(&recent)) {
+        if let (Some(d), Some(r)) = (d, median(recent.make_contiguous())) {
             let ahead: Vec<f64> = depths[i..].iter().flatten().take(CONFIRM).copied().collect();
             // (Near the end, the depths there are.)
             let confirmed = median(&ahead).is_some_and(|a| ratio(a, r) > MAX_DEPTH_RATIO);
@@ -96,9 +97,9 @@ pub fn runs(depths: &[Option<f64>]) -> Vec<Vec<usize>> {
         }
         current.push(i);
         if let Some(d) = d {
-            recent.push(*d);
+            recent.push_back(*d);
             if recent.len() > RECENT {
-                recent.remove(0);
+                recent.pop_front();
             }
         }
     }

@@ -51,6 +51,9 @@ pub struct WindowReport {
     /// Its first run held frames far off their neighbours, so it was mapped again without them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub remapped_without_jumps: Option<JumpRemap>,
+    /// Every frame of the window's stretch mapped, not its keyframes (`super::remap`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub every_frame: bool,
     pub fingerprint: String,
     pub log: PathBuf,
 }
@@ -101,6 +104,9 @@ pub struct ChunkedReport {
     /// Sub-models cut at a scale break into pieces of their own ([`super::scale`]).
     #[serde(default)]
     pub scale_splits: Vec<ScaleSplit>,
+    /// Keyframe windows mapped again over every frame (`super::remap`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub every_frame: Vec<super::remap::EveryFrameRemap>,
     /// Leftover frames registered into each merged model ([`super::leftovers`]).
     #[serde(default)]
     pub leftovers: Vec<LeftoverReport>,
@@ -247,11 +253,13 @@ impl ChunkedStage {
     }
 
     pub fn window_dir(&self, w: &Window) -> PathBuf {
-        self.window_dir_of(w.index)
+        self.window_dir_of(w.index, w.every_frame)
     }
 
-    fn window_dir_of(&self, index: usize) -> PathBuf {
-        self.chunks_dir().join(format!("{index:03}"))
+    /// `WS/chunks/NNN`, or `WS/chunks/NNN-every-frame` for a keyframe window mapped again over
+    /// every frame.
+    fn window_dir_of(&self, index: usize, every_frame: bool) -> PathBuf {
+        self.chunks_dir().join(if every_frame { format!("{index:03}-every-frame") } else { format!("{index:03}") })
     }
 
     /// Whether windows 1.. map with window 0's camera: asked for, and the mapper would refine
@@ -396,11 +404,14 @@ pub async fn ensure_camera(
 }
 
 /// A mapped window's sub-models.
-fn read_window(stage: &ChunkedStage, r: &WindowReport) -> Result<Vec<(String, Reconstruction)>, ReconstructError> {
+pub(crate) fn read_window(
+    stage: &ChunkedStage,
+    r: &WindowReport,
+) -> Result<Vec<(String, Reconstruction)>, ReconstructError> {
     if r.submodels == 0 {
         return Ok(Vec::new());
     }
-    model::read_sparse(&stage.window_dir_of(r.index).join("sparse"))
+    model::read_sparse(&stage.window_dir_of(r.index, r.every_frame).join("sparse"))
         .map_err(|e| stage_err(format!("window {}: {e}", r.index)))
 }
 
@@ -543,6 +554,7 @@ pub async fn map_window(
         reused: false,
         retried_own_camera,
         remapped_without_jumps,
+        every_frame: w.every_frame,
         fingerprint,
         log,
     };
@@ -687,11 +699,35 @@ pub async fn map_windows(
         }
     }
     let done_before = all.len() - todo.len();
-    let threads = stage.threads_per_window();
     bar.set_position(done_before as u64);
     if done_before > 0 {
         tracing::info!("chunks: {done_before} of {} windows done", all.len());
     }
+    let mut finished = done_before;
+    for r in map_all(stage, todo, cancel, |_| {
+        finished += 1;
+        bar.set_position(finished as u64);
+        tracing::info!("chunks: {finished} of {} windows done", all.len());
+    })
+    .await?
+    {
+        let i = r.index;
+        reports[i] = Some(r);
+    }
+    stage.restore_camera()?;
+    Ok(reports.into_iter().flatten().collect())
+}
+
+/// Maps `todo`, `parallel` windows at a time with the threads split between them, calling
+/// `on_done` as each finishes; the first failure stops the others (dropping a running task
+/// kills its mapper's process group). Returns the records in the order they finished.
+pub(crate) async fn map_all(
+    stage: &ChunkedStage,
+    todo: Vec<Window>,
+    cancel: &Cancel,
+    mut on_done: impl FnMut(&WindowReport),
+) -> Result<Vec<WindowReport>, ReconstructError> {
+    let threads = stage.threads_per_window();
     let mut set = tokio::task::JoinSet::new();
     let mut next = todo.into_iter();
     let spawn = |set: &mut tokio::task::JoinSet<_>, w: Window| {
@@ -702,20 +738,16 @@ pub async fn map_windows(
     for w in next.by_ref().take(stage.chunk.parallel.max(1)) {
         spawn(&mut set, w);
     }
-    let mut finished = done_before;
+    let mut out = Vec::new();
     while let Some(res) = set.join_next().await {
         let r = res.map_err(|e| stage_err(format!("a window's task failed: {e}")))??;
-        finished += 1;
-        bar.set_position(finished as u64);
-        tracing::info!("chunks: {finished} of {} windows done", all.len());
-        let i = r.index;
-        reports[i] = Some(r);
+        on_done(&r);
+        out.push(r);
         if let Some(w) = next.next() {
             spawn(&mut set, w);
         }
     }
-    stage.restore_camera()?;
-    Ok(reports.into_iter().flatten().collect())
+    Ok(out)
 }
 
 /// Windows not done yet (for `--chunk-merge`, which maps nothing itself).
@@ -787,6 +819,25 @@ pub fn read_pieces(stage: &ChunkedStage, windows: &[WindowReport]) -> Result<Pie
     Ok(Pieces { pieces, continuity_dropped: drops, scale_splits: splits })
 }
 
+/// Reads the windows' pieces (the continuity drops and scale cuts into `report`) and merges
+/// them.
+async fn merge_windows(
+    stage: &ChunkedStage,
+    windows: &[WindowReport],
+    max_err: f64,
+    report: &mut ChunkedReport,
+) -> Result<(Vec<Reconstruction>, merge::MergeReport), ReconstructError> {
+    let Pieces { pieces, continuity_dropped, scale_splits } = read_pieces(stage, windows)?;
+    report.continuity_dropped = continuity_dropped;
+    report.scale_splits = scale_splits;
+    if pieces.is_empty() {
+        return Err(stage_err(format!("none of the {} windows registered any frame", windows.len())));
+    }
+    let mo = MergeOptions { min_shared: stage.chunk.min_shared, max_reproj_error: max_err, ..Default::default() };
+    let task = tokio::task::spawn_blocking(move || merge::merge_pieces(&pieces, &mo));
+    task.await.map_err(|e| stage_err(format!("merge: {e}")))
+}
+
 /// The merge and the final bundle adjustments: writes the models into `out/0..k`.
 pub async fn merge_and_adjust(
     stage: &ChunkedStage,
@@ -796,18 +847,28 @@ pub async fn merge_and_adjust(
     cancel: &mut Cancel,
     report: &mut ChunkedReport,
 ) -> Result<(), ReconstructError> {
-    let Pieces { pieces, continuity_dropped, scale_splits } = read_pieces(stage, windows)?;
-    report.continuity_dropped = continuity_dropped;
-    report.scale_splits = scale_splits;
-    if pieces.is_empty() {
-        return Err(stage_err(format!("none of the {} windows registered any frame", windows.len())));
-    }
     let max_err = get_option(&stage.mapper_options, "Mapper.filter_max_reproj_error")
         .and_then(|v| v.parse::<f64>().ok())
         .unwrap_or(4.0);
-    let mo = MergeOptions { min_shared: stage.chunk.min_shared, max_reproj_error: max_err, ..Default::default() };
-    let task = tokio::task::spawn_blocking(move || merge::merge_pieces(&pieces, &mo));
-    let (models, mreport) = task.await.map_err(|e| stage_err(format!("merge: {e}")))?;
+    let mut windows = windows.to_vec();
+    let (mut models, mut mreport) = merge_windows(stage, &windows, max_err, report).await?;
+    // Keyframe windows whose pieces disagree with another piece: mapped again over every frame
+    // (`remap`), then merged again.
+    report.every_frame.clear();
+    if stage.chunk.stride > 1 {
+        let suspects = super::remap::disagreeing_windows(&mreport);
+        if !suspects.is_empty() {
+            report.every_frame = super::remap::remap_every_frame(stage, &mut windows, &suspects, cancel).await?;
+            if report.every_frame.iter().any(|r| r.kept) {
+                tracing::info!(
+                    "chunks: first merge: {} pieces into {} model(s); merging again",
+                    mreport.pieces,
+                    models.len()
+                );
+                (models, mreport) = merge_windows(stage, &windows, max_err, report).await?;
+            }
+        }
+    }
     tracing::info!(
         "chunks: merged {} pieces into {} model(s) in {:.1} s ({} tracks merged, {} split, {} dropped)",
         mreport.pieces,

@@ -115,9 +115,17 @@ pub struct Window {
     pub end: usize,
     /// The clip frames mapped, ascending (every frame of `start..end` without a stride).
     pub frames: Vec<usize>,
+    /// A keyframe window mapped again over every frame of `start..end` ([`Window::every_frame`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub every_frame: bool,
 }
 
 impl Window {
+    /// The same stretch of the clip with every frame in it (`super::remap`).
+    pub fn every_frame(&self) -> Window {
+        Window { frames: (self.start..self.end).collect(), every_frame: true, ..self.clone() }
+    }
+
     /// Frames the window maps.
     pub fn len(&self) -> usize {
         self.frames.len()
@@ -178,6 +186,7 @@ pub fn windows(mapped: &[usize], n: usize, frames: usize, overlap: usize) -> Vec
             start: mapped[s],
             end: if e == m { n } else { mapped[e] },
             frames: mapped[s..e].to_vec(),
+            every_frame: false,
         })
         .collect()
 }
@@ -202,7 +211,7 @@ mod tests {
         assert_eq!(w.last().map(|w| (w.start, w.end)), Some((180, 250)));
         assert_eq!(
             windows(&all[..50], 50, 80, 20),
-            vec![Window { index: 0, start: 0, end: 50, frames: all[..50].to_vec() }]
+            vec![Window { index: 0, start: 0, end: 50, frames: all[..50].to_vec(), every_frame: false }]
         );
         assert!(windows(&[], 0, 80, 20).is_empty());
         for n in 1..400 {

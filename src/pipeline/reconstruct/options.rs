@@ -183,7 +183,7 @@ pub fn resolve_chunking(
     }
     let d = crate::pipeline::chunked::ChunkOptions::default();
     let t = table.unwrap_or_default();
-    let c = crate::pipeline::chunked::ChunkOptions {
+    let mut c = crate::pipeline::chunked::ChunkOptions {
         frames: frames.unwrap_or(d.frames),
         overlap: opts.chunk_overlap.or(t.overlap).unwrap_or(d.overlap),
         stride: opts.chunk_stride.or(t.stride).unwrap_or(d.stride),
@@ -193,6 +193,32 @@ pub fn resolve_chunking(
         shared_camera: !opts.chunk_own_cameras && t.shared_camera.unwrap_or(d.shared_camera),
         register_leftovers: !opts.no_register_leftovers && t.register_leftovers.unwrap_or(d.register_leftovers),
     };
+    // A keyframe stride needs the leftover registration, which runs COLMAP's CLI and which
+    // --no-register-leftovers turns off. Asked for on the command line, that is refused (by
+    // `validate` or the pycolmap engine's translation); coming from the profile (`long`), the
+    // windows instead map every frame of the same stretch of the clip: the profile's frames and
+    // overlap times the stride, so that `--profile long` works on either engine.
+    let leftovers_unavailable = opts.engine == crate::engine::Engine::Pycolmap || !c.register_leftovers;
+    if opts.chunk_stride.is_none() && c.stride > 1 && leftovers_unavailable {
+        let why = if c.register_leftovers {
+            "the pycolmap engine has no leftover registration"
+        } else {
+            "--no-register-leftovers"
+        };
+        if opts.chunk_frames.is_none() {
+            c.frames *= c.stride;
+        }
+        if opts.chunk_overlap.is_none() {
+            c.overlap *= c.stride;
+        }
+        tracing::info!(
+            "chunking: the profile's keyframe stride {} is not used ({why}); windows map every frame: {} frames overlapping by {}",
+            c.stride,
+            c.frames,
+            c.overlap
+        );
+        c.stride = 1;
+    }
     c.validate().map_err(ReconstructError::Input)?;
     Ok(Some(c))
 }
@@ -332,7 +358,7 @@ mod tests {
         let egoloc = Profile::load("egoloc").unwrap();
         let d = ReconstructOptions::default();
         let c = resolve_chunking(&d, &long).unwrap().unwrap();
-        assert_eq!((c.frames, c.overlap, c.parallel, c.final_ba), (120, 30, 2, true));
+        assert_eq!((c.frames, c.overlap, c.stride, c.parallel, c.final_ba), (60, 15, 2, 2, true));
         assert_eq!(resolve_chunking(&d, &egoloc).unwrap(), None);
         let o = ReconstructOptions { chunk_frames: Some(0), ..Default::default() };
         assert_eq!(resolve_chunking(&o, &long).unwrap(), None);
@@ -357,9 +383,20 @@ mod tests {
         assert_eq!(resolve_chunking(&d, &strided).unwrap().unwrap().stride, 3);
         let o = ReconstructOptions { chunk_stride: Some(1), ..d.clone() };
         assert_eq!(resolve_chunking(&o, &strided).unwrap().unwrap().stride, 1);
-        let o = ReconstructOptions { no_register_leftovers: true, ..d.clone() };
+        // A stride on the command line that cannot be honoured is refused; the profile's is
+        // dropped for every frame of the same stretch (windows and overlap times the stride).
+        let o = ReconstructOptions { no_register_leftovers: true, chunk_stride: Some(3), ..d.clone() };
         let e = resolve_chunking(&o, &strided).unwrap_err().to_string();
         assert!(e.contains("--chunk-stride 3") && e.contains("--no-register-leftovers"), "{e}");
+        let o = ReconstructOptions { no_register_leftovers: true, ..d.clone() };
+        let c = resolve_chunking(&o, &strided).unwrap().unwrap();
+        assert_eq!((c.frames, c.overlap, c.stride), (180, 45, 1));
+        let o = ReconstructOptions { engine: crate::engine::Engine::Pycolmap, chunk_frames: Some(100), ..d.clone() };
+        let c = resolve_chunking(&o, &strided).unwrap().unwrap();
+        assert_eq!((c.frames, c.overlap, c.stride), (100, 45, 1));
+        let o = ReconstructOptions { engine: crate::engine::Engine::Pycolmap, ..d.clone() };
+        let c = resolve_chunking(&o, &long).unwrap().unwrap();
+        assert_eq!((c.frames, c.overlap, c.stride), (120, 30, 1));
     }
 
     #[test]
