@@ -162,7 +162,7 @@ mod tests {
     }
 
     #[test]
-    fn only_fitted_edges_that_were_refused_name_windows() {
+    fn fitted_edges_carrying_under_three_quarters_of_their_shared_frames_name_both_windows() {
         let report = MergeReport {
             edges: vec![
                 edge("4/0", "5/0", 15, 15, true, true),
