@@ -212,6 +212,8 @@ async fn main() {
     // The chunked rows map their windows with `long`'s mapper table (the bench profile's is
     // egoloc's, for the single mapper), then a variant's options on top.
     let long_mapper: Vec<(String, String)> = long_profile.stage("mapper").to_vec();
+    // And its final adjustment's table.
+    let long_ba: Vec<(String, String)> = long_profile.stage("bundle_adjuster").to_vec();
     let long = long_profile.chunking.clone().unwrap();
     let (cf, co, cp) = (long.frames.unwrap(), long.overlap.unwrap(), long.parallel.unwrap());
     let cs = long.stride.unwrap_or(1);
@@ -326,6 +328,7 @@ async fn main() {
                     .iter()
                     .chain(extra.iter().filter(|(k, _)| !chunking_keys.contains(&k.as_str())))
                     .map(|(k, v)| ("mapper".to_string(), k.clone(), v.clone()))
+                    .chain(long_ba.iter().map(|(k, v)| ("bundle_adjuster".to_string(), k.clone(), v.clone())))
                     .collect(),
                 ..base(&ws)
             })

@@ -6,7 +6,11 @@
 //! in three stretches of 26–65 frames.
 //!
 //! Each leftover frame goes to the merged model with the nearest frame in clip order (at most a
-//! window's length away). For each model with candidates, rounds of `colmap image_registrator`
+//! window's length away); a frame that model cannot take is offered, in a second pass, to the
+//! nearest other model within the same distance (the model on the other side of a gap between
+//! two models: on the 960-frame bench database 14 frames were left in no model after the first
+//! pass, each next to a model it had failed in). For each model with candidates, rounds of
+//! `colmap image_registrator`
 //! (PnP against the model's points, no triangulation) and `colmap point_triangulator` (new
 //! points from the poses now known, a points-only adjustment) run over a database of the
 //! model's frames and its candidates ([`crate::colmap::database::write_subset`]), until a round
@@ -35,7 +39,11 @@ pub const MAX_ROUNDS: usize = 4;
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LeftoverReport {
     pub model: usize,
-    /// Frames in no model whose nearest model in clip order is this one.
+    /// 1: the frames' nearest model; 2: the nearest other model, for frames the first pass left.
+    #[serde(default = "first_pass")]
+    pub pass: usize,
+    /// Frames in no model offered to this one (the nearest in clip order, or in the second pass
+    /// the nearest other).
     pub candidates: usize,
     /// Of those, registered and kept.
     pub registered: usize,
@@ -49,10 +57,44 @@ pub struct LeftoverReport {
     pub error: Option<String>,
 }
 
+fn first_pass() -> usize {
+    1
+}
+
 /// For each model, the clip frames (indices into `names`) in no model whose nearest registered
 /// frame in clip order belongs to it, at most `max_gap` frames away; a tie goes to the model with
 /// more frames.
 pub fn candidates(models: &[Reconstruction], names: &[String], max_gap: usize) -> Vec<Vec<usize>> {
+    nearest_models(models, names, max_gap, &vec![None; names.len()], |_| true)
+}
+
+/// The second pass: of `offered` (frame, model it was offered to in the first pass), the frames
+/// still in no model, each for the nearest model other than that one, within `max_gap` frames.
+pub fn second_candidates(
+    models: &[Reconstruction],
+    names: &[String],
+    max_gap: usize,
+    offered: &[(usize, usize)],
+) -> Vec<Vec<usize>> {
+    let mut tried = vec![None; names.len()];
+    for &(f, k) in offered {
+        if f < names.len() {
+            tried[f] = Some(k);
+        }
+    }
+    nearest_models(models, names, max_gap, &tried, |f| tried[f].is_some())
+}
+
+/// For each model, the frames `f` in no model (with `wanted(f)`) whose nearest registered frame
+/// in clip order, among the models other than `skip[f]`, belongs to it, at most `max_gap`
+/// away; a tie goes to the model with more frames.
+fn nearest_models(
+    models: &[Reconstruction],
+    names: &[String],
+    max_gap: usize,
+    skip: &[Option<usize>],
+    wanted: impl Fn(usize) -> bool,
+) -> Vec<Vec<usize>> {
     let frame_of: HashMap<&str, usize> = names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
     // owner[f]: the model holding frame f (the merge gives a frame one model at most).
     let mut owner: Vec<Option<usize>> = vec![None; names.len()];
@@ -64,9 +106,10 @@ pub fn candidates(models: &[Reconstruction], names: &[String], max_gap: usize) -
         }
     }
     let mut out = vec![Vec::new(); models.len()];
-    for f in (0..names.len()).filter(|&f| owner[f].is_none()) {
-        let before = (0..f).rev().find_map(|g| owner[g].map(|k| (f - g, k)));
-        let after = (f + 1..names.len()).find_map(|g| owner[g].map(|k| (g - f, k)));
+    for f in (0..names.len()).filter(|&f| owner[f].is_none() && wanted(f)) {
+        let other = |g: usize| owner[g].filter(|&k| Some(k) != skip[f]);
+        let before = (0..f).rev().find_map(|g| other(g).map(|k| (f - g, k)));
+        let after = (f + 1..names.len()).find_map(|g| other(g).map(|k| (g - f, k)));
         let best = match (before, after) {
             (Some(b), Some(a)) if a.0 < b.0 || (a.0 == b.0 && models[a.1].images.len() > models[b.1].images.len()) => {
                 Some(a)
@@ -86,9 +129,11 @@ pub fn candidates(models: &[Reconstruction], names: &[String], max_gap: usize) -
 /// model. A failed COLMAP command
 /// ends the rounds with the model as the last good round left it (the error in the report);
 /// cancelling stops the run.
+#[allow(clippy::too_many_arguments)] // the model, its pass, its files, its frames, a folder
 pub async fn register(
     stage: &ChunkedStage,
     k: usize,
+    pass: usize,
     merged: Reconstruction,
     src: &Path,
     candidates: &[usize],
@@ -98,7 +143,9 @@ pub async fn register(
     let t0 = Instant::now();
     let err = |m: String| ReconstructError::Stage { stage: "mapper".into(), message: m };
     let mut model = merged;
-    let mut report = LeftoverReport { model: k, candidates: candidates.len(), ..Default::default() };
+    let mut report = LeftoverReport { model: k, pass, candidates: candidates.len(), ..Default::default() };
+    // Log names: the first pass as before, the second with its number.
+    let tag = if pass == 1 { format!("leftovers_{k}") } else { format!("leftovers_{k}_pass{pass}") };
     if candidates.is_empty() {
         return Ok((model, report));
     }
@@ -129,7 +176,7 @@ pub async fn register(
         let mut o = options.clone();
         set_option(&mut o, "input_path", current.display().to_string());
         set_option(&mut o, "output_path", reg.display().to_string());
-        let name = format!("leftovers_{k}_round{round}_register");
+        let name = format!("{tag}_round{round}_register");
         if let Err(e) = run(stage, &name, "image_registrator", o, &logs, cancel).await? {
             report.error = Some(e);
             break;
@@ -146,7 +193,7 @@ pub async fn register(
         }
         set_option(&mut o, "input_path", reg.display().to_string());
         set_option(&mut o, "output_path", tri.display().to_string());
-        let name = format!("leftovers_{k}_round{round}_triangulate");
+        let name = format!("{tag}_round{round}_triangulate");
         match run(stage, &name, "point_triangulator", o, &logs, cancel).await? {
             Ok(()) => {
                 current = tri;
@@ -177,7 +224,7 @@ pub async fn register(
         tracing::warn!("chunks: could not remove {}: {e}", p.display());
     }
     tracing::info!(
-        "chunks: model {k}: registered {} of {} leftover frame(s) in {} round(s), {:.1} s{}",
+        "chunks: model {k}, pass {pass}: registered {} of {} leftover frame(s) in {} round(s), {:.1} s{}",
         report.registered,
         report.candidates,
         report.rounds,
@@ -262,5 +309,25 @@ mod tests {
         let b2 = model_of(&(15..20).collect::<Vec<_>>());
         let c = candidates(&[a, b2], &names, 3);
         assert!(c[0].contains(&12) && !c[1].contains(&12));
+    }
+
+    #[test]
+    fn the_second_pass_offers_what_the_first_left_to_the_nearest_other_model() {
+        let names: Vec<String> = (0..30).map(|f| format!("f{f:03}.jpg")).collect();
+        // Model 0: frames 0..10, and 11, which the first pass took; model 1: 14..20.
+        let mut frames_a: Vec<usize> = (0..10).collect();
+        frames_a.push(11);
+        let a = model_of(&frames_a);
+        let b = model_of(&(14..20).collect::<Vec<_>>());
+        // First pass offered 10 and 11 to model 0, 12 and 13 to model 1; 29 was never offered.
+        let offered = [(10, 0), (11, 0), (12, 1), (13, 1)];
+        let c = second_candidates(&[a.clone(), b.clone()], &names, 4, &offered);
+        // 11 is registered; 10 goes to model 1 (4 frames from 14), 12 and 13 to model 0.
+        assert_eq!(c[0], vec![12, 13]);
+        assert_eq!(c[1], vec![10]);
+        // Beyond the gap a frame is not offered again.
+        let c = second_candidates(&[a, b], &names, 3, &offered);
+        assert_eq!(c[0], vec![12, 13]);
+        assert!(c[1].is_empty());
     }
 }

@@ -149,7 +149,12 @@ pub fn merge_pieces(pieces: &[Piece], opts: &MergeOptions) -> (Vec<Reconstructio
                         e.centre_rms_rel = Some(rms);
                         e.rotation_median_deg = Some(rot);
                         e.scale = Some(sim.scale);
-                        if inliers >= opts.min_shared && 2 * inliers >= shared.len() {
+                        if !(1.0 / MAX_SCALE_RATIO..=MAX_SCALE_RATIO).contains(&sim.scale) {
+                            e.reason = Some(format!(
+                                "the similarity's scale {:.3e} is beyond {MAX_SCALE_RATIO:.0}× either way: one piece has collapsed",
+                                sim.scale
+                            ));
+                        } else if inliers >= opts.min_shared && 2 * inliers >= shared.len() {
                             e.accepted = true;
                             accepted.push((a, b, inliers, sim));
                         } else {
@@ -373,7 +378,7 @@ fn fit_edge(
     };
     let inl: Vec<usize> = (0..shared.len()).filter(|&i| r.inliers[i]).collect();
     if inl.is_empty() {
-        return Err("no shared frame agrees with a similarity".into());
+        return Err(NO_FRAME_AGREES.into());
     }
     let rms = (inl.iter().map(|&i| (r.model.transform_point(&src[i]) - dst[i]).norm_squared()).sum::<f64>()
         / inl.len() as f64)
@@ -387,6 +392,17 @@ fn fit_edge(
 fn centroid_of(v: &[Vector3<f64>]) -> Vector3<f64> {
     v.iter().sum::<Vector3<f64>>() / v.len().max(1) as f64
 }
+
+/// The largest scale between two joined pieces, either way. COLMAP's mapper normalises each
+/// model to one extent, so two pieces' scales differ by about the ratio of what they cover:
+/// 0.35–2.7 on the bench's accepted edges. At 1,920 frames one edge fitted 1.2e-6 (13 of 15
+/// shared frames "agreeing" because one piece's shared centres had collapsed to a point) and
+/// its merged model was 250 mm RMS off the truth.
+pub const MAX_SCALE_RATIO: f64 = 1000.0;
+
+/// The reason of an edge whose best similarity carried none of the shared frames: a fit, so a
+/// disagreement of the two pieces (the remap counts it), unlike too few or too close frames.
+pub const NO_FRAME_AGREES: &str = "no shared frame agrees with a similarity";
 
 /// Without enough shared points, the shared frames' centres must spread over at least this many
 /// inlier thresholds (RMS from their centroid) to fix the scale.
@@ -949,6 +965,28 @@ mod tests {
         let rmse =
             (src.iter().zip(&dst).map(|(a, b)| (s.transform_point(a) - b).norm_squared()).sum::<f64>() / 60.0).sqrt();
         assert!(rmse < 1e-6, "{rmse}");
+    }
+
+    #[test]
+    fn pieces_whose_scales_differ_beyond_the_ratio_are_not_joined() {
+        let truth = scene(45);
+        // Piece 1 at 2,000× piece 0's scale: a_from_b's scale is 1/2,000.
+        let pieces = vec![
+            piece(&truth, 1..=25, &sim(1.0, 0.0, [0.0; 3]), 0),
+            piece(&truth, 21..=45, &sim(2000.0, 1.0, [3.0, -1.0, 4.0]), 1),
+        ];
+        let (models, report) = merge_pieces(&pieces, &MergeOptions::default());
+        assert_eq!(models.len(), 2, "{report:#?}");
+        let e = &report.edges[0];
+        assert!(!e.accepted);
+        assert!((e.scale.unwrap() * 2000.0 - 1.0).abs() < 1e-3, "{e:#?}");
+        assert!(e.reason.as_deref().unwrap().contains("one piece has collapsed"), "{e:#?}");
+        // At 500× they join.
+        let pieces = vec![
+            piece(&truth, 1..=25, &sim(1.0, 0.0, [0.0; 3]), 0),
+            piece(&truth, 21..=45, &sim(500.0, 1.0, [3.0, -1.0, 4.0]), 1),
+        ];
+        assert_eq!(merge_pieces(&pieces, &MergeOptions::default()).0.len(), 1);
     }
 
     #[test]

@@ -10,19 +10,22 @@
 //! model that kept the bent piece was 183 mm RMS from the truth where every other model of
 //! the clip was within 20 mm.
 //!
-//! So after a first merge, each window named by an edge that carried fewer than
-//! [`MIN_AGREEING_SHARE`] of its shared frames (refused or joined; both sides: which of the
-//! two is bent is not known) is mapped again over every frame of its stretch, into
-//! `WS/chunks/NNN-every-frame/` (resumable like any window), and that run replaces the
-//! keyframe run when its largest sub-model holds at least as many of the window's keyframes;
-//! then the pieces are merged again. Edges refused for too few shared frames, or for shared
-//! frames too close together to fix a scale, are not a disagreement and do not count.
+//! So after a first merge, a window is mapped again over every frame of its stretch, into
+//! `WS/chunks/NNN-every-frame/` (resumable like any window), when one of its pieces looks bent
+//! ([`suspect_windows`]): it is the side of an edge that carried fewer than
+//! [`MIN_AGREEING_SHARE`] of its shared frames (refused or joined) with the higher mean
+//! reprojection error of the two, or its mean reprojection error is well above the median
+//! piece's ([`MAX_RELATIVE_REPROJ_ERROR`]), which finds the bent pieces no edge shows (those
+//! that joined nothing). The every-frame run replaces the keyframe run unless it registers
+//! fewer of the window's keyframes; then the pieces are merged again. Edges refused for too
+//! few shared frames, or for shared frames too close together to fix a scale, are not a
+//! disagreement and do not count.
 
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::merge::MergeReport;
+use super::merge::{MergeReport, NO_FRAME_AGREES};
 use super::stage::{ChunkedStage, WindowReport};
 use crate::colmap::model::Reconstruction;
 use crate::pipeline::reconstruct::ReconstructError;
@@ -32,9 +35,12 @@ use crate::process::Cancel;
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct EveryFrameRemap {
     pub window: usize,
-    /// The refused edges that named it (`a – b: reason`).
+    /// The edges that named it (`a – b: k of n shared frames agree`).
     pub edges: Vec<String>,
-    /// The window's keyframes in the largest sub-model of its keyframe run, and of the
+    /// Its pieces named for their reprojection error (`w/s: … px, r× the median piece's`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pieces: Vec<String>,
+    /// The window's keyframes registered in any sub-model of its keyframe run, and of the
     /// every-frame run.
     pub keyframes_before: usize,
     pub keyframes_after: usize,
@@ -42,6 +48,22 @@ pub struct EveryFrameRemap {
     pub kept: bool,
     /// The every-frame run's record (frames, registered, seconds, log).
     pub run: WindowReport,
+}
+
+/// Why a window is mapped again: the edges and the pieces that named it.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Suspicion {
+    pub edges: Vec<String>,
+    pub pieces: Vec<String>,
+}
+
+/// A piece's mean reprojection error, as the remap judges it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PieceError {
+    /// `window/sub`, as in the merge report.
+    pub label: String,
+    pub images: usize,
+    pub mean_reproj_error: Option<f64>,
 }
 
 /// The window of a piece label `window/sub`.
@@ -52,15 +74,34 @@ fn window_of(label: &str) -> Option<usize> {
 /// Of the frames two pieces share, at least this share must agree with the edge's similarity
 /// for neither to be suspected of a bend. On the bench databases the edges between healthy
 /// pieces carried 83–100% of their shared frames; those into bent models 3 of 15 (refused),
-/// 9 of 15 and 11 of 20 (accepted: at least half agreed).
+/// 9 of 15 and 11 of 20 (accepted: at least half agreed), and 0 of 13.
 pub const MIN_AGREEING_SHARE: f64 = 0.75;
 
-/// Windows named by an edge that was fitted (it has a scale) and carried fewer than
-/// [`MIN_AGREEING_SHARE`] of its shared frames, accepted or not, with those edges.
-pub fn disagreeing_windows(report: &MergeReport) -> BTreeMap<usize, Vec<String>> {
-    let mut out: BTreeMap<usize, Vec<String>> = BTreeMap::new();
+/// A piece whose mean reprojection error exceeds the median piece's by this factor is suspected
+/// of a bend even where no edge shows it: a bent model is a compromise its observations pull
+/// against. Measured on the bench's keyframe pieces (320×240, as the merge reads them; median
+/// 0.27 px): at 1,920 frames the healthy ones at most 1.18× the median, the five bent ones
+/// (400–1,100 mm off the truth over 36–60 frames, where the healthy were within 40 mm) at
+/// 1.32–2.62×, three of them in no edge at all (they had joined no other piece); at 960 frames
+/// the healthy at most 1.11×, the bent one at 1.16× (its edge named it).
+pub const MAX_RELATIVE_REPROJ_ERROR: f64 = 1.25;
+
+/// Pieces with fewer registered images are not judged by their reprojection error (a few
+/// images' mean is noise).
+pub const MIN_JUDGED_IMAGES: usize = 10;
+
+/// Windows to map again over every frame, with why:
+/// - an edge that was fitted and carried fewer than [`MIN_AGREEING_SHARE`] of its shared frames
+///   (accepted or not, or none agreed) names the window of the piece with the higher mean
+///   reprojection error (both, where either is unknown or they are equal);
+/// - a piece of at least [`MIN_JUDGED_IMAGES`] images whose mean reprojection error exceeds
+///   [`MAX_RELATIVE_REPROJ_ERROR`] times the median piece's names its window.
+pub fn suspect_windows(report: &MergeReport, errors: &[PieceError]) -> BTreeMap<usize, Suspicion> {
+    let mut out: BTreeMap<usize, Suspicion> = BTreeMap::new();
+    let error_of = |label: &str| errors.iter().find(|p| p.label == label).and_then(|p| p.mean_reproj_error);
     let disagrees = |e: &&super::merge::EdgeReport| {
-        e.scale.is_some() && (e.inliers as f64) < MIN_AGREEING_SHARE * e.shared_frames as f64
+        let fitted = e.scale.is_some() || e.reason.as_deref() == Some(NO_FRAME_AGREES);
+        fitted && (e.inliers as f64) < MIN_AGREEING_SHARE * e.shared_frames as f64
     };
     for e in report.edges.iter().filter(disagrees) {
         let text = format!(
@@ -71,20 +112,47 @@ pub fn disagreeing_windows(report: &MergeReport) -> BTreeMap<usize, Vec<String>>
             e.shared_frames,
             if e.accepted { "joined" } else { "refused" }
         );
-        for w in [window_of(&e.a), window_of(&e.b)].into_iter().flatten() {
-            let list = out.entry(w).or_default();
+        // Which of the two is bent: the one its observations pull against more.
+        let named: Vec<&str> = match (error_of(&e.a), error_of(&e.b)) {
+            (Some(a), Some(b)) if a > b => vec![&e.a],
+            (Some(a), Some(b)) if b > a => vec![&e.b],
+            _ => vec![&e.a, &e.b],
+        };
+        for w in named.into_iter().filter_map(window_of) {
+            let list = &mut out.entry(w).or_default().edges;
             if !list.contains(&text) {
                 list.push(text.clone());
+            }
+        }
+    }
+    let mut judged: Vec<f64> =
+        errors.iter().filter(|p| p.images >= MIN_JUDGED_IMAGES).filter_map(|p| p.mean_reproj_error).collect();
+    if let Some(median) = crate::geometry::robust::median_in_place(&mut judged).filter(|m| *m > 0.0) {
+        for p in errors.iter().filter(|p| p.images >= MIN_JUDGED_IMAGES) {
+            let (Some(err), Some(w)) = (p.mean_reproj_error, window_of(&p.label)) else { continue };
+            tracing::debug!(
+                "remap: piece {} ({} images): {err:.3} px, {:.3}× the median",
+                p.label,
+                p.images,
+                err / median
+            );
+            if err > MAX_RELATIVE_REPROJ_ERROR * median {
+                out.entry(w).or_default().pieces.push(format!(
+                    "{}: mean reprojection error {err:.3} px over {} images, {:.2}× the median piece's {median:.3} px",
+                    p.label,
+                    p.images,
+                    err / median
+                ));
             }
         }
     }
     out
 }
 
-/// Of `keyframes` (clip frame names), how many the largest of `subs` holds.
-fn keyframes_in_largest(subs: &[(String, Reconstruction)], keyframes: &[String]) -> usize {
-    let Some((_, m)) = subs.iter().max_by_key(|(_, m)| m.images.len()) else { return 0 };
-    let names: std::collections::HashSet<&str> = m.images.values().map(|im| im.name.as_str()).collect();
+/// Of `keyframes` (clip frame names), how many any of `subs` holds.
+fn keyframes_registered(subs: &[(String, Reconstruction)], keyframes: &[String]) -> usize {
+    let names: std::collections::HashSet<&str> =
+        subs.iter().flat_map(|(_, m)| m.images.values().map(|im| im.name.as_str())).collect();
     keyframes.iter().filter(|n| names.contains(n.as_str())).count()
 }
 
@@ -93,7 +161,7 @@ fn keyframes_in_largest(subs: &[(String, Reconstruction)], keyframes: &[String])
 pub async fn remap_every_frame(
     stage: &ChunkedStage,
     windows: &mut [WindowReport],
-    suspects: &BTreeMap<usize, Vec<String>>,
+    suspects: &BTreeMap<usize, Suspicion>,
     cancel: &Cancel,
 ) -> Result<Vec<EveryFrameRemap>, ReconstructError> {
     let all = stage.windows();
@@ -102,7 +170,7 @@ pub async fn remap_every_frame(
         return Ok(Vec::new());
     }
     tracing::warn!(
-        "chunks: pieces of window(s) {} disagree with a neighbour's on their shared frames; mapping those windows again over every frame",
+        "chunks: window(s) {} look bent (a piece disagrees with a neighbour's on their shared frames, or its observations pull against it); mapping those windows again over every frame",
         suspects.keys().map(|i| i.to_string()).collect::<Vec<_>>().join(", ")
     );
     // Windows after the first keep window 0's camera, which the database holds only while
@@ -115,11 +183,15 @@ pub async fn remap_every_frame(
         let i = run.index;
         let Some(pos) = windows.iter().position(|r| r.index == i) else { continue };
         let keyframes = stage.window_names(&all[i]);
-        let before = keyframes_in_largest(&super::stage::read_window(stage, &windows[pos])?, &keyframes);
-        let after = keyframes_in_largest(&super::stage::read_window(stage, &run)?, &keyframes);
+        // The every-frame run is the more reliable of the two where it reaches as far: kept
+        // unless it registers fewer of the window's keyframes (in any sub-model; a bent window
+        // at 1,920 frames came out over every frame in three straight sub-models, the largest
+        // holding one keyframe fewer than the bent keyframe run's largest).
+        let before = keyframes_registered(&super::stage::read_window(stage, &windows[pos])?, &keyframes);
+        let after = keyframes_registered(&super::stage::read_window(stage, &run)?, &keyframes);
         let kept = after >= before && after > 0;
         tracing::info!(
-            "chunks: window {i} over every frame: {}/{} frames in {} sub-model(s), {after} of its {} keyframes in the largest (keyframe run {before}); {}",
+            "chunks: window {i} over every frame: {}/{} frames in {} sub-model(s), {after} of its {} keyframes registered (keyframe run {before}); {}",
             run.registered,
             run.frames,
             run.submodels,
@@ -129,9 +201,11 @@ pub async fn remap_every_frame(
         if kept {
             windows[pos] = run.clone();
         }
+        let why = suspects.get(&i).cloned().unwrap_or_default();
         out.push(EveryFrameRemap {
             window: i,
-            edges: suspects.get(&i).cloned().unwrap_or_default(),
+            edges: why.edges,
+            pieces: why.pieces,
             keyframes_before: before,
             keyframes_after: after,
             kept,
@@ -161,24 +235,37 @@ mod tests {
         }
     }
 
+    fn err(label: &str, images: usize, e: f64) -> PieceError {
+        PieceError { label: label.into(), images, mean_reproj_error: Some(e) }
+    }
+
     #[test]
-    fn fitted_edges_carrying_under_three_quarters_of_their_shared_frames_name_both_windows() {
+    fn fitted_edges_carrying_under_three_quarters_of_their_shared_frames_name_a_window() {
+        let mut none_agree = edge("17/1", "18/0.0", 13, 0, false, false);
+        none_agree.reason = Some(NO_FRAME_AGREES.into());
         let report = MergeReport {
             edges: vec![
                 edge("4/0", "5/0", 15, 15, true, true),
-                // Fitted, refused: 3 of 15 agree. Both windows are named.
+                // Fitted, refused: 3 of 15 agree. Without reprojection errors both are named.
                 edge("5/0", "6/0", 15, 3, false, true),
                 // Too few shared frames, or too close together: no fit, no disagreement.
                 edge("1/0", "1/1", 1, 0, false, false),
                 edge("8/0", "9/0", 6, 0, false, false),
                 // A scale-cut piece's label.
                 edge("9/1.0", "10/0", 15, 4, false, true),
+                // Fitted, and none of the 13 agreed.
+                none_agree,
             ],
             ..Default::default()
         };
-        let w = disagreeing_windows(&report);
-        assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 6, 9, 10]);
-        assert_eq!(w[&5], vec!["5/0 – 6/0: 3 of 15 shared frames agree (refused)".to_string()]);
+        let w = suspect_windows(&report, &[]);
+        assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 6, 9, 10, 17, 18]);
+        assert_eq!(w[&5].edges, vec!["5/0 – 6/0: 3 of 15 shared frames agree (refused)".to_string()]);
+        assert!(w[&5].pieces.is_empty());
+        // With reprojection errors only the side that fits its observations worse is named.
+        let errors = [err("5/0", 60, 0.317), err("6/0", 60, 0.257), err("9/1.0", 30, 0.26), err("10/0", 30, 0.27)];
+        let w = suspect_windows(&report, &errors);
+        assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 10, 17, 18]);
         // Joined, but with 11 of 20 frames (two sub-models of window 12): suspect. 14 of 15
         // and 10 of 12 are not.
         let report = MergeReport {
@@ -189,8 +276,30 @@ mod tests {
             ],
             ..Default::default()
         };
-        let w = disagreeing_windows(&report);
+        let w = suspect_windows(&report, &[]);
         assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![12]);
-        assert_eq!(w[&12], vec!["12/0 – 12/1: 11 of 20 shared frames agree (joined)".to_string()]);
+        assert_eq!(w[&12].edges, vec!["12/0 – 12/1: 11 of 20 shared frames agree (joined)".to_string()]);
+    }
+
+    #[test]
+    fn a_piece_fitting_its_observations_much_worse_than_the_median_names_its_window() {
+        // Like the 1,920-frame bench's keyframe pieces: most at 0.25–0.30 px, bent ones (no
+        // edge to show it) at 0.36 and 0.57 px.
+        let mut errors: Vec<PieceError> =
+            (0..20).map(|w| err(&format!("{w}/0"), 40, 0.25 + 0.0025 * w as f64)).collect();
+        errors.push(err("3/1", 36, 0.568));
+        errors.push(err("16/1", 44, 0.361));
+        // Too few images to judge, however high.
+        errors.push(err("7/2", 9, 0.9));
+        let w = suspect_windows(&MergeReport::default(), &errors);
+        assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![3, 16]);
+        assert!(w[&3].edges.is_empty());
+        assert_eq!(w[&3].pieces.len(), 1);
+        assert!(w[&3].pieces[0].starts_with("3/1: mean reprojection error 0.568 px over 36 images"), "{:?}", w[&3]);
+        // The largest healthy piece, 0.2975 px, is 1.08× the median (0.275 px): not named; nor
+        // one at 1.2×.
+        assert!(!w.contains_key(&19));
+        errors.push(err("11/1", 31, 0.33));
+        assert!(!suspect_windows(&MergeReport::default(), &errors).contains_key(&11));
     }
 }

@@ -727,7 +727,9 @@ pub(crate) async fn map_all(
     cancel: &Cancel,
     mut on_done: impl FnMut(&WindowReport),
 ) -> Result<Vec<WindowReport>, ReconstructError> {
-    let threads = stage.threads_per_window();
+    // Fewer windows than the parallel slots (a remap of one or two) share all the threads.
+    let slots = stage.chunk.parallel.max(1).min(todo.len().max(1));
+    let threads = (stage.threads / slots).max(1);
     let mut set = tokio::task::JoinSet::new();
     let mut next = todo.into_iter();
     let spawn = |set: &mut tokio::task::JoinSet<_>, w: Window| {
@@ -820,14 +822,22 @@ pub fn read_pieces(stage: &ChunkedStage, windows: &[WindowReport]) -> Result<Pie
 }
 
 /// Reads the windows' pieces (the continuity drops and scale cuts into `report`) and merges
-/// them.
+/// them; also returns each piece's mean reprojection error, for the remap.
 async fn merge_windows(
     stage: &ChunkedStage,
     windows: &[WindowReport],
     max_err: f64,
     report: &mut ChunkedReport,
-) -> Result<(Vec<Reconstruction>, merge::MergeReport), ReconstructError> {
+) -> Result<(Vec<Reconstruction>, merge::MergeReport, Vec<super::remap::PieceError>), ReconstructError> {
     let Pieces { pieces, continuity_dropped, scale_splits } = read_pieces(stage, windows)?;
+    let errors = pieces
+        .iter()
+        .map(|p| super::remap::PieceError {
+            label: format!("{}/{}", p.window, p.sub),
+            images: p.model.images.len(),
+            mean_reproj_error: mean_reproj_error(&p.model),
+        })
+        .collect();
     report.continuity_dropped = continuity_dropped;
     report.scale_splits = scale_splits;
     if pieces.is_empty() {
@@ -835,7 +845,8 @@ async fn merge_windows(
     }
     let mo = MergeOptions { min_shared: stage.chunk.min_shared, max_reproj_error: max_err, ..Default::default() };
     let task = tokio::task::spawn_blocking(move || merge::merge_pieces(&pieces, &mo));
-    task.await.map_err(|e| stage_err(format!("merge: {e}")))
+    let (models, mreport) = task.await.map_err(|e| stage_err(format!("merge: {e}")))?;
+    Ok((models, mreport, errors))
 }
 
 /// The merge and the final bundle adjustments: writes the models into `out/0..k`.
@@ -851,12 +862,12 @@ pub async fn merge_and_adjust(
         .and_then(|v| v.parse::<f64>().ok())
         .unwrap_or(4.0);
     let mut windows = windows.to_vec();
-    let (mut models, mut mreport) = merge_windows(stage, &windows, max_err, report).await?;
-    // Keyframe windows whose pieces disagree with another piece: mapped again over every frame
-    // (`remap`), then merged again.
+    let (mut models, mut mreport, errors) = merge_windows(stage, &windows, max_err, report).await?;
+    // Keyframe windows with a piece that looks bent: mapped again over every frame (`remap`),
+    // then merged again.
     report.every_frame.clear();
     if stage.chunk.stride > 1 {
-        let suspects = super::remap::disagreeing_windows(&mreport);
+        let suspects = super::remap::suspect_windows(&mreport, &errors);
         if !suspects.is_empty() {
             report.every_frame = super::remap::remap_every_frame(stage, &mut windows, &suspects, cancel).await?;
             if report.every_frame.iter().any(|r| r.kept) {
@@ -865,7 +876,7 @@ pub async fn merge_and_adjust(
                     mreport.pieces,
                     models.len()
                 );
-                (models, mreport) = merge_windows(stage, &windows, max_err, report).await?;
+                (models, mreport, _) = merge_windows(stage, &windows, max_err, report).await?;
             }
         }
     }
@@ -881,32 +892,34 @@ pub async fn merge_and_adjust(
     report.merge = Some(mreport);
     std::fs::create_dir_all(out).map_err(ws_err(out))?;
     let logs = stage.ws.join("logs");
-    let candidates = match stage.engine {
-        WindowEngine::Colmap if stage.chunk.register_leftovers => {
-            leftovers::candidates(&models, &stage.names, stage.chunk.frames)
+    let leftovers_run = match stage.engine {
+        WindowEngine::Colmap => stage.chunk.register_leftovers,
+        WindowEngine::Pycolmap { .. } => {
+            if stage.chunk.register_leftovers {
+                tracing::info!("chunks: leftover frames are registered on the colmap engine only");
+            }
+            false
         }
-        WindowEngine::Pycolmap { .. } if stage.chunk.register_leftovers => {
-            tracing::info!("chunks: leftover frames are registered on the colmap engine only");
-            vec![Vec::new(); models.len()]
-        }
-        _ => vec![Vec::new(); models.len()],
     };
     report.leftovers.clear();
-    for (k, merged) in models.into_iter().enumerate() {
+    let mut srcs = Vec::with_capacity(models.len());
+    for (k, merged) in models.iter().enumerate() {
+        let src = staging.join("merged").join(k.to_string());
+        model::write_model_bin(merged, &src).map_err(|e| stage_err(e.to_string()))?;
+        srcs.push(src);
+    }
+    if leftovers_run {
+        // Pass 1: each leftover frame into its nearest model; pass 2: what that left, into the
+        // nearest other model. Both before any final adjustment, so neither moves a window's pose.
+        let first = leftovers::candidates(&models, &stage.names, stage.chunk.frames);
+        let offered: Vec<(usize, usize)> =
+            first.iter().enumerate().flat_map(|(k, fs)| fs.iter().map(move |&f| (f, k))).collect();
+        register_leftovers(stage, 1, &first, &mut models, &mut srcs, staging, cancel, report).await?;
+        let second = leftovers::second_candidates(&models, &stage.names, stage.chunk.frames, &offered);
+        register_leftovers(stage, 2, &second, &mut models, &mut srcs, staging, cancel, report).await?;
+    }
+    for (k, (m, src)) in models.iter().zip(&srcs).enumerate() {
         let dst = out.join(k.to_string());
-        let mut src = staging.join("merged").join(k.to_string());
-        model::write_model_bin(&merged, &src).map_err(|e| stage_err(e.to_string()))?;
-        let m = if candidates[k].is_empty() {
-            merged
-        } else {
-            let dir = staging.join("leftovers").join(k.to_string());
-            let (extended, r) = leftovers::register(stage, k, merged, &src, &candidates[k], &dir, cancel).await?;
-            report.leftovers.push(r);
-            src = staging.join("extended").join(k.to_string());
-            model::write_model_bin(&extended, &src).map_err(|e| stage_err(e.to_string()))?;
-            extended
-        };
-        let m = &m;
         if !stage.chunk.final_ba {
             let mut m = m.clone();
             merge::filter_observations(&mut m, max_err);
@@ -970,6 +983,33 @@ pub async fn merge_and_adjust(
             points_dropped: pts,
             log,
         });
+    }
+    Ok(())
+}
+
+/// One pass of leftover registration: `candidates[k]` into `models[k]`, whose files are at
+/// `srcs[k]`; an extended model is written to `staging/extended[-passN]/k` and `srcs[k]` points
+/// there.
+#[allow(clippy::too_many_arguments)]
+async fn register_leftovers(
+    stage: &ChunkedStage,
+    pass: usize,
+    candidates: &[Vec<usize>],
+    models: &mut [Reconstruction],
+    srcs: &mut [PathBuf],
+    staging: &Path,
+    cancel: &mut Cancel,
+    report: &mut ChunkedReport,
+) -> Result<(), ReconstructError> {
+    let suffix = if pass == 1 { String::new() } else { format!("-pass{pass}") };
+    for (k, c) in candidates.iter().enumerate().filter(|(_, c)| !c.is_empty()) {
+        let dir = staging.join(format!("leftovers{suffix}")).join(k.to_string());
+        let merged = std::mem::take(&mut models[k]);
+        let (extended, r) = leftovers::register(stage, k, pass, merged, &srcs[k], c, &dir, cancel).await?;
+        report.leftovers.push(r);
+        srcs[k] = staging.join(format!("extended{suffix}")).join(k.to_string());
+        model::write_model_bin(&extended, &srcs[k]).map_err(|e| stage_err(e.to_string()))?;
+        models[k] = extended;
     }
     Ok(())
 }
