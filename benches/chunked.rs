@@ -22,7 +22,8 @@
 //! every second frame in the windows, `--chunk-stride 2`; `frames=60;overlap=15` change the
 //! windows' size). `VQ3D_BENCH_EXACT=1` matches with
 //! `--exact-matching` (the same database on every run, and 0.1× the matcher's time at these
-//! settings). `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
+//! settings); `VQ3D_BENCH_MATCH_OVERLAP=10` matches with egoloc's and `long`'s sequential overlap
+//! instead of `fast`'s 5 (use another `VQ3D_BENCH_DIR`: the databases differ). `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
 //! matching, single mapper and chunked windows; the `hierarchical_mapper` rows are 3.8's and
 //! left out), in `VQ3D_BENCH_DIR/pycolmap/`.
 
@@ -206,7 +207,13 @@ async fn main() {
     }
     std::fs::create_dir_all(&root).unwrap();
     let profile_path = root.join("bench.toml");
-    std::fs::write(&profile_path, PROFILE).unwrap();
+    // `VQ3D_BENCH_MATCH_OVERLAP=K`: the sequential matcher's overlap (the bench profile's 5 unless
+    // set), to measure how the matching graph's density changes the windows.
+    let bench_profile = match std::env::var("VQ3D_BENCH_MATCH_OVERLAP") {
+        Ok(k) => PROFILE.replace("SequentialMatching.overlap = 5", &format!("SequentialMatching.overlap = {k}")),
+        Err(_) => PROFILE.to_string(),
+    };
+    std::fs::write(&profile_path, bench_profile).unwrap();
     let profile = profile_path.display().to_string();
     let long_profile = Profile::load("long").unwrap();
     // The chunked rows map their windows with `long`'s mapper table (the bench profile's is

@@ -303,8 +303,11 @@ impl ChunkedStage {
         Ok(w)
     }
 
-    pub fn threads_per_window(&self) -> usize {
-        (self.threads / self.chunk.parallel.max(1)).max(1)
+    /// Threads each of `jobs` windows mapped together gets: the threads split over the parallel
+    /// slots, or over fewer where fewer windows are left to map (a remap of one or two).
+    pub fn threads_for(&self, jobs: usize) -> usize {
+        let slots = self.chunk.parallel.max(1).min(jobs.max(1));
+        (self.threads / slots).max(1)
     }
 
     pub(crate) fn db(&self) -> PathBuf {
@@ -727,9 +730,7 @@ pub(crate) async fn map_all(
     cancel: &Cancel,
     mut on_done: impl FnMut(&WindowReport),
 ) -> Result<Vec<WindowReport>, ReconstructError> {
-    // Fewer windows than the parallel slots (a remap of one or two) share all the threads.
-    let slots = stage.chunk.parallel.max(1).min(todo.len().max(1));
-    let threads = (stage.threads / slots).max(1);
+    let threads = stage.threads_for(todo.len());
     let mut set = tokio::task::JoinSet::new();
     let mut next = todo.into_iter();
     let spawn = |set: &mut tokio::task::JoinSet<_>, w: Window| {

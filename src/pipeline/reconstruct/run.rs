@@ -579,7 +579,7 @@ async fn window_step(
     } else {
         stage.load_camera();
         stage.apply_camera()?;
-        let threads = stage.threads_per_window();
+        let threads = stage.threads_for(stage.chunk.parallel);
         crate::pipeline::chunked::stage::map_window(&stage, w, threads, cancel).await?
     };
     report.children_wall_s += if r.reused { 0.0 } else { r.wall_s };
