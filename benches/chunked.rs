@@ -23,9 +23,10 @@
 //! windows' size). `VQ3D_BENCH_EXACT=1` matches with
 //! `--exact-matching` (the same database on every run, and 0.1× the matcher's time at these
 //! settings); `VQ3D_BENCH_MATCH_OVERLAP=10` matches with egoloc's and `long`'s sequential overlap
-//! instead of `fast`'s 5 (use another `VQ3D_BENCH_DIR`: the databases differ). `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features,
-//! matching, single mapper and chunked windows; the `hierarchical_mapper` rows are 3.8's and
-//! left out), in `VQ3D_BENCH_DIR/pycolmap/`.
+//! instead of `fast`'s 5 (use another `VQ3D_BENCH_DIR`: the databases differ).
+//! `VQ3D_BENCH_ENGINE=pycolmap` runs the same rows on pycolmap 4.2.1 (its features, matching,
+//! single mapper and chunked windows; the `hierarchical_mapper` rows are 3.8's and left out), in
+//! `VQ3D_BENCH_DIR/pycolmap/`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
