@@ -19,7 +19,7 @@
 //! ([`super::continuity`]) finds far off its neighbours is removed again.
 
 use std::collections::{HashMap, HashSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
@@ -34,6 +34,14 @@ use crate::process::Cancel;
 /// Rounds of registration and triangulation per model at most (each round reaches the frames
 /// that see the points the round before triangulated).
 pub const MAX_ROUNDS: usize = 4;
+
+/// Iterations of `point_triangulator`'s points-only adjustment (the mapper's
+/// `Mapper.ba_global_max_num_iterations`, 30 in `long`). The final `bundle_adjuster` refines
+/// points and poses after this step, so the points need only be near: on the 1,920-frame bench
+/// clip's merge (24 models, 737 frames registered) 5 iterations took the leftovers from 73 s
+/// to 40 s with the same frames registered and 14.6 mm RMS against 14.4 mm after the final
+/// adjustment; 2 iterations, 32 s and 17.2 mm. The cost after 5 was within 0.2% of that after 30.
+pub const TRIANGULATOR_BA_ITERATIONS: usize = 5;
 
 /// What registering leftover frames did for one merged model (`report.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -124,22 +132,29 @@ fn nearest_models(
     out
 }
 
-/// Registers `candidates` (indices into the stage's frame names) into merged model `k`
-/// (`merged`, whose files the caller wrote to `src`); works in `dir` and returns the extended
-/// model. A failed COLMAP command
-/// ends the rounds with the model as the last good round left it (the error in the report);
-/// cancelling stops the run.
-#[allow(clippy::too_many_arguments)] // the model, its pass, its files, its frames, a folder
+/// One merged model's leftover frames: `candidates` (indices into the stage's frame names)
+/// into merged model `model_index` (`model`, whose files the caller wrote to `src`), in pass
+/// `pass`, working in `dir`.
+pub struct LeftoverJob {
+    pub model_index: usize,
+    pub pass: usize,
+    pub model: Reconstruction,
+    pub src: PathBuf,
+    pub candidates: Vec<usize>,
+    pub dir: PathBuf,
+}
+
+/// Registers a job's frames into its model with `threads` threads and returns the extended
+/// model. A failed COLMAP command ends the rounds with the model as the last good round left
+/// it (the error in the report); cancelling stops the run.
 pub async fn register(
     stage: &ChunkedStage,
-    k: usize,
-    pass: usize,
-    merged: Reconstruction,
-    src: &Path,
-    candidates: &[usize],
-    dir: &Path,
-    cancel: &mut Cancel,
+    job: LeftoverJob,
+    threads: usize,
+    mut cancel: Cancel,
 ) -> Result<(Reconstruction, LeftoverReport), ReconstructError> {
+    let LeftoverJob { model_index: k, pass, model: merged, src, candidates, dir } = job;
+    let (src, dir, candidates, cancel) = (src.as_path(), dir.as_path(), candidates.as_slice(), &mut cancel);
     let t0 = Instant::now();
     let err = |m: String| ReconstructError::Stage { stage: "mapper".into(), message: m };
     let mut model = merged;
@@ -160,7 +175,8 @@ pub async fn register(
     // The mapper's own thresholds (abs_pose_*, filter_*, tri_*) apply; paths are this step's.
     let mut options: Vec<(String, String)> =
         stage.mapper_options.iter().filter(|(k, _)| k.starts_with("Mapper.")).cloned().collect();
-    set_option(&mut options, "Mapper.num_threads", stage.threads.to_string());
+    set_option(&mut options, "Mapper.num_threads", threads.to_string());
+    set_option(&mut options, "Mapper.ba_global_max_num_iterations", TRIANGULATOR_BA_ITERATIONS.to_string());
     set_option(&mut options, "database_path", db.display().to_string());
     let image_path = get_option(&stage.mapper_options, "image_path").map(str::to_string);
     let logs = stage.ws.join("logs");

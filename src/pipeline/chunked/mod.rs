@@ -15,10 +15,12 @@
 //! windows, merge and adjustment inside
 //! `reconstruct` (resumable per window, also one window at a time for a Slurm array).
 
+pub mod adjust;
 pub mod camera;
 pub mod continuity;
 pub mod leftovers;
 pub mod merge;
+pub mod queue;
 pub mod remap;
 pub mod scale;
 pub mod stage;

@@ -86,6 +86,17 @@ pub const MIN_AGREEING_SHARE: f64 = 0.75;
 /// the healthy at most 1.11×, the bent one at 1.16× (its edge named it).
 pub const MAX_RELATIVE_REPROJ_ERROR: f64 = 1.25;
 
+/// Iterations of each global adjustment in an every-frame run at most (the mapper's
+/// `Mapper.ba_global_max_num_iterations`; `long` has 30). Over every frame of a stretch the
+/// global adjustments are most of the run (on the 1,920-frame bench clip 70 of window 12's
+/// 90 s, 24 adjustments each stopped at the cap), and the merge's final adjustment follows.
+/// Measured on the four windows the 1,920-frame bench remaps (one thread each, window 0's
+/// camera): 10 iterations took them from 91, 32, 65 and 39 s to 52, 17, 49 and 25 s with the
+/// same sub-models and 9.1, 9.2, 11.4 and 8.1 mm RMS against 9.4, 9.2, 10.8 and 8.2 mm; with 5,
+/// window 12 came out bent (764 mm). The 960-frame bench's one remap: 35 s to 30 s, 14.5 mm to
+/// 14.8 mm.
+pub const EVERY_FRAME_BA_ITERATIONS: usize = 10;
+
 /// Pieces with fewer registered images are not judged by their reprojection error (a few
 /// images' mean is noise).
 pub const MIN_JUDGED_IMAGES: usize = 10;

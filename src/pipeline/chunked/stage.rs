@@ -16,6 +16,8 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+pub use super::adjust::BundleAdjustmentReport;
+use super::adjust::{AdjustJob, mean_reproj_error};
 use super::camera::{self, SharedCamera};
 use super::leftovers::{self, LeftoverReport};
 use super::merge::{self, MergeOptions, MergeReport, Piece};
@@ -24,7 +26,7 @@ use super::windows::{ChunkOptions, Window};
 use crate::colmap::database::pair_id;
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::{get_option, set_option};
-use crate::colmap::runner::{self, ProgressKind, RunnerError, StageCommand};
+use crate::colmap::runner::{self, ProgressKind, StageCommand};
 use crate::pipeline::reconstruct::manifest::Fingerprint;
 use crate::pipeline::reconstruct::{ReconstructError, ws_err};
 use crate::process::Cancel;
@@ -71,21 +73,6 @@ pub struct JumpRemap {
     pub kept: bool,
 }
 
-/// One final bundle adjustment.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct BundleAdjustmentReport {
-    pub model: usize,
-    pub images: usize,
-    pub wall_s: f64,
-    /// Mean reprojection error (pixels) over all observations, before and after.
-    pub mean_reproj_error_before: Option<f64>,
-    pub mean_reproj_error_after: Option<f64>,
-    /// Observations and points removed by the final reprojection check.
-    pub observations_dropped: usize,
-    pub points_dropped: usize,
-    pub log: PathBuf,
-}
-
 /// `report.json`'s `chunked` part.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ChunkedReport {
@@ -111,6 +98,7 @@ pub struct ChunkedReport {
     #[serde(default)]
     pub leftovers: Vec<LeftoverReport>,
     pub final_ba: Vec<BundleAdjustmentReport>,
+    /// The final adjustments' wall time together (they run `--parallel-chunks` at a time).
     pub final_ba_wall_s: f64,
     /// Windows, merge and adjustment: the chunked counterpart of the mapper's wall time.
     pub wall_s: f64,
@@ -175,7 +163,7 @@ pub struct ChunkedStage {
 impl ChunkedStage {
     /// The command for `options` (COLMAP CLI names): `colmap_command` for the CLI engine, the
     /// driver's `driver_stage` (options translated to pycolmap's names) for pycolmap.
-    fn command(
+    pub(crate) fn command(
         &self,
         stage: String,
         colmap_command: &str,
@@ -282,6 +270,9 @@ impl ChunkedStage {
         }
         if self.keeps_camera(w) {
             f.field(&self.camera.as_ref()?.fingerprint_field());
+        }
+        if w.every_frame {
+            f.field(&format!("every-frame global adjustments of at most {}", super::remap::EVERY_FRAME_BA_ITERATIONS));
         }
         Some(f.finish())
     }
@@ -418,7 +409,7 @@ pub(crate) fn read_window(
         .map_err(|e| stage_err(format!("window {}: {e}", r.index)))
 }
 
-fn stage_err(message: String) -> ReconstructError {
+pub(crate) fn stage_err(message: String) -> ReconstructError {
     ReconstructError::Stage { stage: "mapper".into(), message }
 }
 
@@ -642,6 +633,11 @@ async fn run_window(
     set_option(&mut options, "output_path", out.display().to_string());
     set_option(&mut options, "image_list_path", list.display().to_string());
     set_option(&mut options, "Mapper.num_threads", threads.to_string());
+    if w.every_frame {
+        let cap = super::remap::EVERY_FRAME_BA_ITERATIONS;
+        let it = get_option(&options, "Mapper.ba_global_max_num_iterations").and_then(|v| v.parse::<usize>().ok());
+        set_option(&mut options, "Mapper.ba_global_max_num_iterations", it.unwrap_or(cap).min(cap).to_string());
+    }
     if keep_camera {
         for (k, v) in SharedCamera::mapper_options() {
             set_option(&mut options, k, v.to_string());
@@ -731,26 +727,14 @@ pub(crate) async fn map_all(
     mut on_done: impl FnMut(&WindowReport),
 ) -> Result<Vec<WindowReport>, ReconstructError> {
     let threads = stage.threads_for(todo.len());
-    let mut set = tokio::task::JoinSet::new();
-    let mut next = todo.into_iter();
-    let spawn = |set: &mut tokio::task::JoinSet<_>, w: Window| {
-        let stage = stage.clone();
-        let cancel = cancel.clone();
-        set.spawn(async move { map_window(&stage, w, threads, cancel).await });
-    };
-    for w in next.by_ref().take(stage.chunk.parallel.max(1)) {
-        spawn(&mut set, w);
-    }
-    let mut out = Vec::new();
-    while let Some(res) = set.join_next().await {
-        let r = res.map_err(|e| stage_err(format!("a window's task failed: {e}")))??;
-        on_done(&r);
-        out.push(r);
-        if let Some(w) = next.next() {
-            spawn(&mut set, w);
-        }
-    }
-    Ok(out)
+    let jobs: Vec<_> = todo
+        .into_iter()
+        .map(|w| {
+            let (stage, cancel) = (stage.clone(), cancel.clone());
+            async move { map_window(&stage, w, threads, cancel).await }
+        })
+        .collect();
+    super::queue::run_bounded(stage.chunk.parallel, jobs, |r| on_done(r)).await
 }
 
 /// Windows not done yet (for `--chunk-merge`, which maps nothing itself).
@@ -892,7 +876,6 @@ pub async fn merge_and_adjust(
     );
     report.merge = Some(mreport);
     std::fs::create_dir_all(out).map_err(ws_err(out))?;
-    let logs = stage.ws.join("logs");
     let leftovers_run = match stage.engine {
         WindowEngine::Colmap => stage.chunk.register_leftovers,
         WindowEngine::Pycolmap { .. } => {
@@ -915,83 +898,42 @@ pub async fn merge_and_adjust(
         let first = leftovers::candidates(&models, &stage.names, stage.chunk.frames);
         let offered: Vec<(usize, usize)> =
             first.iter().enumerate().flat_map(|(k, fs)| fs.iter().map(move |&f| (f, k))).collect();
-        register_leftovers(stage, 1, &first, &mut models, &mut srcs, staging, cancel, report).await?;
+        let reports = register_leftovers(stage, 1, &first, &mut models, &mut srcs, staging, cancel).await?;
+        report.leftovers.extend(reports);
         let second = leftovers::second_candidates(&models, &stage.names, stage.chunk.frames, &offered);
-        register_leftovers(stage, 2, &second, &mut models, &mut srcs, staging, cancel, report).await?;
+        let reports = register_leftovers(stage, 2, &second, &mut models, &mut srcs, staging, cancel).await?;
+        report.leftovers.extend(reports);
     }
-    for (k, (m, src)) in models.iter().zip(&srcs).enumerate() {
-        let dst = out.join(k.to_string());
-        if !stage.chunk.final_ba {
-            let mut m = m.clone();
-            merge::filter_observations(&mut m, max_err);
-            model::write_model_bin(&m, &dst).map_err(|e| stage_err(e.to_string()))?;
-            continue;
+    if !stage.chunk.final_ba {
+        for (k, m) in models.iter_mut().enumerate() {
+            merge::filter_observations(m, max_err);
+            model::write_model_bin(m, &out.join(k.to_string())).map_err(|e| stage_err(e.to_string()))?;
         }
-        std::fs::create_dir_all(&dst).map_err(ws_err(&dst))?;
-        let mut options = match stage.engine {
-            WindowEngine::Colmap => stage.ba_options.clone(),
-            // pycolmap adjusts with the mapper's global schedule, from the mapper's options.
-            WindowEngine::Pycolmap { .. } => {
-                let mut o: Vec<(String, String)> = stage
-                    .mapper_options
-                    .iter()
-                    .filter(|(k, _)| !crate::colmap::options_version::DRIVER_ARGS.contains(&k.as_str()))
-                    .cloned()
-                    .collect();
-                set_option(&mut o, "Mapper.num_threads", stage.threads.to_string());
-                o
-            }
-        };
-        set_option(&mut options, "input_path", src.display().to_string());
-        set_option(&mut options, "output_path", dst.display().to_string());
-        let cmd = stage.command(
-            format!("bundle_adjuster_{k}"),
-            "bundle_adjuster",
-            "bundle_adjust",
-            options,
-            ProgressKind::None,
-            m.images.len() as u64,
-        )?;
-        let log = logs.join(format!("bundle_adjuster_{k}.log"));
-        tracing::info!("chunks: {}", crate::process::shell_join(&cmd.argv(&stage.program)));
-        let bar = indicatif::ProgressBar::hidden();
-        let run =
-            runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, &log, &bar, cancel).await.map_err(|e| {
-                match e {
-                    RunnerError::Cancelled { .. } => ReconstructError::Runner(e),
-                    other => stage_err(format!("final bundle adjustment of model {k}: {other}")),
-                }
-            })?;
-        let mut adjusted = model::read_model(&dst).map_err(|e| stage_err(format!("bundle_adjuster output: {e}")))?;
-        let before = mean_reproj_error(m);
-        let (obs, pts) = merge::filter_observations(&mut adjusted, max_err);
-        let after = mean_reproj_error(&adjusted);
-        model::write_model_bin(&adjusted, &dst).map_err(|e| stage_err(e.to_string()))?;
-        tracing::info!(
-            "chunks: model {k}: bundle adjustment {:.1} s, mean reprojection error {:.3} -> {:.3} px",
-            run.wall_s,
-            before.unwrap_or(f64::NAN),
-            after.unwrap_or(f64::NAN)
-        );
-        report.final_ba_wall_s += run.wall_s;
-        report.final_ba.push(BundleAdjustmentReport {
-            model: k,
-            images: adjusted.images.len(),
-            wall_s: run.wall_s,
-            mean_reproj_error_before: before,
-            mean_reproj_error_after: after,
-            observations_dropped: obs,
-            points_dropped: pts,
-            log,
-        });
+        return Ok(());
     }
+    // Models are independent: J adjust at a time.
+    let threads = stage.threads_for(models.len());
+    let jobs: Vec<_> = models
+        .into_iter()
+        .zip(srcs)
+        .enumerate()
+        .map(|(index, (model, src))| {
+            let job = AdjustJob { index, model, src, dst: out.join(index.to_string()) };
+            let (stage, cancel) = (stage.clone(), cancel.clone());
+            async move { super::adjust::adjust(&stage, job, threads, max_err, cancel).await }
+        })
+        .collect();
+    let t0 = Instant::now();
+    let mut adjusted = super::queue::run_bounded(stage.chunk.parallel, jobs, |_| {}).await?;
+    adjusted.sort_by_key(|r| r.model);
+    report.final_ba_wall_s = t0.elapsed().as_secs_f64();
+    report.final_ba = adjusted;
     Ok(())
 }
 
 /// One pass of leftover registration: `candidates[k]` into `models[k]`, whose files are at
-/// `srcs[k]`; an extended model is written to `staging/extended[-passN]/k` and `srcs[k]` points
-/// there.
-#[allow(clippy::too_many_arguments)]
+/// `srcs[k]`, J models at a time; an extended model is written to `staging/extended[-passN]/k`
+/// and `srcs[k]` points there.
 async fn register_leftovers(
     stage: &ChunkedStage,
     pass: usize,
@@ -999,32 +941,42 @@ async fn register_leftovers(
     models: &mut [Reconstruction],
     srcs: &mut [PathBuf],
     staging: &Path,
-    cancel: &mut Cancel,
-    report: &mut ChunkedReport,
-) -> Result<(), ReconstructError> {
+    cancel: &Cancel,
+) -> Result<Vec<LeftoverReport>, ReconstructError> {
     let suffix = if pass == 1 { String::new() } else { format!("-pass{pass}") };
+    let threads = stage.threads_for(candidates.iter().filter(|c| !c.is_empty()).count());
+    let mut jobs = Vec::new();
     for (k, c) in candidates.iter().enumerate().filter(|(_, c)| !c.is_empty()) {
-        let dir = staging.join(format!("leftovers{suffix}")).join(k.to_string());
-        let merged = std::mem::take(&mut models[k]);
-        let (extended, r) = leftovers::register(stage, k, pass, merged, &srcs[k], c, &dir, cancel).await?;
-        report.leftovers.push(r);
-        srcs[k] = staging.join(format!("extended{suffix}")).join(k.to_string());
-        model::write_model_bin(&extended, &srcs[k]).map_err(|e| stage_err(e.to_string()))?;
+        let job = leftovers::LeftoverJob {
+            model_index: k,
+            pass,
+            model: std::mem::take(&mut models[k]),
+            src: srcs[k].clone(),
+            candidates: c.clone(),
+            dir: staging.join(format!("leftovers{suffix}")).join(k.to_string()),
+        };
+        let dst = staging.join(format!("extended{suffix}")).join(k.to_string());
+        let (stage, cancel) = (stage.clone(), cancel.clone());
+        jobs.push(async move {
+            let (extended, r) = leftovers::register(&stage, job, threads, cancel).await?;
+            let write = dst.clone();
+            let extended =
+                tokio::task::spawn_blocking(move || model::write_model_bin(&extended, &write).map(|_| extended))
+                    .await
+                    .map_err(|e| stage_err(format!("leftover frames of model {k}: {e}")))?
+                    .map_err(|e| stage_err(e.to_string()))?;
+            Ok((k, extended, r, dst))
+        });
+    }
+    let mut done = super::queue::run_bounded(stage.chunk.parallel, jobs, |_| {}).await?;
+    done.sort_by_key(|d| d.0);
+    let mut reports = Vec::with_capacity(done.len());
+    for (k, extended, r, dst) in done {
         models[k] = extended;
+        srcs[k] = dst;
+        reports.push(r);
     }
-    Ok(())
-}
-
-/// Mean reprojection error over every observation that projects.
-pub fn mean_reproj_error(m: &Reconstruction) -> Option<f64> {
-    let (mut sum, mut n) = (0.0, 0usize);
-    for p in m.points3d.values() {
-        for e in p.track.iter().filter_map(|t| merge::observation_error(m, &p.xyz, t)) {
-            sum += e;
-            n += 1;
-        }
-    }
-    (n > 0).then(|| sum / n as f64)
+    Ok(reports)
 }
 
 /// The whole chunked mapper stage: windows, merge, adjustment, into `out` (the mapper's

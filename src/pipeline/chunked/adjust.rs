@@ -1,0 +1,125 @@
+//! The final bundle adjustment of each merged model: `colmap bundle_adjuster` (or pycolmap's
+//! global adjustment), then the merge's reprojection check over the adjusted model. Models are
+//! independent, so `--parallel-chunks` of them adjust at a time ([`super::queue`]): on the
+//! 1,920-frame bench clip the 24 merged models took 41–50 s one after another, most of them
+//! too small (under COLMAP's 50,000 residuals) for its solver to use a second thread.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use super::merge;
+use super::stage::{ChunkedStage, WindowEngine, stage_err};
+use crate::colmap::model::{self, Reconstruction};
+use crate::colmap::profile::set_option;
+use crate::colmap::runner::{self, ProgressKind, RunnerError};
+use crate::pipeline::reconstruct::{ReconstructError, ws_err};
+use crate::process::Cancel;
+
+/// One final bundle adjustment.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BundleAdjustmentReport {
+    pub model: usize,
+    pub images: usize,
+    pub wall_s: f64,
+    /// Mean reprojection error (pixels) over all observations, before and after.
+    pub mean_reproj_error_before: Option<f64>,
+    pub mean_reproj_error_after: Option<f64>,
+    /// Observations and points removed by the final reprojection check.
+    pub observations_dropped: usize,
+    pub points_dropped: usize,
+    pub log: PathBuf,
+}
+
+/// One merged model to adjust: model `index`, whose files are at `src`, into `dst`.
+pub struct AdjustJob {
+    pub index: usize,
+    pub model: Reconstruction,
+    pub src: PathBuf,
+    pub dst: PathBuf,
+}
+
+/// Adjusts one merged model with `threads` threads (the pycolmap engine; COLMAP 3.8's
+/// `bundle_adjuster` has no thread option), drops the observations above `max_err` pixels
+/// after it, and writes the result to `job.dst`.
+pub async fn adjust(
+    stage: &ChunkedStage,
+    job: AdjustJob,
+    threads: usize,
+    max_err: f64,
+    mut cancel: Cancel,
+) -> Result<BundleAdjustmentReport, ReconstructError> {
+    let AdjustJob { index: k, model: m, src, dst } = job;
+    std::fs::create_dir_all(&dst).map_err(ws_err(&dst))?;
+    let mut options = match stage.engine {
+        WindowEngine::Colmap => stage.ba_options.clone(),
+        // pycolmap adjusts with the mapper's global schedule, from the mapper's options.
+        WindowEngine::Pycolmap { .. } => {
+            let mut o: Vec<(String, String)> = stage
+                .mapper_options
+                .iter()
+                .filter(|(k, _)| !crate::colmap::options_version::DRIVER_ARGS.contains(&k.as_str()))
+                .cloned()
+                .collect();
+            set_option(&mut o, "Mapper.num_threads", threads.to_string());
+            o
+        }
+    };
+    set_option(&mut options, "input_path", src.display().to_string());
+    set_option(&mut options, "output_path", dst.display().to_string());
+    let cmd = stage.command(
+        format!("bundle_adjuster_{k}"),
+        "bundle_adjuster",
+        "bundle_adjust",
+        options,
+        ProgressKind::None,
+        m.images.len() as u64,
+    )?;
+    let log = stage.ws.join("logs").join(format!("bundle_adjuster_{k}.log"));
+    tracing::info!("chunks: {}", crate::process::shell_join(&cmd.argv(&stage.program)));
+    let bar = indicatif::ProgressBar::hidden();
+    let run =
+        runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, &log, &bar, &mut cancel).await.map_err(|e| {
+            match e {
+                RunnerError::Cancelled { .. } => ReconstructError::Runner(e),
+                other => stage_err(format!("final bundle adjustment of model {k}: {other}")),
+            }
+        })?;
+    // Reading, checking and writing a model is CPU work: off the runtime's threads.
+    let task = tokio::task::spawn_blocking(move || -> Result<BundleAdjustmentReport, ReconstructError> {
+        let mut adjusted = model::read_model(&dst).map_err(|e| stage_err(format!("bundle_adjuster output: {e}")))?;
+        let before = mean_reproj_error(&m);
+        let (obs, pts) = merge::filter_observations(&mut adjusted, max_err);
+        let after = mean_reproj_error(&adjusted);
+        model::write_model_bin(&adjusted, &dst).map_err(|e| stage_err(e.to_string()))?;
+        tracing::info!(
+            "chunks: model {k}: bundle adjustment {:.1} s, mean reprojection error {:.3} -> {:.3} px",
+            run.wall_s,
+            before.unwrap_or(f64::NAN),
+            after.unwrap_or(f64::NAN)
+        );
+        Ok(BundleAdjustmentReport {
+            model: k,
+            images: adjusted.images.len(),
+            wall_s: run.wall_s,
+            mean_reproj_error_before: before,
+            mean_reproj_error_after: after,
+            observations_dropped: obs,
+            points_dropped: pts,
+            log,
+        })
+    });
+    task.await.map_err(|e| stage_err(format!("final bundle adjustment of model {k}: {e}")))?
+}
+
+/// Mean reprojection error over every observation that projects.
+pub fn mean_reproj_error(m: &Reconstruction) -> Option<f64> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for p in m.points3d.values() {
+        for e in p.track.iter().filter_map(|t| merge::observation_error(m, &p.xyz, t)) {
+            sum += e;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| sum / n as f64)
+}
