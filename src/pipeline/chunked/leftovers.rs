@@ -15,7 +15,8 @@
 //! points from the poses now known, a points-only adjustment) run over a database of the
 //! model's frames and its candidates ([`crate::colmap::database::write_subset`]), until a round
 //! registers nothing. Nothing here moves a pose the windows found; the final `bundle_adjuster`
-//! refines old and new together. A newly registered frame that the continuity check
+//! refines old and new together. Models are independent, so `--parallel-chunks` of them
+//! register at a time, the threads split between them. A newly registered frame that the continuity check
 //! ([`super::continuity`]) finds far off its neighbours is removed again.
 
 use std::collections::{HashMap, HashSet};

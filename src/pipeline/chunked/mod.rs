@@ -11,7 +11,9 @@
 //!
 //! [`windows`] cuts the order; [`continuity`] drops frames a window misplaced; [`leftovers`]
 //! registers the frames no window placed into the merged models; [`remap`] maps a keyframe
-//! window again over every frame where its pieces disagree with a neighbour's; `stage` runs
+//! window again over every frame where its pieces disagree with a neighbour's; [`adjust`] is the
+//! final adjustment of one merged model; [`queue`] runs windows, leftovers and adjustments
+//! `--parallel-chunks` at a time; `stage` runs
 //! windows, merge and adjustment inside
 //! `reconstruct` (resumable per window, also one window at a time for a Slurm array).
 

@@ -629,20 +629,9 @@ async fn run_window(
     keep_camera: bool,
     cancel: &mut Cancel,
 ) -> Result<(f64, Vec<(String, Reconstruction)>), ReconstructError> {
-    let mut options = stage.mapper_options.clone();
+    let mut options = window_options(stage, w, threads, keep_camera);
     set_option(&mut options, "output_path", out.display().to_string());
     set_option(&mut options, "image_list_path", list.display().to_string());
-    set_option(&mut options, "Mapper.num_threads", threads.to_string());
-    if w.every_frame {
-        let cap = super::remap::EVERY_FRAME_BA_ITERATIONS;
-        let it = get_option(&options, "Mapper.ba_global_max_num_iterations").and_then(|v| v.parse::<usize>().ok());
-        set_option(&mut options, "Mapper.ba_global_max_num_iterations", it.unwrap_or(cap).min(cap).to_string());
-    }
-    if keep_camera {
-        for (k, v) in SharedCamera::mapper_options() {
-            set_option(&mut options, k, v.to_string());
-        }
-    }
     set_option(&mut options, "database_path", db.display().to_string());
     let cmd = stage.command(
         format!("chunk_{:03}", w.index),
@@ -667,6 +656,25 @@ async fn run_window(
         Vec::new()
     };
     Ok((run.wall_s, subs))
+}
+
+/// The mapper's options for window `w` without its paths: the stage's, `threads` threads, the
+/// shared camera fixed with `keep_camera`, and for an every-frame run global adjustments of at
+/// most [`super::remap::EVERY_FRAME_BA_ITERATIONS`] iterations (fewer where the profile says so).
+fn window_options(stage: &ChunkedStage, w: &Window, threads: usize, keep_camera: bool) -> Vec<(String, String)> {
+    let mut options = stage.mapper_options.clone();
+    set_option(&mut options, "Mapper.num_threads", threads.to_string());
+    if w.every_frame {
+        let cap = super::remap::EVERY_FRAME_BA_ITERATIONS;
+        let it = get_option(&options, "Mapper.ba_global_max_num_iterations").and_then(|v| v.parse::<usize>().ok());
+        set_option(&mut options, "Mapper.ba_global_max_num_iterations", it.unwrap_or(cap).min(cap).to_string());
+    }
+    if keep_camera {
+        for (k, v) in SharedCamera::mapper_options() {
+            set_option(&mut options, k, v.to_string());
+        }
+    }
+    options
 }
 
 /// Whether a mapper's output folder holds at least one model (`k/images.bin` or `.txt`).
@@ -1024,6 +1032,30 @@ mod tests {
             engine: WindowEngine::Colmap,
             keyframes: (0..100).collect(),
         }
+    }
+
+    #[test]
+    fn every_frame_runs_cap_their_global_adjustments_and_keyframe_runs_keep_the_profiles() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut s = stage(tmp.path());
+        s.mapper_options.push(("Mapper.ba_global_max_num_iterations".into(), "30".into()));
+        let w = s.windows().remove(1);
+        let it = |o: &[(String, String)]| get_option(o, "Mapper.ba_global_max_num_iterations").map(str::to_string);
+        let keyframes = window_options(&s, &w, 1, true);
+        assert_eq!(it(&keyframes).as_deref(), Some("30"));
+        assert_eq!(get_option(&keyframes, "Mapper.num_threads"), Some("1"));
+        assert_eq!(get_option(&keyframes, "Mapper.ba_refine_focal_length"), Some("0"));
+        let every = window_options(&s, &w.every_frame(), 2, false);
+        assert_eq!(it(&every), Some(super::super::remap::EVERY_FRAME_BA_ITERATIONS.to_string()));
+        assert_eq!(get_option(&every, "Mapper.ba_refine_focal_length"), None);
+        // A profile asking for fewer keeps them; one saying nothing gets the cap.
+        set_option(&mut s.mapper_options, "Mapper.ba_global_max_num_iterations", "4");
+        assert_eq!(it(&window_options(&s, &w.every_frame(), 2, false)).as_deref(), Some("4"));
+        s.mapper_options.retain(|(k, _)| k != "Mapper.ba_global_max_num_iterations");
+        assert_eq!(
+            it(&window_options(&s, &w.every_frame(), 2, false)),
+            Some(super::super::remap::EVERY_FRAME_BA_ITERATIONS.to_string())
+        );
     }
 
     #[test]
