@@ -4,6 +4,7 @@
 
 use std::future::Future;
 
+use super::stage::stage_err;
 use crate::pipeline::reconstruct::ReconstructError;
 
 /// Runs `jobs`, at most `parallel` at a time, calling `on_done` as each finishes. The first
@@ -25,10 +26,7 @@ where
     }
     let mut out = Vec::new();
     while let Some(res) = set.join_next().await {
-        let r = res.map_err(|e| ReconstructError::Stage {
-            stage: "mapper".into(),
-            message: format!("a task failed: {e}"),
-        })??;
+        let r = res.map_err(|e| stage_err(format!("a task failed: {e}")))??;
         on_done(&r);
         out.push(r);
         if let Some(job) = next.next() {

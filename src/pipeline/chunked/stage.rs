@@ -732,7 +732,7 @@ pub(crate) async fn map_all(
     stage: &ChunkedStage,
     todo: Vec<Window>,
     cancel: &Cancel,
-    mut on_done: impl FnMut(&WindowReport),
+    on_done: impl FnMut(&WindowReport),
 ) -> Result<Vec<WindowReport>, ReconstructError> {
     let threads = stage.threads_for(todo.len());
     let jobs: Vec<_> = todo
@@ -742,7 +742,7 @@ pub(crate) async fn map_all(
             async move { map_window(&stage, w, threads, cancel).await }
         })
         .collect();
-    super::queue::run_bounded(stage.chunk.parallel, jobs, |r| on_done(r)).await
+    super::queue::run_bounded(stage.chunk.parallel, jobs, on_done).await
 }
 
 /// Windows not done yet (for `--chunk-merge`, which maps nothing itself).
