@@ -32,6 +32,8 @@ pub const RENAMED_OPTIONS: &[(&str, &str, (u32, u32))] = &[
     ("SiftMatching.confidence", "TwoViewGeometry.confidence", (3, 9)),
     ("SiftMatching.max_num_trials", "TwoViewGeometry.max_num_trials", (3, 9)),
     ("SiftMatching.min_inlier_ratio", "TwoViewGeometry.min_inlier_ratio", (3, 9)),
+    // 3.11: Ceres's CPU threading threshold says it is the CPU's (option_manager.cc of 3.11.0).
+    ("Mapper.ba_min_num_residuals_for_multi_threading", "Mapper.ba_min_num_residuals_for_cpu_multi_threading", (3, 11)),
     // 3.12: images → frames (rigs).
     ("Mapper.ba_global_images_ratio", "Mapper.ba_global_frames_ratio", (3, 12)),
     ("Mapper.ba_global_images_freq", "Mapper.ba_global_frames_freq", (3, 12)),
@@ -192,10 +194,7 @@ const GEOMETRY: &[(&str, &str)] = &[
 ];
 
 /// 3.8 mapper names that pycolmap spells differently, beyond [`RENAMED_OPTIONS`].
-const MAPPER_ALIASES: &[(&str, &str)] = &[
-    ("local_ba_min_tri_angle", "ba_local_min_tri_angle"),
-    ("ba_min_num_residuals_for_multi_threading", "ba_min_num_residuals_for_cpu_multi_threading"),
-];
+const MAPPER_ALIASES: &[(&str, &str)] = &[("local_ba_min_tri_angle", "ba_local_min_tri_angle")];
 
 /// The global mapper's names for the incremental mapper's intrinsics switches (GLOMAP's
 /// bundle adjustment), so that a fixed camera stays fixed there too.
@@ -272,7 +271,7 @@ fn candidates(name: &str, stage: StageKind, mapper: MapperKind) -> (Vec<String>,
         (StageKind::Mapping, "Mapper") => {
             let mut note = None;
             let mut key = key.to_string();
-            if let Some((new, (ma, mi))) = renamed_twin(name).filter(|(_, v)| *v >= (3, 12))
+            if let Some((new, (ma, mi))) = renamed_twin(name)
                 && RENAMED_OPTIONS.iter().any(|(old, _, _)| *old == name)
             {
                 key = new.trim_start_matches("Mapper.").to_string();
@@ -406,6 +405,7 @@ mod tests {
         put("pairing_sequential", "overlap", leaf("int", "10"));
         put("mapping_incremental", "ba_global_frames_ratio", leaf("float", "1.1"));
         put("mapping_incremental", "ba_refine_focal_length", leaf("bool", "True"));
+        put("mapping_incremental", "ba_min_num_residuals_for_cpu_multi_threading", leaf("int", "50000"));
         put("mapping_incremental", "mapper.init_min_num_inliers", leaf("int", "100"));
         put("mapping_incremental", "triangulation.min_angle", leaf("float", "1.5"));
         put("mapping_global", "mapper.bundle_adjustment.refine_focal_length", leaf("bool", "True"));
@@ -434,6 +434,10 @@ mod tests {
         assert_eq!(cli_name_for("SiftMatching.use_gpu", 3, 12), "SiftMatching.use_gpu");
         assert_eq!(cli_name_for("SiftMatching.use_gpu", 4, 0), "FeatureMatching.use_gpu");
         assert_eq!(added_in("Mapper.max_runtime_seconds"), Some((3, 13)));
+        let threads = "Mapper.ba_min_num_residuals_for_multi_threading";
+        assert_eq!(cli_name_for(threads, 3, 10), threads);
+        assert_eq!(cli_name_for(threads, 3, 11), "Mapper.ba_min_num_residuals_for_cpu_multi_threading");
+        assert_eq!(cli_name_for("Mapper.ba_min_num_residuals_for_cpu_multi_threading", 3, 8), threads);
     }
 
     #[test]
@@ -442,6 +446,9 @@ mod tests {
         let t = tr("Mapper.ba_global_images_ratio", "1.4", StageKind::Mapping, i).unwrap();
         assert_eq!(t.to, "mapping.ba_global_frames_ratio");
         assert!(t.note.unwrap().contains("3.12"));
+        let t = tr("Mapper.ba_min_num_residuals_for_multi_threading", "1000", StageKind::Mapping, i).unwrap();
+        assert_eq!(t.to, "mapping.ba_min_num_residuals_for_cpu_multi_threading");
+        assert!(t.note.unwrap().contains("3.11"));
         assert_eq!(
             tr("Mapper.init_min_num_inliers", "50", StageKind::Mapping, i).unwrap().to,
             "mapping.mapper.init_min_num_inliers"
