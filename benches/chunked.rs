@@ -349,7 +349,7 @@ async fn main() {
                 c.leftovers.iter().map(f).sum::<usize>()
             };
             println!(
-                "  {method} detail: {} windows {:.0} s (sum of mapper walls), {} mapped again over every frame ({} kept, {:.0} s), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps), final BA {:.0} s",
+                "  {method} detail: {} windows {:.0} s (sum of mapper walls), {} mapped again over every frame ({} kept, {:.0} s), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps, {} for their reprojection error), final BA {:.0} s",
                 c.windows.len(),
                 c.windows_wall_s,
                 c.every_frame.len(),
@@ -365,6 +365,7 @@ async fn main() {
                 left(|l| l.candidates),
                 c.leftovers.iter().map(|l| l.wall_s).sum::<f64>(),
                 left(|l| l.dropped.len()),
+                left(|l| l.dropped_for_error.len()),
                 c.final_ba_wall_s
             );
             let row = measured(n, method, wall, &ws.join("sparse"), &images, &gt);

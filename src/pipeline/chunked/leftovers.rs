@@ -17,7 +17,8 @@
 //! registers nothing. Nothing here moves a pose the windows found; the final `bundle_adjuster`
 //! refines old and new together. Models are independent, so `--parallel-chunks` of them
 //! register at a time, the threads split between them. A newly registered frame that the continuity check
-//! ([`super::continuity`]) finds far off its neighbours is removed again.
+//! ([`super::continuity`]) finds far off its neighbours is removed again, and so is one that fits
+//! the model's points much worse than the model's own frames do ([`MAX_ERROR_RATIO`]).
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -44,6 +45,16 @@ pub const MAX_ROUNDS: usize = 4;
 /// adjustment; 2 iterations, 32 s and 17.2 mm. The cost after 5 was within 0.2% of that after 30.
 pub const TRIANGULATOR_BA_ITERATIONS: usize = 5;
 
+/// A newly registered frame whose mean reprojection error is above this many times the median
+/// of the model's frames from before the step is removed again. Why: at the end of a model, in
+/// a head turn the windows could not map, PnP against the model's points can place a run of
+/// frames smoothly wrong, so the continuity check (a frame against its neighbours) does not see
+/// them. On the 1,920-frame bench database ten leftovers extended a model backwards 25–1,100 mm
+/// off the truth (the model's own frames 9 mm), with 2.1–5.4× the median frame's error; of the
+/// 1,175 leftovers of the 960- and 1,920-frame bench databases, every one more than 100 mm off
+/// was above 2×, and 5 within 50 mm of the truth were (docs/reconstruct.md).
+pub const MAX_ERROR_RATIO: f64 = 2.0;
+
 /// What registering leftover frames did for one merged model (`report.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LeftoverReport {
@@ -58,6 +69,10 @@ pub struct LeftoverReport {
     pub registered: usize,
     /// Registered, then removed again by the continuity check (frame names).
     pub dropped: Vec<String>,
+    /// Registered, then removed again for a mean reprojection error above [`MAX_ERROR_RATIO`]
+    /// times the model's median frame's (frame names).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dropped_for_error: Vec<String>,
     pub rounds: usize,
     pub wall_s: f64,
     /// Why the rounds stopped early, when a COLMAP command failed (the model stays as the
@@ -235,20 +250,71 @@ pub async fn register(
         .collect();
     report.dropped = jumps.iter().map(|id| model.images[id].name.clone()).collect();
     super::continuity::remove_images(&mut model, &jumps);
+    let poor = poorly_fitting(&model, &before);
+    report.dropped_for_error = poor.iter().map(|id| model.images[id].name.clone()).collect();
+    super::continuity::remove_images(&mut model, &poor);
     report.registered = model.images.len() - before.len();
     report.wall_s = t0.elapsed().as_secs_f64();
     if let Err((p, e)) = crate::colmap::database::remove_database_files(&db) {
         tracing::warn!("chunks: could not remove {}: {e}", p.display());
     }
     tracing::info!(
-        "chunks: model {k}, pass {pass}: registered {} of {} leftover frame(s) in {} round(s), {:.1} s{}",
+        "chunks: model {k}, pass {pass}: registered {} of {} leftover frame(s) in {} round(s), {:.1} s{}{}",
         report.registered,
         report.candidates,
         report.rounds,
         report.wall_s,
-        if report.dropped.is_empty() { String::new() } else { format!(" ({} dropped as jumps)", report.dropped.len()) }
+        if report.dropped.is_empty() { String::new() } else { format!(" ({} dropped as jumps)", report.dropped.len()) },
+        if report.dropped_for_error.is_empty() {
+            String::new()
+        } else {
+            format!(" ({} dropped for their reprojection error)", report.dropped_for_error.len())
+        }
     );
     Ok((model, report))
+}
+
+/// Mean reprojection error (pixels) of each image over its observations that project; images
+/// without one are left out.
+pub fn image_errors(model: &Reconstruction) -> HashMap<u32, f64> {
+    let mut sums: HashMap<u32, (f64, usize)> = HashMap::new();
+    for p in model.points3d.values() {
+        for t in &p.track {
+            if let Some(e) = super::merge::observation_error(model, &p.xyz, t) {
+                let s = sums.entry(t.image_id).or_default();
+                s.0 += e;
+                s.1 += 1;
+            }
+        }
+    }
+    sums.into_iter().map(|(id, (sum, n))| (id, sum / n as f64)).collect()
+}
+
+/// Image ids of `model`'s frames not in `before` whose mean reprojection error is above
+/// [`MAX_ERROR_RATIO`] times the median of the `before` frames' (none when no `before` frame
+/// has an error to compare with).
+pub fn poorly_fitting(model: &Reconstruction, before: &HashSet<String>) -> Vec<u32> {
+    let errors = image_errors(model);
+    let mut old: Vec<f64> = model
+        .images
+        .values()
+        .filter(|im| before.contains(&im.name))
+        .filter_map(|im| errors.get(&im.id).copied())
+        .collect();
+    if old.is_empty() {
+        return Vec::new();
+    }
+    old.sort_by(f64::total_cmp);
+    let median = old[old.len() / 2];
+    let mut out: Vec<u32> = model
+        .images
+        .values()
+        .filter(|im| !before.contains(&im.name))
+        .filter(|im| errors.get(&im.id).is_some_and(|&e| e > MAX_ERROR_RATIO * median))
+        .map(|im| im.id)
+        .collect();
+    out.sort_unstable();
+    out
 }
 
 /// Runs one COLMAP command of this step: `Ok(Err(message))` when it failed (the caller keeps
@@ -326,6 +392,24 @@ mod tests {
         let b2 = model_of(&(15..20).collect::<Vec<_>>());
         let c = candidates(&[a, b2], &names, 3);
         assert!(c[0].contains(&12) && !c[1].contains(&12));
+    }
+
+    #[test]
+    fn a_new_frame_that_fits_the_points_much_worse_than_the_models_own_is_dropped() {
+        // Eight frames seeing one wall, every observation 0.14 px off its point; 7 and 8 new.
+        let mut m = crate::pipeline::chunked::merge::tests::scene(8);
+        let before: HashSet<String> = m.images.values().filter(|im| im.id <= 6).map(|im| im.name.clone()).collect();
+        assert!(poorly_fitting(&m, &before).is_empty());
+        // Frame 8 placed 5 cm sideways: about 2.5 px off at the wall's 6 m.
+        m.images.get_mut(&8).unwrap().cam_from_world.translation.x += 0.05;
+        assert!(image_errors(&m)[&8] > 10.0 * image_errors(&m)[&7]);
+        assert_eq!(poorly_fitting(&m, &before), vec![8]);
+        // An old frame as bad is the model's business, not this check's; and with no old frame
+        // there is nothing to compare with.
+        m.images.get_mut(&8).unwrap().cam_from_world.translation.x -= 0.05;
+        m.images.get_mut(&2).unwrap().cam_from_world.translation.x += 0.05;
+        assert!(poorly_fitting(&m, &before).is_empty());
+        assert!(poorly_fitting(&m, &HashSet::new()).is_empty());
     }
 
     #[test]

@@ -811,7 +811,7 @@ pub fn keypoints_in_two_tracks(model: &Reconstruction) -> usize {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::colmap::camera_models::CameraModel;
     use crate::colmap::model::{Camera, Image, Point2D};
@@ -820,7 +820,7 @@ mod tests {
 
     /// A walk along x past a wall of points at z = 6: `n` frames looking down +z, every point
     /// seen by every frame that projects it into the 320×240 image.
-    fn scene(n: usize) -> Reconstruction {
+    pub(crate) fn scene(n: usize) -> Reconstruction {
         scene_with(n, |i| {
             (Vector3::new(0.1 * i as f64, 0.02 * (i as f64 * 0.5).sin(), 0.0), 0.05 * (i as f64 * 0.3).sin())
         })
