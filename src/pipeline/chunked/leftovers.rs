@@ -49,8 +49,9 @@ pub const TRIANGULATOR_BA_ITERATIONS: usize = 5;
 /// of the model's frames from before the step is removed again. Why: at the end of a model, in
 /// a head turn the windows could not map, PnP against the model's points can place a run of
 /// frames smoothly wrong, so the continuity check (a frame against its neighbours) does not see
-/// them. On the 1,920-frame bench database ten leftovers extended a model backwards 25–1,100 mm
-/// off the truth (the model's own frames 9 mm), with 2.1–5.4× the median frame's error; of the
+/// them. On the 1,920-frame bench database ten leftovers extended a model backwards, 25–884 mm
+/// off the truth after the final adjustment (the model's own frames 9 mm); before it, the eight
+/// of them 99 mm or more off had 2.2–5.4× the median frame's error; of the
 /// 1,175 leftovers of the 960- and 1,920-frame bench databases, every one more than 100 mm off
 /// was above 2×, and 5 within 50 mm of the truth were (docs/reconstruct.md).
 pub const MAX_ERROR_RATIO: f64 = 2.0;
