@@ -13,10 +13,11 @@
 //! So after a first merge, a window is mapped again over every frame of its stretch, into
 //! `WS/chunks/NNN-every-frame/` (resumable like any window), when one of its pieces looks bent
 //! ([`suspect_windows`]): it is the side of an edge that carried fewer than
-//! [`MIN_AGREEING_SHARE`] of its shared frames (refused or joined) with the higher mean
-//! reprojection error of the two, or its mean reprojection error is well above the median
-//! piece's ([`MAX_RELATIVE_REPROJ_ERROR`]), which finds the bent pieces no edge shows (those
-//! that joined nothing). The every-frame run replaces the keyframe run unless it registers
+//! [`MIN_AGREEING_SHARE`] of its shared frames with the higher mean reprojection error of the
+//! two (for an edge that was joined, that error must also be above the median piece's:
+//! [`MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR`]), or its mean reprojection error is well above the
+//! median piece's ([`MAX_RELATIVE_REPROJ_ERROR`]), which finds the bent pieces no edge shows
+//! (those that joined nothing). The every-frame run replaces the keyframe run unless it registers
 //! fewer of the window's keyframes; then the pieces are merged again. Edges refused for too
 //! few shared frames, or for shared frames too close together to fix a scale, are not a
 //! disagreement and do not count.
@@ -86,6 +87,18 @@ pub const MIN_AGREEING_SHARE: f64 = 0.75;
 /// the healthy at most 1.11×, the bent one at 1.16× (its edge named it).
 pub const MAX_RELATIVE_REPROJ_ERROR: f64 = 1.25;
 
+/// A joined edge (at least half its shared frames agreed) carrying fewer than
+/// [`MIN_AGREEING_SHARE`] of them names its piece only where that piece's mean reprojection
+/// error is also at least this factor of the median piece's. Why: the edge's inlier threshold
+/// is a share of the first piece's spread, so two small straight pieces can agree on few
+/// frames. On the 1,920-frame bench database (session 21) two such edges, 5/1 – 6/1 (6 of 12)
+/// and 17/1 – 18/1 (9 of 13), joined pieces 2–8 mm from the truth, and the named pieces were at
+/// 0.99× and 1.10× the median (the healthy pieces of that database reach 1.11×); their two
+/// every-frame remaps cost 46 s of one core and came out no better (1.5–15.4 mm). The least bent
+/// piece measured was at 1.16× (960 frames, named by a refused edge), the others at 1.32–2.26×
+/// (1,920 frames, all named by their error alone). Refused edges need no such support.
+pub const MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR: f64 = 1.15;
+
 /// Iterations of each global adjustment in an every-frame run at most (the mapper's
 /// `Mapper.ba_global_max_num_iterations`; `long` has 30). Over every frame of a stretch the
 /// global adjustments are most of the run (on the 1,920-frame bench clip 70 of window 12's
@@ -114,6 +127,9 @@ pub fn suspect_windows(report: &MergeReport, errors: &[PieceError]) -> BTreeMap<
         let fitted = e.scale.is_some() || e.reason.as_deref() == Some(NO_FRAME_AGREES);
         fitted && (e.inliers as f64) < MIN_AGREEING_SHARE * e.shared_frames as f64
     };
+    let mut judged: Vec<f64> =
+        errors.iter().filter(|p| p.images >= MIN_JUDGED_IMAGES).filter_map(|p| p.mean_reproj_error).collect();
+    let median = crate::geometry::robust::median_in_place(&mut judged).filter(|m| *m > 0.0);
     for e in report.edges.iter().filter(disagrees) {
         let text = format!(
             "{} – {}: {} of {} shared frames agree ({})",
@@ -129,6 +145,18 @@ pub fn suspect_windows(report: &MergeReport, errors: &[PieceError]) -> BTreeMap<
             (Some(a), Some(b)) if b > a => vec![&e.b],
             _ => vec![&e.a, &e.b],
         };
+        // A joined edge is weaker evidence: it needs the named piece's error above the median's
+        // too (see `MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR`).
+        let named: Vec<&str> = named
+            .into_iter()
+            .filter(|p| {
+                !e.accepted
+                    || match (error_of(p), median) {
+                        (Some(err), Some(m)) => err >= MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR * m,
+                        _ => true,
+                    }
+            })
+            .collect();
         for w in named.into_iter().filter_map(window_of) {
             let list = &mut out.entry(w).or_default().edges;
             if !list.contains(&text) {
@@ -136,9 +164,7 @@ pub fn suspect_windows(report: &MergeReport, errors: &[PieceError]) -> BTreeMap<
             }
         }
     }
-    let mut judged: Vec<f64> =
-        errors.iter().filter(|p| p.images >= MIN_JUDGED_IMAGES).filter_map(|p| p.mean_reproj_error).collect();
-    if let Some(median) = crate::geometry::robust::median_in_place(&mut judged).filter(|m| *m > 0.0) {
+    if let Some(median) = median {
         for p in errors.iter().filter(|p| p.images >= MIN_JUDGED_IMAGES) {
             let (Some(err), Some(w)) = (p.mean_reproj_error, window_of(&p.label)) else { continue };
             tracing::debug!(
@@ -290,6 +316,34 @@ mod tests {
         let w = suspect_windows(&report, &[]);
         assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![12]);
         assert_eq!(w[&12].edges, vec!["12/0 – 12/1: 11 of 20 shared frames agree (joined)".to_string()]);
+    }
+
+    #[test]
+    fn a_joined_edge_names_its_piece_only_when_that_piece_fits_worse_than_the_median() {
+        // The 1,920-frame bench's two joined edges between straight pieces (session 21), and one
+        // refused edge: refused needs no support from the error.
+        let report = MergeReport {
+            edges: vec![
+                edge("5/1", "6/1", 12, 6, true, true),
+                edge("17/1", "18/1", 13, 9, true, true),
+                edge("11/0", "12/0", 15, 1, false, true),
+            ],
+            ..Default::default()
+        };
+        let mut errors: Vec<PieceError> = (20..40).map(|w| err(&format!("{w}/0"), 40, 0.26)).collect();
+        errors.extend([err("5/1", 20, 0.260), err("6/1", 12, 0.258), err("17/1", 13, 0.283), err("18/1", 18, 0.277)]);
+        errors.extend([err("11/0", 30, 0.25), err("12/0", 60, 0.27)]);
+        let w = suspect_windows(&report, &errors);
+        assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![12], "{w:?}");
+        // The same joined edge with the named piece at 1.2× the median names it.
+        errors.push(err("18/1", 18, 0.312));
+        errors.retain(|p| !(p.label == "18/1" && p.mean_reproj_error == Some(0.277)));
+        let w = suspect_windows(&report, &errors);
+        assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![12, 18], "{w:?}");
+        assert_eq!(w[&18].edges, vec!["17/1 – 18/1: 9 of 13 shared frames agree (joined)".to_string()]);
+        // Without errors to judge by, a joined edge names both sides, as before.
+        let w = suspect_windows(&report, &[]);
+        assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 6, 11, 12, 17, 18]);
     }
 
     #[test]

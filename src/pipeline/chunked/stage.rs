@@ -463,16 +463,14 @@ pub async fn map_window(
     let keeps = stage.keeps_camera(&w);
     let log = dir.join("mapper.log");
     let (mut wall_s, mut subs) = run_window(stage, &w, db, &list, &staging, &log, threads, keeps, &mut cancel).await?;
-    // A window that registers under half its frames, or splits, with window 0's camera is
-    // mapped again refining its own, and the run whose largest sub-model is larger is kept.
-    // Seen at 960 frames: a window whose fixed-camera start found a weak initial pair
-    // registered 13 of 120 frames, and 88 with its own intrinsics; on a 240-frame database, a
-    // window split into 24 + 76 frames (registering 20 twice), both bent by 0.2-0.5 m, where
-    // its own intrinsics gave one model of 80 at 13 mm.
+    // A window that registers under half its frames, or splits into sub-models holding many
+    // frames twice, with window 0's camera is mapped again refining its own, and the run whose
+    // largest sub-model is larger is kept (see `retries_own_camera`).
     let mut retried_own_camera = false;
-    if keeps && (subs.len() > 1 || 2 * registered_frames(&subs) < w.len()) {
+    let twice = registered_twice(&subs);
+    if keeps && retries_own_camera(w.len(), registered_frames(&subs), twice) {
         tracing::warn!(
-            "chunks: window {} registered {} of {} frames in {} sub-model(s) with window 0's camera; mapping it again with its own",
+            "chunks: window {} registered {} of {} frames in {} sub-model(s) ({twice} in two) with window 0's camera; mapping it again with its own",
             w.index,
             registered_frames(&subs),
             w.len(),
@@ -613,6 +611,32 @@ fn largest(subs: &[(String, Reconstruction)]) -> usize {
 /// Frames registered in at least one of `subs` (COLMAP may register a frame in two).
 fn registered_frames(subs: &[(String, Reconstruction)]) -> usize {
     subs.iter().flat_map(|(_, m)| m.images.keys()).collect::<std::collections::BTreeSet<_>>().len()
+}
+
+/// Registrations beyond the first: the frames `subs` hold in two sub-models (or more, counted
+/// once per extra sub-model).
+fn registered_twice(subs: &[(String, Reconstruction)]) -> usize {
+    subs.iter().map(|(_, m)| m.images.len()).sum::<usize>() - registered_frames(subs)
+}
+
+/// A split window is mapped again with its own camera only where its sub-models hold at least
+/// this share of the window's frames twice: the same stretch reconstructed again because the
+/// first model could not go on, the sign of a camera that does not fit. Measured: on a
+/// 240-frame test database a window of 80 split into 24 + 76 frames with 20 in both, both bent
+/// by 0.2-0.5 m, and its own intrinsics gave one model of 80 at 13 mm. The splits of keyframe
+/// windows at a head turn are clean: on the 960- and 1,920-frame bench databases 23 windows
+/// of 60 split, with 0-5 frames in two sub-models, and the retry that every split used to get
+/// was kept for none of them (nor for a split of 68 + 20 with 8 twice on another 240-frame
+/// database), while it cost 144 s of the 1,920-frame row's 460 s of mapper time.
+pub const MIN_TWICE_REGISTERED_SHARE: f64 = 0.15;
+
+/// Whether a window of `frames` frames whose first run (window 0's camera fixed) registered
+/// `registered` of them, `twice` of those in a second sub-model, is mapped again refining its
+/// own camera: under half registered (at 960 frames a window whose fixed-camera start found a
+/// weak initial pair registered 13 of 120, and 88 with its own intrinsics), or a split holding
+/// [`MIN_TWICE_REGISTERED_SHARE`] of its frames twice.
+fn retries_own_camera(frames: usize, registered: usize, twice: usize) -> bool {
+    2 * registered < frames || twice as f64 >= MIN_TWICE_REGISTERED_SHARE * frames as f64
 }
 
 /// One mapper over window `w`'s frames in `db` (the window's database) into `out`; with
@@ -1056,6 +1080,20 @@ mod tests {
             it(&window_options(&s, &w.every_frame(), 2, false)),
             Some(super::super::remap::EVERY_FRAME_BA_ITERATIONS.to_string())
         );
+    }
+
+    #[test]
+    fn only_a_window_registering_under_half_or_holding_many_frames_twice_retries_its_own_camera() {
+        // The cases measured (see `MIN_TWICE_REGISTERED_SHARE`).
+        assert!(retries_own_camera(120, 13, 0), "13 of 120 registered");
+        assert!(retries_own_camera(80, 80, 20), "24 + 76 of 80 with 20 in both");
+        assert!(!retries_own_camera(60, 60, 5), "a keyframe window's clean split");
+        assert!(!retries_own_camera(80, 80, 8), "68 + 20 of 80 with 8 in both");
+        // The limits: half registered is enough; 15% twice is too many.
+        assert!(!retries_own_camera(60, 30, 0));
+        assert!(retries_own_camera(60, 29, 0));
+        assert!(retries_own_camera(60, 60, 9));
+        assert!(!retries_own_camera(60, 60, 8));
     }
 
     #[test]
