@@ -467,12 +467,13 @@ pub async fn map_window(
     // frames twice, with window 0's camera is mapped again refining its own, and the run whose
     // largest sub-model is larger is kept (see `retries_own_camera`).
     let mut retried_own_camera = false;
-    let twice = registered_twice(&subs);
-    if keeps && retries_own_camera(w.len(), registered_frames(&subs), twice) {
+    let registered = registered_frames(&subs);
+    // Registrations beyond a frame's first: COLMAP may register a frame in two sub-models.
+    let twice = subs.iter().map(|(_, m)| m.images.len()).sum::<usize>() - registered;
+    if keeps && retries_own_camera(w.len(), registered, twice) {
         tracing::warn!(
-            "chunks: window {} registered {} of {} frames in {} sub-model(s) ({twice} in two) with window 0's camera; mapping it again with its own",
+            "chunks: window {} registered {registered} of {} frames in {} sub-model(s) ({twice} in two) with window 0's camera; mapping it again with its own",
             w.index,
-            registered_frames(&subs),
             w.len(),
             subs.len()
         );
@@ -611,12 +612,6 @@ fn largest(subs: &[(String, Reconstruction)]) -> usize {
 /// Frames registered in at least one of `subs` (COLMAP may register a frame in two).
 fn registered_frames(subs: &[(String, Reconstruction)]) -> usize {
     subs.iter().flat_map(|(_, m)| m.images.keys()).collect::<std::collections::BTreeSet<_>>().len()
-}
-
-/// Registrations beyond the first: the frames `subs` hold in two sub-models (or more, counted
-/// once per extra sub-model).
-fn registered_twice(subs: &[(String, Reconstruction)]) -> usize {
-    subs.iter().map(|(_, m)| m.images.len()).sum::<usize>() - registered_frames(subs)
 }
 
 /// A split window is mapped again with its own camera only where its sub-models hold at least
