@@ -10,9 +10,16 @@
 //! - `hier-leaves`: `hierarchical_mapper` with leaves of the stretch a window covers (its
 //!   keyframes times the stride) and its overlap.
 //!
+//! Order: every size's clip and database first, then the chunked rows of every size back to
+//! back (`VQ3D_BENCH_REPEAT=R` times, round after round: default 1), then the baselines size by
+//! size. Why: the growth target is the ratio of two chunked rows, and the same work has run a
+//! fifth slower on this machine an hour later (session 21), so they run minutes apart, not
+//! with an 18-minute single mapper between them.
+//!
 //! Each row: wall seconds of mapping, registered fraction, sub-models, centre RMSE after a
 //! similarity per sub-model (mm and % of the path). Then the ratios the issue asks for:
-//! chunked / single, chunked / the better hierarchical run, chunked growth per doubling.
+//! chunked / single, chunked / the better hierarchical run, chunked growth per doubling (with
+//! repeats: of each row's median run, and round by round).
 //! A single mapper longer than `VQ3D_BENCH_SINGLE_LIMIT_S` (default 7200) is stopped and
 //! reported as a lower bound. `VQ3D_BENCH_SKIP` (e.g. `hier-default@1920,single@1920`) leaves
 //! rows out, for a session without the hours the largest size takes. Prints `uptime` before
@@ -86,6 +93,8 @@ fn copy_ws(from: &Path, to: &Path) {
 struct Row {
     frames: usize,
     method: String,
+    /// Which of `VQ3D_BENCH_REPEAT`'s runs of a chunked row (0 for the rest).
+    run: usize,
     wall_s: f64,
     lower_bound: bool,
     registered: f64,
@@ -106,6 +115,7 @@ fn measured(frames: usize, method: &str, wall_s: f64, sparse: &Path, images: &Pa
     Row {
         frames,
         method: method.to_string(),
+        run: 0,
         wall_s,
         lower_bound: false,
         registered: stats.fraction_posed,
@@ -140,6 +150,57 @@ fn same_database(r: &ReconstructReport, method: &str) {
     for s in r.stages.iter().filter(|s| s.name == "feature_extractor" || s.name == "matcher") {
         assert!(s.reused, "{method}: stage {} ran again instead of being reused ({:.0} s)", s.name, s.wall_s);
     }
+}
+
+/// The options every row shares: the clip's images, the bench profile, the engine, and the
+/// prepared database's matcher settings (exact or not: part of its fingerprint, so every row
+/// reuses it).
+fn bench_options(
+    images: &Path,
+    ws: &Path,
+    profile: &str,
+    engine: vq3d_colmap::engine::Engine,
+    exact: bool,
+) -> ReconstructOptions {
+    ReconstructOptions {
+        images: Some(images.to_path_buf()),
+        workspace: ws.to_path_buf(),
+        profile: profile.to_string(),
+        progress: false,
+        engine,
+        exact_matching: exact,
+        ..Default::default()
+    }
+}
+
+/// One line of where a chunked row's time went.
+fn print_chunked_detail(method: &str, c: &vq3d_colmap::pipeline::chunked::stage::ChunkedReport) {
+    let left = |f: fn(&vq3d_colmap::pipeline::chunked::leftovers::LeftoverReport) -> usize| {
+        c.leftovers.iter().map(f).sum::<usize>()
+    };
+    println!(
+        "  {method} detail: {} windows {:.0} s (sum of mapper walls), {} mapped again over other keyframes ({} kept, {:.0} s), {} over every frame ({} kept, {:.0} s), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps, {} for their reprojection error), final BA {:.0} s",
+        c.windows.len(),
+        c.windows_wall_s,
+        c.other_keyframes.len(),
+        c.other_keyframes.iter().filter(|r| r.kept).count(),
+        c.other_keyframes.iter().filter(|r| !r.run.reused).map(|r| r.run.wall_s).sum::<f64>(),
+        c.every_frame.len(),
+        c.every_frame.iter().filter(|r| r.kept).count(),
+        c.every_frame.iter().filter(|r| !r.run.reused).map(|r| r.run.wall_s).sum::<f64>(),
+        c.merge.as_ref().map_or(0.0, |m| m.seconds),
+        c.merge.as_ref().map_or(0, |m| m.pieces),
+        c.merge.as_ref().map_or(0, |m| m.models.len()),
+        c.merge.as_ref().map_or(0, |m| m.tracks_merged),
+        c.merge.as_ref().map_or(0, |m| m.tracks_split),
+        c.merge.as_ref().map_or(0, |m| m.tracks_dropped),
+        left(|l| l.registered),
+        left(|l| l.candidates),
+        c.leftovers.iter().map(|l| l.wall_s).sum::<f64>(),
+        left(|l| l.dropped.len()),
+        left(|l| l.dropped_for_error.len()),
+        c.final_ba_wall_s
+    );
 }
 
 async fn run(opts: ReconstructOptions) -> Result<ReconstructReport, String> {
@@ -237,7 +298,14 @@ async fn main() {
     println!(
         "long profile: windows of {cf} keyframes (stride {cs}) overlapping by {co}, {cp} at a time; in each window {long_mapper:?}"
     );
+    // `VQ3D_BENCH_REPEAT=R`: each chunked row runs R times. Growth is the ratio of two chunked
+    // rows, and on this machine the same work has run up to a fifth slower an hour later
+    // (session 21: 2.04× and 2.37× on the same code and databases), so the chunked rows of
+    // every size run back to back, before the baselines, round after round; each summary uses
+    // a row's median run (of an even count, the slower middle one).
+    let repeat: usize = std::env::var("VQ3D_BENCH_REPEAT").ok().and_then(|v| v.parse().ok()).unwrap_or(1).max(1);
     let mut rows: Vec<Row> = Vec::new();
+    let mut clips = Vec::new();
     for &n in &sizes {
         let clip = root.join(format!("clip{n}"));
         if !clip.join("gt/sparse/0").is_dir() {
@@ -246,24 +314,13 @@ async fn main() {
         }
         let images = clip.join("images");
         let gt = GroundTruth::read(&clip.join("gt/sparse/0")).unwrap();
-        let base = |ws: &Path| ReconstructOptions {
-            images: Some(images.clone()),
-            workspace: ws.to_path_buf(),
-            profile: profile.clone(),
-            progress: false,
-            engine,
-            // Every row keeps the prepared database: the matcher's options (exact or not) are
-            // part of its fingerprint.
-            exact_matching: exact,
-            ..Default::default()
-        };
         let prep = root.join(format!("prep{n}"));
         let t0 = Instant::now();
         let r = run(ReconstructOptions {
             chunk_frames: Some(cf),
             chunk_overlap: Some(co),
             chunk_step: vq3d_colmap::pipeline::reconstruct::options::ChunkStep::Prepare,
-            ..base(&prep)
+            ..bench_options(&images, &prep, &profile, engine, exact)
         })
         .await
         .unwrap();
@@ -277,24 +334,80 @@ async fn main() {
                 .join(", "),
             uptime()
         );
+        clips.push((n, images, gt, prep));
+    }
 
+    // Chunked: long's defaults, then each variant (extra window options) on the same database.
+    for round in 0..repeat {
+        for (n, images, gt, prep) in &clips {
+            let n = *n;
+            for (method, extra) in &chunked_rows {
+                if skipped(method, n) {
+                    continue;
+                }
+                let ws = root.join(if round == 0 { format!("{method}{n}") } else { format!("{method}{n}-run{round}") });
+                copy_ws(prep, &ws);
+                let t0 = Instant::now();
+                // `register_leftovers=false` and `stride=S` in a variant are chunking settings, not
+                // mapper options.
+                let no_leftovers = extra.iter().any(|(k, v)| k == "register_leftovers" && v == "false");
+                let number = |key: &str| {
+                    extra.iter().find(|(k, _)| k == key).map(|(_, v)| {
+                        v.parse::<usize>().unwrap_or_else(|_| panic!("VQ3D_BENCH_VARIANTS: {key}={v} is not a number"))
+                    })
+                };
+                let chunking_keys = ["register_leftovers", "stride", "frames", "overlap"];
+                let r = run(ReconstructOptions {
+                    chunk_frames: Some(number("frames").unwrap_or(cf)),
+                    chunk_overlap: Some(number("overlap").unwrap_or(co)),
+                    parallel_chunks: Some(cp),
+                    no_register_leftovers: no_leftovers,
+                    chunk_stride: Some(number("stride").unwrap_or(cs)),
+                    extra_options: long_mapper
+                        .iter()
+                        .chain(extra.iter().filter(|(k, _)| !chunking_keys.contains(&k.as_str())))
+                        .map(|(k, v)| ("mapper".to_string(), k.clone(), v.clone()))
+                        .chain(long_ba.iter().map(|(k, v)| ("bundle_adjuster".to_string(), k.clone(), v.clone())))
+                        .collect(),
+                    ..bench_options(images, &ws, &profile, engine, exact)
+                })
+                .await
+                .unwrap();
+                let wall = t0.elapsed().as_secs_f64();
+                same_database(&r, method);
+                print_chunked_detail(method, r.chunked.as_ref().unwrap());
+                let mut row = measured(n, method, wall, &ws.join("sparse"), images, gt);
+                row.run = round;
+                print_row(&row);
+                rows.push(row);
+            }
+        }
+    }
+
+    for (n, images, gt, prep) in &clips {
+        let n = *n;
         // Single mapper.
         if !skipped("single", n) {
             let ws = root.join(format!("single{n}"));
-            copy_ws(&prep, &ws);
+            copy_ws(prep, &ws);
             let t0 = Instant::now();
-            let r = run(ReconstructOptions { timeout: Some(Duration::from_secs(limit)), ..base(&ws) }).await;
+            let r = run(ReconstructOptions {
+                timeout: Some(Duration::from_secs(limit)),
+                ..bench_options(images, &ws, &profile, engine, exact)
+            })
+            .await;
             let wall = t0.elapsed().as_secs_f64();
             let row = match r {
                 Ok(r) => {
                     same_database(&r, "single");
-                    measured(n, "single", wall, &ws.join("sparse"), &images, &gt)
+                    measured(n, "single", wall, &ws.join("sparse"), images, gt)
                 }
                 Err(e) => {
                     println!("single mapper stopped: {e}");
                     Row {
                         frames: n,
                         method: "single".into(),
+                        run: 0,
                         wall_s: wall,
                         lower_bound: true,
                         registered: f64::NAN,
@@ -309,83 +422,19 @@ async fn main() {
             rows.push(row);
         }
 
-        // Chunked: long's defaults, then each variant (extra window options) on the same database.
-        for (method, extra) in &chunked_rows {
-            if skipped(method, n) {
-                continue;
-            }
-            let ws = root.join(format!("{method}{n}"));
-            copy_ws(&prep, &ws);
-            let t0 = Instant::now();
-            // `register_leftovers=false` and `stride=S` in a variant are chunking settings, not
-            // mapper options.
-            let no_leftovers = extra.iter().any(|(k, v)| k == "register_leftovers" && v == "false");
-            let number = |key: &str| {
-                extra.iter().find(|(k, _)| k == key).map(|(_, v)| {
-                    v.parse::<usize>().unwrap_or_else(|_| panic!("VQ3D_BENCH_VARIANTS: {key}={v} is not a number"))
-                })
-            };
-            let chunking_keys = ["register_leftovers", "stride", "frames", "overlap"];
-            let r = run(ReconstructOptions {
-                chunk_frames: Some(number("frames").unwrap_or(cf)),
-                chunk_overlap: Some(number("overlap").unwrap_or(co)),
-                parallel_chunks: Some(cp),
-                no_register_leftovers: no_leftovers,
-                chunk_stride: Some(number("stride").unwrap_or(cs)),
-                extra_options: long_mapper
-                    .iter()
-                    .chain(extra.iter().filter(|(k, _)| !chunking_keys.contains(&k.as_str())))
-                    .map(|(k, v)| ("mapper".to_string(), k.clone(), v.clone()))
-                    .chain(long_ba.iter().map(|(k, v)| ("bundle_adjuster".to_string(), k.clone(), v.clone())))
-                    .collect(),
-                ..base(&ws)
-            })
-            .await
-            .unwrap();
-            let wall = t0.elapsed().as_secs_f64();
-            same_database(&r, method);
-            let c = r.chunked.as_ref().unwrap();
-            let left = |f: fn(&vq3d_colmap::pipeline::chunked::leftovers::LeftoverReport) -> usize| {
-                c.leftovers.iter().map(f).sum::<usize>()
-            };
-            println!(
-                "  {method} detail: {} windows {:.0} s (sum of mapper walls), {} mapped again over every frame ({} kept, {:.0} s), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps, {} for their reprojection error), final BA {:.0} s",
-                c.windows.len(),
-                c.windows_wall_s,
-                c.every_frame.len(),
-                c.every_frame.iter().filter(|r| r.kept).count(),
-                c.every_frame.iter().filter(|r| !r.run.reused).map(|r| r.run.wall_s).sum::<f64>(),
-                c.merge.as_ref().map_or(0.0, |m| m.seconds),
-                c.merge.as_ref().map_or(0, |m| m.pieces),
-                c.merge.as_ref().map_or(0, |m| m.models.len()),
-                c.merge.as_ref().map_or(0, |m| m.tracks_merged),
-                c.merge.as_ref().map_or(0, |m| m.tracks_split),
-                c.merge.as_ref().map_or(0, |m| m.tracks_dropped),
-                left(|l| l.registered),
-                left(|l| l.candidates),
-                c.leftovers.iter().map(|l| l.wall_s).sum::<f64>(),
-                left(|l| l.dropped.len()),
-                left(|l| l.dropped_for_error.len()),
-                c.final_ba_wall_s
-            );
-            let row = measured(n, method, wall, &ws.join("sparse"), &images, &gt);
-            print_row(&row);
-            rows.push(row);
-        }
-
         // Leaves of the stretch of clip a window covers (its keyframes times the stride).
         for (method, leaves) in [("hier-default", None), ("hier-leaves", Some((cf * cs, co * cs)))] {
             if skipped(method, n) || pycolmap {
                 continue;
             }
             let ws = root.join(format!("{method}{n}"));
-            copy_ws(&prep, &ws);
-            let wall = hierarchical(&ws, &images, leaves);
-            let row = measured(n, method, wall, &ws.join("sparse"), &images, &gt);
+            copy_ws(prep, &ws);
+            let wall = hierarchical(&ws, images, leaves);
+            let row = measured(n, method, wall, &ws.join("sparse"), images, gt);
             print_row(&row);
             rows.push(row);
         }
-        println!("  load after {n} frames: {}", uptime());
+        println!("  load after {n} frames' baselines: {}", uptime());
     }
 
     println!(
@@ -394,9 +443,10 @@ async fn main() {
     println!("|---|---|---|---|---|---|---|---|");
     for r in &rows {
         println!(
-            "| {} | {} | {}{:.0} | {:.1}% | {:.1}% | {} | {} | {} |",
+            "| {} | {}{} | {}{:.0} | {:.1}% | {:.1}% | {} | {} | {} |",
             r.frames,
             r.method,
+            if repeat > 1 && r.method.starts_with("chunked") { format!(" (run {})", r.run + 1) } else { String::new() },
             if r.lower_bound { "> " } else { "" },
             r.wall_s,
             100.0 * r.registered,
@@ -406,7 +456,12 @@ async fn main() {
             r.rmse_pct.map_or("-".into(), |v| format!("{v:.3}"))
         );
     }
-    let get = |n: usize, m: &str| rows.iter().find(|r| r.frames == n && r.method == m);
+    // A row's median run by wall (of an even count, the slower of the two middle ones).
+    let get = |n: usize, m: &str| {
+        let mut runs: Vec<&Row> = rows.iter().filter(|r| r.frames == n && r.method == m).collect();
+        runs.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
+        runs.get(runs.len() / 2).copied()
+    };
     println!();
     for &n in &sizes {
         let Some(s) = get(n, "single") else { continue };
@@ -416,7 +471,7 @@ async fn main() {
             .into_iter()
             .flatten()
             .max_by(|a, b| a.registered.total_cmp(&b.registered).then(b.wall_s.total_cmp(&a.wall_s)));
-        for c in rows.iter().filter(|r| r.frames == n && r.method.starts_with("chunked")) {
+        for c in chunked_rows.iter().filter_map(|(m, _)| get(n, m)) {
             println!(
                 "{n} frames, {}: chunked/single wall {}{:.2} (target ≤ {}), registered {:+.1} points ({:+.1} in models ≤ 5 cm), RMSE ratio {}",
                 c.method,
@@ -445,7 +500,19 @@ async fn main() {
     }
     for w in sizes.windows(2) {
         if let (Some(a), Some(b)) = (get(w[0], "chunked"), get(w[1], "chunked")) {
-            println!("chunked growth {} → {} frames: {:.2}× (target ≤ 2.2×)", w[0], w[1], b.wall_s / a.wall_s);
+            let of_run =
+                |n: usize, run: usize| rows.iter().find(|r| r.frames == n && r.method == "chunked" && r.run == run);
+            // Each round's own growth too: its two rows ran minutes apart.
+            let rounds: Vec<String> = (0..repeat)
+                .filter_map(|k| Some(format!("{:.2}", of_run(w[1], k)?.wall_s / of_run(w[0], k)?.wall_s)))
+                .collect();
+            println!(
+                "chunked growth {} → {} frames: {:.2}× of the median runs (target ≤ 2.2×){}",
+                w[0],
+                w[1],
+                b.wall_s / a.wall_s,
+                if repeat > 1 { format!("; round by round {}", rounds.join(", ")) } else { String::new() }
+            );
         }
     }
     println!("load after: {}", uptime());

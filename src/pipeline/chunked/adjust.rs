@@ -114,9 +114,14 @@ pub async fn adjust(
 
 /// Mean reprojection error over every observation that projects.
 pub fn mean_reproj_error(m: &Reconstruction) -> Option<f64> {
+    mean_reproj_error_of(m, |_| true)
+}
+
+/// [`mean_reproj_error`] over the observations of the images `counted` accepts.
+pub fn mean_reproj_error_of(m: &Reconstruction, counted: impl Fn(u32) -> bool) -> Option<f64> {
     let (mut sum, mut n) = (0.0, 0usize);
     for p in m.points3d.values() {
-        for e in p.track.iter().filter_map(|t| merge::observation_error(m, &p.xyz, t)) {
+        for e in p.track.iter().filter(|t| counted(t.image_id)).filter_map(|t| merge::observation_error(m, &p.xyz, t)) {
             sum += e;
             n += 1;
         }

@@ -322,7 +322,7 @@ pub fn poorly_fitting(model: &Reconstruction, before: &HashSet<String>) -> Vec<u
 /// what it has), `Err` when cancelled. Built here rather than by `ChunkedStage::command`, whose
 /// pycolmap translation has no `image_registrator` or `point_triangulator` stage: the step runs
 /// on the COLMAP engine only.
-async fn run(
+pub(crate) async fn run(
     stage: &ChunkedStage,
     name: &str,
     command: &str,

@@ -1,26 +1,38 @@
-//! Keyframe windows mapped again over every frame where their pieces disagree with another
-//! piece. With a keyframe stride (`--chunk-stride 2`, `long`) a window's mapper sees every
-//! second frame, and where the camera turns or pauses that can leave its model bent: on the
-//! 960-frame bench database window 5 (frames 447–566, 60 keyframes) came out in one sub-model
-//! with every keyframe registered, yet 100–280 mm from the truth in its first and middle
-//! stretches and 380–870 mm over its last 20 frames (after a similarity of the whole window);
-//! mapped over all 120 of its frames it was within 33 mm everywhere (78 s instead of 12 s).
-//! The merge shows such a window: its piece shares enough frames with the next window's piece
-//! but few of them agree with one similarity ("3 of 15 shared frames agree"), and the merged
-//! model that kept the bent piece was 183 mm RMS from the truth where every other model of
-//! the clip was within 20 mm.
+//! Keyframe windows mapped again where their pieces look bent. With a keyframe stride
+//! (`--chunk-stride 2`, `long`) a window's mapper sees every second frame, and where the camera
+//! turns or pauses that can leave its model bent: on the 960-frame bench database window 5
+//! (frames 447–566, 60 keyframes) came out in one sub-model with every keyframe registered, yet
+//! 100–280 mm from the truth in its first and middle stretches and 380–870 mm over its last 20
+//! frames (after a similarity of the whole window); mapped over all 120 of its frames it was
+//! within 33 mm everywhere (78 s instead of 12 s). The merge shows such a window: its piece
+//! shares enough frames with the next window's piece but few of them agree with one similarity
+//! ("3 of 15 shared frames agree"), and the merged model that kept the bent piece was 183 mm RMS
+//! from the truth where every other model of the clip was within 20 mm.
 //!
-//! So after a first merge, a window is mapped again over every frame of its stretch, into
-//! `WS/chunks/NNN-every-frame/` (resumable like any window), when one of its pieces looks bent
-//! ([`suspect_windows`]): it is the side of an edge that carried fewer than
-//! [`MIN_AGREEING_SHARE`] of its shared frames with the higher mean reprojection error of the
-//! two (for an edge that was joined, that error must also be above the median piece's:
-//! [`MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR`]), or its mean reprojection error is well above the
-//! median piece's ([`MAX_RELATIVE_REPROJ_ERROR`]), which finds the bent pieces no edge shows
-//! (those that joined nothing). The every-frame run replaces the keyframe run unless it registers
-//! fewer of the window's keyframes; then the pieces are merged again. Edges refused for too
-//! few shared frames, or for shared frames too close together to fix a scale, are not a
-//! disagreement and do not count.
+//! So after a first merge, a window is suspected of a bend ([`suspect_windows`]) when one of its
+//! pieces is the side of an edge that carried fewer than [`MIN_AGREEING_SHARE`] of its shared
+//! frames with the higher mean reprojection error of the two, and that error is above the median
+//! piece's ([`MIN_REFUSED_EDGE_RELATIVE_REPROJ_ERROR`], or for an edge that was joined
+//! [`MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR`]), or when its mean reprojection error is well above
+//! the median piece's ([`MAX_RELATIVE_REPROJ_ERROR`]), which finds the bent pieces no edge shows
+//! (those that joined nothing). Edges refused for too few shared frames, or for shared frames
+//! too close together to fix a scale, are not a disagreement and do not count.
+//!
+//! A suspected window is mapped again in two steps ([`remap_windows`], each resumable like any
+//! window, each followed by a merge):
+//! 1. over its keyframes each moved one frame on (`WS/chunks/NNN-other-keyframes/`), at a
+//!    keyframe window's cost. Why: the bend is the draw of the frames, not the stretch. On the
+//!    bench databases (session 22, the same mapper and camera) four of the five bent keyframe
+//!    runs came out straight that way: 300 → 23 mm (960 frames, window 5), 479 → 7 mm and
+//!    386 → 9 mm (1,920 frames, windows 3 and 16), in 4–12 s of one core, where their
+//!    every-frame runs took 15–23 s; window 9 at 1,920 frames stayed bent (1,096 → 1,078 mm),
+//!    and its pieces still fitted their observations 1.6× worse than the median;
+//! 2. a window still suspected after the merge of step 1 is mapped over every frame of its
+//!    stretch (`WS/chunks/NNN-every-frame/`).
+//!
+//! A run replaces the one before it unless it registers fewer frames: over the other keyframes,
+//! under [`MIN_OTHER_KEYFRAMES_REGISTERED_SHARE`] of the keyframe run's count (of its own
+//! frames); over every frame, fewer of the run it replaces.
 
 use std::collections::BTreeMap;
 
@@ -28,26 +40,56 @@ use serde::{Deserialize, Serialize};
 
 use super::merge::{MergeReport, NO_FRAME_AGREES};
 use super::stage::{ChunkedStage, WindowReport};
+use super::windows::Window;
 use crate::colmap::model::Reconstruction;
 use crate::pipeline::reconstruct::ReconstructError;
 use crate::process::Cancel;
 
-/// One keyframe window mapped again over every frame (`report.json`'s `chunked.every_frame`).
+/// How a window that looks bent is mapped again (`report.json`'s `chunked.other_keyframes`
+/// and `chunked.every_frame`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RemapKind {
+    /// Its keyframes each moved one frame on ([`Window::other_keyframes`]): a keyframe window's
+    /// cost, tried first.
+    OtherKeyframes,
+    /// Every frame of its stretch ([`Window::every_frame`]): about three times that, for a
+    /// window still bent over the other keyframes.
+    EveryFrame,
+}
+
+impl RemapKind {
+    fn window(self, w: &Window) -> Window {
+        match self {
+            RemapKind::OtherKeyframes => w.other_keyframes(),
+            RemapKind::EveryFrame => w.every_frame(),
+        }
+    }
+
+    fn what(self) -> &'static str {
+        match self {
+            RemapKind::OtherKeyframes => "over its keyframes moved one frame on",
+            RemapKind::EveryFrame => "over every frame",
+        }
+    }
+}
+
+/// One window mapped again because it looked bent.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct EveryFrameRemap {
+pub struct WindowRemap {
     pub window: usize,
     /// The edges that named it (`a – b: k of n shared frames agree`).
     pub edges: Vec<String>,
     /// Its pieces named for their reprojection error (`w/s: … px, r× the median piece's`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub pieces: Vec<String>,
-    /// The window's keyframes registered in any sub-model of its keyframe run, and of the
-    /// every-frame run.
-    pub keyframes_before: usize,
-    pub keyframes_after: usize,
-    /// The every-frame run replaced the keyframe run in the merge.
+    /// Frames the run it would replace registered (in any sub-model).
+    pub registered_before: usize,
+    /// Frames this run registered: of its own (other keyframes), or of the replaced run's
+    /// (every frame, which holds them all).
+    pub registered_after: usize,
+    /// This run replaced the one before it in the merge.
     pub kept: bool,
-    /// The every-frame run's record (frames, registered, seconds, log).
+    /// This run's record (frames, registered, seconds, log).
     pub run: WindowReport,
 }
 
@@ -99,6 +141,16 @@ pub const MAX_RELATIVE_REPROJ_ERROR: f64 = 1.25;
 /// (1,920 frames, all named by their error alone). Refused edges need no such support.
 pub const MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR: f64 = 1.15;
 
+/// A refused edge (fewer than half its shared frames agreed) names its piece only where that
+/// piece's mean reprojection error is at least this factor of the median piece's. Why: two
+/// straight pieces can disagree on shared frames that sit at both their ends. On the
+/// 1,920-frame bench database (session 22) the two sub-models of window 12, 7.7 and 6.5 mm from
+/// the truth, shared 7 frames at their ends, of which 2 agreed; their errors were 1.001× and
+/// 1.000× the median, and the every-frame remap the higher one named cost 34 s of one core. The
+/// bent pieces named by refused edges so far were at 1.16× (960 frames, sessions 21 and 22, on
+/// two databases: 300 mm from the truth) and 1.73×.
+pub const MIN_REFUSED_EDGE_RELATIVE_REPROJ_ERROR: f64 = 1.05;
+
 /// Iterations of each global adjustment in an every-frame run at most (the mapper's
 /// `Mapper.ba_global_max_num_iterations`; `long` has 30). Over every frame of a stretch the
 /// global adjustments are most of the run (on the 1,920-frame bench clip 70 of window 12's
@@ -109,6 +161,15 @@ pub const MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR: f64 = 1.15;
 /// window 12 came out bent (764 mm). The 960-frame bench's one remap: 35 s to 30 s, 14.5 mm to
 /// 14.8 mm.
 pub const EVERY_FRAME_BA_ITERATIONS: usize = 10;
+
+/// A run over the other keyframes replaces the keyframe run when it registers at least this
+/// share of the frames that one did (of its own frames, as many). Why not all: on the
+/// 1,920-frame bench database (session 22) window 3's run over the other keyframes registered 53
+/// frames in two straight sub-models (7 and 4 mm from the truth) where its keyframe run had 54,
+/// one of its pieces 479 mm off; kept only with as many, the window went on to an every-frame
+/// run (20 s of one core). A frame it misses can still come in through the leftover step, and a
+/// run still bent is judged again after the merge.
+pub const MIN_OTHER_KEYFRAMES_REGISTERED_SHARE: f64 = 0.9;
 
 /// Pieces with fewer registered images are not judged by their reprojection error (a few
 /// images' mean is noise).
@@ -145,16 +206,16 @@ pub fn suspect_windows(report: &MergeReport, errors: &[PieceError]) -> BTreeMap<
             (Some(a), Some(b)) if b > a => vec![&e.b],
             _ => vec![&e.a, &e.b],
         };
-        // A joined edge is weaker evidence: it needs the named piece's error above the median's
-        // too (see `MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR`).
+        // The named piece must fit its observations worse than the median piece too; a joined
+        // edge is weaker evidence, so by more (`MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR`,
+        // `MIN_REFUSED_EDGE_RELATIVE_REPROJ_ERROR`).
+        let factor =
+            if e.accepted { MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR } else { MIN_REFUSED_EDGE_RELATIVE_REPROJ_ERROR };
         let named: Vec<&str> = named
             .into_iter()
-            .filter(|p| {
-                !e.accepted
-                    || match (error_of(p), median) {
-                        (Some(err), Some(m)) => err >= MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR * m,
-                        _ => true,
-                    }
+            .filter(|p| match (error_of(p), median) {
+                (Some(err), Some(m)) => err >= factor * m,
+                _ => true,
             })
             .collect();
         for w in named.into_iter().filter_map(window_of) {
@@ -186,29 +247,31 @@ pub fn suspect_windows(report: &MergeReport, errors: &[PieceError]) -> BTreeMap<
     out
 }
 
-/// Of `keyframes` (clip frame names), how many any of `subs` holds.
-fn keyframes_registered(subs: &[(String, Reconstruction)], keyframes: &[String]) -> usize {
-    let names: std::collections::HashSet<&str> =
+/// Of `names` (clip frame names), how many any of `subs` holds.
+fn frames_registered(subs: &[(String, Reconstruction)], names: &[String]) -> usize {
+    let held: std::collections::HashSet<&str> =
         subs.iter().flat_map(|(_, m)| m.images.values().map(|im| im.name.as_str())).collect();
-    keyframes.iter().filter(|n| names.contains(n.as_str())).count()
+    names.iter().filter(|n| held.contains(n.as_str())).count()
 }
 
-/// Maps each of `suspects`' windows again over every frame and puts the kept runs in place of
-/// their keyframe runs in `windows`.
-pub async fn remap_every_frame(
+/// Maps each of `suspects`' windows again the `kind` way and puts the kept runs in place of the
+/// runs `windows` holds for them.
+pub async fn remap_windows(
     stage: &ChunkedStage,
     windows: &mut [WindowReport],
     suspects: &BTreeMap<usize, Suspicion>,
+    kind: RemapKind,
     cancel: &Cancel,
-) -> Result<Vec<EveryFrameRemap>, ReconstructError> {
+) -> Result<Vec<WindowRemap>, ReconstructError> {
     let all = stage.windows();
-    let todo: Vec<_> = suspects.keys().filter_map(|&i| all.get(i)).map(|w| w.every_frame()).collect();
+    let todo: Vec<_> = suspects.keys().filter_map(|&i| all.get(i)).map(|w| kind.window(w)).collect();
     if todo.is_empty() {
         return Ok(Vec::new());
     }
     tracing::warn!(
-        "chunks: window(s) {} look bent (a piece disagrees with a neighbour's on their shared frames, or its observations pull against it); mapping those windows again over every frame",
-        suspects.keys().map(|i| i.to_string()).collect::<Vec<_>>().join(", ")
+        "chunks: window(s) {} look bent (a piece disagrees with a neighbour's on their shared frames, or its observations pull against it); mapping them again {}",
+        suspects.keys().map(|i| i.to_string()).collect::<Vec<_>>().join(", "),
+        kind.what()
     );
     // Windows after the first keep window 0's camera, which the database holds only while
     // windows map.
@@ -219,32 +282,43 @@ pub async fn remap_every_frame(
     for run in runs? {
         let i = run.index;
         let Some(pos) = windows.iter().position(|r| r.index == i) else { continue };
-        let keyframes = stage.window_names(&all[i]);
-        // The every-frame run is the more reliable of the two where it reaches as far: kept
-        // unless it registers fewer of the window's keyframes (in any sub-model; a bent window
-        // at 1,920 frames came out over every frame in three straight sub-models, the largest
-        // holding one keyframe fewer than the bent keyframe run's largest).
-        let before = keyframes_registered(&super::stage::read_window(stage, &windows[pos])?, &keyframes);
-        let after = keyframes_registered(&super::stage::read_window(stage, &run)?, &keyframes);
-        let kept = after >= before && after > 0;
+        let Some(current) = stage.run_of(&all, &windows[pos]) else { continue };
+        let current_names = stage.window_names(&current);
+        let before = frames_registered(&super::stage::read_window(stage, &windows[pos])?, &current_names);
+        let subs = super::stage::read_window(stage, &run)?;
+        // Over every frame: kept unless it registers fewer of the replaced run's frames (in any
+        // sub-model: a bent window at 1,920 frames came out over every frame in three straight
+        // sub-models, the largest holding one keyframe fewer than the bent keyframe run's
+        // largest). Over the other keyframes: of its own frames, at least
+        // `MIN_OTHER_KEYFRAMES_REGISTERED_SHARE` of what the keyframe run registered.
+        let (after, kept) = match kind {
+            RemapKind::EveryFrame => {
+                let after = frames_registered(&subs, &current_names);
+                (after, after >= before && after > 0)
+            }
+            RemapKind::OtherKeyframes => {
+                let after = frames_registered(&subs, &stage.window_names(&kind.window(&all[i])));
+                (after, after > 0 && after as f64 >= MIN_OTHER_KEYFRAMES_REGISTERED_SHARE * before as f64)
+            }
+        };
         tracing::info!(
-            "chunks: window {i} over every frame: {}/{} frames in {} sub-model(s), {after} of its {} keyframes registered (keyframe run {before}); {}",
+            "chunks: window {i} {}: {}/{} frames in {} sub-model(s), {after} registered against {before} before; {}",
+            kind.what(),
             run.registered,
             run.frames,
             run.submodels,
-            keyframes.len(),
-            if kept { "kept" } else { "keyframe run kept" }
+            if kept { "kept" } else { "the run before kept" }
         );
         if kept {
             windows[pos] = run.clone();
         }
         let why = suspects.get(&i).cloned().unwrap_or_default();
-        out.push(EveryFrameRemap {
+        out.push(WindowRemap {
             window: i,
             edges: why.edges,
             pieces: why.pieces,
-            keyframes_before: before,
-            keyframes_after: after,
+            registered_before: before,
+            registered_after: after,
             kept,
             run,
         });
@@ -299,10 +373,16 @@ mod tests {
         assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 6, 9, 10, 17, 18]);
         assert_eq!(w[&5].edges, vec!["5/0 – 6/0: 3 of 15 shared frames agree (refused)".to_string()]);
         assert!(w[&5].pieces.is_empty());
-        // With reprojection errors only the side that fits its observations worse is named.
-        let errors = [err("5/0", 60, 0.317), err("6/0", 60, 0.257), err("9/1.0", 30, 0.26), err("10/0", 30, 0.27)];
+        // With reprojection errors only the side that fits its observations worse is named
+        // (median 0.28 px: 10/0 at 1.07×).
+        let errors = [err("5/0", 60, 0.317), err("6/0", 60, 0.257), err("9/1.0", 30, 0.26), err("10/0", 30, 0.30)];
         let w = suspect_windows(&report, &errors);
         assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 10, 17, 18]);
+        // A refused edge whose worse side fits its observations about as well as the median
+        // piece names nothing (the 1,920-frame bench's window 12, session 22: 1.001×).
+        let errors = [err("5/0", 60, 0.317), err("6/0", 60, 0.257), err("9/1.0", 30, 0.27), err("10/0", 30, 0.28)];
+        let w = suspect_windows(&report, &errors);
+        assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 17, 18], "{w:?}");
         // Joined, but with 11 of 20 frames (two sub-models of window 12): suspect. 14 of 15
         // and 10 of 12 are not.
         let report = MergeReport {
@@ -332,7 +412,7 @@ mod tests {
         };
         let mut errors: Vec<PieceError> = (20..40).map(|w| err(&format!("{w}/0"), 40, 0.26)).collect();
         errors.extend([err("5/1", 20, 0.260), err("6/1", 12, 0.258), err("17/1", 13, 0.283), err("18/1", 18, 0.277)]);
-        errors.extend([err("11/0", 30, 0.25), err("12/0", 60, 0.27)]);
+        errors.extend([err("11/0", 30, 0.25), err("12/0", 60, 0.30)]);
         let w = suspect_windows(&report, &errors);
         assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![12], "{w:?}");
         // The same joined edge with the named piece at 1.2× the median names it.

@@ -10,17 +10,18 @@
 //! the workspace manifest records it, so that Slurm array tasks mapping different windows of
 //! one workspace at the same time never write the same file.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
 pub use super::adjust::BundleAdjustmentReport;
-use super::adjust::{AdjustJob, mean_reproj_error};
+use super::adjust::{AdjustJob, mean_reproj_error, mean_reproj_error_of};
 use super::camera::{self, SharedCamera};
 use super::leftovers::{self, LeftoverReport};
 use super::merge::{self, MergeOptions, MergeReport, Piece};
+use super::remap::{RemapKind, Suspicion};
 use super::scale::ScaleSplit;
 use super::windows::{ChunkOptions, Window};
 use crate::colmap::database::pair_id;
@@ -56,8 +57,20 @@ pub struct WindowReport {
     /// Every frame of the window's stretch mapped, not its keyframes (`super::remap`).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub every_frame: bool,
+    /// Its keyframes each moved one frame on mapped, not its keyframes (`super::remap`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub other_keyframes: bool,
+    /// Of such a run: the window's own keyframes then registered into its sub-models by PnP
+    /// (`colmap image_registrator`), so that it shares frames with its neighbours (counted in
+    /// no other field: `registered` is the mapper's).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub keyframes_registered_by_pnp: usize,
     pub fingerprint: String,
     pub log: PathBuf,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// A window mapped again without the frames its first run placed far off their neighbours.
@@ -91,9 +104,13 @@ pub struct ChunkedReport {
     /// Sub-models cut at a scale break into pieces of their own ([`super::scale`]).
     #[serde(default)]
     pub scale_splits: Vec<ScaleSplit>,
-    /// Keyframe windows mapped again over every frame (`super::remap`).
+    /// Keyframe windows that looked bent, mapped again over their keyframes each moved one frame
+    /// on (`super::remap`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub every_frame: Vec<super::remap::EveryFrameRemap>,
+    pub other_keyframes: Vec<super::remap::WindowRemap>,
+    /// Keyframe windows that still looked bent after that, mapped again over every frame.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub every_frame: Vec<super::remap::WindowRemap>,
     /// Leftover frames registered into each merged model ([`super::leftovers`]).
     #[serde(default)]
     pub leftovers: Vec<LeftoverReport>,
@@ -241,13 +258,28 @@ impl ChunkedStage {
     }
 
     pub fn window_dir(&self, w: &Window) -> PathBuf {
-        self.window_dir_of(w.index, w.every_frame)
+        self.window_dir_of(w.index, w.every_frame, w.other_keyframes)
     }
 
     /// `WS/chunks/NNN`, or `WS/chunks/NNN-every-frame` for a keyframe window mapped again over
-    /// every frame.
-    fn window_dir_of(&self, index: usize, every_frame: bool) -> PathBuf {
-        self.chunks_dir().join(if every_frame { format!("{index:03}-every-frame") } else { format!("{index:03}") })
+    /// every frame, `WS/chunks/NNN-other-keyframes` over its keyframes moved one frame on.
+    fn window_dir_of(&self, index: usize, every_frame: bool, other_keyframes: bool) -> PathBuf {
+        self.chunks_dir().join(match (every_frame, other_keyframes) {
+            (true, _) => format!("{index:03}-every-frame"),
+            (false, true) => format!("{index:03}-other-keyframes"),
+            (false, false) => format!("{index:03}"),
+        })
+    }
+
+    /// The window a record is a run of: `all`'s window `r.index`, or its every-frame or
+    /// other-keyframes run.
+    pub fn run_of(&self, all: &[Window], r: &WindowReport) -> Option<Window> {
+        let w = all.get(r.index)?;
+        Some(match (r.every_frame, r.other_keyframes) {
+            (true, _) => w.every_frame(),
+            (false, true) => w.other_keyframes(),
+            (false, false) => w.clone(),
+        })
     }
 
     /// Whether windows 1.. map with window 0's camera: asked for, and the mapper would refine
@@ -273,6 +305,9 @@ impl ChunkedStage {
         }
         if w.every_frame {
             f.field(&format!("every-frame global adjustments of at most {}", super::remap::EVERY_FRAME_BA_ITERATIONS));
+        }
+        if w.other_keyframes {
+            f.field("other keyframes");
         }
         Some(f.finish())
     }
@@ -405,7 +440,7 @@ pub(crate) fn read_window(
     if r.submodels == 0 {
         return Ok(Vec::new());
     }
-    model::read_sparse(&stage.window_dir_of(r.index, r.every_frame).join("sparse"))
+    model::read_sparse(&stage.window_dir_of(r.index, r.every_frame, r.other_keyframes).join("sparse"))
         .map_err(|e| stage_err(format!("window {}: {e}", r.index)))
 }
 
@@ -455,9 +490,19 @@ pub async fn map_window(
     let text: String = names.iter().map(|n| format!("{n}\n")).collect();
     crate::io_util::write_bytes_atomic(&list, text.as_bytes()).map_err(ws_err(&list))?;
 
-    // The window maps over its own copy of the database (see `WindowEngine`).
+    // The window maps over its own copy of the database (see `WindowEngine`). A run over the
+    // other keyframes holds the window's keyframes too, for the PnP step below (the mapper
+    // maps only the listed frames).
     let window_db = dir.join(WINDOW_DB);
-    crate::colmap::database::write_subset(&stage.db(), &window_db, &names)
+    let keyframes = if w.other_keyframes {
+        stage.windows().get(w.index).map(|k| stage.window_names(k)).unwrap_or_default()
+    } else {
+        Vec::new()
+    };
+    let mut db_names = names.clone();
+    db_names.extend(keyframes.iter().filter(|n| !names.contains(n)).cloned());
+    db_names.sort();
+    crate::colmap::database::write_subset(&stage.db(), &window_db, &db_names)
         .map_err(|e| stage_err(format!("window {}: its database: {e}", w.index)))?;
     let db = window_db.as_path();
     let keeps = stage.keeps_camera(&w);
@@ -527,6 +572,11 @@ pub async fn map_window(
         remapped_without_jumps =
             Some(JumpRemap { frames: jumps, registered_first: first, registered_second: second, kept });
     }
+    let registered = registered_frames(&subs);
+    let mut keyframes_registered_by_pnp = 0;
+    if w.other_keyframes && !keyframes.is_empty() {
+        keyframes_registered_by_pnp = register_keyframes(stage, &w, db, &staging, &dir, threads, &mut cancel).await?;
+    }
     // The window's model is safe in staging; a copy left behind only costs disk, so it is
     // reported and the window still counts as done.
     if let Err((p, e)) = crate::colmap::database::remove_database_files(&window_db) {
@@ -541,13 +591,15 @@ pub async fn map_window(
         start: w.start,
         end: w.end,
         frames: w.len(),
-        registered: registered_frames(&subs),
+        registered,
         submodels: subs.len(),
         wall_s,
         reused: false,
         retried_own_camera,
         remapped_without_jumps,
         every_frame: w.every_frame,
+        other_keyframes: w.other_keyframes,
+        keyframes_registered_by_pnp,
         fingerprint,
         log,
     };
@@ -562,6 +614,61 @@ pub async fn map_window(
         r.submodels
     );
     Ok(r)
+}
+
+/// After a run over the other keyframes: the window's own keyframes registered into each of its
+/// sub-models in `staging` by PnP against the sub-model's points (`colmap image_registrator`
+/// over the window's database, which holds them; no triangulation, and no pose the mapper found
+/// moves), each sub-model replaced by its extended copy. Why: the other keyframes are frames
+/// the neighbouring windows did not map, so without this the run would share no frame with
+/// them and join nothing in the merge (seen on the 960-frame bench database, session 22: one
+/// model more). Returns the keyframes registered (a frame in two sub-models counted once); a
+/// failed command leaves that sub-model as the mapper left it.
+async fn register_keyframes(
+    stage: &ChunkedStage,
+    w: &Window,
+    db: &Path,
+    staging: &Path,
+    dir: &Path,
+    threads: usize,
+    cancel: &mut Cancel,
+) -> Result<usize, ReconstructError> {
+    let mut options: Vec<(String, String)> =
+        window_options(stage, w, threads, false).into_iter().filter(|(k, _)| k.starts_with("Mapper.")).collect();
+    set_option(&mut options, "database_path", db.display().to_string());
+    let mut subs: Vec<PathBuf> = std::fs::read_dir(staging)
+        .map_err(ws_err(staging))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.join("images.bin").is_file())
+        .collect();
+    subs.sort();
+    let mut added = std::collections::BTreeSet::new();
+    for sub in subs {
+        let name = sub.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let before = model::read_model(&sub).map_err(|e| stage_err(format!("window {}: {e}", w.index)))?;
+        let out = staging.join(format!(".pnp-{name}"));
+        empty_dir(&out)?;
+        let mut o = options.clone();
+        set_option(&mut o, "input_path", sub.display().to_string());
+        set_option(&mut o, "output_path", out.display().to_string());
+        let tag = format!("image_registrator-{name}");
+        match super::leftovers::run(stage, &tag, "image_registrator", o, dir, cancel).await? {
+            Ok(()) => {
+                let after = model::read_model(&out).map_err(|e| stage_err(format!("window {}: {e}", w.index)))?;
+                let old: std::collections::HashSet<&str> = before.images.values().map(|im| im.name.as_str()).collect();
+                added.extend(after.images.values().map(|im| im.name.clone()).filter(|n| !old.contains(n.as_str())));
+                std::fs::remove_dir_all(&sub).map_err(ws_err(&sub))?;
+                std::fs::rename(&out, &sub).map_err(ws_err(&sub))?;
+            }
+            Err(e) => {
+                tracing::warn!("chunks: window {}: keyframes not registered into sub-model {name}: {e}", w.index);
+                let _ = std::fs::remove_dir_all(&out);
+            }
+        }
+    }
+    tracing::info!("chunks: window {}: {} of its keyframes registered by PnP", w.index, added.len());
+    Ok(added.len())
 }
 
 /// `dir` created empty (what an interrupted run left there removed).
@@ -842,12 +949,27 @@ async fn merge_windows(
     report: &mut ChunkedReport,
 ) -> Result<(Vec<Reconstruction>, merge::MergeReport, Vec<super::remap::PieceError>), ReconstructError> {
     let Pieces { pieces, continuity_dropped, scale_splits } = read_pieces(stage, windows)?;
+    // A run over the other keyframes is judged by the frames its mapper placed: the keyframes
+    // registered into it by PnP afterwards were never adjusted with it, and fit its points less
+    // well (on the 960-frame bench database they took a straight piece, 20 mm from the truth,
+    // from 0.28 px to 0.35 px, 1.27x the median piece's).
+    let all = stage.windows();
+    let mapped: HashMap<usize, std::collections::HashSet<String>> = windows
+        .iter()
+        .filter(|r| r.other_keyframes)
+        .filter_map(|r| Some((r.index, stage.window_names(&stage.run_of(&all, r)?).into_iter().collect())))
+        .collect();
     let errors = pieces
         .iter()
         .map(|p| super::remap::PieceError {
             label: format!("{}/{}", p.window, p.sub),
             images: p.model.images.len(),
-            mean_reproj_error: mean_reproj_error(&p.model),
+            mean_reproj_error: match mapped.get(&p.window) {
+                Some(names) => mean_reproj_error_of(&p.model, |id| {
+                    p.model.images.get(&id).is_some_and(|im| names.contains(&im.name))
+                }),
+                None => mean_reproj_error(&p.model),
+            },
         })
         .collect();
     report.continuity_dropped = continuity_dropped;
@@ -874,21 +996,38 @@ pub async fn merge_and_adjust(
         .and_then(|v| v.parse::<f64>().ok())
         .unwrap_or(4.0);
     let mut windows = windows.to_vec();
-    let (mut models, mut mreport, errors) = merge_windows(stage, &windows, max_err, report).await?;
-    // Keyframe windows with a piece that looks bent: mapped again over every frame (`remap`),
-    // then merged again.
+    let (mut models, mut mreport, mut errors) = merge_windows(stage, &windows, max_err, report).await?;
+    // Keyframe windows with a piece that looks bent: mapped again over their keyframes moved one
+    // frame on, and those still looking bent over every frame, each step merged again (`remap`).
+    report.other_keyframes.clear();
     report.every_frame.clear();
     if stage.chunk.stride > 1 {
         let suspects = super::remap::suspect_windows(&mreport, &errors);
-        if !suspects.is_empty() {
-            report.every_frame = super::remap::remap_every_frame(stage, &mut windows, &suspects, cancel).await?;
-            if report.every_frame.iter().any(|r| r.kept) {
+        for kind in [RemapKind::OtherKeyframes, RemapKind::EveryFrame] {
+            let todo: BTreeMap<usize, Suspicion> = match kind {
+                RemapKind::OtherKeyframes => suspects.clone(),
+                // Of the windows suspected first, those still suspected after step 1's merge.
+                RemapKind::EveryFrame => super::remap::suspect_windows(&mreport, &errors)
+                    .into_iter()
+                    .filter(|(w, _)| suspects.contains_key(w))
+                    .collect(),
+            };
+            if todo.is_empty() {
+                break;
+            }
+            let remaps = super::remap::remap_windows(stage, &mut windows, &todo, kind, cancel).await?;
+            let kept = remaps.iter().any(|r| r.kept);
+            match kind {
+                RemapKind::OtherKeyframes => report.other_keyframes = remaps,
+                RemapKind::EveryFrame => report.every_frame = remaps,
+            }
+            if kept {
                 tracing::info!(
-                    "chunks: first merge: {} pieces into {} model(s); merging again",
+                    "chunks: merge before: {} pieces into {} model(s); merging again",
                     mreport.pieces,
                     models.len()
                 );
-                (models, mreport, _) = merge_windows(stage, &windows, max_err, report).await?;
+                (models, mreport, errors) = merge_windows(stage, &windows, max_err, report).await?;
             }
         }
     }

@@ -118,12 +118,26 @@ pub struct Window {
     /// A keyframe window mapped again over every frame of `start..end` ([`Window::every_frame`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub every_frame: bool,
+    /// A keyframe window mapped again over its keyframes each moved one frame on
+    /// ([`Window::other_keyframes`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub other_keyframes: bool,
 }
 
 impl Window {
     /// The same stretch of the clip with every frame in it (`super::remap`).
     pub fn every_frame(&self) -> Window {
-        Window { frames: (self.start..self.end).collect(), every_frame: true, ..self.clone() }
+        Window { frames: (self.start..self.end).collect(), every_frame: true, other_keyframes: false, ..self.clone() }
+    }
+
+    /// The same stretch of the clip over its keyframes each moved one frame on (the last
+    /// frame of the stretch at most; a frame reached twice counted once), so the gaps stay the
+    /// keyframes' (`super::remap`): with a stride of 2, the frames the keyframe run skipped.
+    pub fn other_keyframes(&self) -> Window {
+        let last = self.end.saturating_sub(1);
+        let mut frames: Vec<usize> = self.frames.iter().map(|&f| (f + 1).min(last)).collect();
+        frames.dedup();
+        Window { frames, every_frame: false, other_keyframes: true, ..self.clone() }
     }
 
     /// Frames the window maps.
@@ -187,6 +201,7 @@ pub fn windows(mapped: &[usize], n: usize, frames: usize, overlap: usize) -> Vec
             end: if e == m { n } else { mapped[e] },
             frames: mapped[s..e].to_vec(),
             every_frame: false,
+            other_keyframes: false,
         })
         .collect()
 }
@@ -211,7 +226,14 @@ mod tests {
         assert_eq!(w.last().map(|w| (w.start, w.end)), Some((180, 250)));
         assert_eq!(
             windows(&all[..50], 50, 80, 20),
-            vec![Window { index: 0, start: 0, end: 50, frames: all[..50].to_vec(), every_frame: false }]
+            vec![Window {
+                index: 0,
+                start: 0,
+                end: 50,
+                frames: all[..50].to_vec(),
+                every_frame: false,
+                other_keyframes: false
+            }]
         );
         assert!(windows(&[], 0, 80, 20).is_empty());
         for n in 1..400 {
@@ -275,6 +297,28 @@ mod tests {
         // A stride of 3 takes the furthest frame that shares enough.
         let inliers = |a: usize, b: usize| if b - a == 3 { 50 } else { 300 };
         assert_eq!(keyframes(9, 3, MIN_KEYFRAME_INLIERS, inliers), vec![0, 2, 4, 6, 8]);
+    }
+
+    #[test]
+    fn other_keyframes_move_each_keyframe_one_frame_on_within_the_stretch() {
+        let w = Window {
+            index: 3,
+            start: 100,
+            end: 112,
+            frames: vec![100, 102, 104, 105, 106, 108, 110, 111],
+            every_frame: false,
+            other_keyframes: false,
+        };
+        let o = w.other_keyframes();
+        // 111 + 1 is past the stretch: 111 again, counted once.
+        assert_eq!(o.frames, vec![101, 103, 105, 106, 107, 109, 111]);
+        assert!(o.other_keyframes && !o.every_frame);
+        assert_eq!((o.index, o.start, o.end), (3, 100, 112));
+        // No frame outside the stretch, and the gaps are the keyframes' (at most the stride).
+        assert!(o.frames.windows(2).all(|p| p[1] > p[0] && p[1] - p[0] <= 2));
+        let e = o.every_frame();
+        assert!(e.every_frame && !e.other_keyframes);
+        assert_eq!(e.frames, (100..112).collect::<Vec<_>>());
     }
 
     #[test]
