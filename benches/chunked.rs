@@ -184,10 +184,10 @@ fn print_chunked_detail(method: &str, c: &vq3d_colmap::pipeline::chunked::stage:
         c.windows_wall_s,
         c.other_keyframes.len(),
         c.other_keyframes.iter().filter(|r| r.kept).count(),
-        c.other_keyframes.iter().filter(|r| !r.run.reused).map(|r| r.run.wall_s).sum::<f64>(),
+        c.other_keyframes.iter().filter(|r| !r.run.reused).map(|r| r.run.wall_s).sum::<f64>() + 0.0, // an empty sum is -0.0
         c.every_frame.len(),
         c.every_frame.iter().filter(|r| r.kept).count(),
-        c.every_frame.iter().filter(|r| !r.run.reused).map(|r| r.run.wall_s).sum::<f64>(),
+        c.every_frame.iter().filter(|r| !r.run.reused).map(|r| r.run.wall_s).sum::<f64>() + 0.0, // an empty sum is -0.0
         c.merge.as_ref().map_or(0.0, |m| m.seconds),
         c.merge.as_ref().map_or(0, |m| m.pieces),
         c.merge.as_ref().map_or(0, |m| m.models.len()),

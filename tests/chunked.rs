@@ -1,7 +1,8 @@
 //! Chunked mapping with the real COLMAP and the real binary: a 240-frame clip mapped in
 //! windows of 80 overlapping by 20 merges into one model as good as the single mapper's on the
 //! same database (and windows of every second frame, the others registered afterwards, into
-//! models as good); a clip with a break stays two models, neither spanning it; a run interrupted
+//! models as good, and a window of those bent by hand mapped again over its other keyframes and
+//! joined again); a clip with a break stays two models, neither spanning it; a run interrupted
 //! during its second window resumes with the first reused; and the three cluster steps
 //! (`--chunk-prepare`, `--only-chunk I` at the same time, `--chunk-merge`) give the model the
 //! one-process run gives.
@@ -220,6 +221,95 @@ fn keyframe_windows_register_the_frames_between(
     for (name, model) in read_sparse(&ws.join("sparse")).unwrap() {
         assert_eq!(keypoints_in_two_tracks(&model), 0, "stride 2, sub-model {name}");
         assert!(max_reprojection_error(&model).unwrap() <= 4.0, "stride 2, sub-model {name}");
+    }
+    a_bent_window_is_mapped_again_over_its_other_keyframes(&ws, images, gt, &r);
+}
+
+/// Window 1 of the stride-2 run bent by hand (the cameras of its later half turned 12° in
+/// place, its points left where they are) is named by its reprojection error and mapped again
+/// over its other keyframes (the real mapper), its own keyframes registered into that run by
+/// PnP, so that it shares frames with windows 0 and 2 and the merge joins it again: as few
+/// models, as many frames and within the RMSE bound, where the bent keyframe run kept would
+/// sit apart (its edges see frames 12° off).
+fn a_bent_window_is_mapped_again_over_its_other_keyframes(
+    ws: &Path,
+    images: &Path,
+    gt: &Path,
+    before: &ReconstructReport,
+) {
+    use nalgebra::{UnitQuaternion, Vector3};
+    let window1 = ws.join("chunks/001/sparse");
+    let w1 = &before.chunked.as_ref().unwrap().windows[1];
+    let half = (w1.start + w1.end) / 2;
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 12f64.to_radians());
+    for (name, mut model) in read_sparse(&window1).unwrap() {
+        for im in model.images.values_mut().filter(|im| frame_index(&im.name) >= half) {
+            // cam_from_world turned in the camera's frame: the centre stays, the view turns.
+            im.cam_from_world.rotation = turn * im.cam_from_world.rotation;
+            im.cam_from_world.translation = turn * im.cam_from_world.translation;
+        }
+        write_model_bin(&model, &window1.join(&name)).unwrap();
+    }
+    // The mapper stage runs again (its output gone); every window is reused.
+    std::fs::remove_dir_all(ws.join("sparse")).unwrap();
+    let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+    a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
+    a.extend(["--ground-truth".into(), gt.display().to_string(), "--no-progress".into()]);
+    a.extend(["--chunk-frames", "40", "--chunk-overlap", "10", "--chunk-stride", "2"].iter().map(|s| s.to_string()));
+    a.extend(EXACT.iter().map(|s| s.to_string()));
+    common::run_ok(a);
+    let r = ReconstructReport::read(&ws.join("report.json")).unwrap();
+    let c = r.chunked.as_ref().unwrap();
+    assert!(c.windows.iter().all(|w| w.reused || w.other_keyframes || w.every_frame), "{:#?}", c.windows);
+    eprintln!("bent window 1: other keyframes {:#?}, every frame {:#?}", c.other_keyframes, c.every_frame);
+    let remap = c.other_keyframes.iter().find(|x| x.window == 1).expect("window 1 mapped over its other keyframes");
+    assert!(!remap.pieces.is_empty(), "named by its reprojection error: {remap:#?}");
+    assert!(remap.kept, "{remap:#?}");
+    assert!(remap.run.other_keyframes && !remap.run.reused);
+    // Its frames are the keyframes moved one frame on: none of window 1's keyframes.
+    let keyframes: std::collections::BTreeSet<usize> =
+        std::fs::read_to_string(ws.join("chunks/001/image_list.txt")).unwrap().lines().map(frame_index).collect();
+    let other: Vec<usize> = std::fs::read_to_string(ws.join("chunks/001-other-keyframes/image_list.txt"))
+        .unwrap()
+        .lines()
+        .map(frame_index)
+        .collect();
+    assert_eq!(other.len(), remap.run.frames);
+    assert!(other.iter().all(|f| (w1.start..w1.end).contains(f)), "{other:?}");
+    let shared = other.iter().filter(|f| keyframes.contains(f)).count();
+    assert!(shared * 4 <= other.len(), "{shared} of {} other keyframes are keyframes too", other.len());
+    // Its keyframes came in by PnP, so it shares frames with both neighbours again.
+    assert!(remap.run.keyframes_registered_by_pnp >= 20, "{remap:#?}");
+    let merge = c.merge.as_ref().unwrap();
+    for n in ["0", "2"] {
+        let joined = merge.edges.iter().any(|e| {
+            let (a, b) = (e.a.split('/').next().unwrap(), e.b.split('/').next().unwrap());
+            e.accepted && ((a == "1" && b == n) || (b == "1" && a == n))
+        });
+        assert!(joined, "no edge joins windows 1 and {n}: {:#?}", merge.edges);
+    }
+    let (m, b) = (r.model.as_ref().unwrap(), before.model.as_ref().unwrap());
+    eprintln!(
+        "bent window 1 mapped again: {}/{} in {} sub-model(s) (before the bend {} in {}), centre RMSE {:.3}% of the path",
+        m.registered_total,
+        m.num_frames,
+        m.sub_models.len(),
+        b.registered_total,
+        b.sub_models.len(),
+        100.0 * r.ground_truth.as_ref().unwrap().centre_rmse_fraction_of_path.unwrap()
+    );
+    assert!(m.sub_models.len() <= b.sub_models.len(), "{} models, {} before", m.sub_models.len(), b.sub_models.len());
+    assert!(
+        m.registered_total + 2 >= b.registered_total,
+        "{} after, {} before",
+        m.registered_total,
+        b.registered_total
+    );
+    let frac = r.ground_truth.as_ref().unwrap().centre_rmse_fraction_of_path.unwrap();
+    assert!(frac <= 0.005, "bent window 1 mapped again: centre RMSE {:.3}% of the path", 100.0 * frac);
+    for (name, model) in read_sparse(&ws.join("sparse")).unwrap() {
+        assert_eq!(keypoints_in_two_tracks(&model), 0, "sub-model {name}");
+        assert!(max_reprojection_error(&model).unwrap() <= 4.0, "sub-model {name}");
     }
 }
 
