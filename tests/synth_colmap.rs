@@ -14,7 +14,7 @@ use vq3d_colmap::poses::{PoseTable, frame_index_from_name};
 /// (1,536 SIFT features, sequential matching), in the cache the reconstruct tests share, so
 /// that CI runs COLMAP once per clip.
 fn reconstruct(key: &str, clip: &Path) -> (PathBuf, Vec<(String, Reconstruction)>) {
-    let ws = common::reconstructed(&format!("{key}-fast"), &clip.join("images"), common::CLIP60_FAST_ARGS);
+    let ws = common::reconstructed(&format!("{key}-fast"), &clip.join("images"), &["--profile", "fast"]);
     let models = read_sparse(&ws.join("sparse")).unwrap_or_default();
     (ws, models)
 }
