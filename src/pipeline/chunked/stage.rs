@@ -63,14 +63,10 @@ pub struct WindowReport {
     /// Of such a run: the window's own keyframes then registered into its sub-models by PnP
     /// (`colmap image_registrator`), so that it shares frames with its neighbours (counted in
     /// no other field: `registered` is the mapper's).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::pipeline::reconstruct::report::is_zero")]
     pub keyframes_registered_by_pnp: usize,
     pub fingerprint: String,
     pub log: PathBuf,
-}
-
-fn is_zero(n: &usize) -> bool {
-    *n == 0
 }
 
 /// A window mapped again without the frames its first run placed far off their neighbours.

@@ -81,7 +81,8 @@ pub struct ReconstructReport {
     pub ground_truth: Option<ground_truth::GroundTruthStats>,
 }
 
-fn is_zero(n: &usize) -> bool {
+/// `skip_serializing_if` for counts that are left out of a report when zero.
+pub(crate) fn is_zero(n: &usize) -> bool {
     *n == 0
 }
 
