@@ -179,7 +179,7 @@ fn print_chunked_detail(method: &str, c: &vq3d_colmap::pipeline::chunked::stage:
         c.leftovers.iter().map(f).sum::<usize>()
     };
     println!(
-        "  {method} detail: {} windows {:.0} s (sum of mapper walls), {} mapped again over other keyframes ({} kept, {:.0} s), {} over every frame ({} kept, {:.0} s), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps, {} for their reprojection error), final BA {:.0} s",
+        "  {method} detail: {} windows {:.0} s (sum of mapper walls), {} mapped again over other keyframes ({} kept, {:.0} s), {} over every frame ({} kept, {:.0} s), merge {:.1} s ({} pieces → {} models; tracks merged {}, split {}, dropped {}), leftovers {} of {} frames registered in {:.0} s ({} dropped as jumps, {} for their reprojection error, {} of them after the final BA), final BA {:.0} s",
         c.windows.len(),
         c.windows_wall_s,
         c.other_keyframes.len(),
@@ -198,7 +198,9 @@ fn print_chunked_detail(method: &str, c: &vq3d_colmap::pipeline::chunked::stage:
         left(|l| l.candidates),
         c.leftovers.iter().map(|l| l.wall_s).sum::<f64>(),
         left(|l| l.dropped.len()),
-        left(|l| l.dropped_for_error.len()),
+        left(|l| l.dropped_for_error.len())
+            + c.final_ba.iter().map(|b| b.leftovers_dropped_for_error.len()).sum::<usize>(),
+        c.final_ba.iter().map(|b| b.leftovers_dropped_for_error.len()).sum::<usize>(),
         c.final_ba_wall_s
     );
 }

@@ -1,15 +1,17 @@
 //! The final bundle adjustment of each merged model: `colmap bundle_adjuster` (or pycolmap's
-//! global adjustment), then the merge's reprojection check over the adjusted model. Models are
+//! global adjustment), then the merge's reprojection check over the adjusted model and the
+//! removal of leftover frames that fit it poorly ([`remove_poor_leftovers`]). Models are
 //! independent, so `--parallel-chunks` of them adjust at a time ([`super::queue`]): on the
 //! 1,920-frame bench clip the 24 merged models took 41–50 s one after another, most of them
 //! too small (under COLMAP's 50,000 residuals) for its solver to use a second thread.
 
+use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use super::merge;
 use super::stage::{ChunkedStage, WindowEngine, stage_err};
+use super::{leftovers, merge};
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::set_option;
 use crate::colmap::runner::{self, ProgressKind, RunnerError};
@@ -28,6 +30,11 @@ pub struct BundleAdjustmentReport {
     /// Observations and points removed by the final reprojection check.
     pub observations_dropped: usize,
     pub points_dropped: usize,
+    /// Frames the leftover step registered that fit the adjusted model's points much worse than
+    /// the model's own frames nearest them, removed after the adjustment
+    /// ([`super::leftovers::poorly_fitting`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub leftovers_dropped_for_error: Vec<String>,
     pub log: PathBuf,
 }
 
@@ -37,6 +44,8 @@ pub struct AdjustJob {
     pub model: Reconstruction,
     pub src: PathBuf,
     pub dst: PathBuf,
+    /// The frames the leftover step added to the model (judged after the adjustment).
+    pub leftovers: HashSet<String>,
 }
 
 /// Adjusts one merged model with `threads` threads (the pycolmap engine; COLMAP 3.8's
@@ -49,7 +58,7 @@ pub async fn adjust(
     max_err: f64,
     mut cancel: Cancel,
 ) -> Result<BundleAdjustmentReport, ReconstructError> {
-    let AdjustJob { index: k, model: m, src, dst } = job;
+    let AdjustJob { index: k, model: m, src, dst, leftovers } = job;
     std::fs::create_dir_all(&dst).map_err(ws_err(&dst))?;
     let mut options = match stage.engine {
         WindowEngine::Colmap => stage.ba_options.clone(),
@@ -86,10 +95,18 @@ pub async fn adjust(
             }
         })?;
     // Reading, checking and writing a model is CPU work: off the runtime's threads.
+    let names = stage.names.clone();
     let task = tokio::task::spawn_blocking(move || -> Result<BundleAdjustmentReport, ReconstructError> {
         let mut adjusted = model::read_model(&dst).map_err(|e| stage_err(format!("bundle_adjuster output: {e}")))?;
         let before = mean_reproj_error(&m);
         let (obs, pts) = merge::filter_observations(&mut adjusted, max_err);
+        let poor_names = remove_poor_leftovers(&mut adjusted, &leftovers, &names);
+        if !poor_names.is_empty() {
+            tracing::info!(
+                "chunks: model {k}: {} leftover frame(s) removed after the adjustment for their reprojection error",
+                poor_names.len()
+            );
+        }
         let after = mean_reproj_error(&adjusted);
         model::write_model_bin(&adjusted, &dst).map_err(|e| stage_err(e.to_string()))?;
         tracing::info!(
@@ -106,10 +123,33 @@ pub async fn adjust(
             mean_reproj_error_after: after,
             observations_dropped: obs,
             points_dropped: pts,
+            leftovers_dropped_for_error: poor_names,
             log,
         })
     });
     task.await.map_err(|e| stage_err(format!("final bundle adjustment of model {k}: {e}")))?
+}
+
+/// Removes from `adjusted` the frames of `leftovers` (the leftover step's, by name) that fit its
+/// points poorly ([`leftovers::poorly_fitting`], against the model's own frames nearest them in
+/// `names`' clip order) and returns their names, sorted. Judged here, on the model as adjusted
+/// with them, rather than before: see [`leftovers::MAX_ERROR_RATIO`].
+pub fn remove_poor_leftovers(
+    adjusted: &mut Reconstruction,
+    leftovers: &HashSet<String>,
+    names: &[String],
+) -> Vec<String> {
+    if leftovers.is_empty() {
+        return Vec::new();
+    }
+    let own: HashSet<String> =
+        adjusted.images.values().map(|im| im.name.clone()).filter(|n| !leftovers.contains(n)).collect();
+    let frame_of: HashMap<&str, usize> = names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
+    let poor = leftovers::poorly_fitting(adjusted, &own, &frame_of);
+    let mut out: Vec<String> = poor.iter().map(|id| adjusted.images[id].name.clone()).collect();
+    out.sort();
+    super::continuity::remove_images(adjusted, &poor);
+    out
 }
 
 /// Mean reprojection error over every observation that projects.
@@ -127,4 +167,31 @@ pub fn mean_reproj_error_of(m: &Reconstruction, counted: impl Fn(u32) -> bool) -
         }
     }
     (n > 0).then(|| sum / n as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_leftover_that_fits_worse_than_its_neighbours_is_removed_after_the_adjustment() {
+        // Twelve frames seeing one wall; frames 0 and 11 came from the leftover step.
+        let mut m = merge::tests::scene(12);
+        let names: Vec<String> = (0..12).map(|i| format!("{i:04}.jpg")).collect();
+        let leftovers: HashSet<String> = ["0000.jpg", "0011.jpg"].iter().map(|s| s.to_string()).collect();
+        // Both fit as well as the rest: nothing goes.
+        assert!(remove_poor_leftovers(&mut m.clone(), &leftovers, &names).is_empty());
+        // Frame 11 placed 5 cm sideways (about 2.5 px off, 18x the others): it goes, with its
+        // observations; frame 0 and the model's own frames stay.
+        m.images.get_mut(&12).unwrap().cam_from_world.translation.x += 0.05;
+        let mut a = m.clone();
+        assert_eq!(remove_poor_leftovers(&mut a, &leftovers, &names), vec!["0011.jpg".to_string()]);
+        assert_eq!(a.images.len(), 11);
+        assert!(a.points3d.values().all(|p| p.track.iter().all(|t| t.image_id != 12)));
+        // A frame of the model's own as far off is not this check's to remove, and with no
+        // leftover frames nothing is judged.
+        let own_only: HashSet<String> = ["0000.jpg".to_string()].into();
+        assert!(remove_poor_leftovers(&mut m.clone(), &own_only, &names).is_empty());
+        assert!(remove_poor_leftovers(&mut m.clone(), &HashSet::new(), &names).is_empty());
+    }
 }

@@ -17,8 +17,10 @@
 //! registers nothing. Nothing here moves a pose the windows found; the final `bundle_adjuster`
 //! refines old and new together. Models are independent, so `--parallel-chunks` of them
 //! register at a time, the threads split between them. A newly registered frame that the continuity check
-//! ([`super::continuity`]) finds far off its neighbours is removed again, and so is one that fits
-//! the model's points much worse than the model's own frames do ([`MAX_ERROR_RATIO`]).
+//! ([`super::continuity`]) finds far off its neighbours is removed again; one that fits the
+//! model's points much worse than the model's own frames nearest it do is removed after the
+//! final adjustment ([`MAX_ERROR_RATIO`], [`LOCAL_REFERENCE_FRAMES`]), unless the clip's frames
+//! on both sides of it are in the model and fit ([`poorly_fitting`]).
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -45,16 +47,33 @@ pub const MAX_ROUNDS: usize = 4;
 /// adjustment; 2 iterations, 32 s and 17.2 mm. The cost after 5 was within 0.2% of that after 30.
 pub const TRIANGULATOR_BA_ITERATIONS: usize = 5;
 
-/// A newly registered frame whose mean reprojection error is above this many times the median
-/// of the model's frames from before the step is removed again. Why: at the end of a model, in
-/// a head turn the windows could not map, PnP against the model's points can place a run of
-/// frames smoothly wrong, so the continuity check (a frame against its neighbours) does not see
-/// them. On the 1,920-frame bench database ten leftovers extended a model backwards, 25–884 mm
-/// off the truth after the final adjustment (the model's own frames 9 mm); before it, the eight
-/// of them 99 mm or more off had 2.2–5.4× the median frame's error; of the
-/// 1,175 leftovers of the 960- and 1,920-frame bench databases, every one more than 100 mm off
-/// was above 2×, and 5 within 50 mm of the truth were (docs/reconstruct.md).
+/// A frame this step registered whose mean reprojection error is above this many times the
+/// median of the model's own frames nearest it ([`LOCAL_REFERENCE_FRAMES`]) is removed again,
+/// unless held by two frames that fit ([`poorly_fitting`]). Judged after the model's final
+/// adjustment ([`super::adjust::remove_poor_leftovers`]); with `--no-final-ba`, here, after the
+/// rounds.
+///
+/// Why: at the end of a model, in a head turn the windows could not map, PnP against the
+/// model's points can place a run of frames smoothly wrong, so the continuity check (a frame
+/// against its neighbours) does not see them. On the 1,920-frame bench database frame 1,650
+/// extended a model backwards 413 mm off the truth (the model 10 mm RMS).
+///
+/// Why after the adjustment: before it, sound frames fit as badly. The 480-frame bench
+/// database's frames 440–447, a turn in place between two models, 5–17 mm off the truth, had
+/// 2.0–2.6× their neighbours' error after the rounds, frame 309 2.9×, while frame 1,651 (87 mm
+/// off) had 2.5×; judged before, 5 of those 480 frames were left in no model (98.96%
+/// registered, the single mapper 100%). After the adjustment every sound one was within 1.5×
+/// (frames 29 and 31 1.5×, 440 1.3×, the rest ≤ 1.2×) and frame 1,650 stayed at 3.1×
+/// (1,651 fell to 1.5× and stays). Removing a frame after the adjustment leaves the rest as
+/// adjusted with it: at 1,920 frames 10.3 mm RMS against 9.7 mm when judged before.
 pub const MAX_ERROR_RATIO: f64 = 2.0;
+
+/// How many of the model's own frames, the nearest in clip order, a new frame's error is
+/// compared with ([`MAX_ERROR_RATIO`]). Why local: a model's error varies along it (with the
+/// points each stretch sees). On the 480-frame bench database, after the rounds, frames 29 and
+/// 31 (between keyframes, 55 mm off the truth like their neighbours) had 0.78 px against the
+/// model's median 0.35 px, 2.2×, and against the ten frames nearest them, 0.45 px, 1.7×.
+pub const LOCAL_REFERENCE_FRAMES: usize = 10;
 
 /// What registering leftover frames did for one merged model (`report.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -71,7 +90,8 @@ pub struct LeftoverReport {
     /// Registered, then removed again by the continuity check (frame names).
     pub dropped: Vec<String>,
     /// Registered, then removed again for a mean reprojection error above [`MAX_ERROR_RATIO`]
-    /// times the model's median frame's (frame names).
+    /// times that of the model's frames nearest it (frame names; with `--no-final-ba` only: with
+    /// a final adjustment, that adjustment's report holds them).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub dropped_for_error: Vec<String>,
     pub rounds: usize,
@@ -159,6 +179,10 @@ pub struct LeftoverJob {
     pub src: PathBuf,
     pub candidates: Vec<usize>,
     pub dir: PathBuf,
+    /// Remove the new frames that fit the model's points poorly ([`poorly_fitting`]) here; with
+    /// a final adjustment to come, that adjustment's stage judges them instead
+    /// ([`super::adjust`]).
+    pub judge_error: bool,
 }
 
 /// Registers a job's frames into its model with `threads` threads and returns the extended
@@ -170,7 +194,7 @@ pub async fn register(
     threads: usize,
     mut cancel: Cancel,
 ) -> Result<(Reconstruction, LeftoverReport), ReconstructError> {
-    let LeftoverJob { model_index: k, pass, model: merged, src, candidates, dir } = job;
+    let LeftoverJob { model_index: k, pass, model: merged, src, candidates, dir, judge_error } = job;
     let (src, dir, candidates, cancel) = (src.as_path(), dir.as_path(), candidates.as_slice(), &mut cancel);
     let t0 = Instant::now();
     let err = |m: String| ReconstructError::Stage { stage: "mapper".into(), message: m };
@@ -251,7 +275,7 @@ pub async fn register(
         .collect();
     report.dropped = jumps.iter().map(|id| model.images[id].name.clone()).collect();
     super::continuity::remove_images(&mut model, &jumps);
-    let poor = poorly_fitting(&model, &before);
+    let poor = if judge_error { poorly_fitting(&model, &before, &stage.frame_of()) } else { Vec::new() };
     report.dropped_for_error = poor.iter().map(|id| model.images[id].name.clone()).collect();
     super::continuity::remove_images(&mut model, &poor);
     report.registered = model.images.len() - before.len();
@@ -292,29 +316,82 @@ pub fn image_errors(model: &Reconstruction) -> HashMap<u32, f64> {
 }
 
 /// Image ids of `model`'s frames not in `before` whose mean reprojection error is above
-/// [`MAX_ERROR_RATIO`] times the median of the `before` frames' (none when no `before` frame
-/// has an error to compare with).
-pub fn poorly_fitting(model: &Reconstruction, before: &HashSet<String>) -> Vec<u32> {
+/// [`MAX_ERROR_RATIO`] times the median of the [`LOCAL_REFERENCE_FRAMES`] `before` frames
+/// nearest it in clip order (`frame_of`: a name's position in the clip; a frame not in it is
+/// compared with every `before` frame). None when no `before` frame has an error to compare with.
+pub fn poorly_fitting(model: &Reconstruction, before: &HashSet<String>, frame_of: &HashMap<&str, usize>) -> Vec<u32> {
     let errors = image_errors(model);
-    let mut old: Vec<f64> = model
+    // The `before` frames' errors, and those with a clip position in clip order.
+    let old: Vec<(Option<usize>, f64)> = model
         .images
         .values()
         .filter(|im| before.contains(&im.name))
-        .filter_map(|im| errors.get(&im.id).copied())
+        .filter_map(|im| Some((frame_of.get(im.name.as_str()).copied(), *errors.get(&im.id)?)))
         .collect();
     if old.is_empty() {
         return Vec::new();
     }
-    old.sort_by(f64::total_cmp);
-    let median = old[old.len() / 2];
+    let mut placed: Vec<(usize, f64)> = old.iter().filter_map(|&(f, e)| Some((f?, e))).collect();
+    placed.sort_by_key(|&(f, _)| f);
     let mut out: Vec<u32> = model
         .images
         .values()
         .filter(|im| !before.contains(&im.name))
-        .filter(|im| errors.get(&im.id).is_some_and(|&e| e > MAX_ERROR_RATIO * median))
+        .filter(|im| {
+            let Some(&e) = errors.get(&im.id) else { return false };
+            let mut near = match frame_of.get(im.name.as_str()) {
+                Some(&f) if !placed.is_empty() => nearest_errors(&placed, f, LOCAL_REFERENCE_FRAMES),
+                _ => old.iter().map(|&(_, e)| e).collect(),
+            };
+            let poor = crate::geometry::robust::median_in_place(&mut near).filter(|&m| e > MAX_ERROR_RATIO * m);
+            if let Some(m) = poor {
+                tracing::info!("chunks: {} fits the model's points at {e:.2} px, its neighbours at {m:.2} px", im.name);
+            }
+            poor.is_some()
+        })
         .map(|im| im.id)
         .collect();
+    // A poor frame between two that fit (the clip's frames just before and after it, both in
+    // the model, old or new) stays: the ratio is for a stretch placed wrong at a model's end,
+    // with nothing beyond it to hold it; removing one frame from the middle of a stretch would
+    // not remove the stretch, and a frame off its two neighbours is the continuity check's.
+    let fitting: HashSet<usize> = model
+        .images
+        .values()
+        .filter(|im| !out.contains(&im.id))
+        .filter_map(|im| frame_of.get(im.name.as_str()).copied())
+        .collect();
+    out.retain(|id| {
+        let held = frame_of
+            .get(model.images[id].name.as_str())
+            .is_some_and(|&f| f > 0 && fitting.contains(&(f - 1)) && fitting.contains(&(f + 1)));
+        !held
+    });
     out.sort_unstable();
+    out
+}
+
+/// The errors of the `k` entries of `old` (sorted by frame) nearest frame `f`, the earlier on a
+/// tie.
+fn nearest_errors(old: &[(usize, f64)], f: usize, k: usize) -> Vec<f64> {
+    // old[..hi] are at or before f, old[hi..] after; walk outwards from there.
+    let mut hi = old.partition_point(|&(g, _)| g <= f);
+    let mut lo = hi;
+    let mut out = Vec::with_capacity(k);
+    while out.len() < k && (lo > 0 || hi < old.len()) {
+        let take_before = match (lo.checked_sub(1).map(|i| old[i].0), old.get(hi).map(|o| o.0)) {
+            (Some(b), Some(a)) => f - b <= a - f,
+            (Some(_), None) => true,
+            _ => false,
+        };
+        if take_before {
+            lo -= 1;
+            out.push(old[lo].1);
+        } else {
+            out.push(old[hi].1);
+            hi += 1;
+        }
+    }
     out
 }
 
@@ -395,22 +472,84 @@ mod tests {
         assert!(c[0].contains(&12) && !c[1].contains(&12));
     }
 
+    /// Clip positions of [`crate::pipeline::chunked::merge::tests::scene`]'s frame names.
+    fn positions(m: &Reconstruction) -> HashMap<&str, usize> {
+        m.images.values().map(|im| (im.name.as_str(), im.id as usize - 1)).collect()
+    }
+
+    /// Moves every observation of image `id` with a point by `d` pixels along (1, -1).
+    fn shift_observations(m: &mut Reconstruction, id: u32, d: f64) {
+        for p in m.images.get_mut(&id).unwrap().points2d.iter_mut().filter(|p| p.point3d_id != u64::MAX) {
+            p.xy += nalgebra::Vector2::new(d, -d);
+        }
+    }
+
     #[test]
     fn a_new_frame_that_fits_the_points_much_worse_than_the_models_own_is_dropped() {
         // Eight frames seeing one wall, every observation 0.14 px off its point; 7 and 8 new.
         let mut m = crate::pipeline::chunked::merge::tests::scene(8);
         let before: HashSet<String> = m.images.values().filter(|im| im.id <= 6).map(|im| im.name.clone()).collect();
-        assert!(poorly_fitting(&m, &before).is_empty());
+        let m0 = m.clone();
+        let at = positions(&m0);
+        assert!(poorly_fitting(&m, &before, &at).is_empty());
         // Frame 8 placed 5 cm sideways: about 2.5 px off at the wall's 6 m.
         m.images.get_mut(&8).unwrap().cam_from_world.translation.x += 0.05;
         assert!(image_errors(&m)[&8] > 10.0 * image_errors(&m)[&7]);
-        assert_eq!(poorly_fitting(&m, &before), vec![8]);
+        assert_eq!(poorly_fitting(&m, &before, &at), vec![8]);
+        // Without clip positions it is compared with every old frame, with the same result.
+        assert_eq!(poorly_fitting(&m, &before, &HashMap::new()), vec![8]);
         // An old frame as bad is the model's business, not this check's; and with no old frame
         // there is nothing to compare with.
         m.images.get_mut(&8).unwrap().cam_from_world.translation.x -= 0.05;
         m.images.get_mut(&2).unwrap().cam_from_world.translation.x += 0.05;
-        assert!(poorly_fitting(&m, &before).is_empty());
-        assert!(poorly_fitting(&m, &HashSet::new()).is_empty());
+        assert!(poorly_fitting(&m, &before, &at).is_empty());
+        assert!(poorly_fitting(&m, &HashSet::new(), &at).is_empty());
+    }
+
+    #[test]
+    fn a_new_frame_is_compared_with_the_model_frames_nearest_it_in_the_clip() {
+        // Thirty frames; the first fifteen fit their points worse (0.57 px, the rest 0.14 px),
+        // as a stretch with fewer or farther points does. The two ends, frames 0 and 29, are
+        // new, both 0.85 px (0.6 px along (1, -1) in all from the scene's 0.1).
+        let mut m = crate::pipeline::chunked::merge::tests::scene(30);
+        for id in 1..=15 {
+            shift_observations(&mut m, id, 0.3);
+        }
+        shift_observations(&mut m, 1, 0.2);
+        shift_observations(&mut m, 30, 0.5);
+        let new = |ids: &[u32]| -> HashSet<String> {
+            m.images.values().filter(|im| !ids.contains(&im.id)).map(|im| im.name.clone()).collect()
+        };
+        let before = new(&[1, 30]);
+        let e = image_errors(&m);
+        assert!((e[&2] - 0.566).abs() < 0.01 && (e[&20] - 0.141).abs() < 0.01 && (e[&1] - 0.849).abs() < 0.01);
+        let at = positions(&m);
+        // Against its neighbours (0.57 px) frame 0 is 1.5x and stays; frame 29, 6x, goes.
+        assert_eq!(poorly_fitting(&m, &before, &at), vec![30]);
+        // Against every old frame (median 0.35 px) frame 0 would be 2.4x and go as well.
+        assert_eq!(poorly_fitting(&m, &before, &HashMap::new()), vec![1, 30]);
+    }
+
+    #[test]
+    fn a_poor_new_frame_between_two_that_fit_stays() {
+        // Frame 20 new and 6x its neighbours' error, with frames 19 and 21 in the model.
+        let mut m = crate::pipeline::chunked::merge::tests::scene(30);
+        shift_observations(&mut m, 21, 0.5);
+        let before: HashSet<String> = m.images.values().filter(|im| im.id != 21).map(|im| im.name.clone()).collect();
+        let m0 = m.clone();
+        let at = positions(&m0);
+        assert!(poorly_fitting(&m, &before, &at).is_empty());
+        // With frame 21 new and as poor, neither of the two is held by two that fit.
+        shift_observations(&mut m, 22, 0.5);
+        let before: HashSet<String> =
+            m.images.values().filter(|im| ![21, 22].contains(&im.id)).map(|im| im.name.clone()).collect();
+        assert_eq!(poorly_fitting(&m, &before, &at), vec![21, 22]);
+        // A gap beside it (frame 21 in no model) leaves it unheld too.
+        let mut m2 = m.clone();
+        shift_observations(&mut m2, 22, -0.5);
+        m2.images.remove(&22);
+        let before: HashSet<String> = m2.images.values().filter(|im| im.id != 21).map(|im| im.name.clone()).collect();
+        assert_eq!(poorly_fitting(&m2, &before, &at), vec![21]);
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //! the workspace manifest records it, so that Slurm array tasks mapping different windows of
 //! one workspace at the same time never write the same file.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -1054,6 +1054,9 @@ pub async fn merge_and_adjust(
         model::write_model_bin(merged, &src).map_err(|e| stage_err(e.to_string()))?;
         srcs.push(src);
     }
+    // The frames each model had before the leftover step.
+    let merged_names: Vec<HashSet<String>> =
+        models.iter().map(|m| m.images.values().map(|im| im.name.clone()).collect()).collect();
     if leftovers_run {
         // Pass 1: each leftover frame into its nearest model; pass 2: what that left, into the
         // nearest other model. Both before any final adjustment, so neither moves a window's pose.
@@ -1080,7 +1083,9 @@ pub async fn merge_and_adjust(
         .zip(srcs)
         .enumerate()
         .map(|(index, (model, src))| {
-            let job = AdjustJob { index, model, src, dst: out.join(index.to_string()) };
+            let leftovers: HashSet<String> =
+                model.images.values().map(|im| im.name.clone()).filter(|n| !merged_names[index].contains(n)).collect();
+            let job = AdjustJob { index, model, src, dst: out.join(index.to_string()), leftovers };
             let (stage, cancel) = (stage.clone(), cancel.clone());
             async move { super::adjust::adjust(&stage, job, threads, max_err, cancel).await }
         })
@@ -1116,6 +1121,7 @@ async fn register_leftovers(
             src: srcs[k].clone(),
             candidates: c.clone(),
             dir: staging.join(format!("leftovers{suffix}")).join(k.to_string()),
+            judge_error: !stage.chunk.final_ba,
         };
         let dst = staging.join(format!("extended{suffix}")).join(k.to_string());
         let (stage, cancel) = (stage.clone(), cancel.clone());
