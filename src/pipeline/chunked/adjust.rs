@@ -5,7 +5,7 @@
 //! 1,920-frame bench clip the 24 merged models took 41–50 s one after another, most of them
 //! too small (under COLMAP's 50,000 residuals) for its solver to use a second thread.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashSet;
 use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
@@ -144,8 +144,7 @@ pub fn remove_poor_leftovers(
     }
     let own: HashSet<String> =
         adjusted.images.values().map(|im| im.name.clone()).filter(|n| !leftovers.contains(n)).collect();
-    let frame_of: HashMap<&str, usize> = names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
-    let poor = leftovers::poorly_fitting(adjusted, &own, &frame_of);
+    let poor = leftovers::poorly_fitting(adjusted, &own, &super::stage::frame_positions(names));
     let mut out: Vec<String> = poor.iter().map(|id| adjusted.images[id].name.clone()).collect();
     out.sort();
     super::continuity::remove_images(adjusted, &poor);

@@ -333,23 +333,20 @@ pub fn poorly_fitting(model: &Reconstruction, before: &HashSet<String>, frame_of
     }
     let mut placed: Vec<(usize, f64)> = old.iter().filter_map(|&(f, e)| Some((f?, e))).collect();
     placed.sort_by_key(|&(f, _)| f);
-    let mut out: Vec<u32> = model
+    // (id, its error, its neighbours' median) of each new frame above the ratio.
+    let mut poor: Vec<(u32, f64, f64)> = model
         .images
         .values()
         .filter(|im| !before.contains(&im.name))
-        .filter(|im| {
-            let Some(&e) = errors.get(&im.id) else { return false };
+        .filter_map(|im| {
+            let e = *errors.get(&im.id)?;
             let mut near = match frame_of.get(im.name.as_str()) {
                 Some(&f) if !placed.is_empty() => nearest_errors(&placed, f, LOCAL_REFERENCE_FRAMES),
                 _ => old.iter().map(|&(_, e)| e).collect(),
             };
-            let poor = crate::geometry::robust::median_in_place(&mut near).filter(|&m| e > MAX_ERROR_RATIO * m);
-            if let Some(m) = poor {
-                tracing::info!("chunks: {} fits the model's points at {e:.2} px, its neighbours at {m:.2} px", im.name);
-            }
-            poor.is_some()
+            let m = crate::geometry::robust::median_in_place(&mut near)?;
+            (e > MAX_ERROR_RATIO * m).then_some((im.id, e, m))
         })
-        .map(|im| im.id)
         .collect();
     // A poor frame between two that fit (the clip's frames just before and after it, both in
     // the model, old or new) stays: the ratio is for a stretch placed wrong at a model's end,
@@ -358,15 +355,25 @@ pub fn poorly_fitting(model: &Reconstruction, before: &HashSet<String>, frame_of
     let fitting: HashSet<usize> = model
         .images
         .values()
-        .filter(|im| !out.contains(&im.id))
+        .filter(|im| !poor.iter().any(|&(id, _, _)| id == im.id))
         .filter_map(|im| frame_of.get(im.name.as_str()).copied())
         .collect();
-    out.retain(|id| {
+    poor.retain(|&(id, _, _)| {
         let held = frame_of
-            .get(model.images[id].name.as_str())
+            .get(model.images[&id].name.as_str())
             .is_some_and(|&f| f > 0 && fitting.contains(&(f - 1)) && fitting.contains(&(f + 1)));
         !held
     });
+    let mut out: Vec<u32> = poor
+        .iter()
+        .map(|&(id, e, m)| {
+            tracing::info!(
+                "chunks: {} fits the model's points at {e:.2} px, its neighbours at {m:.2} px",
+                model.images[&id].name
+            );
+            id
+        })
+        .collect();
     out.sort_unstable();
     out
 }

@@ -199,7 +199,7 @@ impl ChunkedStage {
 
     /// Each frame file name's place in the clip's order.
     pub fn frame_of(&self) -> HashMap<&str, usize> {
-        self.names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect()
+        frame_positions(&self.names)
     }
 
     pub fn windows(&self) -> Vec<Window> {
@@ -1145,6 +1145,12 @@ async fn register_leftovers(
         reports.push(r);
     }
     Ok(reports)
+}
+
+/// Each of `names`' position in the clip, by name (what [`ChunkedStage::frame_of`] gives, for
+/// code that holds the names without the stage).
+pub fn frame_positions(names: &[String]) -> HashMap<&str, usize> {
+    names.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect()
 }
 
 /// The whole chunked mapper stage: windows, merge, adjustment, into `out` (the mapper's
