@@ -126,9 +126,11 @@ pub struct ReconstructArgs {
     /// COLMAP executable.
     #[arg(long, default_value = "colmap")]
     pub colmap: PathBuf,
-    /// Who runs the stages: `colmap` (the binary, 3.8 on Debian 12) or `pycolmap` (COLMAP 4.x's
+    /// Who runs the stages: `auto` (pycolmap where its Python imports pycolmap >= 4.0 and the run
+    /// needs nothing only the binary has, else the binary; report.json says which and why),
+    /// `colmap` (the binary: 3.8 on Debian 12, the method's COLMAP) or `pycolmap` (COLMAP 4.x's
     /// Python package; profile options are translated to its names, see docs/engines.md).
-    #[arg(long, value_enum, default_value_t = crate::engine::Engine::Colmap)]
+    #[arg(long, value_enum, default_value_t = crate::engine::Engine::Auto)]
     pub engine: crate::engine::Engine,
     /// pycolmap's Python interpreter (default: $VQ3D_PYCOLMAP_PYTHON, else
     /// /opt/vq3d-colmap/pycolmap-venv/bin/python as docker/install-deps.sh makes it).
@@ -273,7 +275,7 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     for (stage, name, value) in &opts.extra_options {
         flag("colmap-option", format!("{stage}:{name}={value}").into());
     }
-    if opts.engine != crate::engine::Engine::Colmap {
+    if opts.engine != crate::engine::Engine::Auto {
         flag("engine", opts.engine.name().into());
     }
     if let Some(p) = &opts.pycolmap_python {

@@ -20,6 +20,7 @@ pub mod ground_truth;
 pub mod manifest;
 pub mod options;
 pub mod plan;
+pub mod pycolmap_plan;
 mod record;
 pub mod report;
 mod run;

@@ -14,6 +14,15 @@
 #       one global bundle adjustment of MODEL with the incremental mapper's global schedule
 #       (what `mapping.*` sets: intrinsics refined, iterations, tolerances, threads), written to
 #       DIR: chunked mapping's final adjustment of a merged model.
+#   python driver.py --stage register --database_path DB --input_path MODEL --output_path DIR
+#       [--mapping.* ...]
+#       COLMAP's `image_registrator`: every image of DB that MODEL does not hold is registered
+#       into it by PnP against its points (no triangulation, no adjustment: no pose of MODEL
+#       moves), the result written to DIR.
+#   python driver.py --stage triangulate --database_path DB --image_path DIR --input_path MODEL
+#       --output_path OUT [--mapping.* ...]
+#       COLMAP's `point_triangulator` with its defaults (existing points kept, poses and
+#       intrinsics held): new points from DB's matches between MODEL's posed images.
 #
 # `--image_list_path` in the mapping stage maps only the frames it lists (pycolmap's
 # `image_names`): a chunked window.
@@ -193,6 +202,46 @@ def bundle_adjust(pycolmap, plain, mapping):
     rec.write(out)
 
 
+def register_images(pycolmap, plain, mapping):
+    """COLMAP's `image_registrator` (see the header): the mapper begun on the input model, each
+    image it does not pose registered once, in id order, as the CLI does."""
+    db_path, src, out = need(plain, "database_path"), need(plain, "input_path"), need(plain, "output_path")
+    rec = pycolmap.Reconstruction(src)
+    db = pycolmap.Database.open(db_path)
+    cache_options = pycolmap.DatabaseCacheOptions()
+    cache_options.min_num_matches = mapping.min_num_matches
+    cache_options.ignore_watermarks = mapping.ignore_watermarks
+    cache = pycolmap.DatabaseCache.create(db, cache_options)
+    mapper = pycolmap.IncrementalMapper(cache)
+    mapper.begin_reconstruction(rec)
+    options = mapping.get_mapper()
+    tried = added = 0
+    for image_id in sorted(rec.images):
+        if rec.images[image_id].has_pose:
+            continue
+        tried += 1
+        print(f"Registering image #{image_id} (num_reg_frames={rec.num_reg_frames()})", flush=True)
+        if mapper.register_next_image(options, image_id):
+            added += 1
+    mapper.end_reconstruction(False)
+    db.close()
+    print(f"vq3d-pycolmap: registered {added} of {tried} image(s) into the model", flush=True)
+    os.makedirs(out, exist_ok=True)
+    rec.write(out)
+
+
+def triangulate(pycolmap, plain, mapping):
+    """COLMAP's `point_triangulator` with its defaults (see the header)."""
+    db_path, src, out = need(plain, "database_path"), need(plain, "input_path"), need(plain, "output_path")
+    rec = pycolmap.Reconstruction(src)
+    before = rec.num_points3D()
+    os.makedirs(out, exist_ok=True)
+    rec = pycolmap.triangulate_points(rec, db_path, need(plain, "image_path"), out, clear_points=False,
+                                      options=mapping, refine_intrinsics=False)
+    print(f"vq3d-pycolmap: {before} -> {rec.num_points3D()} points", flush=True)
+    rec.write(out)
+
+
 def need(plain, key):
     if key not in plain:
         fail(f"--{key} is required for --stage {plain.get('stage')}")
@@ -220,6 +269,10 @@ def main():
     print(f"vq3d-pycolmap: pycolmap {pycolmap.__version__}, stage {stage}", flush=True)
     if stage == "bundle_adjust":
         bundle_adjust(pycolmap, plain, objs["mapping"])
+        return
+    if stage in ("register", "triangulate"):
+        (register_images if stage == "register" else triangulate)(pycolmap, plain, objs["mapping"])
+        settle_database(need(plain, "database_path"))
         return
     db = need(plain, "database_path")
     if stage == "features":
@@ -289,7 +342,7 @@ def main():
 
                 shutil.rmtree(os.path.join(out, name))
     else:
-        fail(f"--stage {stage!r}: one of probe, features, matching, mapping, bundle_adjust")
+        fail(f"--stage {stage!r}: one of probe, features, matching, mapping, register, triangulate, bundle_adjust")
     settle_database(db)
 
 

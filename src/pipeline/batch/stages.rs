@@ -72,7 +72,7 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
                 ClipInput::Images(d) => a.extend([os("--images"), os(d)]),
             }
             a.extend([os("--workspace"), os(ws), os("--profile"), os(&c.profile)]);
-            if c.engine != crate::engine::Engine::Colmap {
+            if c.engine != crate::engine::Engine::Auto {
                 a.extend([os("--engine"), os(c.engine.name())]);
             }
             a.extend([os("--threads"), os(ctx.threads.to_string())]);

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use super::stage::{ChunkedStage, WindowEngine, stage_err};
+use super::stage::{ChunkedStage, stage_err};
 use super::{leftovers, merge};
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::set_option;
@@ -60,26 +60,19 @@ pub async fn adjust(
 ) -> Result<BundleAdjustmentReport, ReconstructError> {
     let AdjustJob { index: k, model: m, src, dst, leftovers } = job;
     std::fs::create_dir_all(&dst).map_err(ws_err(&dst))?;
-    let mut options = match stage.engine {
-        WindowEngine::Colmap => stage.ba_options.clone(),
-        // pycolmap adjusts with the mapper's global schedule, from the mapper's options.
-        WindowEngine::Pycolmap { .. } => {
-            let mut o: Vec<(String, String)> = stage
-                .mapper_options
-                .iter()
-                .filter(|(k, _)| !crate::colmap::options_version::DRIVER_ARGS.contains(&k.as_str()))
-                .cloned()
-                .collect();
-            set_option(&mut o, "Mapper.num_threads", threads.to_string());
-            o
-        }
-    };
+    // The mapper's `Mapper.*` options and `bundle_adjuster`'s: the CLI runs the latter, pycolmap
+    // adjusts with the mapper's global schedule, the latter moved onto it ([`crate::engine::Op::Adjust`]).
+    let mut options: Vec<(String, String)> =
+        stage.mapper_options.iter().filter(|(k, _)| k.starts_with("Mapper.")).cloned().collect();
+    if stage.engine.caps().adjust_threads {
+        set_option(&mut options, "Mapper.num_threads", threads.to_string());
+    }
+    options.extend(stage.ba_options.iter().cloned());
     set_option(&mut options, "input_path", src.display().to_string());
     set_option(&mut options, "output_path", dst.display().to_string());
     let cmd = stage.command(
         format!("bundle_adjuster_{k}"),
-        "bundle_adjuster",
-        "bundle_adjust",
+        crate::engine::Op::Adjust,
         options,
         ProgressKind::None,
         m.images.len() as u64,

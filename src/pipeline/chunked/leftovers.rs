@@ -31,7 +31,8 @@ use serde::{Deserialize, Serialize};
 use super::stage::ChunkedStage;
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::{get_option, set_option};
-use crate::colmap::runner::{self, ProgressKind, RunnerError, StageCommand};
+use crate::colmap::runner::{self, ProgressKind, RunnerError};
+use crate::engine::Op;
 use crate::pipeline::reconstruct::ReconstructError;
 use crate::process::Cancel;
 
@@ -234,7 +235,7 @@ pub async fn register(
         set_option(&mut o, "input_path", current.display().to_string());
         set_option(&mut o, "output_path", reg.display().to_string());
         let name = format!("{tag}_round{round}_register");
-        if let Err(e) = run(stage, &name, "image_registrator", o, &logs, cancel).await? {
+        if let Err(e) = run(stage, &name, Op::RegisterImages, o, &logs, cancel).await? {
             report.error = Some(e);
             break;
         }
@@ -251,7 +252,7 @@ pub async fn register(
         set_option(&mut o, "input_path", reg.display().to_string());
         set_option(&mut o, "output_path", tri.display().to_string());
         let name = format!("{tag}_round{round}_triangulate");
-        match run(stage, &name, "point_triangulator", o, &logs, cancel).await? {
+        match run(stage, &name, Op::Triangulate, o, &logs, cancel).await? {
             Ok(()) => {
                 current = tri;
                 model = model::read_model(&current).map_err(|e| err(format!("point_triangulator output: {e}")))?;
@@ -409,19 +410,13 @@ fn nearest_errors(old: &[(usize, f64)], f: usize, k: usize) -> Vec<f64> {
 pub(crate) async fn run(
     stage: &ChunkedStage,
     name: &str,
-    command: &str,
+    op: Op,
     options: Vec<(String, String)>,
     logs: &Path,
     cancel: &mut Cancel,
 ) -> Result<Result<(), String>, ReconstructError> {
-    let cmd = StageCommand {
-        stage: name.to_string(),
-        command: command.to_string(),
-        options,
-        extra_args: Vec::new(),
-        progress: ProgressKind::None,
-        total_images: 0,
-    };
+    let command = op.colmap_command();
+    let cmd = stage.command(name.to_string(), op, options, ProgressKind::None, 0)?;
     let log = logs.join(format!("{name}.log"));
     tracing::info!("chunks: {}", crate::process::shell_join(&cmd.argv(&stage.program)));
     let bar = indicatif::ProgressBar::hidden();

@@ -3,7 +3,7 @@
 //! the clip's one database (so every window shares image ids and keypoints), and the windows'
 //! sub-models are merged natively ([`merge`]) and refined by one `colmap bundle_adjuster` per
 //! merged model. With `--engine pycolmap` each window is pycolmap's incremental mapping and the
-//! final adjustment is pycolmap's ([`stage::WindowEngine`]).
+//! final adjustment is pycolmap's ([`crate::engine::Backend`]).
 //!
 //! Why: COLMAP 3.8's incremental mapper grows about as n^1.9 in the frames of one model (its
 //! global bundle adjustments), so many small mappers and one final adjustment cost far less

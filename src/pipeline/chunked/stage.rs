@@ -1,7 +1,7 @@
 //! Running chunked mapping inside `reconstruct`: the windows' mappers (each resumable on its
 //! own, J at a time), the native merge, and one bundle adjustment per merged model, whose
 //! results land in the mapper stage's staging folder like a single mapper's. COLMAP 3.8's CLI
-//! or pycolmap's driver runs the mappers and adjustments ([`WindowEngine`]).
+//! or pycolmap's driver runs the mappers, registrations and adjustments ([`Backend`]).
 //!
 //! Workspace: `WS/chunks/windows.json` (the cut), `WS/chunks/camera.json` (the shared camera,
 //! [`super::camera`]: window 0 maps first and the others keep its camera), and per window `WS/chunks/NNN/` with
@@ -28,6 +28,7 @@ use crate::colmap::database::pair_id;
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::{get_option, set_option};
 use crate::colmap::runner::{self, ProgressKind, StageCommand};
+use crate::engine::{Backend, Op};
 use crate::pipeline::reconstruct::manifest::Fingerprint;
 use crate::pipeline::reconstruct::{ReconstructError, ws_err};
 use crate::process::Cancel;
@@ -125,23 +126,12 @@ pub struct ContinuityDrop {
     pub frames: Vec<String>,
 }
 
-/// What maps the windows and adjusts the merged models. Either way a window maps over its own
-/// copy of its frames' rows of the clip's database ([`crate::colmap::database::write_subset`],
-/// [`WINDOW_DB`]): mappers open their database for writing, so windows starting together on
-/// one file waited on its lock (COLMAP 3.8 printed `SQLite error: database is locked`), COLMAP
-/// 4 switches a database it opens to WAL mode, which needs shared memory and so breaks for
-/// array tasks of several nodes on a network filesystem, and the clip's database stays as it
-/// was.
-#[derive(Clone, Debug, Default)]
-pub enum WindowEngine {
-    /// `colmap mapper --image_list_path`, `colmap bundle_adjuster`.
-    #[default]
-    Colmap,
-    /// pycolmap's driver (`program` is its Python): `--stage mapping` with the window's frames,
-    /// and `--stage bundle_adjust`. Option lists are written in COLMAP's CLI names and
-    /// translated per command.
-    Pycolmap { pycolmap: crate::engine::pycolmap::Pycolmap, script: PathBuf },
-}
+// Whatever the backend, a window maps over its own copy of its frames' rows of the clip's
+// database ([`crate::colmap::database::write_subset`], [`WINDOW_DB`]): mappers open their
+// database for writing, so windows starting together on one file waited on its lock (COLMAP
+// 3.8 printed `SQLite error: database is locked`), COLMAP 4 switches a database it opens to WAL
+// mode, which needs shared memory and so breaks for array tasks of several nodes on a network
+// filesystem, and the clip's database stays as it was.
 
 /// A window's own database, removed once the window is mapped.
 pub const WINDOW_DB: &str = "window.db";
@@ -167,34 +157,24 @@ pub struct ChunkedStage {
     pub env: Vec<(String, String)>,
     /// Window 0's camera once it is mapped (see [`ChunkedStage::shares_camera`]).
     pub camera: Option<SharedCamera>,
-    pub engine: WindowEngine,
+    /// What runs the windows' mappers, registrations, triangulations and adjustments.
+    pub engine: Backend,
     /// The frames windows map ([`super::windows::keyframes`], from the database's two-view
     /// geometries: [`ChunkedStage::load_keyframes`]); every frame with a stride of 1.
     pub keyframes: Vec<usize>,
 }
 
 impl ChunkedStage {
-    /// The command for `options` (COLMAP CLI names): `colmap_command` for the CLI engine, the
-    /// driver's `driver_stage` (options translated to pycolmap's names) for pycolmap.
+    /// The command for `op` with `options` in COLMAP's CLI names, whatever the backend.
     pub(crate) fn command(
         &self,
         stage: String,
-        colmap_command: &str,
-        driver_stage: &str,
+        op: Op,
         options: Vec<(String, String)>,
         progress: ProgressKind,
         total_images: u64,
     ) -> Result<StageCommand, ReconstructError> {
-        let (command, options) = match &self.engine {
-            WindowEngine::Colmap => (colmap_command.to_string(), options),
-            WindowEngine::Pycolmap { pycolmap, script } => {
-                let mut all = vec![("stage".to_string(), driver_stage.to_string())];
-                all.extend(pycolmap.translate_mapping(&options).map_err(|e| stage_err(format!("{stage}: {e}")))?);
-                all.push(("mapper".into(), "incremental".into()));
-                (script.display().to_string(), all)
-            }
-        };
-        Ok(StageCommand { stage, command, options, extra_args: Vec::new(), progress, total_images })
+        self.engine.command(stage.clone(), op, options, progress, total_images).map_err(|e| stage_err(format!("{stage}: {e}")))
     }
 
     /// Each frame file name's place in the clip's order.
@@ -486,7 +466,7 @@ pub async fn map_window(
     let text: String = names.iter().map(|n| format!("{n}\n")).collect();
     crate::io_util::write_bytes_atomic(&list, text.as_bytes()).map_err(ws_err(&list))?;
 
-    // The window maps over its own copy of the database (see `WindowEngine`). A run over the
+    // The window maps over its own copy of the database (see `WINDOW_DB`). A run over the
     // other keyframes holds the window's keyframes too, for the PnP step below (the mapper
     // maps only the listed frames).
     let window_db = dir.join(WINDOW_DB);
@@ -649,7 +629,7 @@ async fn register_keyframes(
         set_option(&mut o, "input_path", sub.display().to_string());
         set_option(&mut o, "output_path", out.display().to_string());
         let tag = format!("image_registrator-{name}");
-        match super::leftovers::run(stage, &tag, "image_registrator", o, dir, cancel).await? {
+        match super::leftovers::run(stage, &tag, Op::RegisterImages, o, dir, cancel).await? {
             Ok(()) => {
                 let after = model::read_model(&out).map_err(|e| stage_err(format!("window {}: {e}", w.index)))?;
                 let old: std::collections::HashSet<&str> = before.images.values().map(|im| im.name.as_str()).collect();
@@ -757,8 +737,7 @@ async fn run_window(
     set_option(&mut options, "database_path", db.display().to_string());
     let cmd = stage.command(
         format!("chunk_{:03}", w.index),
-        "mapper",
-        "mapping",
+        Op::Map,
         options,
         ProgressKind::Registering,
         w.len() as u64,
@@ -1038,15 +1017,7 @@ pub async fn merge_and_adjust(
     );
     report.merge = Some(mreport);
     std::fs::create_dir_all(out).map_err(ws_err(out))?;
-    let leftovers_run = match stage.engine {
-        WindowEngine::Colmap => stage.chunk.register_leftovers,
-        WindowEngine::Pycolmap { .. } => {
-            if stage.chunk.register_leftovers {
-                tracing::info!("chunks: leftover frames are registered on the colmap engine only");
-            }
-            false
-        }
-    };
+    let leftovers_run = stage.chunk.register_leftovers;
     report.leftovers.clear();
     let mut srcs = Vec::with_capacity(models.len());
     for (k, merged) in models.iter().enumerate() {
@@ -1195,7 +1166,7 @@ mod tests {
             ws: ws.to_path_buf(),
             env: Vec::new(),
             camera: None,
-            engine: WindowEngine::Colmap,
+            engine: Backend::ColmapCli,
             keyframes: (0..100).collect(),
         }
     }

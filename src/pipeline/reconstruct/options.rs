@@ -135,7 +135,7 @@ impl Default for ReconstructOptions {
             chunk_step: ChunkStep::All,
             timeout: None,
             extra_options: Vec::new(),
-            engine: crate::engine::Engine::Colmap,
+            engine: crate::engine::Engine::Auto,
             pycolmap_python: None,
             colmap: PathBuf::from("colmap"),
             ffmpeg: PathBuf::from("ffmpeg"),
@@ -193,18 +193,11 @@ pub fn resolve_chunking(
         shared_camera: !opts.chunk_own_cameras && t.shared_camera.unwrap_or(d.shared_camera),
         register_leftovers: !opts.no_register_leftovers && t.register_leftovers.unwrap_or(d.register_leftovers),
     };
-    // A keyframe stride needs the leftover registration, which runs COLMAP's CLI and which
-    // --no-register-leftovers turns off. Asked for on the command line, that is refused (by
-    // `validate` or the pycolmap engine's translation); coming from the profile (`long`), the
-    // windows instead map every frame of the same stretch of the clip: the profile's frames and
-    // overlap times the stride, so that `--profile long` works on either engine.
-    let leftovers_unavailable = opts.engine == crate::engine::Engine::Pycolmap || !c.register_leftovers;
-    if opts.chunk_stride.is_none() && c.stride > 1 && leftovers_unavailable {
-        let why = if c.register_leftovers {
-            "the pycolmap engine has no leftover registration"
-        } else {
-            "--no-register-leftovers"
-        };
+    // A keyframe stride needs the leftover registration, which --no-register-leftovers turns
+    // off. Asked for on the command line, that is refused (by `validate`); coming from the
+    // profile (`long`), the windows instead map every frame of the same stretch of the clip:
+    // the profile's frames and overlap times the stride.
+    if opts.chunk_stride.is_none() && c.stride > 1 && !c.register_leftovers {
         if opts.chunk_frames.is_none() {
             c.frames *= c.stride;
         }
@@ -212,7 +205,7 @@ pub fn resolve_chunking(
             c.overlap *= c.stride;
         }
         tracing::info!(
-            "chunking: the profile's keyframe stride {} is not used ({why}); windows map every frame: {} frames overlapping by {}",
+            "chunking: the profile's keyframe stride {} is not used (--no-register-leftovers); windows map every frame: {} frames overlapping by {}",
             c.stride,
             c.frames,
             c.overlap
@@ -391,12 +384,15 @@ mod tests {
         let o = ReconstructOptions { no_register_leftovers: true, ..d.clone() };
         let c = resolve_chunking(&o, &strided).unwrap().unwrap();
         assert_eq!((c.frames, c.overlap, c.stride), (180, 45, 1));
-        let o = ReconstructOptions { engine: crate::engine::Engine::Pycolmap, chunk_frames: Some(100), ..d.clone() };
+        let o = ReconstructOptions { no_register_leftovers: true, chunk_frames: Some(100), ..d.clone() };
         let c = resolve_chunking(&o, &strided).unwrap().unwrap();
         assert_eq!((c.frames, c.overlap, c.stride), (100, 45, 1));
-        let o = ReconstructOptions { engine: crate::engine::Engine::Pycolmap, ..d.clone() };
-        let c = resolve_chunking(&o, &long).unwrap().unwrap();
-        assert_eq!((c.frames, c.overlap, c.stride), (120, 30, 1));
+        // Every engine runs the profile's keyframe windows: `long` is the same plan on both.
+        for engine in [crate::engine::Engine::Pycolmap, crate::engine::Engine::Colmap, crate::engine::Engine::Auto] {
+            let o = ReconstructOptions { engine, ..d.clone() };
+            let c = resolve_chunking(&o, &long).unwrap().unwrap();
+            assert_eq!((c.frames, c.overlap, c.stride, c.register_leftovers), (60, 15, 2, true), "{engine}");
+        }
     }
 
     #[test]

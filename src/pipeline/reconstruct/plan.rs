@@ -14,7 +14,7 @@ use crate::ego4d::intrinsics::FixedCamera;
 use crate::loops::LoopOptions;
 use crate::matching::ExactPlan;
 use crate::pipeline::chunked::ChunkOptions;
-use crate::pipeline::chunked::stage::WindowEngine;
+use crate::engine::Backend;
 use crate::pipeline::reconstruct::frames::IMAGE_LIST;
 
 /// Where everything of one workspace lives.
@@ -353,7 +353,7 @@ pub struct ChunkedPlan {
     pub ba_options: Vec<(String, String)>,
     pub windows_fingerprint: String,
     /// What maps the windows and adjusts the merged models.
-    pub engine: WindowEngine,
+    pub engine: Backend,
     /// The mapper's options in COLMAP's CLI names (see [`Chunking::cli_mapper`]); `None`: the
     /// stage's own list is in them.
     pub cli_mapper: Option<Vec<(String, String)>>,
@@ -363,7 +363,7 @@ impl ChunkedPlan {
     /// The plan of a chunked mapper stage whose plain mapper has `fingerprint`; returns it with
     /// the stage's fingerprint, which adds the cut, the merge settings and the final
     /// adjustment's options (not how many windows run at a time, which changes no result).
-    pub fn new(fingerprint: String, c: Chunking, engine: WindowEngine) -> (Self, String) {
+    pub fn new(fingerprint: String, c: Chunking, engine: Backend) -> (Self, String) {
         let mut f = Fingerprint::new("chunked");
         let o = &c.options;
         f.field(&fingerprint)
@@ -434,7 +434,7 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
             if name == "mapper"
                 && let Some(c) = chunking.take()
             {
-                let (plan, f) = ChunkedPlan::new(fingerprint, c, WindowEngine::Colmap);
+                let (plan, f) = ChunkedPlan::new(fingerprint, c, Backend::ColmapCli);
                 chunked = Some(plan);
                 fingerprint = f;
             }

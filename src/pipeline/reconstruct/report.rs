@@ -40,6 +40,10 @@ pub struct ReconstructReport {
     /// `colmap` or `pycolmap` (absent in reports written before there were two engines).
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub engine: String,
+    /// Why that engine: `--engine colmap`, or what `auto` found (`auto: pycolmap 4.2.1 imports
+    /// from …`, `auto: the colmap binary, because …`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub engine_reason: String,
     /// The detected version: `COLMAP 3.8`, or `pycolmap 4.2.1`.
     pub colmap_version: String,
     pub colmap_banner: String,

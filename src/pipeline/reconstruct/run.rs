@@ -64,10 +64,13 @@ async fn prepare(
         ),
         None => None,
     };
-    if opts.engine == crate::engine::Engine::Pycolmap {
-        let paths = Paths::new(ws, opts);
-        let (stages, py) =
-            crate::engine::pycolmap::prepare(opts, &profile, &paths, fixed_camera.as_ref(), report).await?;
+    let paths = Paths::new(ws, opts);
+    let choice = super::pycolmap_plan::choose(opts, &profile, &paths).await?;
+    report.engine = choice.engine.name().into();
+    report.engine_reason = choice.reason.clone();
+    tracing::info!("engine: {} ({})", choice.engine, choice.reason);
+    if let Some(py) = choice.pycolmap {
+        let stages = super::pycolmap_plan::prepare(&py, opts, &profile, &paths, fixed_camera.as_ref(), report)?;
         return Ok(Prepared {
             paths,
             stages,
@@ -77,18 +80,9 @@ async fn prepare(
             ground_truth,
         });
     }
-    report.engine = crate::engine::Engine::Colmap.name().into();
-    if profile.mapper_type == crate::colmap::profile::MapperKind::Global {
-        return Err(ReconstructError::Input(format!(
-            "profile {} runs the global mapper, which COLMAP's CLI has only from 4.0 (`global_mapper`); vq3d-colmap runs it through pycolmap: add --engine pycolmap",
-            profile.name
-        )));
-    }
     let mut colmap = Colmap::detect(&opts.colmap).await?;
     report.colmap_version = colmap.version.to_string();
     report.colmap_banner = colmap.version.banner.clone();
-
-    let paths = Paths::new(ws, opts);
     let mut stages = plan::stage_options(opts, &profile, colmap.version.cuda, &paths, fixed_camera.as_ref())?;
     report.matcher = Some(stages.matcher);
     let mut notes = Vec::new();
@@ -516,7 +510,8 @@ fn chunked_stage(
 fn planned_stages(prep: &Prepared, input_fp: &str, num_frames: u64) -> Result<Vec<Planned>, ReconstructError> {
     let paths = &prep.paths;
     Ok(match &prep.pycolmap {
-        Some(py) => py.stages(prep.stages.clone(), input_fp, num_frames, &paths.logs).map_err(ws_err(&paths.logs))?,
+        Some(py) => super::pycolmap_plan::stages(py, prep.stages.clone(), input_fp, num_frames, &paths.logs)
+            .map_err(ws_err(&paths.logs))?,
         None => plan::colmap_stages(&prep.program, prep.stages.clone(), input_fp, num_frames),
     })
 }
