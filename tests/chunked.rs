@@ -35,7 +35,8 @@ fn run_on_copy(
 ) -> (PathBuf, ReconstructReport) {
     let ws = tmp.join(name);
     common::copy_dir(prepared, &ws);
-    let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+    let mut a: Vec<String> =
+        vec!["reconstruct".into(), "--engine".into(), "colmap".into(), "--images".into(), images.display().to_string()];
     a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
     a.extend(["--ground-truth".into(), gt.display().to_string(), "--no-progress".into()]);
     a.extend(extra.iter().map(|s| s.to_string()));
@@ -252,7 +253,8 @@ fn a_bent_window_is_mapped_again_over_its_other_keyframes(
     }
     // The mapper stage runs again (its output gone); every window is reused.
     std::fs::remove_dir_all(ws.join("sparse")).unwrap();
-    let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+    let mut a: Vec<String> =
+        vec!["reconstruct".into(), "--engine".into(), "colmap".into(), "--images".into(), images.display().to_string()];
     a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
     a.extend(["--ground-truth".into(), gt.display().to_string(), "--no-progress".into()]);
     a.extend(["--chunk-frames", "40", "--chunk-overlap", "10", "--chunk-stride", "2"].iter().map(|s| s.to_string()));
@@ -337,7 +339,8 @@ fn leftover_frames_are_registered_into_the_merged_model(
     }
     let removed = taken.len();
     assert!(removed >= 18, "window 1 registered only {removed} of frames 90-109: no test of leftovers");
-    let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+    let mut a: Vec<String> =
+        vec!["reconstruct".into(), "--engine".into(), "colmap".into(), "--images".into(), images.display().to_string()];
     a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
     a.extend(["--ground-truth".into(), clip.join("gt/sparse/0").display().to_string(), "--no-progress".into()]);
     a.extend(CUT240.iter().chain(EXACT).map(|s| s.to_string()));
@@ -427,7 +430,13 @@ fn a_break_stays_two_models_an_interrupted_run_resumes_and_the_cluster_steps_agr
     let ws2 = tmp.path().join("interrupted");
     common::copy_dir(&prep, &ws2);
     let args = |ws: &Path| -> Vec<String> {
-        let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+        let mut a: Vec<String> = vec![
+            "reconstruct".into(),
+            "--engine".into(),
+            "colmap".into(),
+            "--images".into(),
+            images.display().to_string(),
+        ];
         a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
         a.extend(["--no-progress".into(), "--ground-truth".into(), gt.display().to_string()]);
         a.extend(common::CUT_BREAK.iter().map(|s| s.to_string()));

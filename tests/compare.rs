@@ -353,7 +353,15 @@ fn copy_dir(from: &Path, to: &Path) {
 /// `--ground-truth truth`, as JSON; every COLMAP stage must be reused.
 fn reconstruct_with_truth(clip: &Path, ws: &Path, truth: &Path) -> Result<serde_json::Value, String> {
     let images = clip.join("images");
-    let args = ["reconstruct", "--images", images.to_str().unwrap(), "--workspace", ws.to_str().unwrap()];
+    let args = [
+        "reconstruct",
+        "--engine",
+        "colmap",
+        "--images",
+        images.to_str().unwrap(),
+        "--workspace",
+        ws.to_str().unwrap(),
+    ];
     let more = ["--ground-truth", truth.to_str().unwrap(), "--no-progress", "--json"];
     let o = common::run_bin(args.iter().chain(common::CLIP60_FAST_ARGS).chain(&more));
     if !o.status.success() {

@@ -295,9 +295,10 @@ fn image_runs_demo_and_batch_on_a_mounted_folder() {
             std::fs::copy(e.path(), images.join(e.file_name())).unwrap();
         }
         manifest += &format!("[[clip]]\nid = \"d{i}\"\nimages = \"clips/d{i}\"\n");
-        // The second clip through the image's pycolmap (COLMAP 4.2.1), the second engine.
-        if i == 1 {
-            manifest += "engine = \"pycolmap\"\n";
+        // The first clip on the image's COLMAP 3.8 binary; the second on the default engine,
+        // which in the image (it carries the venv) is pycolmap 4.2.1.
+        if i == 0 {
+            manifest += "engine = \"colmap\"\n";
         }
     }
     std::fs::write(batch_host.join("clips.toml"), manifest).unwrap();
@@ -326,6 +327,10 @@ fn image_runs_demo_and_batch_on_a_mounted_folder() {
         let r: serde_json::Value =
             serde_json::from_slice(&std::fs::read(batch_host.join(format!("runs/d{i}/report.json"))).unwrap()).unwrap();
         assert_eq!(r["engine"], engine, "clip d{i}");
+        if i == 1 {
+            let why = r["engine_reason"].as_str().unwrap_or_default();
+            assert!(why.starts_with("auto: pycolmap 4.2.1"), "clip d1: engine_reason {why:?}");
+        }
     }
     for f in ["summary.csv", "summary.md"] {
         let text = std::fs::read_to_string(batch_host.join("runs").join(f)).unwrap();

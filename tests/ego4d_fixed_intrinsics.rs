@@ -191,6 +191,8 @@ fn reconstruct_with_scan_intrinsics_passes_and_keeps_exactly_those_parameters() 
     let run = |intrinsics: &std::path::Path| {
         let out = common::run_ok([
             "reconstruct".as_ref(),
+            "--engine".as_ref(),
+            "colmap".as_ref(),
             "--images".as_ref(),
             clip.join("images").as_os_str(),
             "--workspace".as_ref(),
@@ -250,6 +252,8 @@ fn missing_scan_or_resolution_fails_before_any_colmap_command() {
     let fail = |extra: &[&str]| -> String {
         let mut args: Vec<std::ffi::OsString> = vec![
             "reconstruct".into(),
+            "--engine".into(),
+            "colmap".into(),
             "--images".into(),
             images.clone().into(),
             "--workspace".into(),

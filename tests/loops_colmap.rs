@@ -68,6 +68,8 @@ fn loops_ws(clip: &Path) -> PathBuf {
         }
         common::run_ok([
             "reconstruct".as_ref(),
+            "--engine".as_ref(),
+            "colmap".as_ref(),
             "--images".as_ref(),
             clip.join("images").as_os_str(),
             "--workspace".as_ref(),

@@ -169,7 +169,8 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
         let mut plan = plan_for(&profile, vq3d_colmap::engine::Engine::Pycolmap);
         let matcher = plan.matcher;
         let cli_mapper = plan.mapper.clone();
-        vq3d_colmap::pipeline::reconstruct::pycolmap_plan::translate(&engine, &mut plan, profile.mapper_type).unwrap_or_else(|e| panic!("profile {}: {e}", profile.name));
+        vq3d_colmap::pipeline::reconstruct::pycolmap_plan::translate(&engine, &mut plan, profile.mapper_type)
+            .unwrap_or_else(|e| panic!("profile {}: {e}", profile.name));
         if let Some(c) = &plan.chunking {
             // Chunked mapping keeps the mapper's list in CLI names for its windows, and a
             // window's list (paths, threads, the shared camera's flags added) translates.
@@ -271,7 +272,9 @@ async fn every_builtin_profile_translates_to_pycolmaps_own_options() {
     );
     // An incremental-mapper option under the global mapper is refused, naming the mapper.
     let mut plan = plan_for(&Profile::load("egoloc").unwrap(), vq3d_colmap::engine::Engine::Pycolmap);
-    let e = vq3d_colmap::pipeline::reconstruct::pycolmap_plan::translate(&engine, &mut plan, MapperKind::Global).unwrap_err().to_string();
+    let e = vq3d_colmap::pipeline::reconstruct::pycolmap_plan::translate(&engine, &mut plan, MapperKind::Global)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("`Mapper.ba_global_") && e.contains("global mapper"), "{e}");
     // A bad value is refused before anything runs, with the type pycolmap expects.
     let e = options_version::to_pycolmap(

@@ -24,6 +24,8 @@ fn misspelled_option_fails_in_under_a_second_before_any_stage() {
     let t0 = Instant::now();
     let out = common::run_bin([
         "reconstruct".as_ref(),
+        "--engine".as_ref(),
+        "colmap".as_ref(),
         "--images".as_ref(),
         images.as_os_str(),
         "--workspace".as_ref(),
@@ -78,6 +80,8 @@ fn bad_ground_truth_fails_before_any_stage() {
     {
         let out = common::run_bin([
             "reconstruct".as_ref(),
+            "--engine".as_ref(),
+            "colmap".as_ref(),
             "--images".as_ref(),
             images.as_os_str(),
             "--workspace".as_ref(),

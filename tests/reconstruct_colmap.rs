@@ -155,6 +155,8 @@ fn second_run_reuses_every_stage_and_runs_no_colmap_stage() {
     let (wrapper, calls) = colmap_wrapper(tmp.path());
     let mut args: Vec<std::ffi::OsString> = vec![
         "reconstruct".into(),
+        "--engine".into(),
+        "colmap".into(),
         "--images".into(),
         clip.join("images").into(),
         "--workspace".into(),
@@ -213,6 +215,8 @@ fn sigint_during_mapper_kills_colmap_and_rerun_matches_uninterrupted() {
 
     let mut args: Vec<std::ffi::OsString> = vec![
         "reconstruct".into(),
+        "--engine".into(),
+        "colmap".into(),
         "--images".into(),
         clip.join("images").into(),
         "--workspace".into(),
@@ -303,6 +307,8 @@ fn video_frames_then_timeout_kills_the_stage_and_leaves_no_database() {
     let slow = slow_colmap_wrapper(tmp.path(), 301);
     let out = common::run_bin([
         "reconstruct".as_ref(),
+        "--engine".as_ref(),
+        "colmap".as_ref(),
         "--colmap".as_ref(),
         slow.as_os_str(),
         "--video".as_ref(),

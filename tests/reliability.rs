@@ -19,7 +19,8 @@ fn tiny_clip() -> PathBuf {
 }
 
 fn reconstruct_args(images: &Path, ws: &Path) -> Vec<std::ffi::OsString> {
-    let mut a: Vec<std::ffi::OsString> = vec!["reconstruct".into(), "--images".into(), images.into()];
+    let mut a: Vec<std::ffi::OsString> =
+        vec!["reconstruct".into(), "--engine".into(), "colmap".into(), "--images".into(), images.into()];
     a.extend(["--workspace".into(), ws.into()]);
     a.extend(["--profile", "fast", "--camera-model", "PINHOLE", "--threads", "1", "--no-progress"].map(Into::into));
     a
@@ -333,6 +334,8 @@ fn hostile_inputs_are_specific_errors_with_nothing_committed() {
     let rec = |v: &Path| -> Vec<std::ffi::OsString> {
         vec![
             "reconstruct".into(),
+            "--engine".into(),
+            "colmap".into(),
             "--video".into(),
             o(v),
             "--workspace".into(),

@@ -276,6 +276,9 @@ async fn reconstruct_clip(
         profile: "egoloc".into(),
         camera_model: Some(cam["model"].as_str().unwrap_or("PINHOLE").to_string()),
         camera_params: (!params.is_empty()).then_some(params),
+        // The loop-pairs row reuses this workspace's database for COLMAP 3.8's loop stage, so
+        // both rows then run on the binary; without it the default engine (`auto`) runs.
+        engine: if opts.loop_pairs > 0 { crate::engine::Engine::Colmap } else { crate::engine::Engine::Auto },
         ..Default::default()
     };
     if opts.quick {

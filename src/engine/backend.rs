@@ -77,10 +77,16 @@ pub enum Need {
 impl Need {
     fn what(self) -> &'static str {
         match self {
-            Need::LoopPairs => "loop pairs (--loop-pairs, or the profile's `loop_pairs`), verified by COLMAP's CLI `matches_importer`",
+            Need::LoopPairs => {
+                "loop pairs (--loop-pairs, or the profile's `loop_pairs`), verified by COLMAP's CLI `matches_importer`"
+            }
             Need::VocabTree => "--vocab-tree (COLMAP 3.8's FLANN vocabulary trees; COLMAP 4 reads faiss ones)",
-            Need::ExactMatching => "exact matching (--exact-matching, or the profile's `exact_matching`), verified by COLMAP's CLI `matches_importer`",
-            Need::GlobalMapper => "the global mapper (the profile's `mapper_type = \"global\"`), which vq3d-colmap runs through pycolmap",
+            Need::ExactMatching => {
+                "exact matching (--exact-matching, or the profile's `exact_matching`), verified by COLMAP's CLI `matches_importer`"
+            }
+            Need::GlobalMapper => {
+                "the global mapper (the profile's `mapper_type = \"global\"`), which vq3d-colmap runs through pycolmap"
+            }
         }
     }
 }
@@ -98,9 +104,10 @@ impl Caps {
     /// The first of `needs` this backend lacks, as the one message every refusal uses.
     pub fn refuse(&self, engine: &str, needs: &[Need]) -> Option<String> {
         let other = if engine == "pycolmap" { "colmap" } else { "pycolmap" };
-        needs.iter().find(|n| !self.has(**n)).map(|n| {
-            format!("--engine {engine} cannot run {}: drop it, or use --engine {other} (or auto)", n.what())
-        })
+        needs
+            .iter()
+            .find(|n| !self.has(**n))
+            .map(|n| format!("--engine {engine} cannot run {}: drop it, or use --engine {other} (or auto)", n.what()))
     }
 }
 

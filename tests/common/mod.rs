@@ -133,6 +133,8 @@ pub fn reconstructed(key: &str, images_dir: &Path, extra_args: &[&str]) -> PathB
     cached(key, |dir| {
         let mut all: Vec<std::ffi::OsString> = vec![
             "reconstruct".into(),
+            "--engine".into(),
+            "colmap".into(),
             "--images".into(),
             images_dir.as_os_str().to_owned(),
             "--workspace".into(),
@@ -254,7 +256,13 @@ pub fn copy_dir(from: &Path, to: &Path) {
 /// A chunked workspace whose database is ready (`--chunk-prepare`), made once per run.
 pub fn prepared(key: &str, images: &Path, cut: &[&str]) -> PathBuf {
     cached(key, |dir| {
-        let mut a: Vec<String> = vec!["reconstruct".into(), "--images".into(), images.display().to_string()];
+        let mut a: Vec<String> = vec![
+            "reconstruct".into(),
+            "--engine".into(),
+            "colmap".into(),
+            "--images".into(),
+            images.display().to_string(),
+        ];
         a.extend(["--workspace".into(), dir.display().to_string(), "--profile".into(), "fast".into()]);
         a.extend(cut.iter().map(|s| s.to_string()));
         a.extend(["--chunk-prepare".into(), "--no-progress".into()]);

@@ -97,7 +97,7 @@ pub struct ClipFields {
     pub video: Option<PathBuf>,
     pub images: Option<PathBuf>,
     pub profile: Option<String>,
-    /// `reconstruct --engine`: `colmap` (default) or `pycolmap`.
+    /// `reconstruct --engine`: `auto` (default), `colmap` or `pycolmap`.
     pub engine: Option<crate::engine::Engine>,
     pub camera_model: Option<String>,
     pub camera_params: Option<CameraParams>,

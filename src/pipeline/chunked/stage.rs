@@ -174,7 +174,9 @@ impl ChunkedStage {
         progress: ProgressKind,
         total_images: u64,
     ) -> Result<StageCommand, ReconstructError> {
-        self.engine.command(stage.clone(), op, options, progress, total_images).map_err(|e| stage_err(format!("{stage}: {e}")))
+        self.engine
+            .command(stage.clone(), op, options, progress, total_images)
+            .map_err(|e| stage_err(format!("{stage}: {e}")))
     }
 
     /// Each frame file name's place in the clip's order.
@@ -735,13 +737,8 @@ async fn run_window(
     set_option(&mut options, "output_path", out.display().to_string());
     set_option(&mut options, "image_list_path", list.display().to_string());
     set_option(&mut options, "database_path", db.display().to_string());
-    let cmd = stage.command(
-        format!("chunk_{:03}", w.index),
-        Op::Map,
-        options,
-        ProgressKind::Registering,
-        w.len() as u64,
-    )?;
+    let cmd =
+        stage.command(format!("chunk_{:03}", w.index), Op::Map, options, ProgressKind::Registering, w.len() as u64)?;
     tracing::info!(
         "chunks: window {} (frames {}..{}) {}",
         w.index,

@@ -11,10 +11,10 @@ use super::{DATABASE, ReconstructError, SPARSE, STAGING};
 use crate::colmap::profile::{Matcher, Profile, get_option, set_option};
 use crate::colmap::runner::{ProgressKind, StageCommand};
 use crate::ego4d::intrinsics::FixedCamera;
+use crate::engine::Backend;
 use crate::loops::LoopOptions;
 use crate::matching::ExactPlan;
 use crate::pipeline::chunked::ChunkOptions;
-use crate::engine::Backend;
 use crate::pipeline::reconstruct::frames::IMAGE_LIST;
 
 /// Where everything of one workspace lives.

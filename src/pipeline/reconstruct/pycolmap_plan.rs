@@ -44,8 +44,9 @@ fn needs(opts: &ReconstructOptions, profile: &Profile, stages: &StageOptions) ->
 }
 
 /// Resolves `opts.engine` before the workspace is touched: `auto` takes pycolmap when its
-/// interpreter imports pycolmap >= 4.0 and the run needs nothing only the binary has, else the
-/// binary; an explicit engine is kept and checked against what the run needs.
+/// interpreter imports pycolmap >= 4.0, the run needs nothing only the binary has and no
+/// `--colmap PATH` names a binary; else the binary. An explicit engine is kept and checked
+/// against what the run needs.
 pub async fn choose(opts: &ReconstructOptions, profile: &Profile, paths: &Paths) -> Result<Choice, ReconstructError> {
     // The needs do not depend on CUDA or the engine: a plan in CLI names tells them.
     let stages = plan::stage_options(opts, profile, false, paths, None)?;
@@ -69,6 +70,10 @@ pub async fn choose(opts: &ReconstructOptions, profile: &Profile, paths: &Paths)
             let colmap = |reason: String| Choice { engine: Engine::Colmap, pycolmap: None, reason };
             if let Some(m) = PYCOLMAP_CAPS.refuse("pycolmap", &needs) {
                 return Ok(colmap(format!("auto: the colmap binary, because {m}")));
+            }
+            // A binary named on the command line is a choice of the binary.
+            if opts.colmap != Path::new("colmap") {
+                return Ok(colmap(format!("auto: the colmap binary named by --colmap {}", opts.colmap.display())));
             }
             match Pycolmap::detect(&python).await {
                 Ok(py) if py.major_version().is_some_and(|v| v >= 4) => {
