@@ -13,7 +13,7 @@
 //! Order: every size's clip and database first, then the chunked rows of every size back to
 //! back (`VQ3D_BENCH_REPEAT=R` times, round after round: default 1), then the baselines size by
 //! size. Why: the growth target is the ratio of two chunked rows, and the same work has run a
-//! fifth slower on this machine an hour later (session 21), so they run minutes apart, not
+//! fifth slower on this machine an hour later (`VQ3D_BENCH_REPEAT=2`), so they run minutes apart, not
 //! with an 18-minute single mapper between them.
 //!
 //! Each row: wall seconds of mapping, registered fraction, sub-models, centre RMSE after a
@@ -22,7 +22,7 @@
 //! repeats: of each row's median run, and round by round).
 //! A single mapper longer than `VQ3D_BENCH_SINGLE_LIMIT_S` (default 7200) is stopped and
 //! reported as a lower bound. `VQ3D_BENCH_SKIP` (e.g. `hier-default@1920,single@1920`) leaves
-//! rows out, for a session without the hours the largest size takes. Prints `uptime` before
+//! rows out, for a run without the hours the largest size takes. Prints `uptime` before
 //! and after. `VQ3D_BENCH_VARIANTS` adds chunked rows with more mapper options in the windows
 //! (`name:Mapper.opt=value;…`, comma-separated; rows `chunked-name`; `register_leftovers=false`
 //! turns leftover registration off, e.g. `noleft:register_leftovers=false`; `stride=2` maps
@@ -302,7 +302,7 @@ async fn main() {
     );
     // `VQ3D_BENCH_REPEAT=R`: each chunked row runs R times. Growth is the ratio of two chunked
     // rows, and on this machine the same work has run up to a fifth slower an hour later
-    // (session 21: 2.04× and 2.37× on the same code and databases), so the chunked rows of
+    // (2.04× and 2.37× on the same code and databases), so the chunked rows of
     // every size run back to back, before the baselines, round after round; each summary uses
     // a row's median run (of an even count, the slower middle one).
     let repeat: usize = std::env::var("VQ3D_BENCH_REPEAT").ok().and_then(|v| v.parse().ok()).unwrap_or(1).max(1);

@@ -45,7 +45,7 @@ fn demo_quick_more_poses_answer_more_queries() {
         row(name);
     }
     // COLMAP 3.8 makes one to three sub-models of the three rooms on these machines (the last
-    // landed build too: 2 here, 1 in a CI check, 3 in earlier sessions): how many rooms start
+    // landed build too: 2 here, 1 in a CI check, 3 in earlier runs): how many rooms start
     // a model varies run to run. What must hold is that COLMAP's registered sub-models pose
     // more frames than the baseline does.
     let registered = results["registered_submodels"].as_u64().unwrap();

@@ -145,7 +145,7 @@ pub fn reconstructed(key: &str, images_dir: &Path, extra_args: &[&str]) -> PathB
 }
 
 /// With exact matching: the same database on every run. COLMAP 3.8's own CPU matcher differs
-/// from run to run, and one CI run (session 22) drew a database on which the mapper bent this
+/// from run to run, and one CI run (commit 2a478b4) drew a database on which the mapper bent this
 /// clip to 3.2% of the path (197 mm, the same twice when mapped again), where the exact
 /// matcher's database gives 11 mm (0.19%).
 pub const CLIP60_FAST_ARGS: &[&str] = &["--profile", "fast", "--exact-matching"];

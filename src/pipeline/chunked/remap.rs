@@ -22,7 +22,7 @@
 //! window, each followed by a merge):
 //! 1. over its keyframes each moved one frame on (`WS/chunks/NNN-other-keyframes/`), at a
 //!    keyframe window's cost. Why: the bend is the draw of the frames, not the stretch. On the
-//!    bench databases (session 22, the same mapper and camera) four of the five bent keyframe
+//!    bench databases (`cargo bench --bench chunked`, seed 12; same mapper, camera) four of the five bent keyframe
 //!    runs came out straight that way: 300 → 23 mm (960 frames, window 5), 479 → 7 mm and
 //!    386 → 9 mm (1,920 frames, windows 3 and 16), in 4–12 s of one core, where their
 //!    every-frame runs took 15–23 s; window 9 at 1,920 frames stayed bent (1,096 → 1,078 mm),
@@ -133,7 +133,7 @@ pub const MAX_RELATIVE_REPROJ_ERROR: f64 = 1.25;
 /// [`MIN_AGREEING_SHARE`] of them names its piece only where that piece's mean reprojection
 /// error is also at least this factor of the median piece's. Why: the edge's inlier threshold
 /// is a share of the first piece's spread, so two small straight pieces can agree on few
-/// frames. On the 1,920-frame bench database (session 21) two such edges, 5/1 – 6/1 (6 of 12)
+/// frames. On the 1,920-frame database of `--bench chunked` (seed 12) two such edges, 5/1 – 6/1 (6 of 12)
 /// and 17/1 – 18/1 (9 of 13), joined pieces 2–8 mm from the truth, and the named pieces were at
 /// 0.99× and 1.10× the median (the healthy pieces of that database reach 1.11×); their two
 /// every-frame remaps cost 46 s of one core and came out no better (1.5–15.4 mm). The least bent
@@ -144,11 +144,11 @@ pub const MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR: f64 = 1.15;
 /// A refused edge (fewer than half its shared frames agreed) names its piece only where that
 /// piece's mean reprojection error is at least this factor of the median piece's. Why: two
 /// straight pieces can disagree on shared frames that sit at both their ends. On the
-/// 1,920-frame bench database (session 22) the two sub-models of window 12, 7.7 and 6.5 mm from
+/// 1,920-frame database of `--bench chunked` (seed 12) the two sub-models of window 12, 7.7 and 6.5 mm from
 /// the truth, shared 7 frames at their ends, of which 2 agreed; their errors were 1.001× and
 /// 1.000× the median, and the every-frame remap the higher one named cost 34 s of one core. The
-/// bent pieces named by refused edges so far were at 1.16× (960 frames, sessions 21 and 22, on
-/// two databases: 300 mm from the truth) and 1.73×.
+/// bent pieces named by refused edges so far were at 1.16× (960 frames, two databases of that
+/// bench: 300 mm from the truth) and 1.73×.
 pub const MIN_REFUSED_EDGE_RELATIVE_REPROJ_ERROR: f64 = 1.05;
 
 /// Iterations of each global adjustment in an every-frame run at most (the mapper's
@@ -164,7 +164,7 @@ pub const EVERY_FRAME_BA_ITERATIONS: usize = 10;
 
 /// A run over the other keyframes replaces the keyframe run when it registers at least this
 /// share of the frames that one did (of its own frames, as many). Why not all: on the
-/// 1,920-frame bench database (session 22) window 3's run over the other keyframes registered 53
+/// 1,920-frame database of `--bench chunked` (seed 12) window 3's run over the other keyframes registered 53
 /// frames in two straight sub-models (7 and 4 mm from the truth) where its keyframe run had 54,
 /// one of its pieces 479 mm off; kept only with as many, the window went on to an every-frame
 /// run (20 s of one core). A frame it misses can still come in through the leftover step, and a
@@ -379,7 +379,7 @@ mod tests {
         let w = suspect_windows(&report, &errors);
         assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 10, 17, 18]);
         // A refused edge whose worse side fits its observations about as well as the median
-        // piece names nothing (the 1,920-frame bench's window 12, session 22: 1.001×).
+        // piece names nothing (the 1,920-frame bench's window 12, seed 12: 1.001×).
         let errors = [err("5/0", 60, 0.317), err("6/0", 60, 0.257), err("9/1.0", 30, 0.27), err("10/0", 30, 0.28)];
         let w = suspect_windows(&report, &errors);
         assert_eq!(w.keys().copied().collect::<Vec<_>>(), vec![5, 17, 18], "{w:?}");
@@ -400,7 +400,7 @@ mod tests {
 
     #[test]
     fn a_joined_edge_names_its_piece_only_when_that_piece_fits_worse_than_the_median() {
-        // The 1,920-frame bench's two joined edges between straight pieces (session 21), and one
+        // The 1,920-frame bench's two joined edges between straight pieces (seed 12), and one
         // refused edge: refused needs no support from the error.
         let report = MergeReport {
             edges: vec![

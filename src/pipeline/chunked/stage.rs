@@ -617,7 +617,7 @@ pub async fn map_window(
 /// over the window's database, which holds them; no triangulation, and no pose the mapper found
 /// moves), each sub-model replaced by its extended copy. Why: the other keyframes are frames
 /// the neighbouring windows did not map, so without this the run would share no frame with
-/// them and join nothing in the merge (seen on the 960-frame bench database, session 22: one
+/// them and join nothing in the merge (seen on the 960-frame database of `cargo bench --bench chunked`, seed 12: one
 /// model more). Returns the keyframes registered (a frame in two sub-models counted once); a
 /// failed command leaves that sub-model as the mapper left it.
 async fn register_keyframes(
