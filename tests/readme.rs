@@ -72,11 +72,18 @@ fn quick_start_is_what_ci_runs() {
     assert_eq!(test_cmds.len(), 1, "the test quick start is one command");
     let ci = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(".ci/run")).unwrap();
     let ci_cmds: Vec<&str> = ci.lines().map(str::trim).filter(|l| !l.starts_with('#')).collect();
-    // After installing, the README's test command is, verbatim, a line of .ci/run.
+    // After installing, the README's test command is, verbatim, a line of .ci/run. It requires
+    // nothing a bare clone lacks (tests needing the fixtures or COLMAP skip with a notice);
+    // .ci/run exports the VQ3D_REQUIRE_* variables itself, before that line, so that in CI they fail.
     let readme_test = &test_cmds[0];
     let tail = readme_test.rsplit("&&").next().unwrap().trim();
-    assert!(tail.contains("VQ3D_REQUIRE_COLMAP=1") && tail.contains("VQ3D_REQUIRE_FIXTURES=1"), "{tail}");
-    assert!(ci_cmds.contains(&tail), ".ci/run must run the README's test command `{tail}`");
+    assert!(!tail.contains("VQ3D_REQUIRE"), "the README's test command must pass on a bare clone: {tail}");
+    let run = ci_cmds.iter().position(|l| *l == tail);
+    assert!(run.is_some(), ".ci/run must run the README's test command `{tail}`");
+    for var in ["VQ3D_REQUIRE_COLMAP=1", "VQ3D_REQUIRE_FIXTURES=1"] {
+        let export = ci_cmds.iter().position(|l| l.starts_with("export ") && l.split_whitespace().any(|w| w == var));
+        assert!(export.is_some_and(|e| e < run.unwrap()), ".ci/run must `export {var}` before `{tail}`");
+    }
     assert!(readme_test.contains("docker/install-deps.sh"), "the test quick start must install what the tests need");
 }
 
