@@ -74,7 +74,8 @@ fn long_options(text: &str) -> BTreeSet<String> {
     let mut out = BTreeSet::new();
     let mut i = 0;
     while i + 2 < b.len() {
-        let starts = b[i] == b'-' && b[i + 1] == b'-' && (i == 0 || !(b[i - 1] == b'-' || b[i - 1].is_ascii_alphanumeric()));
+        let starts =
+            b[i] == b'-' && b[i + 1] == b'-' && (i == 0 || !(b[i - 1] == b'-' || b[i - 1].is_ascii_alphanumeric()));
         if starts && b[i + 2].is_ascii_lowercase() {
             let mut j = i + 2;
             while j < b.len() && (b[j].is_ascii_lowercase() || b[j].is_ascii_digit() || b[j] == b'-') {
@@ -200,7 +201,11 @@ fn every_synopsis_matches_the_help_of_its_subcommand() {
         }
     }
     for sub in synopses.keys() {
-        if Command::new(env!("CARGO_BIN_EXE_vq3d-colmap")).args([sub.as_str(), "--help"]).output().is_ok_and(|o| !o.status.success()) {
+        if Command::new(env!("CARGO_BIN_EXE_vq3d-colmap"))
+            .args([sub.as_str(), "--help"])
+            .output()
+            .is_ok_and(|o| !o.status.success())
+        {
             problems.push(format!("docs/ has a synopsis for `vq3d-colmap {sub}`, which is not a subcommand"));
         }
     }
@@ -247,8 +252,14 @@ fn readme_is_a_page_and_reconstruct_md_a_reference() {
         .collect();
     assert!(long.is_empty(), "README.md paragraphs over 150 words: {long:?}");
     let reconstruct = read("docs/reconstruct.md").lines().count();
-    assert!(reconstruct <= 500, "docs/reconstruct.md has {reconstruct} lines (at most 500: dated runs go to docs/benchmarks/history.md)");
-    assert!(root().join("docs/benchmarks/history.md").is_file(), "the measurement log docs/benchmarks/history.md is missing");
+    assert!(
+        reconstruct <= 500,
+        "docs/reconstruct.md has {reconstruct} lines (at most 500: dated runs go to docs/benchmarks/history.md)"
+    );
+    assert!(
+        root().join("docs/benchmarks/history.md").is_file(),
+        "the measurement log docs/benchmarks/history.md is missing"
+    );
 }
 
 /// The banned word and its plural, spelled so that this file does not contain them.
@@ -287,7 +298,11 @@ fn no_round_of_work_is_cited_outside_the_history() {
 
 #[test]
 fn paragraph_counting_sees_tables_lists_and_code_apart() {
-    let text = "one two three\nfour\n\n| a | b |\n|---|---|\n- five six\n- seven\n```\nnot counted at all\n```\neight\n";
+    let text =
+        "one two three\nfour\n\n| a | b |\n|---|---|\n- five six\n- seven\n```\nnot counted at all\n```\neight\n";
     assert_eq!(paragraphs(text), vec![(1, 4), (4, 5), (5, 1), (6, 3), (7, 2), (11, 1)]);
-    assert_eq!(long_options("[--chunk-frames N [--no-final-ba]] --x ---y a--b"), ["--chunk-frames", "--no-final-ba", "--x"].map(String::from).into());
+    assert_eq!(
+        long_options("[--chunk-frames N [--no-final-ba]] --x ---y a--b"),
+        ["--chunk-frames", "--no-final-ba", "--x"].map(String::from).into()
+    );
 }
