@@ -129,10 +129,10 @@ fn subcommands() -> Vec<String> {
                 break;
             }
             let indent = line.len() - line.trim_start().len();
-            if indent <= 4 {
-                if let Some(name) = line.split_whitespace().next().filter(|n| *n != "help") {
-                    out.push(name.to_string());
-                }
+            if indent <= 4
+                && let Some(name) = line.split_whitespace().next().filter(|n| *n != "help")
+            {
+                out.push(name.to_string());
             }
         }
     }
@@ -161,8 +161,7 @@ fn synopses() -> BTreeMap<String, Vec<(String, BTreeSet<String>)>> {
                     finish(cur.take());
                     let sub = rest.split_whitespace().next().unwrap_or("").to_string();
                     cur = Some((sub, rest.to_string()));
-                } else if line.starts_with(char::is_whitespace) && cur.is_some() {
-                    let c = cur.as_mut().unwrap();
+                } else if let Some(c) = cur.as_mut().filter(|_| line.starts_with(char::is_whitespace)) {
                     c.1.push('\n');
                     c.1.push_str(line);
                 } else if !line.trim().is_empty() {
