@@ -288,9 +288,6 @@ async fn main() {
     let long = long_profile.chunking.clone().unwrap();
     let (cf, co, cp) = (long.frames.unwrap(), long.overlap.unwrap(), long.parallel.unwrap());
     let cs = long.stride.unwrap_or(1);
-    // The pycolmap engine has no leftover registration, so `long` maps every frame there: its
-    // windows cover the same stretch of the clip (as `resolve_chunking` does for the profile).
-    let (cf, co, cs) = if pycolmap { (cf * cs, co * cs, 1) } else { (cf, co, cs) };
     println!(
         "chunked mapping bench, engine {}{}; load before: {}",
         engine.name(),

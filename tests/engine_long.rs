@@ -21,15 +21,15 @@ fn report(ws: &Path) -> Value {
     serde_json::from_slice(&std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))).unwrap()
 }
 
-/// `reconstruct --profile long` over the canonical 60-frame clip in windows of 12 keyframes
-/// (24 frames) sharing 3, so that the clip has several windows and leftovers.
+/// `reconstruct --profile long` over the canonical 60-frame clip in windows of 14 keyframes
+/// (28 frames) sharing 5, so that the clip has several windows and leftovers.
 fn long_run(ws: &Path, extra: &[&str]) -> (Value, String) {
     let clip = common::clip60();
     let images = clip.join("images").display().to_string();
     let gt = clip.join("gt/poses.json").display().to_string();
     let ws_s = ws.display().to_string();
     let mut a: Vec<&str> = vec!["reconstruct", "--images", &images, "--workspace", &ws_s, "--profile", "long"];
-    a.extend(["--chunk-frames", "12", "--chunk-overlap", "3", "--ground-truth", &gt, "--no-progress"]);
+    a.extend(["--chunk-frames", "14", "--chunk-overlap", "5", "--ground-truth", &gt, "--no-progress"]);
     a.extend(extra);
     let out = common::run_bin(&a);
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
@@ -57,11 +57,11 @@ fn check_long(r: &Value, engine: &str) {
     let registered: u64 = leftovers.iter().map(|l| l["registered"].as_u64().unwrap()).sum();
     assert!(registered >= 20, "{engine}: only {registered} leftover frames registered: {leftovers:#?}");
     assert!(leftovers.iter().all(|l| l["error"].is_null()), "{engine}: a leftover command failed: {leftovers:#?}");
-    let models = r["model"]["submodels"].as_array().map_or(0, Vec::len);
+    let models = r["model"]["sub_models"].as_array().map_or(0, Vec::len);
     assert_eq!(c["final_ba"].as_array().unwrap().len(), models, "{engine}: one final adjustment per merged model");
-    let frac = r["model"]["registered_fraction"].as_f64().unwrap();
+    let frac = r["model"]["fraction_posed"].as_f64().unwrap();
     assert!(frac >= 0.95, "{engine}: registered fraction {frac}");
-    let rmse = r["ground_truth"]["rmse_fraction_of_path"].as_f64().unwrap();
+    let rmse = r["ground_truth"]["centre_rmse_fraction_of_path"].as_f64().unwrap();
     assert!(rmse <= 0.005, "{engine}: centre RMSE {:.3}% of the path", rmse * 100.0);
 }
 
@@ -96,9 +96,9 @@ fn long_is_one_algorithm_on_both_engines_and_auto_picks_the_engine() {
         check_long(r, e);
         eprintln!(
             "{e}: {} of 60 registered in {} model(s), centre RMSE {:.3}% of the path, {} pieces merged, mapper {:.1} s",
-            r["model"]["registered"],
-            r["model"]["submodels"].as_array().map_or(0, Vec::len),
-            r["ground_truth"]["rmse_fraction_of_path"].as_f64().unwrap() * 100.0,
+            r["model"]["registered_total"],
+            r["model"]["sub_models"].as_array().map_or(0, Vec::len),
+            r["ground_truth"]["centre_rmse_fraction_of_path"].as_f64().unwrap() * 100.0,
             r["chunked"]["merge"]["pieces"],
             r["chunked"]["wall_s"].as_f64().unwrap_or(0.0)
         );

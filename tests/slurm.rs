@@ -264,7 +264,8 @@ fn chunked_on_slurm(cluster: &Cluster) {
     let work = tempfile::Builder::new().prefix("vq3d-slurm-chunked-").tempdir().unwrap();
     let args = |ws: &Path| -> Vec<String> {
         // The prepared workspace is the binary's (tests/common): the cluster's windows too.
-        let mut a: Vec<String> = vec!["--engine".into(), "colmap".into(), "--images".into(), images.display().to_string()];
+        let mut a: Vec<String> =
+            vec!["--engine".into(), "colmap".into(), "--images".into(), images.display().to_string()];
         a.extend(["--workspace".into(), ws.display().to_string(), "--profile".into(), "fast".into()]);
         a.extend(common::CUT_BREAK_WINDOWS.iter().map(|s| s.to_string()));
         a
