@@ -1,7 +1,7 @@
 //! End-to-end benchmark of a long clip, images to merged models (`cargo bench --bench
 //! long_clip`), with the real COLMAP 3.8 binary and the real pycolmap 4.2.1. For each size in
-//! `VQ3D_BENCH_FRAMES` (default `960,2400`) a synthetic clip (`synth --seed 40+k`, k the size's
-//! place in the list; `VQ3D_BENCH_WIDTH`, default 320, height ¾ of it) and three rows, each
+//! `VQ3D_BENCH_FRAMES` (default `960,2400`) a synthetic clip (`synth --seed 40 --frames N`;
+//! `VQ3D_BENCH_WIDTH`, default 320, height ¾ of it) and three rows, each
 //! from the images in a fresh workspace:
 //! - `long-auto`: `reconstruct --profile long` with no `--engine` (auto: pycolmap here);
 //! - `long-colmap`: the same with `--engine colmap` (COLMAP 3.8, the method's binary);
@@ -242,9 +242,9 @@ fn main() {
         .unwrap_or_default();
     println!("long-clip bench, {width}x{height}, commit {commit}; load before: {}", load());
     let mut rows: Vec<Row> = Vec::new();
-    for (k, &n) in sizes.iter().enumerate() {
+    for &n in &sizes {
         let clip = root.join(format!("clip-{n}-{width}"));
-        let seed = 40 + k;
+        let seed = 40;
         if !clip.join("gt/poses.json").exists() {
             let st = Command::new(BIN)
                 .args(["synth", "--out"])

@@ -24,6 +24,9 @@ use std::path::{Path, PathBuf};
 use crate::colmap::options_version::{self, MapperKind, OptionError, PycolmapListing, StageKind};
 use crate::process;
 
+/// An option list: (name, value) pairs.
+pub type Options = Vec<(String, String)>;
+
 /// The driver script, as built into the binary.
 pub const DRIVER: &str = include_str!("driver.py");
 /// Its file name in `WS/logs/`.
@@ -105,7 +108,7 @@ impl Pycolmap {
         kind: StageKind,
         sequential: bool,
         mapper: MapperKind,
-    ) -> Result<(Vec<(String, String)>, Vec<String>), PycolmapError> {
+    ) -> Result<(Options, Vec<String>), PycolmapError> {
         let mut out = Vec::with_capacity(list.len() + 1);
         let mut notes = Vec::new();
         for (k, v) in list {

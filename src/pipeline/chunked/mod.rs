@@ -22,10 +22,12 @@ pub mod camera;
 pub mod continuity;
 pub mod leftovers;
 pub mod merge;
+pub mod merge_step;
 pub mod queue;
 pub mod remap;
 pub mod scale;
 pub mod stage;
+pub mod window_map;
 pub mod windows;
 
 pub use windows::{ChunkOptions, WINDOW_INIT_MIN_TRI_ANGLE_DEG, Window, windows};
