@@ -211,6 +211,20 @@ pub(super) fn check_for_write(rec: &Reconstruction, dir: &Path, ext: &str) -> Re
 }
 
 impl Reconstruction {
+    /// After images were removed: in COLMAP ≥ 3.12's layout, each frame loses the data of
+    /// images no longer in the model, and a frame left without an image is removed (a frame
+    /// naming a missing image is an invalid model that neither COLMAP nor this tool writes).
+    /// Returns the frames removed.
+    pub fn drop_frames_of_removed_images(&mut self) -> usize {
+        let images = &self.images;
+        for f in self.frames.values_mut() {
+            f.data_ids.retain(|d| d.sensor.kind != SensorType::Camera || images.contains_key(&(d.id as u32)));
+        }
+        let before = self.frames.len();
+        self.frames.retain(|_, f| f.image_ids().next().is_some());
+        before - self.frames.len()
+    }
+
     /// This model in `layout`. To COLMAP ≥ 3.12's: a 3.8 model gets what COLMAP gives it on
     /// reading (rig `c` with camera `c` as reference sensor for each camera, frame `i` of that
     /// rig with image `i` and its pose for each image). To 3.8's: rigs and frames are dropped,

@@ -65,6 +65,8 @@ pub fn remove_images(model: &mut Reconstruction, ids: &[u32]) -> usize {
             }
         }
     }
+    // A model read in COLMAP >= 3.12's layout (pycolmap's) also lists the images in frames.
+    model.drop_frames_of_removed_images();
     let short: Vec<u64> = model.points3d.iter().filter(|(_, p)| p.track.len() < 2).map(|(k, _)| *k).collect();
     for k in &short {
         let p = model.points3d.remove(k).expect("listed above");
@@ -148,6 +150,26 @@ mod tests {
             m.images.remove(&id);
         }
         assert!(jumping_frames(&m, &order(&names), 2).is_empty());
+    }
+
+    #[test]
+    fn removing_images_of_a_4x_layout_model_removes_their_frames() {
+        // pycolmap's models come in COLMAP >= 3.12's layout: every image is in a frame, and a
+        // model whose frame names a removed image cannot be written.
+        let (mut m, _) = walk(8, 0.1, &[]);
+        let model = crate::colmap::camera_models::CameraModel::Pinhole;
+        let camera =
+            crate::colmap::model::Camera { id: 1, model, width: 64, height: 48, params: vec![50.0, 50.0, 32.0, 24.0] };
+        m.cameras.insert(1, camera);
+        let mut m = m.to_layout(crate::colmap::model::ModelLayout::Colmap312);
+        assert_eq!(m.frames.len(), 8);
+        remove_images(&mut m, &[3, 6]);
+        assert_eq!(m.frames.len(), 6);
+        assert!(m.frames.values().all(|f| f.image_ids().all(|i| m.images.contains_key(&i))));
+        let dir = tempfile::tempdir().unwrap();
+        crate::colmap::model::write_model_bin(&m, dir.path()).unwrap();
+        let back = crate::colmap::model::read_model(dir.path()).unwrap();
+        assert_eq!(back.images.len(), 6);
     }
 
     #[test]
