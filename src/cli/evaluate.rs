@@ -53,6 +53,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
     let ev = metrics::evaluate(&file, args.convention)
         .with_context(|| format!("scoring {} ({} convention)", args.results.display(), args.convention))?;
     let row = ev.scores.table_row(&args.name);
+    let reasons = metrics::reasons_per_clip(&file);
     if args.json {
         let mut v = serde_json::to_value(&ev)?;
         v["table_row"] = row.into();
@@ -62,6 +63,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
                 .into_iter()
                 .map(|(clip, s)| {
                     let mut o = serde_json::to_value(s).unwrap_or_default();
+                    o["unanswered_reasons"] = serde_json::to_value(reasons.get(&clip)).unwrap_or_default();
                     o["clip_uid"] = clip.into();
                     o
                 })
@@ -79,6 +81,16 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
             for (clip, s) in ev.per_clip() {
                 let r = s.table_row(&clip);
                 println!("{r} {} |", s.total);
+            }
+            let any = reasons.values().any(|m| !m.is_empty());
+            if any {
+                println!("\nwithout a full answer, by reason (localize_reasons):\n| clip | reason | queries |");
+                println!("|---|---|---|");
+                for (clip, m) in &reasons {
+                    for (code, n) in m {
+                        println!("| {clip} | {code} | {n} |");
+                    }
+                }
             }
         }
     }

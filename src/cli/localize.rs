@@ -66,6 +66,10 @@ pub struct MoreArgs {
     /// Use every pose, not only those that passed the producer's filter (`good` flag).
     #[arg(long)]
     pub all_poses: bool,
+    /// Do not answer in a query frame whose pose `register --fill-gaps` interpolated (such a
+    /// query then has no query-frame pose, reason `query_frame_interpolated_excluded`).
+    #[arg(long)]
+    pub no_interpolated: bool,
     /// Minimum angle between two track rays for `--depth-source triangulate` (degrees).
     #[arg(long, default_value_t = 2.0)]
     pub min_ray_angle_deg: f64,
@@ -144,6 +148,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         depth_source: args.depth_source,
         good_only: !args.more.all_poses,
         min_ray_angle_deg: args.more.min_ray_angle_deg,
+        use_interpolated: !args.more.no_interpolated,
     };
     let summary = localize_annotations(&mut file, &tracks, join.as_ref(), &opts, |clip, scan| {
         let poses = match read_poses(&args.poses, clip) {
@@ -191,6 +196,12 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         }
         for (why, n) in &summary.unanswered {
             println!("  unanswered, {why}: {n}");
+        }
+        if summary.with_interpolated_query_pose > 0 {
+            println!("  query-frame pose interpolated: {}", summary.with_interpolated_query_pose);
+        }
+        for (code, n) in &summary.reasons {
+            println!("  without a full answer, {code}: {n}");
         }
         println!("wrote {}", args.out.display());
     }

@@ -42,6 +42,11 @@ pub struct Args {
     /// RANSAC seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Interpolate a pose for the frames of every gap of at most N unposed frames between two
+    /// posed frames of the same sub-model (or of the reference); `--fill-gaps` alone: N = 8
+    /// (docs/register.md). Marked `source: "interpolated"` in the outputs.
+    #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = register::gaps::DEFAULT_FILL_GAPS_ARG)]
+    pub fill_gaps: Option<usize>,
     /// Print registration.json to stdout instead of the summary table.
     #[arg(long)]
     pub json: bool,
@@ -69,6 +74,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         prefer: args.prefer,
         num_frames: args.num_frames,
         seed: args.seed,
+        fill_gaps: args.fill_gaps.unwrap_or(0),
     };
     let reg = register::register(&models, &reference, &frames, &opts)?;
     let clip = args.clip_uid.clone().or_else(|| reference.clip_uid.clone()).unwrap_or_else(|| "clip".into());

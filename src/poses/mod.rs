@@ -10,6 +10,7 @@ pub mod formats;
 pub mod frame_map;
 mod source;
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -17,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::Rigid3;
 
 pub use formats::PoseFormat;
-pub use formats::npy::{NPY_GOOD, NPY_POSES, npy_bytes};
+pub use formats::npy::{NPY_GOOD, NPY_INTERPOLATED, NPY_POSES, npy_bytes};
 pub use frame_map::{FrameIndex, frame_index_from_name};
 pub use source::{PoseRecord, PoseSource, ReadOptions};
 
@@ -44,15 +45,51 @@ pub struct FramePose {
     pub source: String,
 }
 
+/// The `source` of a pose that `register --fill-gaps` interpolated between two real poses.
+pub const INTERPOLATED: &str = "interpolated";
+
+/// Why a frame of a registration has no pose (`poses.json`'s `unposed`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Unposed {
+    /// No registered sub-model holds the frame (COLMAP did not register its image) and no gap
+    /// filling was asked for.
+    Unregistered,
+    /// The frame is an image of a sub-model that could not be registered.
+    SubmodelUnregistered,
+    /// Gap filling was on, but the frame lies in a gap longer than its limit, at either end of
+    /// the clip, across a sub-model boundary or at a scale break.
+    OutsideGaps,
+}
+
 /// Poses indexed by video frame; `None` where a frame has no pose at all.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PoseTable {
     pub frames: Vec<Option<FramePose>>,
+    /// Frames whose pose is [`INTERPOLATED`] → the length (in frames) of the gap they filled.
+    pub interpolated_gap: BTreeMap<usize, usize>,
+    /// Why a frame has no pose, where the producer said (a registration does).
+    pub unposed: BTreeMap<usize, Unposed>,
 }
 
 impl PoseTable {
     pub fn with_len(n: usize) -> Self {
-        Self { frames: vec![None; n] }
+        Self { frames: vec![None; n], ..Default::default() }
+    }
+
+    /// The length of the gap an interpolated pose of `frame` filled (`None` for a real pose).
+    pub fn gap_of(&self, frame: usize) -> Option<usize> {
+        self.get(frame).filter(|p| p.source == INTERPOLATED)?;
+        Some(self.interpolated_gap.get(&frame).copied().unwrap_or(0))
+    }
+
+    /// Whether `frame`'s pose was interpolated.
+    pub fn is_interpolated(&self, frame: usize) -> bool {
+        self.get(frame).is_some_and(|p| p.source == INTERPOLATED)
+    }
+
+    pub fn num_interpolated(&self) -> usize {
+        self.frames.iter().flatten().filter(|p| p.source == INTERPOLATED).count()
     }
 
     pub fn len(&self) -> usize {
@@ -72,11 +109,14 @@ impl PoseTable {
         self.get(frame).filter(|p| p.good || !good_only).map(|p| &p.cam_from_world)
     }
 
+    /// Poses `frame` (a real pose: any gap length or unposed reason of the frame is dropped).
     pub fn set(&mut self, frame: usize, pose: FramePose) {
         if frame >= self.frames.len() {
             self.frames.resize(frame + 1, None);
         }
         self.frames[frame] = Some(pose);
+        self.interpolated_gap.remove(&frame);
+        self.unposed.remove(&frame);
     }
 
     pub fn num_posed(&self, good_only: bool) -> usize {
@@ -86,7 +126,15 @@ impl PoseTable {
     /// Reads any pose file [`PoseSource`] reads as a per-frame table (`clip` picks a clip from
     /// a multi-clip authors' JSON). Every record needs a rotation and a frame index, and a
     /// `sparse/` folder must hold a single sub-model (one world frame).
+    /// The per-frame formats (npy pair, ours, the authors' JSON) are read as tables directly,
+    /// keeping what they say about interpolated and unposed frames.
     pub fn read_any(path: &Path, clip: Option<&str>) -> Result<Self, PoseError> {
+        match PoseFormat::detect(path)? {
+            PoseFormat::Npy => return Self::read_npy(path),
+            PoseFormat::PosesJson => return Self::read_json(path),
+            PoseFormat::EgolocJson => return formats::egoloc::read(path, clip).map(|(t, _)| t),
+            _ => {}
+        }
         let opts = ReadOptions { clip: clip.map(str::to_string), ..Default::default() };
         PoseSource::read(path, &opts)?.into_table()
     }

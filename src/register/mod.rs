@@ -13,8 +13,13 @@
 //!
 //! A sub-model is left unregistered (and reported with the reason) when it has fewer than three
 //! common frames, fewer than three inliers, or degenerate (collinear) common centres.
+//!
+//! With [`RegisterOptions::fill_gaps`], short gaps between posed frames of one sub-model (or of
+//! the reference) are filled by interpolation ([`gaps`]); every frame left without a pose
+//! records why ([`crate::poses::Unposed`]).
 
 mod estimate;
+pub mod gaps;
 
 pub mod reference;
 
@@ -76,6 +81,8 @@ pub struct RegisterOptions {
     pub num_frames: Option<usize>,
     /// RANSAC seed.
     pub seed: u64,
+    /// Interpolate gaps of at most this many unposed frames ([`gaps`]); 0: none.
+    pub fill_gaps: usize,
 }
 
 impl Default for RegisterOptions {
@@ -88,6 +95,7 @@ impl Default for RegisterOptions {
             prefer: Prefer::Reference,
             num_frames: None,
             seed: 0,
+            fill_gaps: 0,
         }
     }
 }
@@ -183,6 +191,11 @@ pub struct Registration {
     pub frames_from_reference: usize,
     pub frames_from_colmap: usize,
     pub frames_posed: usize,
+    /// Frames posed by interpolation (included in `frames_posed`).
+    pub frames_interpolated: usize,
+    /// What gap filling did (absent without `fill_gaps`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gaps: Option<gaps::GapReport>,
     /// Model images whose name gives no video frame (kept in the registered models only).
     pub images_without_frame: usize,
     /// Frames that more than one registered sub-model poses (the first one wins).
@@ -380,11 +393,22 @@ pub fn register(
     }
     let mut from_colmap = vec![false; n];
     let mut several = 0;
+    // The run each posed frame belongs to (for gap filling), and the images of unregistered
+    // sub-models (for the reason a frame has no pose).
+    let mut segment: Vec<Option<gaps::Segment>> =
+        from_ref.iter().map(|&r| r.then_some(gaps::Segment::Reference)).collect();
+    let mut in_unregistered = vec![false; n];
     for (res, (_, rec)) in submodels.iter_mut().zip(models) {
-        let (true, Some(s)) = (res.registered, res.world_from_model) else { continue };
+        let (true, Some(s)) = (res.registered, res.world_from_model) else {
+            rec.images.values().filter_map(|im| frames.frame_of(&im.name)).for_each(|f| in_unregistered[f] = true);
+            continue;
+        };
         let source = format!("submodel:{}", res.index);
         for im in rec.images.values() {
             let Some(f) = frames.frame_of(&im.name) else { continue };
+            if segment[f].is_none_or(|s| s == gaps::Segment::Reference) && !from_colmap[f] {
+                segment[f] = Some(gaps::Segment::Submodel(res.index));
+            }
             if from_colmap[f] {
                 several += 1;
                 continue;
@@ -405,6 +429,8 @@ pub fn register(
             res.frames_posed += 1;
         }
     }
+    let gap_report = (opts.fill_gaps > 0).then(|| gaps::fill_gaps(&mut poses, &segment, opts.fill_gaps));
+    gaps::mark_unposed(&mut poses, &in_unregistered, gap_report.is_some());
     let frames_from_reference = from_ref.iter().filter(|x| **x).count();
     let frames_from_colmap = from_colmap.iter().filter(|x| **x).count();
     let num_registered = submodels.iter().filter(|s| s.registered).count();
@@ -419,6 +445,8 @@ pub fn register(
         frames_from_reference,
         frames_from_colmap,
         frames_posed: poses.num_posed(true),
+        frames_interpolated: poses.num_interpolated(),
+        gaps: gap_report,
         images_without_frame,
         frames_in_several_submodels: several,
         num_submodels: models.len(),
@@ -544,8 +572,16 @@ pub fn summary_table(reg: &Registration) -> String {
     }
     let _ = writeln!(
         s,
-        "{} of {} frames posed ({} from the reference, {} from COLMAP)",
-        reg.frames_posed, reg.num_frames, reg.frames_from_reference, reg.frames_from_colmap
+        "{} of {} frames posed ({} from the reference, {} from COLMAP, {} interpolated)",
+        reg.frames_posed, reg.num_frames, reg.frames_from_reference, reg.frames_from_colmap, reg.frames_interpolated
     );
+    if let Some(g) = &reg.gaps {
+        let _ = writeln!(
+            s,
+            "gaps of at most {} frames: {} filled ({} frames); left: {} longer, {} across a sub-model boundary, {} at a \
+             scale break",
+            g.max_gap, g.gaps_filled, g.frames_filled, g.gaps_too_long, g.gaps_across_boundary, g.gaps_at_scale_break
+        );
+    }
     s
 }

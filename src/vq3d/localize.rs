@@ -13,7 +13,13 @@
 //! Usable track frames are those with a frame number inside the pose table, a box inside the
 //! image (Ego4D's test) and a pose (passing the quality filter unless told otherwise). `last`
 //! answers from the latest of them (the benchmark default); `mean`, `median`, `weighted` (by
-//! detection score) aggregate the per-frame answers of all of them.
+//! detection score) aggregate the per-frame answers of all of them. Track frames use real poses
+//! only; the query frame may use a pose `register --fill-gaps` interpolated (unless
+//! [`Options::use_interpolated`] is off).
+//!
+//! A query without a full answer (a world answer *and* a query-frame pose) records why in
+//! `localize_reasons` ([`Unanswered::code`], [`QueryUnposed::code`]), which `evaluate
+//! --per-clip` sums.
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
@@ -60,11 +66,71 @@ pub struct Options {
     pub good_only: bool,
     /// Triangulation needs two rays at least this far apart (degrees).
     pub min_ray_angle_deg: f64,
+    /// Query frames may use interpolated poses (`register --fill-gaps`).
+    pub use_interpolated: bool,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { frame: FrameChoice::Last, depth_source: DepthSource::Map, good_only: true, min_ray_angle_deg: 2.0 }
+        Options {
+            frame: FrameChoice::Last,
+            depth_source: DepthSource::Map,
+            good_only: true,
+            min_ray_angle_deg: 2.0,
+            use_interpolated: true,
+        }
+    }
+}
+
+/// Why a query frame has no pose to answer in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+pub enum QueryUnposed {
+    /// Neither the query set nor the VQ2D join gives a query frame.
+    NoQueryFrame,
+    /// COLMAP did not register the frame's image (and gap filling was not asked for).
+    Unregistered,
+    /// The frame is in a sub-model that `register` could not register.
+    SubmodelUnregistered,
+    /// Gap filling ran, but the frame's gap was too long, at the clip's ends, across a
+    /// sub-model boundary or at a scale break.
+    OutsideGaps,
+    /// The frame's pose is interpolated and `--no-interpolated` excludes those.
+    InterpolatedExcluded,
+    /// The frame's pose failed the producer's filter (`good` false; `--all-poses` uses it).
+    Filtered,
+    /// The pose file has no pose for the frame and does not say why.
+    Unposed,
+}
+
+impl QueryUnposed {
+    pub fn code(self) -> &'static str {
+        match self {
+            QueryUnposed::NoQueryFrame => "query_frame_missing",
+            QueryUnposed::Unregistered => "query_frame_unregistered",
+            QueryUnposed::SubmodelUnregistered => "query_frame_submodel_unregistered",
+            QueryUnposed::OutsideGaps => "query_frame_outside_gaps",
+            QueryUnposed::InterpolatedExcluded => "query_frame_interpolated_excluded",
+            QueryUnposed::Filtered => "query_frame_pose_filtered",
+            QueryUnposed::Unposed => "query_frame_unposed",
+        }
+    }
+}
+
+/// The query frame's pose, or why there is none.
+pub fn query_pose(poses: &PoseTable, query_frame: Option<i64>, opts: &Options) -> Result<Rigid3, QueryUnposed> {
+    let Some(f) = query_frame.filter(|&q| q >= 0).map(|q| q as usize) else { return Err(QueryUnposed::NoQueryFrame) };
+    match poses.get(f) {
+        Some(p) if p.source == crate::poses::INTERPOLATED && !opts.use_interpolated => {
+            Err(QueryUnposed::InterpolatedExcluded)
+        }
+        Some(p) if opts.good_only && !p.good => Err(QueryUnposed::Filtered),
+        Some(p) => Ok(p.cam_from_world),
+        None => Err(match poses.unposed.get(&f) {
+            Some(crate::poses::Unposed::Unregistered) => QueryUnposed::Unregistered,
+            Some(crate::poses::Unposed::SubmodelUnregistered) => QueryUnposed::SubmodelUnregistered,
+            Some(crate::poses::Unposed::OutsideGaps) => QueryUnposed::OutsideGaps,
+            None => QueryUnposed::Unposed,
+        }),
     }
 }
 
@@ -158,6 +224,24 @@ impl std::fmt::Display for Unanswered {
     }
 }
 
+impl Unanswered {
+    /// The short name in `localize_reasons`.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Unanswered::NoTrack => "no_track",
+            Unanswered::EmptyTrack => "empty_track",
+            Unanswered::NoPosedTrackFrame => "no_posed_track_frame",
+            Unanswered::NoDepth => "no_depth",
+            Unanswered::NoSfmPoints => "no_sfm_points",
+            Unanswered::TooFewRays => "too_few_rays",
+            Unanswered::DegenerateRays => "degenerate_rays",
+            Unanswered::BehindCamera => "behind_camera",
+            Unanswered::Unprojection => "unprojection",
+            Unanswered::NoClipInputs(_) => "clip_inputs_missing",
+        }
+    }
+}
+
 /// One answer, in the world frame of the poses.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Prediction {
@@ -186,6 +270,7 @@ fn usable_frames(ctx: &ClipContext, opts: &Options, track: &Track) -> Vec<Usable
         .bboxes
         .iter()
         .filter(|b| b.fno >= 0 && (b.fno as usize) < ctx.poses.len() && b.inside(w, h))
+        .filter(|b| !ctx.poses.is_interpolated(b.fno as usize))
         .filter_map(|b| {
             ctx.poses.pose(b.fno as usize, opts.good_only).map(|p| Usable {
                 frame: b.fno as usize,
@@ -338,7 +423,7 @@ pub fn localize_query(
         let Some((sel, d)) = first_depth else { return Ok(Err(why)) };
         (aggregate(&points, opts.frame), used, sel, Some(d))
     };
-    let query_pose = query_frame.filter(|&q| q >= 0).and_then(|q| ctx.poses.pose(q as usize, opts.good_only)).cloned();
+    let query_pose = query_pose(ctx.poses, query_frame, opts).ok();
     let query_cam = query_pose.as_ref().map(|p| p.transform_point(&world));
     Ok(Ok(Prediction {
         world,
@@ -389,15 +474,20 @@ pub struct Summary {
     pub total: usize,
     pub answered: usize,
     pub with_query_pose: usize,
+    /// Answered queries whose query-frame pose is interpolated.
+    pub with_interpolated_query_pose: usize,
     /// Unanswered queries by reason.
     pub unanswered: BTreeMap<String, usize>,
+    /// Queries without a full answer (world answer and query-frame pose) by reason code; a query
+    /// can have two (its query frame's and its track's).
+    pub reasons: BTreeMap<String, usize>,
     /// Answered queries by depth source.
     pub by_source: BTreeMap<String, usize>,
 }
 
 /// Every key `localize` writes into a query set (removed first, so that a results file
 /// localized again holds only the new answer).
-pub const PREDICTION_KEYS: [&str; 13] = [
+pub const PREDICTION_KEYS: [&str; 15] = [
     "pred_3d_vec_world",
     "mp_pred_3d_vec_world",
     "pred_3d_vec",
@@ -411,6 +501,8 @@ pub const PREDICTION_KEYS: [&str; 13] = [
     "selected_rt_bbox",
     "pred_depth_m",
     "localize_unanswered",
+    "localize_reasons",
+    "query_frame_pose_interpolated",
 ];
 
 fn matrix4_value(p: &Rigid3) -> Value {
@@ -510,25 +602,35 @@ pub fn localize_annotations(
         }
         let data = cache.get_mut(&key.clip_uid).unwrap();
         let qf = query_frame_of(key, q, join);
+        let mut reasons: Vec<&'static str> = Vec::new();
         let result = match data {
             Err(why) => Err(Unanswered::NoClipInputs(why.clone())),
             Ok(d) => {
                 let track = dataset_uid_of(key, q, join).and_then(|u| tracks.by_uid.get(&u));
                 let mut ctx =
                     ClipContext { poses: &d.poses, camera: &d.camera, depth: d.depth.as_mut(), sfm: d.sfm.as_deref() };
-                let qpose = qf.filter(|&f| f >= 0).and_then(|f| ctx.poses.pose(f as usize, opts.good_only)).cloned();
-                prepare_ground_truth(q, qpose.as_ref());
-                localize_query(&mut ctx, opts, qf, track)?
+                let qpose = query_pose(ctx.poses, qf, opts);
+                prepare_ground_truth(q, qpose.as_ref().ok());
+                if let Err(why) = qpose {
+                    reasons.push(why.code());
+                }
+                let interpolated = qpose.is_ok() && qf.is_some_and(|f| ctx.poses.is_interpolated(f as usize));
+                localize_query(&mut ctx, opts, qf, track)?.map(|p| (p, interpolated))
             }
         };
         match result {
-            Ok(p) => {
+            Ok((p, interpolated)) => {
                 summary.answered += 1;
                 summary.with_query_pose += p.query_cam.is_some() as usize;
+                if p.query_cam.is_some() && interpolated {
+                    summary.with_interpolated_query_pose += 1;
+                    q.insert("query_frame_pose_interpolated".into(), json!(true));
+                }
                 *summary.by_source.entry(p.source.name().into()).or_default() += 1;
                 write_prediction(q, &p);
             }
             Err(why) => {
+                reasons.push(why.code());
                 let reason = match &why {
                     Unanswered::NoClipInputs(_) => "clip inputs missing".to_string(),
                     w => w.to_string(),
@@ -536,6 +638,12 @@ pub fn localize_annotations(
                 *summary.unanswered.entry(reason).or_default() += 1;
                 q.insert("localize_unanswered".into(), json!(why.to_string()));
             }
+        }
+        if !reasons.is_empty() {
+            for r in &reasons {
+                *summary.reasons.entry(r.to_string()).or_default() += 1;
+            }
+            q.insert("localize_reasons".into(), json!(reasons));
         }
         Ok(())
     })?;

@@ -271,6 +271,20 @@ impl Scores {
         "| method | Succ (%) | Succ* (%) | L2 (m) | angle (rad) | QwP (%) |\n|---|---|---|---|---|---|";
 }
 
+/// The reasons `localize` recorded (`localize_reasons`) for the queries without a full answer,
+/// summed per clip (a query with two reasons counts in both).
+pub fn reasons_per_clip(file: &AnnotationFile) -> BTreeMap<String, BTreeMap<String, usize>> {
+    let mut out: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
+    for (key, q) in file.queries() {
+        let clip = out.entry(key.clip_uid.clone()).or_default();
+        let reasons = q.get("localize_reasons").and_then(serde_json::Value::as_array);
+        for r in reasons.into_iter().flatten().filter_map(serde_json::Value::as_str) {
+            *clip.entry(r.to_string()).or_default() += 1;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,5 +1,7 @@
 //! The method authors' pose JSON (Wayne-Mai/EgoLoc): `{clip_uid: {good_poses: [bool],
-//! camera_poses: [3×4 | null]}}`, one entry per clip; a zero matrix is no pose.
+//! camera_poses: [3×4 | null], interpolated_gap?: [int]}}`, one entry per clip; a zero matrix
+//! is no pose. `interpolated_gap` (ours, only when `register --fill-gaps` interpolated some
+//! poses) is per frame 0 for a real pose or none, else the length of the gap it filled.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -15,6 +17,8 @@ use crate::poses::{FramePose, PoseError, PoseTable, fmt_err, io_err};
 struct EgolocPoses {
     good_poses: Vec<bool>,
     camera_poses: Vec<Option<Vec<Vec<f64>>>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    interpolated_gap: Option<Vec<usize>>,
 }
 
 impl PoseTable {
@@ -34,7 +38,9 @@ impl PoseTable {
             }));
         }
         let mut map = BTreeMap::new();
-        map.insert(clip_uid.to_string(), EgolocPoses { good_poses, camera_poses });
+        let interpolated_gap = (self.num_interpolated() > 0)
+            .then(|| (0..self.len()).map(|f| self.gap_of(f).map_or(0, |g| g.max(1))).collect());
+        map.insert(clip_uid.to_string(), EgolocPoses { good_poses, camera_poses, interpolated_gap });
         io_util::write_json_atomic(path, &map).map_err(io_err(path))
     }
 }
@@ -68,6 +74,17 @@ pub fn read(path: &Path, clip: Option<&str>) -> Result<(PoseTable, String), Pose
         }
         table.frames[i] =
             Some(FramePose { cam_from_world: Rigid3::from_matrix3x4(&mat), good: *good, source: "egoloc-json".into() });
+    }
+    if let Some(gaps) = &entry.interpolated_gap {
+        if gaps.len() != table.len() {
+            return Err(fmt_err(path, format!("{} interpolated_gap entries for {} frames", gaps.len(), table.len())));
+        }
+        for (f, &g) in gaps.iter().enumerate() {
+            if let (true, Some(p)) = (g > 0, table.frames[f].as_mut()) {
+                p.source = crate::poses::INTERPOLATED.into();
+                table.interpolated_gap.insert(f, g);
+            }
+        }
     }
     Ok((table, uid.clone()))
 }

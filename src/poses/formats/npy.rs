@@ -1,6 +1,9 @@
 //! The Ego4D npy pair: `cameras_pnp_triangulation.npy` (N×3×4 cam_from_world, float32 or
 //! float64) and `good_pose_reprojection.npy` (N bools) beside it. A frame whose matrix is all
-//! zeros or not finite has no pose; without the mask file every pose is good.
+//! zeros or not finite has no pose; without the mask file every pose is good. A table with
+//! interpolated poses (`register --fill-gaps`) also has `interpolated_gap.npy` (N int64): 0 for
+//! a real pose or none, else the length of the gap the frame's interpolated pose filled — the
+//! separate validity flag that lets a user drop them.
 
 use std::path::{Path, PathBuf};
 
@@ -13,6 +16,8 @@ use crate::poses::{FramePose, PoseError, PoseTable, fmt_err, io_err};
 /// The Ego4D file names of the npy pair.
 pub const NPY_POSES: &str = "cameras_pnp_triangulation.npy";
 pub const NPY_GOOD: &str = "good_pose_reprojection.npy";
+/// Beside the pair when some poses are interpolated: per frame the gap length, 0 = not.
+pub const NPY_INTERPOLATED: &str = "interpolated_gap.npy";
 
 impl PoseTable {
     /// Reads the npy pair from a folder (or from the poses file, with the mask beside it).
@@ -46,6 +51,10 @@ impl PoseTable {
             table.frames[i] =
                 Some(FramePose { cam_from_world: Rigid3::from_matrix3x4(&m), good: good[i], source: "npy".into() });
         }
+        let gap_path = good_path.with_file_name(NPY_INTERPOLATED);
+        if gap_path.exists() {
+            read_gaps(&gap_path, &mut table)?;
+        }
         Ok(table)
     }
 
@@ -73,8 +82,38 @@ impl PoseTable {
         let good: Vec<bool> = self.frames.iter().map(|f| f.as_ref().is_some_and(|p| p.good)).collect();
         let gbuf = npy_bytes(&[n], good.iter().copied()).map_err(io_err(&good_path))?;
         io_util::write_bytes_atomic(&good_path, &gbuf).map_err(io_err(&good_path))?;
+        let gap_path = dir.join(NPY_INTERPOLATED);
+        if self.num_interpolated() > 0 {
+            let gaps: Vec<i64> = (0..self.len()).map(|f| self.gap_of(f).map_or(0, |g| g.max(1) as i64)).collect();
+            let buf = npy_bytes(&[n], gaps.iter().copied()).map_err(io_err(&gap_path))?;
+            io_util::write_bytes_atomic(&gap_path, &buf).map_err(io_err(&gap_path))?;
+        } else if gap_path.exists() {
+            // A flag file left by an earlier run would mark real poses as interpolated.
+            std::fs::remove_file(&gap_path).map_err(io_err(&gap_path))?;
+        }
         Ok(())
     }
+}
+
+/// Marks the frames `interpolated_gap.npy` flags (non-zero) as interpolated, with their gap.
+fn read_gaps(path: &Path, table: &mut PoseTable) -> Result<(), PoseError> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let npy = npyz::NpyFile::new(&bytes[..]).map_err(|e| fmt_err(path, format!("not an npy file: {e}")))?;
+    let n = table.len();
+    if npy.shape().iter().product::<u64>() as usize != n {
+        return Err(fmt_err(path, format!("expected {n} gap lengths, found shape {:?}", npy.shape())));
+    }
+    let gaps = npy.into_vec::<i64>().map_err(|e| fmt_err(path, format!("expected an int64 array: {e}")))?;
+    for (f, g) in gaps.into_iter().enumerate() {
+        if g <= 0 {
+            continue;
+        }
+        if let Some(p) = table.frames[f].as_mut() {
+            p.source = crate::poses::INTERPOLATED.into();
+            table.interpolated_gap.insert(f, g as usize);
+        }
+    }
+    Ok(())
 }
 
 /// An npy file in memory (the default little-endian dtype of `T`).

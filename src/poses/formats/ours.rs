@@ -1,5 +1,7 @@
 //! Our `poses.json`: `{convention: "cam_from_world", num_frames, frames: [{frame,
-//! cam_from_world, center, good, source}]}`, which also records where each pose came from.
+//! cam_from_world, center, good, source, gap?}], unposed?: [{frame, reason}]}`, which also
+//! records where each pose came from: `gap` is the length of the gap an `interpolated` pose
+//! filled, `unposed` says why a frame of a registration has no pose.
 
 use std::path::Path;
 
@@ -8,13 +10,21 @@ use serde::{Deserialize, Serialize};
 use super::{matrix_to_rows, rows_to_matrix};
 use crate::geometry::Rigid3;
 use crate::io_util;
-use crate::poses::{FramePose, PoseError, PoseTable, fmt_err, io_err};
+use crate::poses::{FramePose, INTERPOLATED, PoseError, PoseTable, Unposed, fmt_err, io_err};
 
 #[derive(Serialize, Deserialize)]
 struct PosesFile {
     convention: String,
     num_frames: usize,
     frames: Vec<JsonFrame>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    unposed: Vec<UnposedFrame>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct UnposedFrame {
+    frame: usize,
+    reason: Unposed,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -27,6 +37,8 @@ struct JsonFrame {
     good: bool,
     #[serde(default)]
     source: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    gap: Option<usize>,
 }
 
 fn yes() -> bool {
@@ -55,8 +67,17 @@ impl PoseTable {
             let mat = rows_to_matrix(&f.cam_from_world).ok_or_else(|| {
                 fmt_err(path, format!("frames[{k}]: cam_from_world must be 3×4 (or 4×4) finite numbers"))
             })?;
+            if f.source == INTERPOLATED {
+                table.interpolated_gap.insert(f.frame, f.gap.unwrap_or(0));
+            }
             table.frames[f.frame] =
                 Some(FramePose { cam_from_world: Rigid3::from_matrix3x4(&mat), good: f.good, source: f.source });
+        }
+        for (k, u) in file.unposed.into_iter().enumerate() {
+            if u.frame >= file.num_frames || table.frames[u.frame].is_some() {
+                return Err(fmt_err(path, format!("unposed[{k}]: frame {} is posed or not below num_frames", u.frame)));
+            }
+            table.unposed.insert(u.frame, u.reason);
         }
         Ok(table)
     }
@@ -73,9 +94,16 @@ impl PoseTable {
                 center: Some(p.cam_from_world.center().as_slice().to_vec()),
                 good: p.good,
                 source: p.source.clone(),
+                gap: self.gap_of(i),
             })
             .collect();
-        let file = PosesFile { convention: "cam_from_world".into(), num_frames: self.len(), frames };
+        let unposed = self
+            .unposed
+            .iter()
+            .filter(|(f, _)| self.get(**f).is_none() && **f < self.len())
+            .map(|(&frame, &reason)| UnposedFrame { frame, reason })
+            .collect();
+        let file = PosesFile { convention: "cam_from_world".into(), num_frames: self.len(), frames, unposed };
         io_util::write_json_atomic(path, &file).map_err(io_err(path))
     }
 }

@@ -1,0 +1,298 @@
+//! Poses for the frames between (`register --fill-gaps N`): a frame that no source posed gets a
+//! world pose interpolated between the nearest posed frames before and after it, when the gap
+//! between them holds at most `N` unposed frames and both ends belong to the same run of poses
+//! — one registered sub-model, or the reference. The rotation is SLERP'd and the camera centre
+//! moves linearly in time (`t = (f − a) / (b − a)`); docs/register.md has the measured error by
+//! gap length behind [`DEFAULT_FILL_GAPS`].
+//!
+//! A real pose always wins (only frames without any pose are filled). A gap is not filled
+//! across a sub-model boundary (ends from two sub-models, or a sub-model and the reference:
+//! their scales and drifts differ) nor at a scale break: when the centre's step per frame
+//! across the gap is more than [`BREAK_FACTOR`] times the median step of the posed frames just
+//! before and after it (and more than [`BREAK_FLOOR_M`] per frame), the ends do not describe one
+//! smooth motion and a straight line between them would be a guess.
+//!
+//! The same module says why each frame left without a pose has none ([`Unposed`]), which
+//! `localize` reports for query frames.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use crate::geometry::Rigid3;
+use crate::geometry::robust::median_in_place as median;
+use crate::poses::{FramePose, INTERPOLATED, PoseTable, Unposed};
+
+/// The gap length `--fill-gaps` uses when given without a number (docs/register.md: the
+/// largest gap whose median rotation error stayed ≤ 5° on the measured hard clip).
+pub const DEFAULT_FILL_GAPS: usize = 8;
+/// [`DEFAULT_FILL_GAPS`] as the command line's `--fill-gaps` default.
+pub const DEFAULT_FILL_GAPS_ARG: &str = "8";
+/// A gap's centre step per frame above this many times the neighbours' median step is a break.
+pub const BREAK_FACTOR: f64 = 3.0;
+/// Steps below this (metres per frame) are never a break (a camera that stood still).
+pub const BREAK_FLOOR_M: f64 = 0.02;
+/// How many frames on each side give the neighbours' median step.
+const BREAK_CONTEXT: usize = 5;
+
+/// The run of poses a posed frame belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Segment {
+    Reference,
+    Submodel(usize),
+}
+
+/// What gap filling did (`registration.json`'s `gaps`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct GapReport {
+    /// The longest gap filled (unposed frames between two posed ones).
+    pub max_gap: usize,
+    pub gaps_filled: usize,
+    pub frames_filled: usize,
+    /// Gaps left unposed: longer than `max_gap`, across a boundary, at a scale break.
+    pub gaps_too_long: usize,
+    pub gaps_across_boundary: usize,
+    pub gaps_at_scale_break: usize,
+    /// Interpolated frames by the length of their gap.
+    pub frames_by_gap_length: BTreeMap<usize, usize>,
+}
+
+/// `cam_from_world` at `t ∈ [0, 1]` between `a` (t = 0) and `b` (t = 1): rotation by SLERP,
+/// centre on the straight line. `None` when the rotations are half a turn apart (no unique
+/// shortest path).
+pub fn interpolate(a: &Rigid3, b: &Rigid3, t: f64) -> Option<Rigid3> {
+    let rotation = a.rotation.try_slerp(&b.rotation, t, 1e-9)?;
+    let center = a.center().lerp(&b.center(), t);
+    Some(Rigid3::new(rotation, -(rotation * center)))
+}
+
+/// The median centre step of consecutive posed frames of `seg` in `range`.
+fn median_step(poses: &PoseTable, segment: &[Option<Segment>], seg: Segment, range: std::ops::Range<usize>) -> Option<f64> {
+    let same = |f: usize| segment.get(f).copied().flatten() == Some(seg);
+    let mut steps: Vec<f64> = range
+        .filter(|&f| same(f) && same(f + 1))
+        .filter_map(|f| Some((poses.get(f + 1)?.cam_from_world.center() - poses.get(f)?.cam_from_world.center()).norm()))
+        .collect();
+    median(&mut steps)
+}
+
+/// Whether the motion across the gap `a..b` jumps compared with the motion around it.
+fn is_break(poses: &PoseTable, segment: &[Option<Segment>], seg: Segment, a: usize, b: usize) -> bool {
+    let (Some(pa), Some(pb)) = (poses.get(a), poses.get(b)) else { return true };
+    let step = (pb.cam_from_world.center() - pa.cam_from_world.center()).norm() / (b - a) as f64;
+    let before = median_step(poses, segment, seg, a.saturating_sub(BREAK_CONTEXT)..a);
+    let after = median_step(poses, segment, seg, b..b + BREAK_CONTEXT);
+    let around = match (before, after) {
+        (Some(x), Some(y)) => x.max(y),
+        (Some(x), None) | (None, Some(x)) => x,
+        (None, None) => return false,
+    };
+    step > BREAK_FLOOR_M && step > BREAK_FACTOR * around
+}
+
+/// Fills every gap of at most `max_gap` unposed frames whose two ends are good poses of the same
+/// segment (`segment[f]`: the run frame `f`'s pose belongs to; `None` for a pose that belongs
+/// to no run, which ends a gap unfilled). Interpolated poses are `good` with source
+/// [`INTERPOLATED`] and their gap length in the table.
+pub fn fill_gaps(poses: &mut PoseTable, segment: &[Option<Segment>], max_gap: usize) -> GapReport {
+    let mut report = GapReport { max_gap, ..Default::default() };
+    let posed: Vec<usize> = (0..poses.len()).filter(|&f| poses.get(f).is_some()).collect();
+    let mut fills = Vec::new();
+    for w in posed.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let gap = b - a - 1;
+        if gap == 0 {
+            continue;
+        }
+        if gap > max_gap {
+            report.gaps_too_long += 1;
+            continue;
+        }
+        let seg = |f: usize| segment.get(f).copied().flatten().filter(|_| poses.pose(f, true).is_some());
+        let (Some(sa), Some(sb)) = (seg(a), seg(b)) else {
+            report.gaps_across_boundary += 1;
+            continue;
+        };
+        if sa != sb {
+            report.gaps_across_boundary += 1;
+            continue;
+        }
+        if is_break(poses, segment, sa, a, b) {
+            report.gaps_at_scale_break += 1;
+            continue;
+        }
+        fills.push((a, b));
+    }
+    for (a, b) in fills {
+        let (pa, pb) = (poses.get(a).unwrap().cam_from_world, poses.get(b).unwrap().cam_from_world);
+        let gap = b - a - 1;
+        let inner: Option<Vec<Rigid3>> =
+            (a + 1..b).map(|f| interpolate(&pa, &pb, (f - a) as f64 / (b - a) as f64)).collect();
+        let Some(inner) = inner else {
+            report.gaps_at_scale_break += 1;
+            continue;
+        };
+        for (f, p) in (a + 1..b).zip(inner) {
+            poses.set(f, FramePose { cam_from_world: p, good: true, source: INTERPOLATED.into() });
+            poses.interpolated_gap.insert(f, gap);
+        }
+        report.gaps_filled += 1;
+        report.frames_filled += gap;
+        *report.frames_by_gap_length.entry(gap).or_default() += gap;
+    }
+    report
+}
+
+/// Records why each frame of `poses` without a pose has none: an image of an unregistered
+/// sub-model (`in_unregistered[f]`), else left outside the filled gaps (when gap filling ran),
+/// else not registered.
+pub fn mark_unposed(poses: &mut PoseTable, in_unregistered: &[bool], filled: bool) {
+    for f in 0..poses.len() {
+        if poses.get(f).is_some() {
+            continue;
+        }
+        let why = if in_unregistered.get(f).copied().unwrap_or(false) {
+            Unposed::SubmodelUnregistered
+        } else if filled {
+            Unposed::OutsideGaps
+        } else {
+            Unposed::Unregistered
+        };
+        poses.unposed.insert(f, why);
+    }
+}
+
+/// Error of one gap length: interpolating across every gap of that length cut out of `truth`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GapError {
+    pub gap: usize,
+    /// Interpolated frames measured.
+    pub frames: usize,
+    pub rotation_median_deg: f64,
+    pub rotation_p90_deg: f64,
+    pub center_median_m: f64,
+    pub center_p90_m: f64,
+}
+
+/// For each gap length: cut every window of `gap` frames (stepping by `stride`) out of a fully
+/// posed trajectory, interpolate it from the two frames around it and compare with the truth.
+pub fn error_by_gap_length(truth: &PoseTable, gaps: &[usize], stride: usize) -> Vec<GapError> {
+    let q = |v: &mut Vec<f64>, p: f64| -> f64 {
+        v.sort_by(f64::total_cmp);
+        v.get(((v.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(f64::NAN)
+    };
+    let mut rows = Vec::new();
+    for &gap in gaps {
+        let (mut rot, mut cen) = (Vec::new(), Vec::new());
+        let mut a = 0;
+        while a + gap + 1 < truth.len() {
+            let b = a + gap + 1;
+            if let (Some(pa), Some(pb)) = (truth.pose(a, false), truth.pose(b, false)) {
+                for f in a + 1..b {
+                    let (Some(t), Some(p)) = (truth.pose(f, false), interpolate(pa, pb, (f - a) as f64 / (b - a) as f64))
+                    else {
+                        continue;
+                    };
+                    rot.push(crate::geometry::rotation_angle_deg(&(t.rotation * p.rotation.inverse())));
+                    cen.push((t.center() - p.center()).norm());
+                }
+            }
+            a += stride.max(1);
+        }
+        rows.push(GapError {
+            gap,
+            frames: rot.len(),
+            rotation_median_deg: q(&mut rot, 0.5),
+            rotation_p90_deg: q(&mut rot, 0.9),
+            center_median_m: q(&mut cen, 0.5),
+            center_p90_m: q(&mut cen, 0.9),
+        });
+    }
+    rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn pose(axis_angle: Vector3<f64>, center: Vector3<f64>) -> Rigid3 {
+        let r = UnitQuaternion::from_scaled_axis(axis_angle);
+        Rigid3::new(r, -(r * center))
+    }
+
+    fn table(poses: &[(usize, Rigid3, &str)], n: usize) -> PoseTable {
+        let mut t = PoseTable::with_len(n);
+        for (f, p, s) in poses {
+            t.set(*f, FramePose { cam_from_world: *p, good: true, source: s.to_string() });
+        }
+        t
+    }
+
+    fn close(a: &Rigid3, b: &Rigid3) -> bool {
+        (a.to_matrix3x4() - b.to_matrix3x4()).norm() < 1e-9
+    }
+
+    #[test]
+    fn the_command_line_default_is_the_constant() {
+        assert_eq!(DEFAULT_FILL_GAPS_ARG.parse::<usize>().unwrap(), DEFAULT_FILL_GAPS);
+    }
+
+    #[test]
+    fn a_constant_pose_is_kept_exactly() {
+        let p = pose(Vector3::new(0.3, -0.2, 1.1), Vector3::new(1.0, 2.0, -0.5));
+        let mut t = table(&[(2, p, "submodel:0"), (9, p, "submodel:0")], 12);
+        let seg = vec![Some(Segment::Submodel(0)); 12];
+        let r = fill_gaps(&mut t, &seg, 8);
+        assert_eq!((r.gaps_filled, r.frames_filled), (1, 6));
+        for f in 3..9 {
+            assert!(close(t.pose(f, true).unwrap(), &p), "frame {f}");
+            assert_eq!((t.gap_of(f), t.get(f).unwrap().source.as_str()), (Some(6), INTERPOLATED));
+        }
+        assert!(t.get(1).is_none() && t.get(10).is_none(), "nothing outside the two ends");
+        assert!(close(t.pose(2, true).unwrap(), &p) && t.gap_of(2).is_none(), "real poses stay real");
+    }
+
+    #[test]
+    fn a_uniform_rotation_and_walk_is_exact() {
+        // Truth: constant angular velocity about a fixed axis, constant velocity of the centre.
+        let axis = Vector3::new(0.2, 1.0, -0.3).normalize();
+        let truth = |f: usize| pose(axis * (0.05 * f as f64), Vector3::new(0.1, 0.0, 0.03) * f as f64);
+        let mut t = table(&[(0, truth(0), "reference"), (7, truth(7), "reference")], 8);
+        let r = fill_gaps(&mut t, &[Some(Segment::Reference); 8], 6);
+        assert_eq!(r.frames_filled, 6);
+        for f in 1..7 {
+            assert!(close(t.pose(f, true).unwrap(), &truth(f)), "frame {f}");
+        }
+        let e = error_by_gap_length(&PoseTable { frames: t.frames.clone(), ..Default::default() }, &[3], 1);
+        assert!(e[0].rotation_median_deg < 1e-6 && e[0].center_median_m < 1e-9, "{e:?}");
+    }
+
+    #[test]
+    fn refuses_across_a_model_boundary_a_long_gap_and_a_scale_break() {
+        let p = |f: usize| pose(Vector3::new(0.0, 0.01 * f as f64, 0.0), Vector3::new(0.01 * f as f64, 0.0, 0.0));
+        // 0..=3 sub-model 0, 6..=9 sub-model 1: the gap 4..=5 lies across the boundary.
+        let mut rows: Vec<(usize, Rigid3, &str)> = (0..4).map(|f| (f, p(f), "submodel:0")).collect();
+        rows.extend((6..10).map(|f| (f, p(f), "submodel:1")));
+        let mut t = table(&rows, 10);
+        let mut seg: Vec<Option<Segment>> = (0..10).map(|f| Some(Segment::Submodel((f >= 6) as usize))).collect();
+        let r = fill_gaps(&mut t, &seg, 8);
+        assert_eq!((r.gaps_filled, r.gaps_across_boundary), (0, 1));
+        assert!(t.get(4).is_none() && t.get(5).is_none());
+        // The same gap inside one sub-model is filled, but not when limited to one frame.
+        seg.iter_mut().for_each(|s| *s = Some(Segment::Submodel(0)));
+        let r = fill_gaps(&mut t.clone(), &seg, 1);
+        assert_eq!((r.gaps_filled, r.gaps_too_long), (0, 1));
+        assert_eq!(fill_gaps(&mut t.clone(), &seg, 2).frames_filled, 2);
+        // A jump of 1 m between frames that otherwise step 1 cm: a break, left alone.
+        let jump = pose(Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0));
+        for f in 6..10 {
+            t.set(f, FramePose { cam_from_world: jump.compose(&p(f)), good: true, source: "submodel:0".into() });
+        }
+        let r = fill_gaps(&mut t, &seg, 8);
+        assert_eq!((r.gaps_filled, r.gaps_at_scale_break), (0, 1));
+        mark_unposed(&mut t, &[false, false, false, false, true, false, false, false, false, false], true);
+        assert_eq!(t.unposed.get(&4), Some(&Unposed::SubmodelUnregistered));
+        assert_eq!(t.unposed.get(&5), Some(&Unposed::OutsideGaps));
+    }
+}
