@@ -25,9 +25,9 @@ use crate::poses::{FramePose, INTERPOLATED, PoseTable, Unposed};
 
 /// The gap length `--fill-gaps` uses when given without a number (docs/register.md: the
 /// largest gap whose median rotation error stayed ≤ 5° on the measured hard clip).
-pub const DEFAULT_FILL_GAPS: usize = 8;
+pub const DEFAULT_FILL_GAPS: usize = 4;
 /// [`DEFAULT_FILL_GAPS`] as the command line's `--fill-gaps` default.
-pub const DEFAULT_FILL_GAPS_ARG: &str = "8";
+pub const DEFAULT_FILL_GAPS_ARG: &str = "4";
 /// A gap's centre step per frame above this many times the neighbours' median step is a break.
 pub const BREAK_FACTOR: f64 = 3.0;
 /// Steps below this (metres per frame) are never a break (a camera that stood still).
