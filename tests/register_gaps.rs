@@ -287,3 +287,69 @@ fn gap_filling_raises_qwp_on_a_hard_clip_and_unanswered_queries_say_why() {
     let unreg = s_plain["reasons"]["query_frame_unregistered"].as_u64().unwrap_or(0);
     assert!(outside > 0 || unreg == answered_interp as u64, "{}", s_filled["reasons"]);
 }
+
+#[test]
+fn a_query_without_a_posed_track_frame_or_depth_says_so() {
+    if !common::require_colmap("a_query_without_a_posed_track_frame_or_depth_says_so") {
+        return;
+    }
+    let (clip, ws) = hard100();
+    let tmp = tempfile::tempdir().unwrap();
+    let reg = tmp.path().join("filled");
+    register(&clip, &ws, &reg, true);
+    let poses = PoseTable::read_any(&reg.join("poses.json"), None).unwrap();
+    let real = |f: u64| poses.pose(f as usize, true).is_some() && !poses.is_interpolated(f as usize);
+    // Track 0 keeps only its frames without a real pose; track 2 loses its depth maps.
+    let mut tracks = read_json(&clip.join("tracks.json"));
+    let uids: Vec<String> =
+        tracks["dataset_uids"].as_array().unwrap().iter().map(|u| u.as_str().unwrap().to_string()).collect();
+    let t0 = &mut tracks["predicted_response_track"][0][0]["bboxes"];
+    let kept: Vec<Value> = t0.as_array().unwrap().iter().filter(|b| !real(b["fno"].as_u64().unwrap())).cloned().collect();
+    assert!(!kept.is_empty(), "every frame of track 0 is posed");
+    *t0 = Value::Array(kept);
+    let no_depth: Vec<u64> = tracks["predicted_response_track"][2][0]["bboxes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["fno"].as_u64().unwrap())
+        .collect();
+    let clip2 = tmp.path().join("clip");
+    std::fs::create_dir_all(clip2.join("depth")).unwrap();
+    std::fs::write(clip2.join("tracks.json"), tracks.to_string()).unwrap();
+    std::fs::copy(clip.join("intrinsics.json"), clip2.join("intrinsics.json")).unwrap();
+    for e in std::fs::read_dir(clip.join("depth")).unwrap().flatten() {
+        let name = e.file_name().into_string().unwrap();
+        let f: u64 = name.trim_start_matches("frame_").split('.').next().unwrap().parse().unwrap();
+        if !no_depth.contains(&f) {
+            std::os::unix::fs::symlink(e.path(), clip2.join("depth").join(&name)).unwrap();
+        }
+    }
+    let ann = tmp.path().join("annotations.json");
+    per_frame_queries(&clip, &ann, 100);
+    let out = tmp.path().join("results.json");
+    let s = localize(&clip2, &ann, &reg.join("poses.json"), &out, &[]);
+    eprintln!("reasons: {}", s["reasons"]);
+    let per_query = query_sets(&out);
+    let uid_of = |q: &Value| uids.iter().position(|u| q["dataset_uid"].as_str() == Some(u)).unwrap();
+    for (f, q) in &per_query {
+        let r = reasons(q);
+        let track_reason = match uid_of(q) {
+            0 => Some("no_posed_track_frame"),
+            2 => Some("no_depth"),
+            _ => None,
+        };
+        assert_eq!(r.iter().any(|x| !x.starts_with("query_frame_")), track_reason.is_some(), "frame {f}: {r:?}");
+        if let Some(t) = track_reason {
+            assert_eq!(r.last().map(String::as_str), Some(t), "frame {f}: {r:?}");
+            assert!(q.get("pred_3d_vec_world").is_none_or(Value::is_null));
+        }
+        // The query frame's own reason comes first, whatever the track's.
+        assert_eq!(r.iter().any(|x| x.starts_with("query_frame_")), poses.pose(*f, true).is_none(), "frame {f}: {r:?}");
+    }
+    assert_eq!(s["reasons"]["no_posed_track_frame"], 100);
+    assert_eq!(s["reasons"]["no_depth"], 100);
+    let e = evaluate_per_clip(&out);
+    assert_eq!(e["per_clip"][0]["unanswered_reasons"], s["reasons"]);
+    let text = common::run_ok(["evaluate", "--results", out.to_str().unwrap(), "--per-clip"]);
+    assert!(text.contains("| no_depth | 100 |") && text.contains("| no_posed_track_frame | 100 |"), "{text}");
+}
