@@ -20,7 +20,18 @@ use vq3d_colmap::register::gaps::{DEFAULT_FILL_GAPS, error_by_gap_length, interp
 
 /// The clip of the measurement in docs/register.md.
 const HARD240: &[&str] = &[
-    "--preset", "hard", "--revisits", "--breaks", "2", "--frames", "240", "--width", "320", "--height", "240", "--seed",
+    "--preset",
+    "hard",
+    "--revisits",
+    "--breaks",
+    "2",
+    "--frames",
+    "240",
+    "--width",
+    "320",
+    "--height",
+    "240",
+    "--seed",
     "7",
 ];
 
@@ -35,7 +46,9 @@ fn interpolation_error_by_gap_length_on_a_hard_clip() {
     assert_eq!(truth.num_posed(false), 240);
     let gaps: Vec<usize> = (1..=16).collect();
     let rows = error_by_gap_length(&truth, &gaps, 1);
-    eprintln!("| gap (frames) | frames | rotation median (°) | rotation p90 (°) | centre median (m) | centre p90 (m) |");
+    eprintln!(
+        "| gap (frames) | frames | rotation median (°) | rotation p90 (°) | centre median (m) | centre p90 (m) |"
+    );
     for r in &rows {
         eprintln!(
             "| {} | {} | {:.2} | {:.2} | {:.3} | {:.3} |",
@@ -304,7 +317,8 @@ fn a_query_without_a_posed_track_frame_or_depth_says_so() {
     let uids: Vec<String> =
         tracks["dataset_uids"].as_array().unwrap().iter().map(|u| u.as_str().unwrap().to_string()).collect();
     let t0 = &mut tracks["predicted_response_track"][0][0]["bboxes"];
-    let kept: Vec<Value> = t0.as_array().unwrap().iter().filter(|b| !real(b["fno"].as_u64().unwrap())).cloned().collect();
+    let kept: Vec<Value> =
+        t0.as_array().unwrap().iter().filter(|b| !real(b["fno"].as_u64().unwrap())).cloned().collect();
     assert!(!kept.is_empty(), "every frame of track 0 is posed");
     *t0 = Value::Array(kept);
     let no_depth: Vec<u64> = tracks["predicted_response_track"][2][0]["bboxes"]

@@ -67,11 +67,18 @@ pub fn interpolate(a: &Rigid3, b: &Rigid3, t: f64) -> Option<Rigid3> {
 }
 
 /// The median centre step of consecutive posed frames of `seg` in `range`.
-fn median_step(poses: &PoseTable, segment: &[Option<Segment>], seg: Segment, range: std::ops::Range<usize>) -> Option<f64> {
+fn median_step(
+    poses: &PoseTable,
+    segment: &[Option<Segment>],
+    seg: Segment,
+    range: std::ops::Range<usize>,
+) -> Option<f64> {
     let same = |f: usize| segment.get(f).copied().flatten() == Some(seg);
     let mut steps: Vec<f64> = range
         .filter(|&f| same(f) && same(f + 1))
-        .filter_map(|f| Some((poses.get(f + 1)?.cam_from_world.center() - poses.get(f)?.cam_from_world.center()).norm()))
+        .filter_map(|f| {
+            Some((poses.get(f + 1)?.cam_from_world.center() - poses.get(f)?.cam_from_world.center()).norm())
+        })
         .collect();
     median(&mut steps)
 }
@@ -189,7 +196,8 @@ pub fn error_by_gap_length(truth: &PoseTable, gaps: &[usize], stride: usize) -> 
             let b = a + gap + 1;
             if let (Some(pa), Some(pb)) = (truth.pose(a, false), truth.pose(b, false)) {
                 for f in a + 1..b {
-                    let (Some(t), Some(p)) = (truth.pose(f, false), interpolate(pa, pb, (f - a) as f64 / (b - a) as f64))
+                    let (Some(t), Some(p)) =
+                        (truth.pose(f, false), interpolate(pa, pb, (f - a) as f64 / (b - a) as f64))
                     else {
                         continue;
                     };
