@@ -201,6 +201,33 @@ mod tests {
     }
 
     #[test]
+    fn interpolated_frames_and_unposed_reasons_survive_every_format() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = table();
+        let p = t.get(1).unwrap().cam_from_world;
+        t.set(2, FramePose { cam_from_world: p, good: true, source: INTERPOLATED.into() });
+        t.interpolated_gap.insert(2, 1);
+        t.unposed.insert(4, Unposed::OutsideGaps);
+        let json = dir.path().join("poses.json");
+        t.write_json(&json).unwrap();
+        t.write_npy(dir.path()).unwrap();
+        let e = dir.path().join("egoloc.json");
+        t.write_egoloc_json(&e, "clip").unwrap();
+        let back = PoseTable::read_any(&json, None).unwrap();
+        assert_eq!((back.gap_of(2), back.gap_of(1), back.unposed.clone()), (Some(1), None, t.unposed.clone()));
+        for other in [PoseTable::read_any(dir.path(), None).unwrap(), PoseTable::read_any(&e, None).unwrap()] {
+            assert!(close(&t, &other));
+            assert_eq!(other.interpolated_gap, t.interpolated_gap);
+            assert!(other.is_interpolated(2) && !other.is_interpolated(1));
+        }
+        // Without interpolated poses the flag file goes, so that an old one marks nothing.
+        t.set(2, FramePose { cam_from_world: p, good: true, source: "submodel:0".into() });
+        t.write_npy(dir.path()).unwrap();
+        assert!(!dir.path().join(NPY_INTERPOLATED).exists());
+        assert_eq!(PoseTable::read_any(dir.path(), None).unwrap().num_interpolated(), 0);
+    }
+
+    #[test]
     fn bad_npy_shape_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join(NPY_POSES);
