@@ -6,10 +6,12 @@
 //! - [`depth`]: DPT `.pfm` (millimetres) and `.npy` (metres) depth maps.
 //! - [`intrinsics`]: a COLMAP camera or Ego4D's per-scan fisheye intrinsics.
 //! - [`localize`]: the 3D position of each query object from poses, tracks and depth.
+//! - [`reasons`]: why a query has no full answer (`localize_reasons`).
 
 pub mod annotations;
 pub mod depth;
 pub mod intrinsics;
 pub mod localize;
 pub mod metrics;
+pub mod reasons;
 pub mod tracks;
