@@ -13,10 +13,18 @@
 //! Usable track frames are those with a frame number inside the pose table, a box inside the
 //! image (Ego4D's test) and a pose (passing the quality filter unless told otherwise). `last`
 //! answers from the latest of them (the benchmark default); `mean`, `median`, `weighted` (by
-//! detection score) aggregate the per-frame answers of all of them.
+//! detection score) aggregate the per-frame answers of all of them. Track frames use real poses
+//! only; the query frame may use a pose `register --fill-gaps` interpolated (unless
+//! [`Options::use_interpolated`] is off).
+//!
+//! A query without a full answer (a world answer *and* a query-frame pose) records why in
+//! `localize_reasons` ([`Unanswered::code`], [`QueryUnposed::code`]), which `evaluate
+//! --per-clip` sums.
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
+
+pub use super::reasons::{QueryUnposed, query_pose};
 
 use super::depth::{DepthError, DepthStore};
 use super::tracks::{Track, TrackBox};
@@ -60,11 +68,19 @@ pub struct Options {
     pub good_only: bool,
     /// Triangulation needs two rays at least this far apart (degrees).
     pub min_ray_angle_deg: f64,
+    /// Query frames may use interpolated poses (`register --fill-gaps`).
+    pub use_interpolated: bool,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { frame: FrameChoice::Last, depth_source: DepthSource::Map, good_only: true, min_ray_angle_deg: 2.0 }
+        Options {
+            frame: FrameChoice::Last,
+            depth_source: DepthSource::Map,
+            good_only: true,
+            min_ray_angle_deg: 2.0,
+            use_interpolated: true,
+        }
     }
 }
 
@@ -186,6 +202,7 @@ fn usable_frames(ctx: &ClipContext, opts: &Options, track: &Track) -> Vec<Usable
         .bboxes
         .iter()
         .filter(|b| b.fno >= 0 && (b.fno as usize) < ctx.poses.len() && b.inside(w, h))
+        .filter(|b| !ctx.poses.is_interpolated(b.fno as usize))
         .filter_map(|b| {
             ctx.poses.pose(b.fno as usize, opts.good_only).map(|p| Usable {
                 frame: b.fno as usize,
@@ -338,7 +355,7 @@ pub fn localize_query(
         let Some((sel, d)) = first_depth else { return Ok(Err(why)) };
         (aggregate(&points, opts.frame), used, sel, Some(d))
     };
-    let query_pose = query_frame.filter(|&q| q >= 0).and_then(|q| ctx.poses.pose(q as usize, opts.good_only)).cloned();
+    let query_pose = query_pose(ctx.poses, query_frame, opts).ok();
     let query_cam = query_pose.as_ref().map(|p| p.transform_point(&world));
     Ok(Ok(Prediction {
         world,
@@ -389,15 +406,20 @@ pub struct Summary {
     pub total: usize,
     pub answered: usize,
     pub with_query_pose: usize,
+    /// Answered queries whose query-frame pose is interpolated.
+    pub with_interpolated_query_pose: usize,
     /// Unanswered queries by reason.
     pub unanswered: BTreeMap<String, usize>,
+    /// Queries without a full answer (world answer and query-frame pose) by reason code; a query
+    /// can have two (its query frame's and its track's).
+    pub reasons: BTreeMap<String, usize>,
     /// Answered queries by depth source.
     pub by_source: BTreeMap<String, usize>,
 }
 
 /// Every key `localize` writes into a query set (removed first, so that a results file
 /// localized again holds only the new answer).
-pub const PREDICTION_KEYS: [&str; 13] = [
+pub const PREDICTION_KEYS: [&str; 15] = [
     "pred_3d_vec_world",
     "mp_pred_3d_vec_world",
     "pred_3d_vec",
@@ -411,6 +433,8 @@ pub const PREDICTION_KEYS: [&str; 13] = [
     "selected_rt_bbox",
     "pred_depth_m",
     "localize_unanswered",
+    "localize_reasons",
+    "query_frame_pose_interpolated",
 ];
 
 fn matrix4_value(p: &Rigid3) -> Value {
@@ -510,25 +534,35 @@ pub fn localize_annotations(
         }
         let data = cache.get_mut(&key.clip_uid).unwrap();
         let qf = query_frame_of(key, q, join);
+        let mut reasons: Vec<&'static str> = Vec::new();
         let result = match data {
             Err(why) => Err(Unanswered::NoClipInputs(why.clone())),
             Ok(d) => {
                 let track = dataset_uid_of(key, q, join).and_then(|u| tracks.by_uid.get(&u));
                 let mut ctx =
                     ClipContext { poses: &d.poses, camera: &d.camera, depth: d.depth.as_mut(), sfm: d.sfm.as_deref() };
-                let qpose = qf.filter(|&f| f >= 0).and_then(|f| ctx.poses.pose(f as usize, opts.good_only)).cloned();
-                prepare_ground_truth(q, qpose.as_ref());
-                localize_query(&mut ctx, opts, qf, track)?
+                let qpose = query_pose(ctx.poses, qf, opts);
+                prepare_ground_truth(q, qpose.as_ref().ok());
+                if let Err(why) = qpose {
+                    reasons.push(why.code());
+                }
+                let interpolated = qpose.is_ok() && qf.is_some_and(|f| ctx.poses.is_interpolated(f as usize));
+                localize_query(&mut ctx, opts, qf, track)?.map(|p| (p, interpolated))
             }
         };
         match result {
-            Ok(p) => {
+            Ok((p, interpolated)) => {
                 summary.answered += 1;
                 summary.with_query_pose += p.query_cam.is_some() as usize;
+                if p.query_cam.is_some() && interpolated {
+                    summary.with_interpolated_query_pose += 1;
+                    q.insert("query_frame_pose_interpolated".into(), json!(true));
+                }
                 *summary.by_source.entry(p.source.name().into()).or_default() += 1;
                 write_prediction(q, &p);
             }
             Err(why) => {
+                reasons.push(why.code());
                 let reason = match &why {
                     Unanswered::NoClipInputs(_) => "clip inputs missing".to_string(),
                     w => w.to_string(),
@@ -536,6 +570,12 @@ pub fn localize_annotations(
                 *summary.unanswered.entry(reason).or_default() += 1;
                 q.insert("localize_unanswered".into(), json!(why.to_string()));
             }
+        }
+        if !reasons.is_empty() {
+            for r in &reasons {
+                *summary.reasons.entry(r.to_string()).or_default() += 1;
+            }
+            q.insert("localize_reasons".into(), json!(reasons));
         }
         Ok(())
     })?;
