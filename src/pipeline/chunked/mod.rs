@@ -22,6 +22,7 @@ pub mod camera;
 pub mod continuity;
 pub mod leftovers;
 pub mod merge;
+pub mod merge_points;
 pub mod merge_step;
 pub mod queue;
 pub mod remap;
