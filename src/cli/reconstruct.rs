@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use crate::colmap::profile::Matcher;
 use crate::pipeline::reconstruct::options::ChunkStep;
-use crate::pipeline::reconstruct::{ReconstructOptions, reconstruct};
+use crate::pipeline::reconstruct::{ReconstructOptions, reconstruct_explained};
 
 /// The arguments, boxed so that the subcommand enum stays small.
 #[derive(clap::Args, Debug)]
@@ -105,6 +105,10 @@ pub struct ReconstructArgs {
     /// (`colmap image_registrator` and `point_triangulator` rounds before the final adjustment).
     #[arg(long)]
     pub no_register_leftovers: bool,
+    /// Start even when the workspace's filesystem has less free space than the database and
+    /// models are estimated to need (the check refuses, naming both numbers).
+    #[arg(long)]
+    pub no_space_check: bool,
     /// Cluster runs, step 1: frames, features and matching only; prints the number of windows
     /// (`windows N`) for the array of --only-chunk tasks.
     #[arg(long, conflicts_with_all = ["only_chunk", "chunk_merge"])]
@@ -179,6 +183,7 @@ impl ReconstructArgs {
             no_final_ba: self.no_final_ba,
             chunk_own_cameras: self.chunk_own_cameras,
             no_register_leftovers: self.no_register_leftovers,
+            no_space_check: self.no_space_check,
             chunk_step: match (self.chunk_prepare, self.only_chunk, self.chunk_merge) {
                 (true, _, _) => ChunkStep::Prepare,
                 (_, Some(i), _) => ChunkStep::Window(i),
@@ -297,6 +302,9 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     if opts.no_register_leftovers {
         a.push("--no-register-leftovers".into());
     }
+    if opts.no_space_check {
+        a.push("--no-space-check".into());
+    }
     if !opts.progress {
         a.push("--no-progress".into());
     }
@@ -306,7 +314,7 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
 pub async fn run(args: Args) -> anyhow::Result<u8> {
     let args = args.args;
     let opts = args.to_options()?;
-    match reconstruct(&opts).await {
+    match reconstruct_explained(&opts).await {
         Ok(report) => {
             if args.json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
@@ -358,9 +366,18 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
             }
             Ok(0)
         }
-        Err(e) => {
-            eprintln!("error: {e}");
-            Ok(e.exit_code())
+        Err(f) => {
+            // A failed stage: one line naming it, why, and what to do; the details follow.
+            match &f.cause {
+                Some(c) => {
+                    eprintln!("error: {}", c.one_line());
+                    for l in f.error.to_string().lines() {
+                        eprintln!("  {l}");
+                    }
+                }
+                None => eprintln!("error: {}", f.error),
+            }
+            Ok(f.error.exit_code())
         }
     }
 }
@@ -407,6 +424,7 @@ mod tests {
             exact_matching: true,
             chunk_own_cameras: true,
             no_register_leftovers: true,
+            no_space_check: true,
             chunk_step: ChunkStep::Window(2),
             ..Default::default()
         };

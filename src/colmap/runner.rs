@@ -38,7 +38,18 @@ pub enum RunnerError {
     #[error("{stage}: writing the log {}: {source}", path.display())]
     Log { stage: String, path: PathBuf, source: std::io::Error },
     #[error("{stage}: COLMAP failed ({status}); log {}; last lines:\n{tail}", log.display())]
-    Failed { stage: String, status: String, log: PathBuf, tail: String },
+    Failed {
+        stage: String,
+        status: String,
+        log: PathBuf,
+        tail: String,
+        /// The signal that ended the child (`status` says it too), for the failure's cause.
+        signal: Option<i32>,
+        /// The child's peak resident set (see [`process::Finished::peak_rss_bytes`]).
+        peak_rss_bytes: Option<u64>,
+        /// The log could not be written while the child ran (a full disk).
+        log_error: Option<String>,
+    },
     #[error("{stage}: interrupted ({reason}); COLMAP's process group was killed")]
     Cancelled { stage: String, reason: CancelReason },
     #[error("{0}")]
@@ -402,6 +413,9 @@ pub async fn run_stage(
             status: done.describe_status(),
             log: log.to_path_buf(),
             tail: done.tail_text(20),
+            signal: done.signal(),
+            peak_rss_bytes: done.peak_rss_bytes,
+            log_error: done.log_error.clone(),
         });
     }
     Ok(StageRun { pid: done.pid, exit_code: done.status.code(), wall_s: done.wall_s })

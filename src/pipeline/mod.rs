@@ -2,9 +2,11 @@
 
 pub mod batch;
 pub mod chunked;
+pub mod failure;
 pub mod frames;
 pub mod intrinsics;
 pub mod limits;
 pub mod lock;
 pub mod reconstruct;
 pub mod sharpness;
+pub mod space;

@@ -23,6 +23,7 @@ pub mod plan;
 mod record;
 pub mod report;
 mod run;
+mod space_check;
 pub mod stats;
 
 use std::path::{Path, PathBuf};
@@ -55,6 +56,9 @@ pub enum ReconstructError {
     /// Another run holds the workspace: nothing of it was touched.
     #[error(transparent)]
     Locked(crate::pipeline::lock::LockError),
+    /// The space check refused to start (`--no-space-check` skips it).
+    #[error(transparent)]
+    Space(#[from] crate::pipeline::space::NotEnoughSpace),
 }
 
 impl ReconstructError {
@@ -82,15 +86,29 @@ pub(crate) fn ws_err(path: &Path) -> impl FnOnce(std::io::Error) -> ReconstructE
 
 /// Runs the reconstruction. Writes `WS/report.json` whether it succeeds or not.
 pub async fn reconstruct(opts: &ReconstructOptions) -> Result<ReconstructReport, ReconstructError> {
+    reconstruct_explained(opts).await.map_err(|f| f.error)
+}
+
+/// A failed reconstruction: the error, and (for a workspace that was ours) the cause that
+/// `report.json` records, for the one line the CLI prints.
+#[derive(Debug)]
+pub struct Failed {
+    pub error: ReconstructError,
+    pub cause: Option<Box<crate::pipeline::failure::Failure>>,
+}
+
+/// [`reconstruct`], with the failure's cause.
+pub async fn reconstruct_explained(opts: &ReconstructOptions) -> Result<ReconstructReport, Box<Failed>> {
     let start = Instant::now();
     let ws = plan::abs(&opts.workspace);
     let mut report = ReconstructReport { workspace: ws.clone(), profile: opts.profile.clone(), ..Default::default() };
     let mut lock = None;
     let result = run::run(opts, &ws, &mut report, start, &mut lock).await;
+    let failed = |error, cause| Box::new(Failed { error, cause });
     if lock.is_none() && !(opts.caller_holds_lock && ws.is_dir()) {
         // Refused before the workspace was ours (invalid options, or another run holds it):
         // its staging and report belong to someone else, or do not exist.
-        return result.map(|()| report);
+        return result.map(|()| report).map_err(|e| failed(e, None));
     }
     // Whatever an interrupted or failed stage left half-done goes.
     let _ = std::fs::remove_dir_all(ws.join(STAGING));
@@ -107,9 +125,25 @@ pub async fn reconstruct(opts: &ReconstructOptions) -> Result<ReconstructReport,
             {
                 report.failed_stage = Some(stage.clone());
             }
+            if !matches!(opts.chunk_step, options::ChunkStep::Window(_)) {
+                crate::pipeline::failure::remove_unfinished_windows(&ws);
+            }
+            report.cause = Some(crate::pipeline::failure::classify(e, report.failed_stage.as_deref(), &ws));
         }
     }
-    crate::io_util::write_json_atomic(&ws.join(REPORT), &report).map_err(ws_err(&ws.join(REPORT)))?;
+    // The reserve's blocks are for this write (see `space`).
+    crate::pipeline::space::release(&ws);
+    let path = ws.join(REPORT);
+    let written = crate::io_util::write_json_atomic(&path, &report);
     drop(lock);
-    result.map(|()| report)
+    match (result, written) {
+        (Ok(()), Ok(())) => Ok(report),
+        (Ok(()), Err(source)) => Err(failed(ReconstructError::Workspace { path, source }, None)),
+        (Err(e), w) => {
+            if let Err(w) = w {
+                tracing::error!("could not write {}: {w}", path.display());
+            }
+            Err(failed(e, report.cause.map(Box::new)))
+        }
+    }
 }

@@ -13,6 +13,7 @@
 //! pipe and hang the child), copied to an optional log file, kept as a tail for error messages,
 //! and handed to a callback (progress parsing).
 
+pub mod memory;
 pub mod signals;
 
 use std::collections::VecDeque;
@@ -181,6 +182,12 @@ pub struct Finished {
     pub tail: Vec<String>,
     /// Stdout's bytes with [`Spec::capture_stdout`], else empty.
     pub stdout: Vec<u8>,
+    /// The child's peak resident set in bytes (`VmHWM`, sampled while it ran; a child killed
+    /// between two samples may have grown a little further).
+    pub peak_rss_bytes: Option<u64>,
+    /// Writing the log failed (a full disk) while the child went on; it then failed too, and
+    /// its tail is the better explanation (a child that succeeded returns [`ProcessError::Log`]).
+    pub log_error: Option<String>,
 }
 
 impl Finished {
@@ -191,6 +198,11 @@ impl Finished {
     /// `exit code 3` / `killed by signal 6`.
     pub fn describe_status(&self) -> String {
         describe_status(&self.status)
+    }
+
+    /// The signal that ended the child, if one did.
+    pub fn signal(&self) -> Option<i32> {
+        std::os::unix::process::ExitStatusExt::signal(&self.status)
     }
 
     /// The last `n` non-empty lines, joined.
@@ -317,7 +329,14 @@ pub async fn run(
     let pid = child.id().unwrap_or(0);
     let mut guard = GroupGuard { pgid: pid as i32, armed: pid != 0 };
     let label = spec.label.as_ref().map(|l| format!("stage {l} ")).unwrap_or_default();
-    write_log(&mut log, &format!("# {label}pid {pid}\n# {}\n", spec.command_line())).await?;
+    // A log that cannot be written (a full disk) must not kill the child: it is closed, the
+    // error kept, and the child's own failure (or, if it succeeds, the log's) reported.
+    let mut log_error: Option<ProcessError> = None;
+    let header = format!("# {label}pid {pid}\n# {}\n", spec.command_line());
+    log_line(&mut log, &mut log_error, &header).await;
+    let mut peak_rss = memory::peak_rss(pid);
+    let mut sample = tokio::time::interval(Duration::from_millis(100));
+    sample.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
 
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
     let mut readers = Vec::new();
@@ -345,7 +364,7 @@ pub async fn run(
         tokio::select! {
             msg = rx.recv(), if lines_open => match msg {
                 Some((which, line)) => {
-                    write_log(&mut log, &format!("{line}\n")).await?;
+                    log_line(&mut log, &mut log_error, &format!("{line}\n")).await;
                     on_line(which, &line);
                     if spec.tail_lines > 0 {
                         if tail.len() == spec.tail_lines {
@@ -356,6 +375,11 @@ pub async fn run(
                 }
                 None => lines_open = false,
             },
+            _ = sample.tick(), if status.is_none() => {
+                if let Some(b) = memory::peak_rss(pid) {
+                    peak_rss = Some(peak_rss.map_or(b, |p| p.max(b)));
+                }
+            }
             st = child.wait(), if status.is_none() => {
                 let st = st.map_err(|source| ProcessError::Wait { program: program.clone(), source })?;
                 // The leader is gone: anything it left in its group goes too.
@@ -395,21 +419,37 @@ pub async fn run(
         return Err(cancelled(reason));
     }
     let status = status.expect("the loop ends with a status unless cancelled");
-    write_log(&mut log, &format!("# exit: {} after {wall_s:.2} s\n", describe_status(&status))).await?;
-    if let Some((f, p)) = log.as_mut() {
-        f.flush().await.map_err(|source| ProcessError::Log { path: p.clone(), source })?;
+    log_line(&mut log, &mut log_error, &format!("# exit: {} after {wall_s:.2} s\n", describe_status(&status))).await;
+    if let Some((f, p)) = log.as_mut()
+        && let Err(source) = f.flush().await
+    {
+        log_error.get_or_insert(ProcessError::Log { path: p.clone(), source });
     }
     let stdout = match captured {
         Some(h) => h.await.unwrap_or_default(),
         None => Vec::new(),
     };
-    Ok(Finished { pid, status, wall_s, tail: tail.into(), stdout })
+    if status.success()
+        && let Some(e) = log_error
+    {
+        return Err(e);
+    }
+    let log_error = log_error.map(|e| e.to_string());
+    Ok(Finished { pid, status, wall_s, tail: tail.into(), stdout, peak_rss_bytes: peak_rss, log_error })
 }
 
 /// Runs a short command for its output (`colmap -h`, `ffprobe`, `ffmpeg -version`): stdout
 /// captured, stderr kept as the tail.
 pub async fn output(spec: Spec) -> Result<Finished, ProcessError> {
     run(&spec.capture_stdout(), None, |_, _| {}).await
+}
+
+/// Writes to the log unless it failed before; the first failure closes it and is kept.
+async fn log_line(log: &mut Option<(tokio::fs::File, PathBuf)>, error: &mut Option<ProcessError>, text: &str) {
+    if let Err(e) = write_log(log, text).await {
+        *log = None;
+        error.get_or_insert(e);
+    }
 }
 
 async fn write_log(log: &mut Option<(tokio::fs::File, PathBuf)>, text: &str) -> Result<(), ProcessError> {

@@ -295,12 +295,13 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
 /// Reconstruct through the library, in this process.
 async fn reconstruct(ctx: &StageCtx) -> Result<StageOutput, StageFailure> {
     let opts = reconstruct_options(ctx).map_err(|e| StageFailure::new(e, None))?;
-    match crate::pipeline::reconstruct::reconstruct(&opts).await {
+    match crate::pipeline::reconstruct::reconstruct_explained(&opts).await {
         Ok(report) => Ok(StageOutput {
             reused: !report.stages.is_empty() && report.stages.iter().all(|s| s.reused),
             log: Some(ctx.workspace.join(crate::pipeline::reconstruct::REPORT)),
         }),
-        Err(e) => {
+        Err(failed) => {
+            let e = &failed.error;
             // The failing COLMAP stage's log, as the report names it.
             let report = crate::pipeline::reconstruct::ReconstructReport::read(
                 &ctx.workspace.join(crate::pipeline::reconstruct::REPORT),
@@ -315,8 +316,14 @@ async fn reconstruct(ctx: &StageCtx) -> Result<StageOutput, StageFailure> {
                 .or_else(|| newest_colmap_log(&ctx.workspace));
             // One line for the summary's `error` column: COLMAP's last log lines (a glog stack
             // trace after an abort) stay in the log the record names.
-            let text = format!("{e:#}");
-            let line = text.lines().next().unwrap_or_default().trim_end_matches("; last lines:").to_string();
+            // With a known cause (a full disk, a killed child), its one line says it all.
+            let line = match &failed.cause {
+                Some(c) => c.one_line(),
+                None => {
+                    let text = format!("{e:#}");
+                    text.lines().next().unwrap_or_default().trim_end_matches("; last lines:").to_string()
+                }
+            };
             Err(StageFailure::new(line, log))
         }
     }

@@ -79,6 +79,10 @@ pub struct ReconstructOptions {
     /// Which part of a chunked run this call does (all of it, or one step of a cluster run).
     #[serde(default)]
     pub chunk_step: ChunkStep,
+    /// Start even when the workspace's filesystem has less free space than the run is
+    /// estimated to need ([`crate::pipeline::space`]).
+    #[serde(default)]
+    pub no_space_check: bool,
     /// Stop the whole run after this long (kills the running COLMAP stage).
     pub timeout: Option<Duration>,
     /// More COLMAP options, applied after the profile: (stage table, option, value); the stage
@@ -133,6 +137,7 @@ impl Default for ReconstructOptions {
             chunk_own_cameras: false,
             no_register_leftovers: false,
             chunk_step: ChunkStep::All,
+            no_space_check: false,
             timeout: None,
             extra_options: Vec::new(),
             engine: crate::engine::Engine::Colmap,

@@ -33,6 +33,13 @@ pub struct ReconstructReport {
     pub error: Option<String>,
     /// Stage that failed or was interrupted.
     pub failed_stage: Option<String>,
+    /// Why it failed and what to do (a full disk, a killed child, a timeout, …).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cause: Option<crate::pipeline::failure::Failure>,
+    /// What the space check estimated the remaining stages need (absent when it was skipped
+    /// or nothing was left to run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub space: Option<crate::pipeline::space::SpaceEstimate>,
     pub workspace: PathBuf,
     pub profile: String,
     pub profile_description: String,

@@ -153,6 +153,8 @@ pub(super) async fn run(
         std::fs::remove_dir_all(&paths.staging).map_err(ws_err(&paths.staging))?;
     }
     std::fs::create_dir_all(&paths.staging).map_err(ws_err(&paths.staging))?;
+    // Room for report.json should a stage fill the disk.
+    crate::pipeline::space::reserve(ws).map_err(ws_err(&ws.join(crate::pipeline::space::RESERVE)))?;
 
     // Cancellation: Ctrl-C / SIGTERM / SIGHUP and the timeout feed one channel.
     let (mut source, mut cancel) = CancelSource::new();
@@ -174,6 +176,10 @@ pub(super) async fn run(
     frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
 
     let plan = planned_stages(&prep, &input_fp.finish(), frame_map.frames.len() as u64)?;
+    if !opts.no_space_check && matches!(opts.chunk_step, ChunkStep::All | ChunkStep::Prepare) {
+        report.space = super::space_check::check(&prep.stages, &plan, &manifest, ws, frame_map.frames.len())
+            .inspect_err(|_| report.failed_stage = Some("space_check".into()))?;
+    }
     colmap_stages(opts, &plan, paths, &frame_map, &mut cancel, report, &mut manifest).await?;
     drop(source);
     if opts.chunk_step == ChunkStep::Prepare {
@@ -350,6 +356,8 @@ async fn colmap_stages(
             return Err(not_prepared(p.name, &paths.ws));
         }
         rerun = true;
+        // From here on a failure is this stage's (copying its database in, too).
+        report.failed_stage = Some(p.name.to_string());
         // Seconds of a native step before the COLMAP command (exact matching).
         let mut native_s = 0.0;
         invalidate_from(manifest, &paths.ws, stage_index(p.name))?;

@@ -1,0 +1,78 @@
+//! A child's memory as the kernel counts it: its peak resident set (`VmHWM` in
+//! `/proc/<pid>/status`, read while it runs, since it is gone once reaped) and the limit it
+//! runs under (the cgroup's `memory.max`, else the machine's `MemTotal`), so that a child
+//! killed by SIGKILL near that limit can be called "likely out of memory".
+
+use std::path::{Path, PathBuf};
+
+/// The peak resident set of a live process in bytes (`VmHWM`), or None when it is gone.
+pub fn peak_rss(pid: u32) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status_kb(&text, "VmHWM:").map(|kb| kb * 1024)
+}
+
+/// A `Key:   1234 kB` field of `/proc/<pid>/status` or `/proc/meminfo`, in kB.
+fn status_kb(text: &str, key: &str) -> Option<u64> {
+    let rest = text.lines().find_map(|l| l.strip_prefix(key))?;
+    rest.split_whitespace().next()?.parse().ok()
+}
+
+/// The memory limit this process (and so its children) runs under, with where it comes from:
+/// the nearest cgroup v2 `memory.max` that is not `max`, else `MemTotal`.
+pub fn memory_limit() -> Option<(u64, String)> {
+    if let Some(l) = cgroup_limit() {
+        return Some(l);
+    }
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    status_kb(&text, "MemTotal:").map(|kb| (kb * 1024, "MemTotal".to_string()))
+}
+
+fn cgroup_limit() -> Option<(u64, String)> {
+    // cgroup v2: one line `0::/path`.
+    let own = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    let rel = own.lines().find_map(|l| l.strip_prefix("0::"))?.trim().trim_start_matches('/');
+    let mut dir: PathBuf = Path::new("/sys/fs/cgroup").join(rel);
+    loop {
+        let f = dir.join("memory.max");
+        if let Ok(v) = std::fs::read_to_string(&f)
+            && let Ok(n) = v.trim().parse::<u64>()
+        {
+            return Some((n, f.display().to_string()));
+        }
+        if dir == Path::new("/sys/fs/cgroup") || !dir.pop() {
+            return None;
+        }
+    }
+}
+
+/// A peak this close to the limit (or above) reads as the kernel's out-of-memory kill.
+pub const NEAR_LIMIT: f64 = 0.8;
+
+/// `12.3 MB`, `1.20 GB`: sizes in messages (decimal units, like `df -H`).
+pub fn human_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1e9 {
+        format!("{:.2} GB", b / 1e9)
+    } else if b >= 1e6 {
+        format!("{:.1} MB", b / 1e6)
+    } else if b >= 1e3 {
+        format!("{:.0} kB", b / 1e3)
+    } else {
+        format!("{b:.0} B")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn own_peak_and_a_limit_are_read() {
+        let me = peak_rss(std::process::id()).unwrap();
+        assert!(me > 1_000_000, "{me}");
+        let (limit, from) = memory_limit().unwrap();
+        assert!(limit > me, "{limit} from {from}");
+        assert_eq!(status_kb("Name:\tx\nVmHWM:\t  2048 kB\n", "VmHWM:"), Some(2048));
+        assert_eq!(human_bytes(52_428_800), "52.4 MB");
+    }
+}

@@ -1,0 +1,261 @@
+//! Failures that explain themselves (real binary, real COLMAP; issue 40): a workspace on a
+//! small tmpfs fills up during extraction and during matching — one line names the stage and
+//! "disk full", `report.json` records the cause, nothing half-written is left, and the same
+//! command after remounting larger ends like an uninterrupted run; a mapper killed with
+//! SIGKILL from outside is reported with the signal and its peak RSS; the space check refuses a
+//! 2,400-frame clip into 50 MB before anything runs, and `--no-space-check` skips it.
+//!
+//! Mounting needs root (CI runs the tests as root); elsewhere the tmpfs tests print a notice
+//! and skip.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
+
+use serde_json::Value;
+
+/// The reliability tests' 16-frame clip (same key, same arguments: one clip for both).
+fn tiny_clip() -> PathBuf {
+    common::synth_clip("tiny16", &["--frames", "16", "--width", "240", "--height", "180", "--seed", "5"])
+}
+
+fn args(images: &Path, ws: &Path, extra: &[&str]) -> Vec<std::ffi::OsString> {
+    let mut a: Vec<std::ffi::OsString> = vec!["reconstruct".into(), "--images".into(), images.into()];
+    a.extend(["--workspace".into(), ws.into()]);
+    a.extend(["--profile", "fast", "--camera-model", "PINHOLE", "--threads", "1", "--no-progress"].map(Into::into));
+    a.extend(extra.iter().map(Into::into));
+    a
+}
+
+fn report(ws: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(ws.join("report.json")).unwrap()).unwrap()
+}
+
+fn registered(ws: &Path) -> u64 {
+    report(ws)["model"]["registered_total"].as_u64().unwrap()
+}
+
+fn is_root(test: &str) -> bool {
+    // SAFETY: geteuid has no side effects.
+    let root = unsafe { libc::geteuid() } == 0;
+    if !root {
+        eprintln!("SKIP {test}: mounting a tmpfs needs root");
+    }
+    root
+}
+
+/// A tmpfs mounted on a fresh folder, unmounted when dropped.
+struct Tmpfs {
+    dir: PathBuf,
+}
+
+impl Tmpfs {
+    fn mount(dir: PathBuf, bytes: u64) -> Self {
+        std::fs::create_dir_all(&dir).unwrap();
+        let st = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs"])
+            .arg(&dir)
+            .status()
+            .unwrap();
+        assert!(st.success(), "mount tmpfs on {}", dir.display());
+        Self { dir }
+    }
+
+    fn resize(&self, bytes: u64) {
+        let st = Command::new("mount")
+            .args(["-o", &format!("remount,size={bytes}")])
+            .arg(&self.dir)
+            .status()
+            .unwrap();
+        assert!(st.success(), "remount {}", self.dir.display());
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.dir).status();
+    }
+}
+
+/// The failed run's checks: exit 1, the one line, the record, nothing half-written.
+fn check_failed(out: &Output, ws: &Path, stage: &str, kind: &str) -> Value {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let first = err.lines().find(|l| l.starts_with("error: ")).unwrap_or_else(|| panic!("no error line:\n{err}"));
+    let want = format!("error: stage {stage} failed: {}", kind.replace('_', " "));
+    assert!(first.starts_with(&want), "expected `{want}…`, got:\n{err}");
+    assert!(first.contains("run the same command again") || first.contains("--no-space-check"), "{first}");
+    let r = report(ws);
+    assert_eq!(r["status"], "failed", "{r:#}");
+    assert_eq!(r["failed_stage"], stage, "{r:#}");
+    assert!(r["error"].as_str().is_some_and(|e| !e.is_empty()), "{r:#}");
+    assert_eq!(r["cause"]["kind"], kind, "{r:#}");
+    assert!(r["cause"]["free_bytes"].is_u64() && r["cause"]["workspace_bytes"].as_u64() > Some(0), "{r:#}");
+    // Nothing half-written: no staging, no model, the reserve gone, the manifest without it.
+    assert!(!ws.join(".staging").exists() && !ws.join(".report-reserve").exists());
+    assert!(!ws.join("sparse").exists() || std::fs::read_dir(ws.join("sparse")).unwrap().next().is_none());
+    let manifest: Value =
+        std::fs::read(ws.join("manifest.json")).ok().and_then(|b| serde_json::from_slice(&b).ok()).unwrap_or_default();
+    assert!(manifest["stages"].get(stage).is_none(), "{manifest:#}");
+    eprintln!("{first}");
+    r
+}
+
+/// Bytes of the features alone in a finished database (keypoints and descriptors), and its size.
+fn database_sizes(db: &Path) -> (u64, u64) {
+    let c = rusqlite::Connection::open(db).unwrap();
+    let blobs: i64 = c
+        .query_row(
+            "SELECT (SELECT COALESCE(SUM(LENGTH(data)), 0) FROM keypoints) + (SELECT COALESCE(SUM(LENGTH(data)), 0) FROM descriptors)",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    (blobs as u64, std::fs::metadata(db).unwrap().len())
+}
+
+#[test]
+fn a_full_disk_during_extraction_and_matching_is_explained_recorded_and_resumed() {
+    let test = "full disk";
+    if !common::require_colmap(test) || !is_root(test) {
+        return;
+    }
+    let images = tiny_clip().join("images");
+    let tmp = tempfile::tempdir().unwrap();
+    let base = tmp.path().join("base");
+    common::run_ok(args(&images, &base, &[]));
+    let target = registered(&base);
+    let (features, full) = database_sizes(&base.join("database.db"));
+    eprintln!("uninterrupted: {target} registered; database {full} B, of which features {features} B");
+    // COLMAP 3.8 is not bit-reproducible (see the kill test): one frame of slack.
+    let slack = 1;
+
+    // 1. Extraction: the space check refuses first; skipped, the extractor's SQLite fills it.
+    let fs = Tmpfs::mount(tmp.path().join("small"), (features / 3).max(64 * 1024) + 512 * 1024);
+    let ws = fs.dir.join("ws");
+    let out = common::run_bin(args(&images, &ws, &[]));
+    let r = check_failed(&out, &ws, "space_check", "not_enough_space");
+    assert!(!ws.join("database.db").exists() && !ws.join("logs/feature_extractor.log").exists(), "{r:#}");
+    let out = common::run_bin(args(&images, &ws, &["--no-space-check"]));
+    let r = check_failed(&out, &ws, "feature_extractor", "disk_full");
+    assert!(!ws.join("database.db").exists(), "{r:#}");
+    let child = r["cause"]["child_error"].as_str().unwrap_or_default();
+    assert!(child.contains("database or disk is full") || child.contains("No space left"), "{r:#}");
+    fs.resize(64 << 20);
+    common::run_ok(args(&images, &ws, &["--no-space-check"]));
+    let got = registered(&ws);
+    assert!(got + slack >= target, "resumed after extraction: {got}, uninterrupted {target}");
+    assert_eq!(report(&ws)["status"], "ok");
+    drop(fs);
+
+    // 2. Matching: room for the extracted database and its staged copy, not for the matches.
+    let matches = full.saturating_sub(features);
+    let fs = Tmpfs::mount(tmp.path().join("mid"), 2 * features + matches / 3 + 1024 * 1024);
+    let ws = fs.dir.join("ws");
+    let out = common::run_bin(args(&images, &ws, &["--no-space-check"]));
+    let r = check_failed(&out, &ws, "matcher", "disk_full");
+    assert!(ws.join("database.db").is_file(), "the extracted database stays committed: {r:#}");
+    fs.resize(64 << 20);
+    common::run_ok(args(&images, &ws, &["--no-space-check"]));
+    let r = report(&ws);
+    let fe = r["stages"].as_array().unwrap().iter().find(|s| s["name"] == "feature_extractor").unwrap();
+    assert_eq!(fe["reused"], true, "{r:#}");
+    let got = registered(&ws);
+    assert!(got + slack >= target, "resumed after matching: {got}, uninterrupted {target}");
+}
+
+#[test]
+fn a_mapper_killed_from_outside_is_reported_with_the_signal_and_its_peak_memory() {
+    let test = "killed mapper";
+    if !common::require_colmap(test) {
+        return;
+    }
+    let images = tiny_clip().join("images");
+    let tmp = tempfile::tempdir().unwrap();
+    let ws = tmp.path().join("ws");
+    let mut child = Command::new(common::bin())
+        .args(args(&images, &ws, &[]))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The mapper's pid from its log's header, once it has printed something of its own.
+    let log = ws.join("logs/mapper.log");
+    let pid = loop {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its mapper could be killed");
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        let pid = text.lines().next().and_then(|l| l.strip_prefix("# stage mapper pid ")).and_then(|p| p.parse().ok());
+        if let Some(pid) = pid.filter(|_| text.lines().filter(|l| !l.starts_with('#')).count() > 2) {
+            break pid;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    // SAFETY: a plain kill(2) of the mapper this test's run started.
+    unsafe {
+        libc::kill(pid, libc::SIGKILL);
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let first = err.lines().find(|l| l.starts_with("error: ")).unwrap();
+    assert!(first.starts_with("error: stage mapper failed: killed by signal 9 (SIGKILL), peak RSS "), "{err}");
+    let r = report(&ws);
+    let c = &r["cause"];
+    assert_eq!((c["kind"].as_str(), c["signal"].as_i64()), (Some("killed"), Some(9)), "{r:#}");
+    let peak = c["peak_rss_bytes"].as_u64().unwrap();
+    assert!(peak > 5_000_000 && c["memory_limit_bytes"].as_u64() > Some(peak), "{r:#}");
+    assert_eq!(c["likely_out_of_memory"].as_bool().unwrap_or(false), false, "{r:#}");
+    eprintln!("{first}");
+    // The same command resumes at the mapper.
+    common::run_ok(args(&images, &ws, &[]));
+    let r = report(&ws);
+    let reused: Vec<bool> = r["stages"].as_array().unwrap().iter().map(|s| s["reused"].as_bool().unwrap()).collect();
+    assert_eq!(reused, [true, true, false], "{r:#}");
+    assert!(registered(&ws) >= 15, "{r:#}");
+}
+
+#[test]
+fn the_space_check_refuses_2400_frames_into_50_mb_before_anything_runs() {
+    let test = "space check";
+    if !common::require_colmap(test) || !is_root(test) {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    // 2,400 tiny frames: the estimate counts frames and the profile's features, not pixels.
+    let images = tmp.path().join("images");
+    std::fs::create_dir_all(&images).unwrap();
+    let img = image::RgbImage::from_fn(32, 24, |x, y| image::Rgb([(x * 8) as u8, (y * 10) as u8, 128]));
+    for i in 0..2400 {
+        img.save(images.join(format!("{i:06}.png"))).unwrap();
+    }
+    let fs = Tmpfs::mount(tmp.path().join("ws50"), 50 << 20);
+    let ws = fs.dir.join("ws");
+    let out = common::run_bin(args(&images, &ws, &[]));
+    let r = check_failed(&out, &ws, "space_check", "not_enough_space");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("2400 frames") && err.contains("MB free") && err.contains("estimated to need"), "{err}");
+    assert!(r["cause"]["need_bytes"].as_u64() > r["cause"]["free_bytes"].as_u64(), "{r:#}");
+    assert!(!ws.join("database.db").exists() && !ws.join("logs/feature_extractor.log").exists(), "{r:#}");
+    // Skipped, the run reaches the extractor (stopped there with Ctrl-C: this test is about the check).
+    let mut child = Command::new(common::bin())
+        .args(args(&images, &ws, &["--no-space-check"]))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    while !ws.join("logs/feature_extractor.log").exists() {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before the extractor started");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // SAFETY: a plain kill(2) of our own child.
+    unsafe {
+        libc::kill(child.id() as i32, libc::SIGINT);
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(!err.contains("not enough disk space"), "{err}");
+    assert_eq!(report(&ws)["cause"]["kind"], "cancelled");
+}
