@@ -64,11 +64,7 @@ impl Tmpfs {
     }
 
     fn resize(&self, bytes: u64) {
-        let st = Command::new("mount")
-            .args(["-o", &format!("remount,size={bytes}")])
-            .arg(&self.dir)
-            .status()
-            .unwrap();
+        let st = Command::new("mount").args(["-o", &format!("remount,size={bytes}")]).arg(&self.dir).status().unwrap();
         assert!(st.success(), "remount {}", self.dir.display());
     }
 }
@@ -181,13 +177,14 @@ fn a_mapper_killed_from_outside_is_reported_with_the_signal_and_its_peak_memory(
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The mapper's pid from its log's header, once it has printed something of its own.
+    // The mapper's pid from its log's header, once it is mapping (its memory then holds the
+    // database and the first model, which the 20 ms samples of its peak have seen).
     let log = ws.join("logs/mapper.log");
     let pid = loop {
         assert!(child.try_wait().unwrap().is_none(), "the run ended before its mapper could be killed");
         let text = std::fs::read_to_string(&log).unwrap_or_default();
         let pid = text.lines().next().and_then(|l| l.strip_prefix("# stage mapper pid ")).and_then(|p| p.parse().ok());
-        if let Some(pid) = pid.filter(|_| text.lines().filter(|l| !l.starts_with('#')).count() > 2) {
+        if let Some(pid) = pid.filter(|_| text.matches("Registering image #").count() >= 2) {
             break pid;
         }
         std::thread::sleep(Duration::from_millis(1));

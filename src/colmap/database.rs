@@ -708,6 +708,34 @@ const PER_IMAGE: [&str; 3] = ["images", "keypoints", "descriptors"];
 const PER_PAIR: [&str; 2] = ["matches", "two_view_geometries"];
 const LEFT_EMPTY: [&str; 2] = ["descriptors", "matches"];
 
+/// Folds a database's write-ahead log into the file itself and empties it, so that the file
+/// alone holds everything before it is moved: a child that could not checkpoint when it closed
+/// the database (a full disk: COLMAP 3.8's matcher then still exits 0) leaves the last
+/// transactions only in `-wal`, and the file moved without it is malformed. Fails, with
+/// SQLite's `database or disk is full` on a full disk, when the log cannot be folded in.
+pub fn checkpoint(path: &Path) -> Result<(), DatabaseError> {
+    if !PathBuf::from(format!("{}-wal", path.display())).exists() {
+        return Ok(());
+    }
+    let c = Connection::open(path).map_err(|source| DatabaseError::Open { path: path.to_path_buf(), source })?;
+    let (busy, log, done): (i64, i64, i64) = c
+        .query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+        .map_err(|source| DatabaseError::Sql {
+            path: path.to_path_buf(),
+            what: "folding in its write-ahead log".into(),
+            source,
+        })?;
+    if busy != 0 || done < log {
+        return Err(DatabaseError::Invalid {
+            path: path.to_path_buf(),
+            table: "-wal",
+            record: format!("{log} pages"),
+            message: format!("only {done} could be folded into the database (busy {busy})"),
+        });
+    }
+    Ok(())
+}
+
 /// Deletes a database file and the files SQLite keeps beside it (`-wal`, `-shm`, `-journal`),
 /// those that exist: a stale WAL next to a new file would be replayed into it. The error names
 /// the file that could not be removed.

@@ -401,16 +401,22 @@ pub async fn run_stage(
         }
     };
     let name = || stage.stage.clone();
-    let done = process::run(&spec, Some(cancel), on_line).await.map_err(|e| match e {
+    let done = process::run_keeping_log_errors(&spec, Some(cancel), on_line).await.map_err(|e| match e {
         process::ProcessError::Spawn { program, source } => RunnerError::Spawn { program, source },
         process::ProcessError::Log { path, source } => RunnerError::Log { stage: name(), path, source },
         process::ProcessError::Cancelled { reason, .. } => RunnerError::Cancelled { stage: name(), reason },
         process::ProcessError::Wait { source, .. } => RunnerError::Io(source),
     })?;
-    if !done.success() {
+    // A child that "succeeded" while its log could not be written ran on a full disk: COLMAP
+    // 3.8 prints SQLite's errors and goes on, so its output cannot be trusted.
+    if !done.success() || done.log_error.is_some() {
+        let status = match &done.log_error {
+            Some(l) if done.success() => format!("{}, but {l}", done.describe_status()),
+            _ => done.describe_status(),
+        };
         return Err(RunnerError::Failed {
             stage: name(),
-            status: done.describe_status(),
+            status,
             log: log.to_path_buf(),
             tail: done.tail_text(20),
             signal: done.signal(),

@@ -112,16 +112,12 @@ pub fn says_disk_full(text: &str) -> bool {
 }
 
 /// The child's own last error line in a tail: COLMAP's `Check failed` or `ERROR:`, SQLite's
-/// message, a Python exception (`SomethingError: …`), else the last line not ours.
+/// message, a Python exception (`SomethingError: …`); None when no line reads as an error.
 pub fn last_error_line(tail: &str) -> Option<String> {
     let lines: Vec<&str> = tail.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with("# ")).collect();
-    let marks = ["Check failed", "SQLite error", "ERROR", "Error", "error:", "Exception", "No space left", "disk is full"];
-    lines
-        .iter()
-        .rev()
-        .find(|l| marks.iter().any(|m| l.contains(m)))
-        .or(lines.last())
-        .map(|l| l.chars().take(300).collect())
+    let marks =
+        ["Check failed", "SQLite error", "ERROR", "Error", "error:", "Exception", "No space left", "disk is full"];
+    lines.iter().rev().find(|l| marks.iter().any(|m| l.contains(m))).map(|l| l.chars().take(300).collect())
 }
 
 /// Bytes available to us on the filesystem holding `path` (its nearest existing ancestor).
@@ -160,7 +156,15 @@ pub fn classify(e: &ReconstructError, failed_stage: Option<&str>, ws: &Path) -> 
     let mut f = Failure { stage: failed_stage.unwrap_or("setup").to_string(), ..Default::default() };
     let mut tail_text = None;
     match e {
-        ReconstructError::Runner(RunnerError::Failed { stage, status, log, tail, signal, peak_rss_bytes, log_error }) => {
+        ReconstructError::Runner(RunnerError::Failed {
+            stage,
+            status,
+            log,
+            tail,
+            signal,
+            peak_rss_bytes,
+            log_error,
+        }) => {
             if failed_stage.is_none_or(|s| s != stage) {
                 f.stage = match failed_stage {
                     Some(s) => format!("{s} ({stage})"),
@@ -171,7 +175,13 @@ pub fn classify(e: &ReconstructError, failed_stage: Option<&str>, ws: &Path) -> 
             f.signal = *signal;
             f.peak_rss_bytes = *peak_rss_bytes;
             f.log = Some(log.clone());
-            f.child_error = last_error_line(tail);
+            // The first line that says the disk is full explains the rest; else the last error.
+            f.child_error = tail
+                .lines()
+                .find(|l| DISK_FULL.iter().any(|p| l.contains(p)))
+                .map(|l| l.trim().chars().take(300).collect())
+                .or_else(|| last_error_line(tail))
+                .or_else(|| log_error.clone());
             let mut t = tail.clone();
             if let Some(l) = log_error {
                 t.push('\n');
@@ -340,9 +350,11 @@ mod tests {
         assert!(!k.likely_out_of_memory);
         let huge = classify(&failed("", Some(9), Some(u64::MAX / 2)), Some("mapper"), d.path());
         assert!(huge.likely_out_of_memory && huge.summary.contains("likely out of memory"), "{}", huge.summary);
-        let t = ReconstructError::Runner(RunnerError::Cancelled { stage: "mapper".into(), reason: CancelReason::Timeout });
+        let t =
+            ReconstructError::Runner(RunnerError::Cancelled { stage: "mapper".into(), reason: CancelReason::Timeout });
         assert_eq!(classify(&t, None, d.path()).kind, CauseKind::Timeout);
-        let py = "Traceback (most recent call last):\n  File \"x.py\", line 3\nValueError: bad option\n# exit: exit code 1";
+        let py =
+            "Traceback (most recent call last):\n  File \"x.py\", line 3\nValueError: bad option\n# exit: exit code 1";
         assert_eq!(last_error_line(py).as_deref(), Some("ValueError: bad option"));
     }
 }

@@ -182,11 +182,12 @@ pub struct Finished {
     pub tail: Vec<String>,
     /// Stdout's bytes with [`Spec::capture_stdout`], else empty.
     pub stdout: Vec<u8>,
-    /// The child's peak resident set in bytes (`VmHWM`, sampled while it ran; a child killed
+    /// The child's peak resident set in bytes (`VmHWM`, sampled every 20 ms while it ran; a child killed
     /// between two samples may have grown a little further).
     pub peak_rss_bytes: Option<u64>,
-    /// Writing the log failed (a full disk) while the child went on; it then failed too, and
-    /// its tail is the better explanation (a child that succeeded returns [`ProcessError::Log`]).
+    /// Writing the log failed (a full disk) while the child went on (see
+    /// [`run_keeping_log_errors`]; [`run`] returns [`ProcessError::Log`] for a child that
+    /// succeeded).
     pub log_error: Option<String>,
 }
 
@@ -303,12 +304,35 @@ where
 }
 
 /// Runs a child to its end (or until `cancel` fires, which kills its group and returns
-/// [`ProcessError::Cancelled`]). `on_line` sees every line as it arrives.
+/// [`ProcessError::Cancelled`]). `on_line` sees every line as it arrives. A log that could not
+/// be written is an error when the child succeeded (see [`run_keeping_log_errors`]).
 pub async fn run(
+    spec: &Spec,
+    cancel: Option<&mut Cancel>,
+    on_line: impl FnMut(Stream, &str),
+) -> Result<Finished, ProcessError> {
+    let (done, log_error) = run_inner(spec, cancel, on_line).await?;
+    match log_error {
+        Some(e) if done.success() => Err(e),
+        _ => Ok(done),
+    }
+}
+
+/// [`run`], but a log that could not be written (a full disk) is only noted in
+/// [`Finished::log_error`]: the caller judges the child by its tail, which is kept in memory.
+pub async fn run_keeping_log_errors(
+    spec: &Spec,
+    cancel: Option<&mut Cancel>,
+    on_line: impl FnMut(Stream, &str),
+) -> Result<Finished, ProcessError> {
+    run_inner(spec, cancel, on_line).await.map(|(done, _)| done)
+}
+
+async fn run_inner(
     spec: &Spec,
     mut cancel: Option<&mut Cancel>,
     mut on_line: impl FnMut(Stream, &str),
-) -> Result<Finished, ProcessError> {
+) -> Result<(Finished, Option<ProcessError>), ProcessError> {
     let program = spec.program.display().to_string();
     let cancelled = |reason| ProcessError::Cancelled { program: program.clone(), reason };
     if let Some(r) = cancel.as_ref().and_then(|c| *c.borrow()) {
@@ -335,7 +359,7 @@ pub async fn run(
     let header = format!("# {label}pid {pid}\n# {}\n", spec.command_line());
     log_line(&mut log, &mut log_error, &header).await;
     let mut peak_rss = memory::peak_rss(pid);
-    let mut sample = tokio::time::interval(Duration::from_millis(100));
+    let mut sample = tokio::time::interval(Duration::from_millis(20));
     sample.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
 
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
@@ -429,13 +453,10 @@ pub async fn run(
         Some(h) => h.await.unwrap_or_default(),
         None => Vec::new(),
     };
-    if status.success()
-        && let Some(e) = log_error
-    {
-        return Err(e);
-    }
-    let log_error = log_error.map(|e| e.to_string());
-    Ok(Finished { pid, status, wall_s, tail: tail.into(), stdout, peak_rss_bytes: peak_rss, log_error })
+    let log_text = log_error.as_ref().map(|e| e.to_string());
+    let done =
+        Finished { pid, status, wall_s, tail: tail.into(), stdout, peak_rss_bytes: peak_rss, log_error: log_text };
+    Ok((done, log_error))
 }
 
 /// Runs a short command for its output (`colmap -h`, `ffprobe`, `ffmpeg -version`): stdout
@@ -549,6 +570,20 @@ mod tests {
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
         assert!(!alive(), "grandchild {pid} survived the cancellation");
+    }
+
+    #[tokio::test]
+    async fn the_peak_resident_set_of_a_child_is_sampled_while_it_runs() {
+        let f = run(
+            &Spec::new("python3").arg("-c").arg("b = bytearray(40 << 20); import time; time.sleep(0.3)"),
+            None,
+            |_, _| {},
+        )
+        .await
+        .unwrap();
+        assert!(f.success(), "{:?}", f.tail);
+        let peak = f.peak_rss_bytes.unwrap();
+        assert!(peak > 40 << 20, "peak {peak}");
     }
 
     #[test]

@@ -691,6 +691,12 @@ fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
         moved.map_err(|e| format!("{}: {e}", paths.exact_report.display()))?;
     }
     if stage != "mapper" {
+        // The file alone must hold the stage's work (see `checkpoint`), and no older log of
+        // the committed database may be replayed into it.
+        crate::colmap::database::checkpoint(&paths.stage_db).map_err(|e| e.to_string())?;
+        for ext in ["-wal", "-shm"] {
+            let _ = std::fs::remove_file(format!("{}{ext}", paths.db.display()));
+        }
         return std::fs::rename(&paths.stage_db, &paths.db)
             .map_err(|e| format!("moving the database into {}: {e}", paths.db.display()));
     }
