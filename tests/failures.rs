@@ -80,8 +80,12 @@ fn check_failed(out: &Output, ws: &Path, stage: &str, kind: &str) -> Value {
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(out.status.code(), Some(1), "{err}");
     let first = err.lines().find(|l| l.starts_with("error: ")).unwrap_or_else(|| panic!("no error line:\n{err}"));
-    let want = format!("error: stage {stage} failed: {}", kind.replace('_', " "));
-    assert!(first.starts_with(&want), "expected `{want}…`, got:\n{err}");
+    // `stage mapper failed: …`, or with the part of a chunked mapper: `stage mapper (merge) failed: …`.
+    let why = format!(" failed: {}", kind.replace('_', " "));
+    assert!(
+        first.starts_with(&format!("error: stage {stage}")) && first.contains(&why),
+        "expected `error: stage {stage}…{why}…`, got:\n{err}"
+    );
     assert!(first.contains("run the same command again") || first.contains("--no-space-check"), "{first}");
     let r = report(ws);
     assert_eq!(r["status"], "failed", "{r:#}");
@@ -255,4 +259,91 @@ fn the_space_check_refuses_2400_frames_into_50_mb_before_anything_runs() {
     assert_eq!(out.status.code(), Some(130), "{err}");
     assert!(!err.contains("not enough disk space"), "{err}");
     assert_eq!(report(&ws)["cause"]["kind"], "cancelled");
+}
+
+/// Bytes free for us on the filesystem holding `p`.
+fn free_bytes(p: &Path) -> u64 {
+    let c = std::ffi::CString::new(p.as_os_str().as_encoded_bytes()).unwrap();
+    // SAFETY: a valid path and a zeroed out-struct of the right type.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    assert_eq!(unsafe { libc::statvfs(c.as_ptr(), &mut st) }, 0);
+    st.f_bavail as u64 * st.f_frsize as u64
+}
+
+/// Fills the filesystem of `dir` with `dir/../filler` until `leave` bytes stay free.
+fn fill(dir: &Path, leave: u64) -> PathBuf {
+    let filler = dir.parent().unwrap().join("filler");
+    let free = free_bytes(dir);
+    std::fs::write(&filler, vec![1u8; free.saturating_sub(leave) as usize]).unwrap();
+    filler
+}
+
+/// A copy of a matched workspace's database and records without its mapper: the next run
+/// reuses extraction and matching (their fingerprints do not name the workspace) and maps.
+fn copy_matched(from: &Path, to: &Path, with_chunks: bool) {
+    std::fs::create_dir_all(to).unwrap();
+    for f in ["database.db", "frames.json", "image_list.txt"] {
+        std::fs::copy(from.join(f), to.join(f)).unwrap();
+    }
+    let mut m: Value = serde_json::from_slice(&std::fs::read(from.join("manifest.json")).unwrap()).unwrap();
+    m["stages"].as_object_mut().unwrap().remove("mapper");
+    std::fs::write(to.join("manifest.json"), serde_json::to_vec(&m).unwrap()).unwrap();
+    if with_chunks {
+        common::copy_dir(&from.join("chunks"), &to.join("chunks"));
+    }
+}
+
+#[test]
+fn a_full_disk_in_a_chunked_window_and_in_the_merge_is_explained_and_resumed() {
+    let test = "full disk, chunked";
+    if !common::require_colmap(test) || !is_root(test) {
+        return;
+    }
+    let images = tiny_clip().join("images");
+    let tmp = tempfile::tempdir().unwrap();
+    let cut = ["--chunk-frames", "10", "--chunk-overlap", "5", "--no-space-check"];
+    let base = tmp.path().join("base");
+    common::run_ok(args(&images, &base, &cut));
+    let target = registered(&base);
+    let windows = report(&base)["chunked"]["windows"].as_array().unwrap().len();
+    assert!(windows >= 2, "{windows} windows");
+    let slack = 1;
+    let fs = Tmpfs::mount(tmp.path().join("fs"), 16 << 20);
+
+    // A window: its copy of the database does not fit beside the reserve.
+    let ws = fs.dir.join("ws");
+    copy_matched(&base, &ws, false);
+    let filler = fill(&ws, 512 * 1024);
+    let out = common::run_bin(args(&images, &ws, &cut));
+    let r = check_failed(&out, &ws, "mapper", "disk_full");
+    assert!(r["cause"]["stage"].as_str().unwrap().starts_with("mapper (window "), "{r:#}");
+    let stages: Vec<(&str, bool)> =
+        r["stages"].as_array().unwrap().iter().map(|s| (s["name"].as_str().unwrap(), s["reused"] == true)).collect();
+    assert_eq!(stages, [("feature_extractor", true), ("matcher", true)], "{r:#}");
+    for w in std::fs::read_dir(ws.join("chunks")).unwrap().flatten().filter(|e| e.path().is_dir()) {
+        for e in std::fs::read_dir(w.path()).unwrap().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            assert!(!name.starts_with(".staging") && !name.starts_with("window.db"), "half-written {:?}", e.path());
+        }
+        assert!(w.path().join("done.json").is_file() || !w.path().join("sparse").exists(), "{:?}", w.path());
+    }
+    std::fs::remove_file(&filler).unwrap();
+    common::run_ok(args(&images, &ws, &cut));
+    let got = registered(&ws);
+    assert!(got + slack >= target, "resumed after a window: {got}, uninterrupted {target}");
+
+    // The merge: every window mapped (copied), no room for the merged models.
+    let ws = fs.dir.join("ws2");
+    copy_matched(&base, &ws, true);
+    let filler = fill(&ws, 400 * 1024);
+    let out = common::run_bin(args(&images, &ws, &cut));
+    let r = check_failed(&out, &ws, "mapper", "disk_full");
+    assert_eq!(r["cause"]["stage"], "mapper (merge)", "{r:#}");
+    std::fs::remove_file(&filler).unwrap();
+    common::run_ok(args(&images, &ws, &cut));
+    let r = report(&ws);
+    let reused = r["chunked"]["windows"].as_array().unwrap().iter().filter(|w| w["reused"] == true).count();
+    assert_eq!(reused, windows, "the windows were kept: {r:#}");
+    let got = registered(&ws);
+    assert!(got + slack >= target, "resumed after the merge: {got}, uninterrupted {target}");
 }

@@ -165,7 +165,7 @@ pub fn classify(e: &ReconstructError, failed_stage: Option<&str>, ws: &Path) -> 
             peak_rss_bytes,
             log_error,
         }) => {
-            if failed_stage.is_none_or(|s| s != stage) {
+            if failed_stage.is_none_or(|s| s != stage) && !stage.starts_with("chunk_") {
                 f.stage = match failed_stage {
                     Some(s) => format!("{s} ({stage})"),
                     None => stage.clone(),
@@ -214,6 +214,9 @@ pub fn classify(e: &ReconstructError, failed_stage: Option<&str>, ws: &Path) -> 
             return f;
         }
         _ => f.child_error = text.lines().next().map(|l| l.chars().take(300).collect()),
+    }
+    if f.stage == "mapper" {
+        f.stage = chunked_part(e, ws).map_or(f.stage, |part| format!("mapper ({part})"));
     }
     let disk_full = io_disk_full(e) || says_disk_full(tail_text.as_deref().unwrap_or(&text));
     if disk_full && f.kind != CauseKind::Killed {
@@ -270,6 +273,23 @@ pub fn classify(e: &ReconstructError, failed_stage: Option<&str>, ws: &Path) -> 
         }
     }
     f
+}
+
+/// Which part of a chunked mapper stage failed: `window N` (its mapper `chunk_NNN`, or our
+/// writing its database), or `merge` when every window under `WS/chunks/` had finished.
+fn chunked_part(e: &ReconstructError, ws: &Path) -> Option<String> {
+    let window = |n: &str| n.trim_start_matches('0').parse::<usize>().ok().or(Some(0)).map(|i| format!("window {i}"));
+    match e {
+        ReconstructError::Runner(RunnerError::Failed { stage, .. }) => stage.strip_prefix("chunk_").and_then(window),
+        ReconstructError::Stage { message, .. } if message.starts_with("window ") => {
+            message["window ".len()..].split(|c: char| !c.is_ascii_digit()).next().and_then(window)
+        }
+        _ => {
+            let dirs: Vec<PathBuf> =
+                std::fs::read_dir(ws.join("chunks")).ok()?.flatten().map(|d| d.path()).filter(|p| p.is_dir()).collect();
+            (!dirs.is_empty() && dirs.iter().all(|d| d.join("done.json").is_file())).then(|| "merge".to_string())
+        }
+    }
 }
 
 /// After a failure, the windows of chunked mapping that did not finish (no `done.json`) lose
