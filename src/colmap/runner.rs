@@ -43,17 +43,24 @@ pub enum RunnerError {
         status: String,
         log: PathBuf,
         tail: String,
-        /// The signal that ended the child (`status` says it too), for the failure's cause.
-        signal: Option<i32>,
-        /// The child's peak resident set (see [`process::Finished::peak_rss_bytes`]).
-        peak_rss_bytes: Option<u64>,
-        /// The log could not be written while the child ran (a full disk).
-        log_error: Option<String>,
+        /// How the child ended, for the failure's cause (boxed: errors stay small).
+        end: Box<ChildEnd>,
     },
     #[error("{stage}: interrupted ({reason}); COLMAP's process group was killed")]
     Cancelled { stage: String, reason: CancelReason },
     #[error("{0}")]
     Io(#[from] std::io::Error),
+}
+
+/// How a failed child ended, beyond its exit status.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ChildEnd {
+    /// The signal that ended the child (the status says it too).
+    pub signal: Option<i32>,
+    /// The child's peak resident set (see [`process::Finished::peak_rss_bytes`]).
+    pub peak_rss_bytes: Option<u64>,
+    /// The log could not be written while the child ran (a full disk).
+    pub log_error: Option<String>,
 }
 
 /// The installed COLMAP's version, from the first line of `colmap -h`.
@@ -419,9 +426,11 @@ pub async fn run_stage(
             status,
             log: log.to_path_buf(),
             tail: done.tail_text(20),
-            signal: done.signal(),
-            peak_rss_bytes: done.peak_rss_bytes,
-            log_error: done.log_error.clone(),
+            end: Box::new(ChildEnd {
+                signal: done.signal(),
+                peak_rss_bytes: done.peak_rss_bytes,
+                log_error: done.log_error.clone(),
+            }),
         });
     }
     Ok(StageRun { pid: done.pid, exit_code: done.status.code(), wall_s: done.wall_s })

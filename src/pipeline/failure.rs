@@ -156,15 +156,8 @@ pub fn classify(e: &ReconstructError, failed_stage: Option<&str>, ws: &Path) -> 
     let mut f = Failure { stage: failed_stage.unwrap_or("setup").to_string(), ..Default::default() };
     let mut tail_text = None;
     match e {
-        ReconstructError::Runner(RunnerError::Failed {
-            stage,
-            status,
-            log,
-            tail,
-            signal,
-            peak_rss_bytes,
-            log_error,
-        }) => {
+        ReconstructError::Runner(RunnerError::Failed { stage, status, log, tail, end }) => {
+            let crate::colmap::runner::ChildEnd { signal, peak_rss_bytes, log_error } = &**end;
             if failed_stage.is_none_or(|s| s != stage) && !stage.starts_with("chunk_") {
                 f.stage = match failed_stage {
                     Some(s) => format!("{s} ({stage})"),
@@ -213,12 +206,25 @@ pub fn classify(e: &ReconstructError, failed_stage: Option<&str>, ws: &Path) -> 
             f.hint = "free space there or choose a workspace on a larger filesystem (or pass --no-space-check to start anyway); nothing was run".into();
             return f;
         }
-        _ => f.child_error = text.lines().next().map(|l| l.chars().take(300).collect()),
+        _ => {
+            f.child_error = text.lines().next().map(|l| l.chars().take(300).collect());
+            // A check after the child (too few images in the database) may be the first to
+            // notice what the child's log says: SQLite's inserts failed on a full disk.
+            let log = failed_stage.map(|s| ws.join("logs").join(format!("{s}.log")));
+            if let Some(log) = log.filter(|l| l.is_file() && !says_disk_full(&text)) {
+                let tail = crate::process::file_tail(&log, 40);
+                if let Some(line) = tail.lines().find(|l| DISK_FULL.iter().any(|p| l.contains(p))) {
+                    f.child_error = Some(line.trim().chars().take(300).collect());
+                    f.log = Some(log);
+                    tail_text = Some(tail);
+                }
+            }
+        }
     }
     if f.stage == "mapper" {
         f.stage = chunked_part(e, ws).map_or(f.stage, |part| format!("mapper ({part})"));
     }
-    let disk_full = io_disk_full(e) || says_disk_full(tail_text.as_deref().unwrap_or(&text));
+    let disk_full = io_disk_full(e) || says_disk_full(&text) || tail_text.as_deref().is_some_and(says_disk_full);
     if disk_full && f.kind != CauseKind::Killed {
         f.kind = CauseKind::DiskFull;
     }
@@ -227,7 +233,7 @@ pub fn classify(e: &ReconstructError, failed_stage: Option<&str>, ws: &Path) -> 
             f.free_bytes = free_bytes(ws);
             f.workspace_bytes = Some(dir_bytes(ws));
             f.summary = format!(
-                "disk full: {} free on the filesystem of {} (the workspace holds {})",
+                "disk full: {} free on the filesystem of {} once the stage's partial output was removed (the workspace holds {})",
                 f.free_bytes.map_or("?".into(), human_bytes),
                 ws.display(),
                 human_bytes(f.workspace_bytes.unwrap_or(0))
@@ -337,9 +343,7 @@ mod tests {
             status: "exit code 1".into(),
             log: "/ws/logs/feature_extractor.log".into(),
             tail: tail.into(),
-            signal,
-            peak_rss_bytes: peak,
-            log_error: None,
+            end: Box::new(crate::colmap::runner::ChildEnd { signal, peak_rss_bytes: peak, log_error: None }),
         })
     }
 
@@ -373,6 +377,15 @@ mod tests {
         let t =
             ReconstructError::Runner(RunnerError::Cancelled { stage: "mapper".into(), reason: CancelReason::Timeout });
         assert_eq!(classify(&t, None, d.path()).kind, CauseKind::Timeout);
+        // A check after the child finds the database short; the child's log says why.
+        std::fs::create_dir_all(d.path().join("logs")).unwrap();
+        let log = "Processed file [2/16]\nSQLite error [./src/base/database.cc, line 989]: database or disk is full\n# exit: exit code 0\n";
+        std::fs::write(d.path().join("logs/feature_extractor.log"), log).unwrap();
+        let short =
+            ReconstructError::Stage { stage: "feature_extractor".into(), message: "14 of 16 images missing".into() };
+        let s = classify(&short, Some("feature_extractor"), d.path());
+        assert_eq!(s.kind, CauseKind::DiskFull, "{s:?}");
+        assert!(s.child_error.unwrap().starts_with("SQLite error"));
         let py =
             "Traceback (most recent call last):\n  File \"x.py\", line 3\nValueError: bad option\n# exit: exit code 1";
         assert_eq!(last_error_line(py).as_deref(), Some("ValueError: bad option"));
