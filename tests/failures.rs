@@ -207,7 +207,7 @@ fn a_mapper_killed_from_outside_is_reported_with_the_signal_and_its_peak_memory(
     assert_eq!((c["kind"].as_str(), c["signal"].as_i64()), (Some("killed"), Some(9)), "{r:#}");
     let peak = c["peak_rss_bytes"].as_u64().unwrap();
     assert!(peak > 5_000_000 && c["memory_limit_bytes"].as_u64() > Some(peak), "{r:#}");
-    assert_eq!(c["likely_out_of_memory"].as_bool().unwrap_or(false), false, "{r:#}");
+    assert!(!c["likely_out_of_memory"].as_bool().unwrap_or(false), "{r:#}");
     eprintln!("{first}");
     // The same command resumes at the mapper.
     common::run_ok(args(&images, &ws, &[]));
