@@ -1,9 +1,12 @@
 //! Failures that explain themselves (real binary, real COLMAP; issue 40): a workspace on a
-//! small tmpfs fills up during extraction and during matching — one line names the stage and
-//! "disk full", `report.json` records the cause, nothing half-written is left, and the same
-//! command after remounting larger ends like an uninterrupted run; a mapper killed with
-//! SIGKILL from outside is reported with the signal and its peak RSS; the space check refuses a
-//! 2,400-frame clip into 50 MB before anything runs, and `--no-space-check` skips it.
+//! small tmpfs fills up during extraction, during matching, in a window of chunked mapping and
+//! in its merge — one line names the stage and "disk full", `report.json` records the cause,
+//! nothing half-written is left under `sparse/` or `chunks/`, and the same command after
+//! remounting larger (or deleting a filler file) ends with the uninterrupted run's registered
+//! count; a mapper killed with SIGKILL from outside is reported with the signal and its peak
+//! RSS; the space check refuses a 2,400-frame clip into 50 MB before anything runs, and
+//! `--no-space-check` skips it; a batch's summary and `--summarize` name a clip's cause.
+//! About 30 s in all on two cores (the 16-frame clip is shared with tests/reliability.rs).
 //!
 //! Mounting needs root (CI runs the tests as root); elsewhere the tmpfs tests print a notice
 //! and skip.
@@ -346,4 +349,35 @@ fn a_full_disk_in_a_chunked_window_and_in_the_merge_is_explained_and_resumed() {
     assert_eq!(reused, windows, "the windows were kept: {r:#}");
     let got = registered(&ws);
     assert!(got + slack >= target, "resumed after the merge: {got}, uninterrupted {target}");
+}
+
+#[test]
+fn a_batch_summary_and_summarize_name_each_failed_clips_cause() {
+    let test = "batch cause";
+    if !common::require_colmap(test) || !is_root(test) {
+        return;
+    }
+    let images = tiny_clip().join("images");
+    let tmp = tempfile::tempdir().unwrap();
+    let fs = Tmpfs::mount(tmp.path().join("fs"), 2 << 20);
+    let out = fs.dir.join("out");
+    let manifest = tmp.path().join("clips.toml");
+    let toml = format!(
+        "out = \"{}\"\n[defaults]\nprofile = \"fast\"\nstages = [\"reconstruct\"]\n[[clip]]\nid = \"c1\"\nimages = \"{}\"\n",
+        out.display(),
+        images.display()
+    );
+    std::fs::write(&manifest, toml).unwrap();
+    let o = common::run_bin(["batch".as_ref(), manifest.as_os_str(), "--jobs".as_ref(), "1".as_ref()]);
+    assert!(!o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let want = "reconstruct: stage space_check failed: not enough space:";
+    let row = |md: &str| md.lines().find(|l| l.starts_with("| c1 |")).map(str::to_string).unwrap_or_default();
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(row(&md).contains(want) && row(&md).contains("estimated to need"), "{md}");
+    let r = report(&out.join("c1"));
+    assert_eq!(r["cause"]["kind"], "not_enough_space", "{r:#}");
+    std::fs::remove_file(out.join("summary.md")).unwrap();
+    let s = common::run_bin(["batch".as_ref(), "--summarize".as_ref(), out.as_os_str()]);
+    let again = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert_eq!(row(&again), row(&md), "{}", String::from_utf8_lossy(&s.stderr));
 }
