@@ -128,7 +128,11 @@ pub async fn reconstruct_explained(opts: &ReconstructOptions) -> Result<Reconstr
             if !matches!(opts.chunk_step, options::ChunkStep::Window(_)) {
                 crate::pipeline::failure::remove_unfinished_windows(&ws);
             }
-            report.cause = Some(crate::pipeline::failure::classify(e, report.failed_stage.as_deref(), &ws));
+            // A cause for a stage, or a known one (a full disk while setting up); an invalid
+            // option before any stage keeps its own message.
+            let cause = crate::pipeline::failure::classify(e, report.failed_stage.as_deref(), &ws);
+            let known = report.failed_stage.is_some() || cause.kind != crate::pipeline::failure::CauseKind::Error;
+            report.cause = known.then_some(cause);
         }
     }
     // The reserve's blocks are for this write (see `space`).
