@@ -1,5 +1,6 @@
 //! A child's memory as the kernel counts it: its peak resident set (`VmHWM` in
-//! `/proc/<pid>/status`, read while it runs, since it is gone once reaped) and the limit it
+//! `/proc/<pid>/status`, and its descendants' `VmRSS`, read while it runs, since it is gone
+//! once reaped) and the limit it
 //! runs under (the cgroup's `memory.max`, else the machine's `MemTotal`), so that a child
 //! killed by SIGKILL near that limit can be called "likely out of memory".
 
@@ -9,6 +10,30 @@ use std::path::{Path, PathBuf};
 pub fn peak_rss(pid: u32) -> Option<u64> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
     status_kb(&text, "VmHWM:").map(|kb| kb * 1024)
+}
+
+/// The memory of a child's process tree now, for its peak: the leader's own peak (`VmHWM`) or
+/// the resident sets (`VmRSS`) of the leader and every descendant added up, whichever is larger
+/// (a shell or a child `vq3d-colmap` whose own child does the work). None when it is gone.
+pub fn tree_rss(pid: u32) -> Option<u64> {
+    let leader = peak_rss(pid)?;
+    let (mut sum, mut stack, mut visited) = (0u64, vec![pid], 0usize);
+    while let Some(p) = stack.pop() {
+        visited += 1;
+        if visited > 4096 {
+            break;
+        }
+        if let Ok(text) = std::fs::read_to_string(format!("/proc/{p}/status")) {
+            sum += status_kb(&text, "VmRSS:").unwrap_or(0) * 1024;
+        }
+        let Ok(tasks) = std::fs::read_dir(format!("/proc/{p}/task")) else { continue };
+        for t in tasks.flatten() {
+            if let Ok(kids) = std::fs::read_to_string(t.path().join("children")) {
+                stack.extend(kids.split_whitespace().filter_map(|k| k.parse::<u32>().ok()));
+            }
+        }
+    }
+    Some(leader.max(sum))
 }
 
 /// A `Key:   1234 kB` field of `/proc/<pid>/status` or `/proc/meminfo`, in kB.

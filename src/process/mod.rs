@@ -182,8 +182,9 @@ pub struct Finished {
     pub tail: Vec<String>,
     /// Stdout's bytes with [`Spec::capture_stdout`], else empty.
     pub stdout: Vec<u8>,
-    /// The child's peak resident set in bytes (`VmHWM`, sampled every 20 ms while it ran; a child killed
-    /// between two samples may have grown a little further).
+    /// The peak resident set in bytes of the child and its descendants ([`memory::tree_rss`],
+    /// sampled every 20 ms while it ran; a child killed between two samples may have grown a
+    /// little further).
     pub peak_rss_bytes: Option<u64>,
     /// Writing the log failed (a full disk) while the child went on (see
     /// [`run_keeping_log_errors`]; [`run`] returns [`ProcessError::Log`] for a child that
@@ -400,7 +401,7 @@ async fn run_inner(
                 None => lines_open = false,
             },
             _ = sample.tick(), if status.is_none() => {
-                if let Some(b) = memory::peak_rss(pid) {
+                if let Some(b) = memory::tree_rss(pid) {
                     peak_rss = Some(peak_rss.map_or(b, |p| p.max(b)));
                 }
             }
@@ -574,13 +575,9 @@ mod tests {
 
     #[tokio::test]
     async fn the_peak_resident_set_of_a_child_is_sampled_while_it_runs() {
-        let f = run(
-            &Spec::new("python3").arg("-c").arg("b = bytearray(40 << 20); import time; time.sleep(0.3)"),
-            None,
-            |_, _| {},
-        )
-        .await
-        .unwrap();
+        // The leader is a shell; its child holds the memory.
+        let script = "python3 -c 'b = bytearray(40 << 20); import time; time.sleep(0.3)'; true";
+        let f = run(&sh(script), None, |_, _| {}).await.unwrap();
         assert!(f.success(), "{:?}", f.tail);
         let peak = f.peak_rss_bytes.unwrap();
         assert!(peak > 40 << 20, "peak {peak}");
