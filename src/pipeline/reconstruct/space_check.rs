@@ -1,6 +1,6 @@
-//! The space check of a reconstruction: which stages remain (the manifest's), the profile's
-//! features per image and matching pairs, and the workspace's free space, handed to
-//! [`crate::pipeline::space`].
+//! The space check of a reconstruction: which stages remain (the manifest's), the features per
+//! image (the database's once extracted, else the profile's cap), the matching pairs and the
+//! workspace's free space, handed to [`crate::pipeline::space`].
 
 use std::path::Path;
 
@@ -36,7 +36,10 @@ pub(super) fn check(
         "mapper" => Remaining::Mapping,
         _ => Remaining::Matching,
     };
-    let features = option(&stages.feature_extractor, "max_num_features").unwrap_or(DEFAULT_MAX_FEATURES);
+    // Extracted already: the database says how many features there are; else the cap.
+    let extracted = (remaining != Remaining::All).then(|| mean_features(&ws.join(super::DATABASE))).flatten();
+    let features = extracted
+        .unwrap_or_else(|| option(&stages.feature_extractor, "max_num_features").unwrap_or(DEFAULT_MAX_FEATURES));
     let pairs = match stages.matcher {
         Matcher::Exhaustive => space::exhaustive_pairs(frames),
         Matcher::Sequential => {
@@ -56,4 +59,11 @@ pub(super) fn check(
         crate::process::memory::human_bytes(est.need_bytes)
     );
     space::check(ws, free, est).map(Some)
+}
+
+/// The mean keypoints per image of an extracted database (read-only), rounded up.
+fn mean_features(db: &Path) -> Option<usize> {
+    let c = rusqlite::Connection::open_with_flags(db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY).ok()?;
+    let mean: Option<f64> = c.query_row("SELECT AVG(rows) FROM keypoints", [], |r| r.get(0)).ok()?;
+    mean.filter(|m| m.is_finite() && *m >= 0.0).map(|m| m.ceil() as usize)
 }
