@@ -367,7 +367,7 @@ fn a_batch_summary_and_summarize_name_each_failed_clips_cause() {
         out.display(),
         images.display()
     );
-    std::fs::write(&manifest, toml).unwrap();
+    std::fs::write(&manifest, &toml).unwrap();
     let o = common::run_bin(["batch".as_ref(), manifest.as_os_str(), "--jobs".as_ref(), "1".as_ref()]);
     assert!(!o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let want = "reconstruct: stage space_check failed: not enough space:";
@@ -380,4 +380,16 @@ fn a_batch_summary_and_summarize_name_each_failed_clips_cause() {
     let s = common::run_bin(["batch".as_ref(), "--summarize".as_ref(), out.as_os_str()]);
     let again = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert_eq!(row(&again), row(&md), "{}", String::from_utf8_lossy(&s.stderr));
+
+    // Without the check (`no_space_check = true`), the clip fills the disk: its row says so.
+    std::fs::write(&manifest, toml.replace("[defaults]\n", "[defaults]\nno_space_check = true\n")).unwrap();
+    let o =
+        common::run_bin(["batch".as_ref(), manifest.as_os_str(), "--jobs".as_ref(), "1".as_ref(), "--resume".as_ref()]);
+    assert!(!o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    let r = report(&out.join("c1"));
+    assert_eq!(r["cause"]["kind"], "disk_full", "{r:#}");
+    let stage = r["failed_stage"].as_str().unwrap();
+    assert!(row(&md).contains(&format!("reconstruct: stage {stage} failed: disk full")), "{md}");
+    eprintln!("{}", row(&md));
 }

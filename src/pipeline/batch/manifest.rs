@@ -23,6 +23,7 @@
 //! loop_pairs = 3                        # reconstruct --loop-pairs: native loop-closure pairs
 //! # vocab_tree = "trees/vocab.bin"      # or COLMAP's own loop detection with a tree
 //! # exact_matching = true               # reconstruct --exact-matching: reproducible database
+//! # no_space_check = true               # reconstruct --no-space-check: start on a tight disk
 //! chunk_frames = 120                    # reconstruct --chunk-frames: chunked mapping (long clips)
 //! chunk_overlap = 30                    # --chunk-overlap; parallel_chunks = 2: --parallel-chunks
 //! # chunk_stride = 2                    # --chunk-stride: windows map every second frame
@@ -128,6 +129,9 @@ pub struct ClipFields {
     /// `exact_matching = true`: `reconstruct --exact-matching` (reproducible databases).
     #[serde(default)]
     pub exact_matching: Option<bool>,
+    /// `no_space_check = true`: `reconstruct --no-space-check`.
+    #[serde(default)]
+    pub no_space_check: Option<bool>,
     /// `reconstruct --chunk-frames N` (0 turns off a profile's chunking).
     pub chunk_frames: Option<usize>,
     /// `reconstruct --chunk-overlap K`.
@@ -190,6 +194,8 @@ pub struct ClipSpec {
     pub vocab_tree: Option<PathBuf>,
     #[serde(default)]
     pub exact_matching: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub no_space_check: Option<bool>,
     #[serde(default)]
     pub chunk_frames: Option<usize>,
     #[serde(default)]
@@ -407,6 +413,7 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         loop_pairs: pick!(loop_pairs),
         vocab_tree: p(pick!(vocab_tree)),
         exact_matching: pick!(exact_matching),
+        no_space_check: pick!(no_space_check),
         chunk_frames: pick!(chunk_frames),
         chunk_overlap: pick!(chunk_overlap),
         parallel_chunks: pick!(parallel_chunks),

@@ -112,6 +112,9 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if c.exact_matching == Some(true) {
                 a.push(os("--exact-matching"));
             }
+            if c.no_space_check == Some(true) {
+                a.push(os("--no-space-check"));
+            }
             for (flag, v) in [
                 ("--chunk-frames", c.chunk_frames),
                 ("--chunk-overlap", c.chunk_overlap),
@@ -269,6 +272,7 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         loop_pairs: c.loop_pairs,
         vocab_tree: c.vocab_tree.clone(),
         exact_matching: c.exact_matching == Some(true),
+        no_space_check: c.no_space_check == Some(true),
         chunk_frames: c.chunk_frames,
         chunk_overlap: c.chunk_overlap,
         parallel_chunks: c.parallel_chunks,
