@@ -27,7 +27,10 @@ fn tiny_clip() -> PathBuf {
 fn args(images: &Path, ws: &Path, extra: &[&str]) -> Vec<std::ffi::OsString> {
     let mut a: Vec<std::ffi::OsString> = vec!["reconstruct".into(), "--images".into(), images.into()];
     a.extend(["--workspace".into(), ws.into()]);
-    a.extend(["--profile", "fast", "--camera-model", "PINHOLE", "--threads", "1", "--no-progress"].map(Into::into));
+    // The COLMAP binary, by name: these tests are about its failures.
+    let opts =
+        ["--engine", "colmap", "--profile", "fast", "--camera-model", "PINHOLE", "--threads", "1", "--no-progress"];
+    a.extend(opts.map(Into::into));
     a.extend(extra.iter().map(Into::into));
     a
 }
@@ -363,7 +366,7 @@ fn a_batch_summary_and_summarize_name_each_failed_clips_cause() {
     let out = fs.dir.join("out");
     let manifest = tmp.path().join("clips.toml");
     let toml = format!(
-        "out = \"{}\"\n[defaults]\nprofile = \"fast\"\nstages = [\"reconstruct\"]\n[[clip]]\nid = \"c1\"\nimages = \"{}\"\n",
+        "out = \"{}\"\n[defaults]\nengine = \"colmap\"\nprofile = \"fast\"\nstages = [\"reconstruct\"]\n[[clip]]\nid = \"c1\"\nimages = \"{}\"\n",
         out.display(),
         images.display()
     );
