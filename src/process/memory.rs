@@ -43,28 +43,41 @@ fn status_kb(text: &str, key: &str) -> Option<u64> {
 }
 
 /// The memory limit this process (and so its children) runs under, with where it comes from:
-/// the nearest cgroup v2 `memory.max` that is not `max`, else `MemTotal`.
+/// the nearest cgroup limit below the machine's memory (v2 `memory.max`, or v1's
+/// `memory.limit_in_bytes`, whose "unlimited" is a huge number), else `MemTotal`.
 pub fn memory_limit() -> Option<(u64, String)> {
-    if let Some(l) = cgroup_limit() {
-        return Some(l);
-    }
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    status_kb(&text, "MemTotal:").map(|kb| (kb * 1024, "MemTotal".to_string()))
+    let total = status_kb(&text, "MemTotal:")? * 1024;
+    let own = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    for line in own.lines() {
+        // `0::/path` (v2) or `4:memory:/path` (v1).
+        let mut parts = line.splitn(3, ':');
+        let (_, controllers, rel) = (parts.next(), parts.next().unwrap_or(""), parts.next().unwrap_or(""));
+        let (root, file) = match controllers {
+            "" => ("/sys/fs/cgroup", "memory.max"),
+            c if c.split(',').any(|c| c == "memory") => ("/sys/fs/cgroup/memory", "memory.limit_in_bytes"),
+            _ => continue,
+        };
+        if let Some(l) = cgroup_limit(Path::new(root), rel.trim().trim_start_matches('/'), file)
+            && l.0 < total
+        {
+            return Some(l);
+        }
+    }
+    Some((total, "MemTotal".to_string()))
 }
 
-fn cgroup_limit() -> Option<(u64, String)> {
-    // cgroup v2: one line `0::/path`.
-    let own = std::fs::read_to_string("/proc/self/cgroup").ok()?;
-    let rel = own.lines().find_map(|l| l.strip_prefix("0::"))?.trim().trim_start_matches('/');
-    let mut dir: PathBuf = Path::new("/sys/fs/cgroup").join(rel);
+/// The nearest `file` holding a number, from `root/rel` up to `root`.
+fn cgroup_limit(root: &Path, rel: &str, file: &str) -> Option<(u64, String)> {
+    let mut dir: PathBuf = root.join(rel);
     loop {
-        let f = dir.join("memory.max");
+        let f = dir.join(file);
         if let Ok(v) = std::fs::read_to_string(&f)
             && let Ok(n) = v.trim().parse::<u64>()
         {
             return Some((n, f.display().to_string()));
         }
-        if dir == Path::new("/sys/fs/cgroup") || !dir.pop() {
+        if dir == root || !dir.pop() {
             return None;
         }
     }
