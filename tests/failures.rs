@@ -396,3 +396,63 @@ fn a_batch_summary_and_summarize_name_each_failed_clips_cause() {
     assert!(row(&md).contains(&format!("reconstruct: stage {stage} failed: disk full")), "{md}");
     eprintln!("{}", row(&md));
 }
+
+/// A memory cgroup limited to `bytes` (v1's `memory` hierarchy or v2's root), removed when
+/// dropped; None where it cannot be made.
+struct MemoryCgroup {
+    dir: PathBuf,
+}
+
+impl MemoryCgroup {
+    fn new(name: &str, bytes: u64) -> Option<Self> {
+        for (root, file) in [("/sys/fs/cgroup/memory", "memory.limit_in_bytes"), ("/sys/fs/cgroup", "memory.max")] {
+            let dir = Path::new(root).join(name);
+            if !Path::new(root).join("cgroup.procs").exists() || std::fs::create_dir_all(&dir).is_err() {
+                continue;
+            }
+            if std::fs::write(dir.join(file), bytes.to_string()).is_ok() {
+                return Some(Self { dir });
+            }
+            let _ = std::fs::remove_dir(&dir);
+        }
+        None
+    }
+}
+
+impl Drop for MemoryCgroup {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir(&self.dir);
+    }
+}
+
+#[test]
+fn a_stage_the_kernel_kills_for_memory_reads_likely_out_of_memory() {
+    let test = "out of memory";
+    if !common::require_colmap(test) || !is_root(test) {
+        return;
+    }
+    let name = format!("vq3d-oom-{}", std::process::id());
+    let Some(cg) = MemoryCgroup::new(&name, 20_000_000) else {
+        eprintln!("SKIP {test}: cannot make a memory cgroup here");
+        return;
+    };
+    let images = tiny_clip().join("images");
+    let tmp = tempfile::tempdir().unwrap();
+    let ws = tmp.path().join("ws");
+    // The run joins the cgroup before it starts: COLMAP's extractor needs more than 20 MB.
+    let mut cmd = Command::new("sh");
+    cmd.arg("-c").arg("echo $$ > \"$0/cgroup.procs\" && exec \"$@\"").arg(&cg.dir).arg(common::bin());
+    let out = cmd.args(args(&images, &ws, &[])).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let first = err.lines().find(|l| l.starts_with("error: ")).unwrap();
+    assert!(
+        first.contains("killed by signal 9 (SIGKILL), peak RSS ") && first.contains(": likely out of memory"),
+        "{err}"
+    );
+    let r = report(&ws);
+    let c = &r["cause"];
+    assert_eq!((c["kind"].as_str(), c["likely_out_of_memory"].as_bool()), (Some("killed"), Some(true)), "{r:#}");
+    assert_eq!(c["memory_limit_bytes"].as_u64().map(|b| b / 1_000_000), Some(19), "{r:#}");
+    eprintln!("{first}");
+}
