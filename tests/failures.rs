@@ -4,7 +4,8 @@
 //! nothing half-written is left under `sparse/` or `chunks/`, and the same command after
 //! remounting larger (or deleting a filler file) ends with the uninterrupted run's registered
 //! count; a mapper killed with SIGKILL from outside is reported with the signal and its peak
-//! RSS; the space check refuses a 2,400-frame clip into 50 MB before anything runs, and
+//! RSS, and a stage the kernel kills in a 20 MB memory cgroup as "likely out of memory"; the
+//! space check refuses a 2,400-frame clip into 50 MB before anything runs, and
 //! `--no-space-check` skips it; a batch's summary and `--summarize` name a clip's cause.
 //! About 30 s in all on two cores (the 16-frame clip is shared with tests/reliability.rs).
 //!
