@@ -38,11 +38,29 @@ pub enum RunnerError {
     #[error("{stage}: writing the log {}: {source}", path.display())]
     Log { stage: String, path: PathBuf, source: std::io::Error },
     #[error("{stage}: COLMAP failed ({status}); log {}; last lines:\n{tail}", log.display())]
-    Failed { stage: String, status: String, log: PathBuf, tail: String },
+    Failed {
+        stage: String,
+        status: String,
+        log: PathBuf,
+        tail: String,
+        /// How the child ended, for the failure's cause (boxed: errors stay small).
+        end: Box<ChildEnd>,
+    },
     #[error("{stage}: interrupted ({reason}); COLMAP's process group was killed")]
     Cancelled { stage: String, reason: CancelReason },
     #[error("{0}")]
     Io(#[from] std::io::Error),
+}
+
+/// How a failed child ended, beyond its exit status.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ChildEnd {
+    /// The signal that ended the child (the status says it too).
+    pub signal: Option<i32>,
+    /// The child's peak resident set (see [`process::Finished::peak_rss_bytes`]).
+    pub peak_rss_bytes: Option<u64>,
+    /// The log could not be written while the child ran (a full disk).
+    pub log_error: Option<String>,
 }
 
 /// The installed COLMAP's version, from the first line of `colmap -h`.
@@ -390,18 +408,29 @@ pub async fn run_stage(
         }
     };
     let name = || stage.stage.clone();
-    let done = process::run(&spec, Some(cancel), on_line).await.map_err(|e| match e {
+    let done = process::run_keeping_log_errors(&spec, Some(cancel), on_line).await.map_err(|e| match e {
         process::ProcessError::Spawn { program, source } => RunnerError::Spawn { program, source },
         process::ProcessError::Log { path, source } => RunnerError::Log { stage: name(), path, source },
         process::ProcessError::Cancelled { reason, .. } => RunnerError::Cancelled { stage: name(), reason },
         process::ProcessError::Wait { source, .. } => RunnerError::Io(source),
     })?;
-    if !done.success() {
+    // A child that "succeeded" while its log could not be written ran on a full disk: COLMAP
+    // 3.8 prints SQLite's errors and goes on, so its output cannot be trusted.
+    if !done.success() || done.log_error.is_some() {
+        let status = match &done.log_error {
+            Some(l) if done.success() => format!("{}, but {l}", done.describe_status()),
+            _ => done.describe_status(),
+        };
         return Err(RunnerError::Failed {
             stage: name(),
-            status: done.describe_status(),
+            status,
             log: log.to_path_buf(),
             tail: done.tail_text(20),
+            end: Box::new(ChildEnd {
+                signal: done.signal(),
+                peak_rss_bytes: done.peak_rss_bytes,
+                log_error: done.log_error.clone(),
+            }),
         });
     }
     Ok(StageRun { pid: done.pid, exit_code: done.status.code(), wall_s: done.wall_s })

@@ -147,6 +147,8 @@ pub(super) async fn run(
         std::fs::remove_dir_all(&paths.staging).map_err(ws_err(&paths.staging))?;
     }
     std::fs::create_dir_all(&paths.staging).map_err(ws_err(&paths.staging))?;
+    // Room for report.json should a stage fill the disk.
+    crate::pipeline::space::reserve(ws).map_err(ws_err(&ws.join(crate::pipeline::space::RESERVE)))?;
 
     // Cancellation: Ctrl-C / SIGTERM / SIGHUP and the timeout feed one channel.
     let (mut source, mut cancel) = CancelSource::new();
@@ -168,6 +170,10 @@ pub(super) async fn run(
     frames::fingerprint_images(&frame_map, &mut input_fp).map_err(ReconstructError::Input)?;
 
     let plan = planned_stages(&prep, &input_fp.finish(), frame_map.frames.len() as u64)?;
+    if !opts.no_space_check && matches!(opts.chunk_step, ChunkStep::All | ChunkStep::Prepare) {
+        report.space = super::space_check::check(&prep.stages, &plan, &manifest, ws, frame_map.frames.len())
+            .inspect_err(|_| report.failed_stage = Some("space_check".into()))?;
+    }
     colmap_stages(opts, &plan, paths, &frame_map, &mut cancel, report, &mut manifest).await?;
     drop(source);
     if opts.chunk_step == ChunkStep::Prepare {
@@ -344,6 +350,8 @@ async fn colmap_stages(
             return Err(not_prepared(p.name, &paths.ws));
         }
         rerun = true;
+        // From here on a failure is this stage's (copying its database in, too).
+        report.failed_stage = Some(p.name.to_string());
         // Seconds of a native step before the COLMAP command (exact matching).
         let mut native_s = 0.0;
         invalidate_from(manifest, &paths.ws, stage_index(p.name))?;
@@ -678,6 +686,12 @@ fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
         moved.map_err(|e| format!("{}: {e}", paths.exact_report.display()))?;
     }
     if stage != "mapper" {
+        // The file alone must hold the stage's work (see `checkpoint`), and no older log of
+        // the committed database may be replayed into it.
+        crate::colmap::database::checkpoint(&paths.stage_db).map_err(|e| e.to_string())?;
+        for ext in ["-wal", "-shm"] {
+            let _ = std::fs::remove_file(format!("{}{ext}", paths.db.display()));
+        }
         return std::fs::rename(&paths.stage_db, &paths.db)
             .map_err(|e| format!("moving the database into {}: {e}", paths.db.display()));
     }
