@@ -26,6 +26,7 @@ pub mod report;
 mod run;
 mod space_check;
 pub mod stats;
+mod steps;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -438,6 +438,18 @@ impl Dsu {
     }
 }
 
+/// Cameras of a merged model: the root piece's (`comp[0]`), then any camera only another
+/// piece has.
+fn merged_cameras(pieces: &[Piece], comp: &[usize]) -> BTreeMap<u32, crate::colmap::model::Camera> {
+    let mut cameras = pieces[comp[0]].model.cameras.clone();
+    for &p in comp {
+        for (id, c) in &pieces[p].model.cameras {
+            cameras.entry(*id).or_insert_with(|| c.clone());
+        }
+    }
+    cameras
+}
+
 fn build_model(
     pieces: &[Piece],
     comp: &[usize],
@@ -449,13 +461,7 @@ fn build_model(
     let root = comp[0];
     let sim = |p: usize| to_root[p].map(|(_, s)| s).unwrap_or_else(Sim3::identity);
 
-    // Cameras: the root piece's, then any camera only another piece has.
-    let mut cameras = pieces[root].model.cameras.clone();
-    for &p in comp {
-        for (id, c) in &pieces[p].model.cameras {
-            cameras.entry(*id).or_insert_with(|| c.clone());
-        }
-    }
+    let cameras = merged_cameras(pieces, comp);
 
     // Poses: for each image, the piece where it observes the most 3D points.
     let mut chosen: BTreeMap<u32, usize> = BTreeMap::new();

@@ -11,7 +11,7 @@ use super::manifest::{Fingerprint, Manifest};
 use super::plan::{self, Paths, Planned, StageOptions, abs};
 use super::record::{Finished, invalidate_from, push_reused, record_finished, stage_index};
 use super::report::ReconstructReport;
-use super::{ReconstructError, checks, ground_truth, options, stats, ws_err};
+use super::{ReconstructError, ground_truth, options, stats, ws_err};
 use crate::colmap::profile::{Profile, STAGE_TABLES};
 use crate::colmap::runner::{self, Colmap, RunnerError};
 use crate::ego4d::intrinsics::FixedCamera;
@@ -21,6 +21,7 @@ use crate::pipeline::lock::{WorkspaceLock, lock_workspace};
 use crate::process::{self, Cancel, CancelSource};
 
 use super::options::{ChunkStep, ReconstructOptions};
+use super::steps;
 use crate::pipeline::chunked::stage::{ChunkedReport, ChunkedStage, has_model};
 
 /// Everything checked and resolved before the workspace is touched.
@@ -297,53 +298,13 @@ async fn colmap_stages(
             _ => paths.db.is_file(),
         };
         if !rerun && manifest.is_done(p.name, &p.fingerprint) && output_ok {
-            push_reused(report, manifest, p.name, &p.cmd.command, &paths.logs, &p.fingerprint);
-            if p.name == "loop_pairs" {
-                report.loop_pairs =
-                    std::fs::read(&paths.loop_report).ok().and_then(|b| serde_json::from_slice(&b).ok());
-            }
-            if p.name == "matcher" && p.exact.is_some() {
-                // Absent for a workspace matched before the file was kept: then nothing is known.
-                report.exact_matching =
-                    std::fs::read(&paths.exact_report).ok().and_then(|b| serde_json::from_slice(&b).ok());
-            }
+            steps::reuse(p, paths, report, manifest);
             continue;
         }
-        if let Some(c) = &p.chunked {
-            let mut stage = chunked_stage(opts, p, c, paths, frame_map)?;
-            match opts.chunk_step {
-                ChunkStep::Prepare => {
-                    let windows = stage.write_windows()?;
-                    // Window 0 gives the others its camera: it maps here, before the array.
-                    let w0 = crate::pipeline::chunked::stage::ensure_camera(&mut stage, cancel, false).await?;
-                    tracing::info!(
-                        "chunks: the database is ready; {} windows to map (--only-chunk 0..{}), then --chunk-merge",
-                        windows.len(),
-                        windows.len().saturating_sub(1)
-                    );
-                    report.chunked = Some(ChunkedReport {
-                        options: c.options.clone(),
-                        camera: stage.camera.clone(),
-                        windows: w0.into_iter().collect(),
-                        ..Default::default()
-                    });
-                    report.chunk_windows = windows.len();
-                    return Ok(());
-                }
-                ChunkStep::Merge => {
-                    let missing = crate::pipeline::chunked::stage::missing_windows(&stage);
-                    if !missing.is_empty() {
-                        let list: Vec<String> = missing.iter().map(|w| w.index.to_string()).collect();
-                        return Err(ReconstructError::Input(format!(
-                            "--chunk-merge: {} of {} windows are not mapped yet (windows {}); run `reconstruct … --only-chunk I` for each",
-                            missing.len(),
-                            stage.windows().len(),
-                            list.join(", ")
-                        )));
-                    }
-                }
-                _ => {}
-            }
+        if let Some(c) = &p.chunked
+            && steps::chunk_step(opts, p, c, paths, frame_map, cancel, report).await?
+        {
+            return Ok(());
         }
         if opts.chunk_step == ChunkStep::Merge && p.name != "mapper" {
             // The merge step runs nothing before the mapper.
@@ -430,39 +391,9 @@ async fn colmap_stages(
         report.children_wall_s += run.wall_s;
         run.wall_s += native_s;
         if let Some(found) = loops_found.take() {
-            let verified =
-                crate::loops::verification(&paths.stage_db, &found.candidates).map_err(|e| stage_err(e.to_string()))?;
-            let r = crate::loops::LoopPairsReport::new(&found, &verified);
-            tracing::info!(
-                "loop_pairs: {} of {} candidates verified ({} inliers); finder {:.1} s",
-                r.verified,
-                r.candidates,
-                r.inliers_total,
-                r.finder_s
-            );
-            run.wall_s += r.finder_s;
-            crate::io_util::write_json_atomic(&paths.stage_loop_report, &r)
-                .map_err(ws_err(&paths.stage_loop_report))?;
-            report.loop_pairs = Some(r);
+            run.wall_s += steps::record_loops(p, paths, &found, report)?;
         }
-        match p.name {
-            "feature_extractor" => {
-                let w =
-                    checks::after_features(&paths.stage_db, p.cmd.total_images as usize, &log).map_err(stage_err)?;
-                for w in &w {
-                    tracing::warn!("{w}");
-                }
-                report.warnings.extend(w);
-                // Before anything matches them: see `clear_undefined_descriptors` for why.
-                let n = crate::colmap::database::clear_undefined_descriptors(&paths.stage_db)
-                    .map_err(|e| stage_err(e.to_string()))?;
-                if n > 0 {
-                    tracing::info!("feature_extractor: {n} descriptor row(s) of a flat patch (NaN) set to zero");
-                }
-            }
-            "matcher" => checks::after_matching(&paths.stage_db).map_err(stage_err)?,
-            _ => {}
-        }
+        steps::after_run(p, paths, &log, report)?;
         commit(p.name, paths).map_err(stage_err)?;
         let rec = Finished {
             name: p.name,
@@ -487,7 +418,7 @@ fn not_prepared(stage: &str, ws: &Path) -> ReconstructError {
 }
 
 /// The chunked mapper stage of this plan.
-fn chunked_stage(
+pub(super) fn chunked_stage(
     opts: &ReconstructOptions,
     p: &Planned,
     c: &plan::ChunkedPlan,
