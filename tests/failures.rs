@@ -1,4 +1,4 @@
-//! Failures that explain themselves (real binary, real COLMAP; issue 40): a workspace on a
+//! Failures that explain themselves (real binary, real COLMAP): a workspace on a
 //! small tmpfs fills up during extraction, during matching, in a window of chunked mapping and
 //! in its merge — one line names the stage and "disk full", `report.json` records the cause,
 //! nothing half-written is left under `sparse/` or `chunks/`, and the same command after

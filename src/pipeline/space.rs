@@ -24,7 +24,7 @@ pub const RESERVE: &str = ".report-reserve";
 /// tens of kB).
 pub const RESERVE_BYTES: usize = 256 * 1024;
 
-// Calibration (COLMAP 3.8 from Debian 12, the `fast` profile, 2 cores; session of issue 40):
+// Calibration (COLMAP 3.8 from Debian 12, the `fast` profile, 2 cores):
 //   vq3d-colmap synth --out /tmp/cal/clip --frames 16 --width 240 --height 180 --seed 5
 //   vq3d-colmap reconstruct --images /tmp/cal/clip/images --workspace /tmp/cal/ws --profile fast \
 //       --camera-model PINHOLE --threads 1 --no-progress
