@@ -7,18 +7,8 @@
 
 use std::collections::HashMap;
 
+use super::heuristics::{MAX_JUMP_RATIO, MAX_NEIGHBOUR_GAP, MIN_JUMP_OF_EXTENT};
 use crate::colmap::model::{INVALID_POINT3D_ID, Reconstruction};
-
-/// A frame jumps when it lies further than this many times its neighbours' distance from their
-/// midpoint (smooth motion keeps it near 0: the midpoint of a walk's two neighbours is the
-/// frame's own place up to the acceleration)…
-const MAX_JUMP_RATIO: f64 = 2.0;
-/// …and further than this fraction of the piece's extent (in a pause the neighbours hardly move,
-/// so the ratio alone would flag their noise).
-const MIN_JUMP_OF_EXTENT: f64 = 0.02;
-/// Neighbours count only this many mapped frames away at most (clip frames times the keyframe
-/// stride): one missing neighbour is allowed.
-const MAX_NEIGHBOUR_GAP: usize = 2;
 
 /// Image ids of `model`'s frames that jump; `frame_of` gives each image name's place in the
 /// clip (names it lacks are left out); `stride` is the step between the frames mapped (1: every

@@ -28,6 +28,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+pub use super::heuristics::{LOCAL_REFERENCE_FRAMES, MAX_ERROR_RATIO, MAX_ROUNDS, TRIANGULATOR_BA_ITERATIONS};
 use super::stage::ChunkedStage;
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::{get_option, set_option};
@@ -35,46 +36,6 @@ use crate::colmap::runner::{self, ProgressKind, RunnerError};
 use crate::engine::Op;
 use crate::pipeline::reconstruct::ReconstructError;
 use crate::process::Cancel;
-
-/// Rounds of registration and triangulation per model at most (each round reaches the frames
-/// that see the points the round before triangulated).
-pub const MAX_ROUNDS: usize = 4;
-
-/// Iterations of `point_triangulator`'s points-only adjustment (the mapper's
-/// `Mapper.ba_global_max_num_iterations`, 30 in `long`). The final `bundle_adjuster` refines
-/// points and poses after this step, so the points need only be near: on the 1,920-frame bench
-/// clip's merge (24 models, 737 frames registered) 5 iterations took the leftovers from 73 s
-/// to 40 s with the same frames registered and 14.6 mm RMS against 14.4 mm after the final
-/// adjustment; 2 iterations, 32 s and 17.2 mm. The cost after 5 was within 0.2% of that after 30.
-pub const TRIANGULATOR_BA_ITERATIONS: usize = 5;
-
-/// A frame this step registered whose mean reprojection error is above this many times the
-/// median of the model's own frames nearest it ([`LOCAL_REFERENCE_FRAMES`]) is removed again,
-/// unless held by two frames that fit ([`poorly_fitting`]). Judged after the model's final
-/// adjustment ([`super::adjust::remove_poor_leftovers`]); with `--no-final-ba`, here, after the
-/// rounds.
-///
-/// Why: at the end of a model, in a head turn the windows could not map, PnP against the
-/// model's points can place a run of frames smoothly wrong, so the continuity check (a frame
-/// against its neighbours) does not see them. On the 1,920-frame bench database frame 1,650
-/// extended a model backwards 413 mm off the truth (the model 10 mm RMS).
-///
-/// Why after the adjustment: before it, sound frames fit as badly. The 480-frame bench
-/// database's frames 440–447, a turn in place between two models, 5–17 mm off the truth, had
-/// 2.0–2.6× their neighbours' error after the rounds, frame 309 2.9×, while frame 1,651 (87 mm
-/// off) had 2.5×; judged before, 5 of those 480 frames were left in no model (98.96%
-/// registered, the single mapper 100%). After the adjustment every sound one was within 1.5×
-/// (frames 29 and 31 1.5×, 440 1.3×, the rest ≤ 1.2×) and frame 1,650 stayed at 3.1×
-/// (1,651 fell to 1.5× and stays). Removing a frame after the adjustment leaves the rest as
-/// adjusted with it: at 1,920 frames 10.3 mm RMS against 9.7 mm when judged before.
-pub const MAX_ERROR_RATIO: f64 = 2.0;
-
-/// How many of the model's own frames, the nearest in clip order, a new frame's error is
-/// compared with ([`MAX_ERROR_RATIO`]). Why local: a model's error varies along it (with the
-/// points each stretch sees). On the 480-frame bench database, after the rounds, frames 29 and
-/// 31 (between keyframes, 55 mm off the truth like their neighbours) had 0.78 px against the
-/// model's median 0.35 px, 2.2×, and against the ten frames nearest them, 0.45 px, 1.7×.
-pub const LOCAL_REFERENCE_FRAMES: usize = 10;
 
 /// What registering leftover frames did for one merged model (`report.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

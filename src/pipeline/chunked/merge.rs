@@ -32,7 +32,10 @@ use crate::colmap::model::{INVALID_POINT3D_ID, Point3D, Reconstruction, TrackEle
 use crate::geometry::Sim3;
 use crate::geometry::ransac::{RansacOptions, ransac_sim3_oriented};
 
-use super::merge_points::{MIN_SHARED_POINTS, agreeing_points, best_by_points, centroid_of, shared_points};
+pub use super::heuristics::MAX_SCALE_RATIO;
+use super::heuristics::MIN_SHARED_POINTS;
+use super::heuristics::MIN_SPREAD_IN_THRESHOLDS;
+use super::merge_points::{agreeing_points, best_by_points, centroid_of, shared_points};
 
 /// One sub-model of one window.
 #[derive(Clone, Debug)]
@@ -391,20 +394,9 @@ fn fit_edge(
     Ok((r.model, r.num_inliers, rms, rot_med))
 }
 
-/// The largest scale between two joined pieces, either way. COLMAP's mapper normalises each
-/// model to one extent, so two pieces' scales differ by about the ratio of what they cover:
-/// 0.35–2.7 on the bench's accepted edges. At 1,920 frames one edge fitted 1.2e-6 (13 of 15
-/// shared frames "agreeing" because one piece's shared centres had collapsed to a point) and
-/// its merged model was 250 mm RMS off the truth.
-pub const MAX_SCALE_RATIO: f64 = 1000.0;
-
 /// The reason of an edge whose best similarity carried none of the shared frames: a fit, so a
 /// disagreement of the two pieces (the remap counts it), unlike too few or too close frames.
 pub const NO_FRAME_AGREES: &str = "no shared frame agrees with a similarity";
-
-/// Without enough shared points, the shared frames' centres must spread over at least this many
-/// inlier thresholds (RMS from their centroid) to fix the scale.
-const MIN_SPREAD_IN_THRESHOLDS: f64 = 3.0;
 
 /// A merged track's candidate position: (observations within the error, their error sum, those
 /// observations with their errors, colour, position).

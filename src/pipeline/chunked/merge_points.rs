@@ -6,6 +6,7 @@ use std::collections::BTreeSet;
 
 use nalgebra::Vector3;
 
+use super::heuristics::{OBSERVATIONS_PER_POINT, POINT_HYPOTHESES};
 use super::merge::observation_error;
 use crate::colmap::model::{Reconstruction, TrackElement};
 use crate::geometry::Sim3;
@@ -13,13 +14,6 @@ use crate::geometry::Sim3;
 pub(super) fn centroid_of(v: &[Vector3<f64>]) -> Vector3<f64> {
     v.iter().sum::<Vector3<f64>>() / v.len().max(1) as f64
 }
-
-/// Fewer shared points than this leave the similarity to the shared frames alone.
-pub(super) const MIN_SHARED_POINTS: usize = 20;
-/// Point triples drawn per edge.
-const POINT_HYPOTHESES: usize = 300;
-/// Observations per piece that judge a shared point (the first of its track).
-const OBSERVATIONS_PER_POINT: usize = 3;
 
 /// A 3D point both pieces triangulated: its position and a few observations in each.
 pub(super) struct SharedPoint {

@@ -20,6 +20,7 @@
 pub mod adjust;
 pub mod camera;
 pub mod continuity;
+pub mod heuristics;
 pub mod leftovers;
 pub mod merge;
 pub mod merge_points;

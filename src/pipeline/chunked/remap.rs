@@ -38,6 +38,10 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+pub use super::heuristics::{
+    EVERY_FRAME_BA_ITERATIONS, MAX_RELATIVE_REPROJ_ERROR, MIN_AGREEING_SHARE, MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR,
+    MIN_JUDGED_IMAGES, MIN_OTHER_KEYFRAMES_REGISTERED_SHARE, MIN_REFUSED_EDGE_RELATIVE_REPROJ_ERROR,
+};
 use super::merge::{MergeReport, NO_FRAME_AGREES};
 use super::stage::{ChunkedStage, WindowReport};
 use super::windows::Window;
@@ -113,67 +117,6 @@ pub struct PieceError {
 fn window_of(label: &str) -> Option<usize> {
     label.split('/').next()?.parse().ok()
 }
-
-/// Of the frames two pieces share, at least this share must agree with the edge's similarity
-/// for neither to be suspected of a bend. On the bench databases the edges between healthy
-/// pieces carried 83–100% of their shared frames; those into bent models 3 of 15 (refused),
-/// 9 of 15 and 11 of 20 (accepted: at least half agreed), and 0 of 13.
-pub const MIN_AGREEING_SHARE: f64 = 0.75;
-
-/// A piece whose mean reprojection error exceeds the median piece's by this factor is suspected
-/// of a bend even where no edge shows it: a bent model is a compromise its observations pull
-/// against. Measured on the bench's keyframe pieces (320×240, as the merge reads them; median
-/// 0.27 px): at 1,920 frames the healthy ones at most 1.18× the median, the five bent ones
-/// (400–1,100 mm off the truth over 36–60 frames, where the healthy were within 40 mm) at
-/// 1.32–2.62×, three of them in no edge at all (they had joined no other piece); at 960 frames
-/// the healthy at most 1.11×, the bent one at 1.16× (its edge named it).
-pub const MAX_RELATIVE_REPROJ_ERROR: f64 = 1.25;
-
-/// A joined edge (at least half its shared frames agreed) carrying fewer than
-/// [`MIN_AGREEING_SHARE`] of them names its piece only where that piece's mean reprojection
-/// error is also at least this factor of the median piece's. Why: the edge's inlier threshold
-/// is a share of the first piece's spread, so two small straight pieces can agree on few
-/// frames. On the 1,920-frame database of `--bench chunked` (seed 12) two such edges, 5/1 – 6/1 (6 of 12)
-/// and 17/1 – 18/1 (9 of 13), joined pieces 2–8 mm from the truth, and the named pieces were at
-/// 0.99× and 1.10× the median (the healthy pieces of that database reach 1.11×); their two
-/// every-frame remaps cost 46 s of one core and came out no better (1.5–15.4 mm). The least bent
-/// piece measured was at 1.16× (960 frames, named by a refused edge), the others at 1.32–2.26×
-/// (1,920 frames, all named by their error alone). Refused edges need no such support.
-pub const MIN_JOINED_EDGE_RELATIVE_REPROJ_ERROR: f64 = 1.15;
-
-/// A refused edge (fewer than half its shared frames agreed) names its piece only where that
-/// piece's mean reprojection error is at least this factor of the median piece's. Why: two
-/// straight pieces can disagree on shared frames that sit at both their ends. On the
-/// 1,920-frame database of `--bench chunked` (seed 12) the two sub-models of window 12, 7.7 and 6.5 mm from
-/// the truth, shared 7 frames at their ends, of which 2 agreed; their errors were 1.001× and
-/// 1.000× the median, and the every-frame remap the higher one named cost 34 s of one core. The
-/// bent pieces named by refused edges so far were at 1.16× (960 frames, two databases of that
-/// bench: 300 mm from the truth) and 1.73×.
-pub const MIN_REFUSED_EDGE_RELATIVE_REPROJ_ERROR: f64 = 1.05;
-
-/// Iterations of each global adjustment in an every-frame run at most (the mapper's
-/// `Mapper.ba_global_max_num_iterations`; `long` has 30). Over every frame of a stretch the
-/// global adjustments are most of the run (on the 1,920-frame bench clip 70 of window 12's
-/// 90 s, 24 adjustments each stopped at the cap), and the merge's final adjustment follows.
-/// Measured on the four windows the 1,920-frame bench remaps (one thread each, window 0's
-/// camera): 10 iterations took them from 91, 32, 65 and 39 s to 52, 17, 49 and 25 s with the
-/// same sub-models and 9.1, 9.2, 11.4 and 8.1 mm RMS against 9.4, 9.2, 10.8 and 8.2 mm; with 5,
-/// window 12 came out bent (764 mm). The 960-frame bench's one remap: 35 s to 30 s, 14.5 mm to
-/// 14.8 mm.
-pub const EVERY_FRAME_BA_ITERATIONS: usize = 10;
-
-/// A run over the other keyframes replaces the keyframe run when it registers at least this
-/// share of the frames that one did (of its own frames, as many). Why not all: on the
-/// 1,920-frame database of `--bench chunked` (seed 12) window 3's run over the other keyframes registered 53
-/// frames in two straight sub-models (7 and 4 mm from the truth) where its keyframe run had 54,
-/// one of its pieces 479 mm off; kept only with as many, the window went on to an every-frame
-/// run (20 s of one core). A frame it misses can still come in through the leftover step, and a
-/// run still bent is judged again after the merge.
-pub const MIN_OTHER_KEYFRAMES_REGISTERED_SHARE: f64 = 0.9;
-
-/// Pieces with fewer registered images are not judged by their reprojection error (a few
-/// images' mean is noise).
-pub const MIN_JUDGED_IMAGES: usize = 10;
 
 /// Windows to map again over every frame, with why:
 /// - an edge that was fitted and carried fewer than [`MIN_AGREEING_SHARE`] of its shared frames

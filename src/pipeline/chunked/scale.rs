@@ -20,21 +20,10 @@ use std::collections::{HashMap, VecDeque};
 
 use serde::{Deserialize, Serialize};
 
+use super::heuristics::{CONFIRM, MIN_POINTS, RECENT};
+pub use super::heuristics::{MAX_DEPTH_RATIO, MIN_RUN};
 use crate::colmap::model::Reconstruction;
 use crate::geometry::robust::{median, median_in_place};
-
-/// A frame's median depth differing from the run before it by more than this factor (either
-/// way), confirmed by the frames after it, starts a new run.
-pub const MAX_DEPTH_RATIO: f64 = 8.0;
-/// Frames that the jump must hold for (the frame itself and the next ones with a depth): one
-/// frame facing a near wall is not a break.
-const CONFIRM: usize = 3;
-/// A run's depth is the median of its last this many frames' depths.
-const RECENT: usize = 3;
-/// A frame observing fewer 3D points has no depth of its own (it stays in the run it falls in).
-const MIN_POINTS: usize = 10;
-/// Runs of fewer frames are dropped rather than kept as pieces.
-pub const MIN_RUN: usize = 3;
 
 /// One sub-model cut at its scale breaks (`report.json`'s `chunked.scale_splits`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

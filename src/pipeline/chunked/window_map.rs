@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use super::camera::{self, SharedCamera};
+pub use super::heuristics::MIN_TWICE_REGISTERED_SHARE;
 use super::stage::{ChunkedStage, DONE, JumpRemap, WINDOW_DB, WindowReport, stage_err};
 use super::windows::Window;
 use crate::colmap::model::{self, Reconstruction};
@@ -308,17 +309,6 @@ fn largest(subs: &[(String, Reconstruction)]) -> usize {
 fn registered_frames(subs: &[(String, Reconstruction)]) -> usize {
     subs.iter().flat_map(|(_, m)| m.images.keys()).collect::<std::collections::BTreeSet<_>>().len()
 }
-
-/// A split window is mapped again with its own camera only where its sub-models hold at least
-/// this share of the window's frames twice: the same stretch reconstructed again because the
-/// first model could not go on, the sign of a camera that does not fit. Measured: on a
-/// 240-frame test database a window of 80 split into 24 + 76 frames with 20 in both, both bent
-/// by 0.2-0.5 m, and its own intrinsics gave one model of 80 at 13 mm. The splits of keyframe
-/// windows at a head turn are clean: on the 960- and 1,920-frame bench databases 23 windows
-/// of 60 split, with 0-5 frames in two sub-models, and the retry that every split used to get
-/// was kept for none of them (nor for a split of 68 + 20 with 8 twice on another 240-frame
-/// database), while it cost 144 s of the 1,920-frame row's 460 s of mapper time.
-pub const MIN_TWICE_REGISTERED_SHARE: f64 = 0.15;
 
 /// Whether a window of `frames` frames whose first run (window 0's camera fixed) registered
 /// `registered` of them, `twice` of those in a second sub-model, is mapped again refining its

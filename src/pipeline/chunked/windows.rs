@@ -1,5 +1,6 @@
 //! Cutting the frame order into overlapping windows, and the chunking options.
 
+pub use super::heuristics::{MAX_STRIDE, MIN_KEYFRAME_INLIERS, WINDOW_INIT_MIN_TRI_ANGLE_DEG};
 use serde::{Deserialize, Serialize};
 
 /// How a clip is cut and merged (`--chunk-frames`, `--chunk-overlap`, `--parallel-chunks`, or
@@ -87,25 +88,6 @@ impl ChunkOptions {
         Ok(())
     }
 }
-
-/// The largest keyframe stride: a sequential matcher's overlap is 5-10 frames, and keyframes
-/// further apart than that share no matches.
-pub const MAX_STRIDE: usize = 8;
-
-/// A keyframe's successor must share at least this many verified matches (inliers of the
-/// pair's two-view geometry) with it, or the next frame is taken instead: COLMAP's
-/// `Mapper.init_min_num_inliers` default, the least it trusts a pair to start a model from.
-pub const MIN_KEYFRAME_INLIERS: usize = 100;
-
-/// `Mapper.init_min_tri_angle` in the windows, unless the profile or `--colmap-option` sets
-/// one (COLMAP's default is 16°). COLMAP halves its initialisation thresholds only while no model
-/// exists, so a window whose first model ends at a quick head turn starts no second one from the
-/// frames beyond it at 16°: on the 1,920-frame bench clip the windows of 60 keyframes registered
-/// 21–60 of them, each the stretch on one side of the turn it started next to. At 8° the same
-/// windows started a second (and third) model on the other side: 21 → 53, 29 → 64 and 27 → 65
-/// frames in three windows, centre RMSE 2–7 mm in each, as before. Applies to the windows only:
-/// the single mapper keeps the profile's value.
-pub const WINDOW_INIT_MIN_TRI_ANGLE_DEG: f64 = 8.0;
 
 /// One window: the clip frames it maps (`frames`, keyframes of `start..end` in clip order).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
