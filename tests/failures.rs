@@ -437,6 +437,19 @@ fn a_stage_the_kernel_kills_for_memory_reads_likely_out_of_memory() {
         eprintln!("SKIP {test}: cannot make a memory cgroup here");
         return;
     };
+    // Whether this cgroup is enforced here: a 100 MB buffer in it must be killed. Where it is
+    // not (seen on one CI run: the whole reconstruction then ran inside the "20 MB" cgroup),
+    // the kernel would kill nothing and there is nothing to explain.
+    let probe = Command::new("sh")
+        .arg("-c")
+        .arg("echo $$ > \"$0/cgroup.procs\" && exec dd if=/dev/zero of=/dev/null bs=100M count=1")
+        .arg(&cg.dir)
+        .output()
+        .unwrap();
+    if probe.status.success() {
+        eprintln!("SKIP {test}: the memory cgroup's limit is not enforced here (a 100 MB buffer ran in it)");
+        return;
+    }
     let images = tiny_clip().join("images");
     let tmp = tempfile::tempdir().unwrap();
     let ws = tmp.path().join("ws");
