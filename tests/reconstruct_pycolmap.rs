@@ -281,13 +281,19 @@ fn chunked_mapping_runs_on_pycolmap_and_merges_into_one_model() {
     let frac2 = r2["ground_truth"]["centre_rmse_fraction_of_path"].as_f64().unwrap();
     assert!(frac2 <= 0.005, "cluster steps: centre RMSE {:.3}% of the path", 100.0 * frac2);
 
-    // Refused before a workspace exists: 3.8's `bundle_adjuster` options, and chunked global
-    // mapping, each saying what to do instead.
+    // Refused before a workspace exists: a `bundle_adjuster` option pycolmap's final
+    // adjustment has no counterpart for (its iterations, tolerance and `refine_*` move onto the
+    // mapper's global schedule), and chunked global mapping, each saying what to do instead.
     let ws3 = tmp.path().join("ws3");
     for (extra, want) in [
         (
-            &["--profile", "long", "--colmap-option", "bundle_adjuster:BundleAdjustment.max_num_iterations=5"][..],
-            "Mapper.ba_global_max_num_iterations",
+            &[
+                "--profile",
+                "long",
+                "--colmap-option",
+                "bundle_adjuster:BundleAdjustment.max_linear_solver_iterations=5",
+            ][..],
+            "no counterpart in pycolmap's global adjustment",
         ),
         (&["--profile", "global", "--chunk-frames", "30", "--chunk-overlap", "10"][..], "incremental mapper"),
     ] {
