@@ -11,7 +11,7 @@
 //! - chunked mapping on the pycolmap engine (windows of 30 / 10 over `fast`'s database): one
 //!   merged 4.x-layout model that pycolmap reads, as many frames as the single mapper, centre
 //!   RMSE ≤ 0.5% of the path, the clip's database left as it was;
-//! - a missing interpreter, and `global` without pycolmap, stop before the workspace exists.
+//! - a missing interpreter, and `global` on the binary (`--engine colmap`), stop before the workspace exists.
 
 mod common;
 
@@ -465,8 +465,12 @@ fn a_missing_interpreter_and_global_without_pycolmap_stop_before_the_workspace()
         "{err}"
     );
     assert!(!ws.exists());
+    // The binary has no global mapper: named explicitly, it is refused, naming the engine that
+    // has one (`auto` takes pycolmap for it).
     let out = common::run_bin([
         "reconstruct".as_ref(),
+        "--engine".as_ref(),
+        "colmap".as_ref(),
         "--images".as_ref(),
         clip.join("images").as_os_str(),
         "--workspace".as_ref(),
