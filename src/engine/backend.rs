@@ -7,7 +7,7 @@
 //!
 //! Nothing here knows a plan, a report or a window: the pipeline owns those.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use crate::colmap::runner::{ProgressKind, StageCommand};
 
@@ -174,14 +174,6 @@ impl Backend {
             }
         };
         Ok(StageCommand { stage, command, options, extra_args: Vec::new(), progress, total_images })
-    }
-
-    /// The driver script, for the pycolmap backend.
-    pub fn script(&self) -> Option<&Path> {
-        match self {
-            Backend::ColmapCli => None,
-            Backend::Pycolmap { script, .. } => Some(script),
-        }
     }
 }
 
