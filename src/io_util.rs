@@ -82,6 +82,11 @@ pub fn commit_dir(staging: &Path, final_dir: &Path) -> std::io::Result<()> {
     std::fs::rename(staging, final_dir)
 }
 
+/// `skip_serializing_if` for counts that are left out of a report when zero.
+pub(crate) fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
 #[cfg(test)]
 mod tests {
     use std::os::unix::fs::PermissionsExt;

@@ -3,6 +3,8 @@
 //!   every option of `--help` is in the subcommand's synopsis; every subcommand has one;
 //! - README.md stays a page a user reads (≤ 350 lines, no paragraph over 150 words) and
 //!   docs/reconstruct.md a reference (≤ 500 lines); dated runs go to docs/benchmarks/history.md;
+//! - every tuned constant of `chunked/heuristics.rs` has its row in docs/heuristics.md, with
+//!   the same value, and the table names no constant the code lacks;
 //! - the word for a past round of work (see `banned_words`) appears nowhere but in that history
 //!   file: evidence is a bench command and seed, which anyone can run again.
 //!
@@ -304,4 +306,42 @@ fn paragraph_counting_sees_tables_lists_and_code_apart() {
         long_options("[--chunk-frames N [--no-final-ba]] --x ---y a--b"),
         ["--chunk-frames", "--no-final-ba", "--x"].map(String::from).into()
     );
+}
+
+/// `(name, value)` of every `pub const` in chunked mapping's heuristics, as written there.
+fn heuristic_consts() -> Vec<(String, String)> {
+    let src = read("src/pipeline/chunked/heuristics.rs");
+    src.lines()
+        .filter_map(|l| l.strip_prefix("pub const "))
+        .filter_map(|rest| {
+            let (name, rest) = rest.split_once(':')?;
+            let value = rest.split_once('=')?.1.trim().trim_end_matches(';').trim();
+            Some((name.trim().to_string(), value.replace('_', "")))
+        })
+        .collect()
+}
+
+#[test]
+fn the_heuristics_table_lists_every_tuned_constant_with_its_value() {
+    let consts = heuristic_consts();
+    assert!(consts.len() >= 20, "heuristics.rs parsed to only {} constants", consts.len());
+    let doc = read("docs/heuristics.md");
+    let mut rows: BTreeMap<String, String> = BTreeMap::new();
+    for line in doc.lines() {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        if cells.len() > 3 && cells[1].starts_with('`') {
+            rows.insert(cells[1].trim_matches('`').to_string(), cells[2].replace(',', ""));
+        }
+    }
+    for (name, value) in &consts {
+        let Some(doc_value) = rows.get(name) else { panic!("docs/heuristics.md has no row for `{name}`") };
+        let same = match (doc_value.parse::<f64>(), value.parse::<f64>()) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => doc_value == value,
+        };
+        assert!(same, "`{name}` is {value} in heuristics.rs but {doc_value} in docs/heuristics.md");
+    }
+    for name in rows.keys() {
+        assert!(consts.iter().any(|(n, _)| n == name), "docs/heuristics.md lists `{name}`, which heuristics.rs lacks");
+    }
 }

@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use crate::demo::suite::{SuiteOptions, run_suite, table as suite_table};
 use crate::demo::{DemoOptions, loops_table, run_demo, table};
 
 #[derive(clap::Args, Debug)]
@@ -32,6 +33,47 @@ pub struct Args {
     /// Print the results as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Instead of the one-clip demo, a suite of clips scored as one table (`hard`: `synth
+    /// --preset hard --revisits --depth-error 1` clips under the baseline, the method, each of
+    /// our additions alone and ours; docs/demo.md). `--frames` sets the clips' length (default
+    /// 240), `--clips` their number.
+    #[arg(long, value_enum)]
+    pub suite: Option<Suite>,
+    /// Clips in the suite (seeds 61, 62, …).
+    #[arg(long, requires = "suite", value_parser = clap::value_parser!(u64).range(1..=50))]
+    pub clips: Option<u64>,
+}
+
+/// The suites `demo --suite` runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Suite {
+    /// Hard clips: blur, occluders, bare glances, exposure jumps, revisits, predicted depth.
+    Hard,
+}
+
+/// The suite's options from the demo's arguments.
+fn suite_options(args: &Args) -> SuiteOptions {
+    let mut o = SuiteOptions::demo(args.out.clone());
+    if let Some(f) = args.frames {
+        o.frames = f;
+    }
+    if let Some(k) = args.clips {
+        o.seeds = (0..k).map(|i| 61 + i).collect();
+    }
+    o
+}
+
+async fn run_suite_cli(args: &Args) -> anyhow::Result<u8> {
+    let opts = suite_options(args);
+    anyhow::ensure!(opts.frames >= 60, "--frames must be at least 60 for the suite (got {})", opts.frames);
+    let results = run_suite(&opts).await?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&results)?);
+    } else {
+        print!("\n{}", suite_table(&results));
+        println!("\ntable: {}", args.out.join("table.md").display());
+    }
+    Ok(0)
 }
 
 /// The demo's options from its arguments: the loop-pairs row and revisits are on by default
@@ -50,6 +92,9 @@ fn options(args: &Args) -> DemoOptions {
 }
 
 pub async fn run(args: Args) -> anyhow::Result<u8> {
+    if args.suite.is_some() {
+        return run_suite_cli(&args).await;
+    }
     let opts = options(&args);
     let results = run_demo(&opts).await?;
     if args.json {
@@ -99,5 +144,16 @@ mod tests {
         // One break has no room to return to.
         assert!(!opts(&["--breaks", "1"]).revisits);
         assert!(Cli::try_parse_from(["demo", "--loop-pairs", "101"]).is_err());
+    }
+
+    #[test]
+    fn the_suite_takes_its_clips_and_length_from_the_arguments() {
+        let args = |argv: &[&str]| Cli::try_parse_from([&["demo"], argv].concat()).map(|c| c.args);
+        let o = suite_options(&args(&["--suite", "hard"]).unwrap());
+        assert_eq!((o.seeds.clone(), o.frames), (vec![61, 62, 63], 240));
+        let o = suite_options(&args(&["--suite", "hard", "--clips", "2", "--frames", "120"]).unwrap());
+        assert_eq!((o.seeds, o.frames), (vec![61, 62], 120));
+        assert!(args(&["--clips", "2"]).is_err(), "--clips without --suite");
+        assert!(args(&["--suite", "hard", "--clips", "0"]).is_err());
     }
 }

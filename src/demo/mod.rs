@@ -17,6 +17,7 @@
 //! row could only repeat the plain one, at the cost of a second mapper run.
 
 mod report;
+pub mod suite;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

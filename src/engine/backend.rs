@@ -16,6 +16,14 @@ use super::pycolmap::{Pycolmap, PycolmapError};
 /// One operation of a reconstruction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Op {
+    /// SIFT features of the clip's frames into the database.
+    Extract,
+    /// Matching and geometric verification of the clip's frames: sequential (each frame with
+    /// the next ones) or exhaustive (every pair).
+    Match { sequential: bool },
+    /// Pairs (or raw matches) from a list, imported and verified (`matches_importer`): loop
+    /// pairs and exact matching.
+    ImportMatches,
     /// The incremental mapper over a database (an image list restricts it to a window).
     Map,
     /// New frames into an existing model by PnP against its points; no pose of the model moves
@@ -32,6 +40,10 @@ impl Op {
     /// COLMAP's command for it.
     pub fn colmap_command(self) -> &'static str {
         match self {
+            Op::Extract => "feature_extractor",
+            Op::Match { sequential: true } => "sequential_matcher",
+            Op::Match { sequential: false } => "exhaustive_matcher",
+            Op::ImportMatches => "matches_importer",
             Op::Map => "mapper",
             Op::RegisterImages => "image_registrator",
             Op::Triangulate => "point_triangulator",
@@ -39,14 +51,17 @@ impl Op {
         }
     }
 
-    /// The pycolmap driver's `--stage` for it.
-    pub fn driver_stage(self) -> &'static str {
-        match self {
+    /// The pycolmap driver's `--stage` for it (`None`: the driver has none, see [`Caps`]).
+    pub fn driver_stage(self) -> Option<&'static str> {
+        Some(match self {
+            Op::Extract => "features",
+            Op::Match { .. } => "matching",
+            Op::ImportMatches => return None,
             Op::Map => "mapping",
             Op::RegisterImages => "register",
             Op::Triangulate => "triangulate",
             Op::Adjust => "bundle_adjust",
-        }
+        })
     }
 }
 
@@ -144,10 +159,11 @@ impl Backend {
         }
     }
 
-    /// The command for `op` with `options` in COLMAP's CLI names. For [`Op::Adjust`] the
-    /// options are `bundle_adjuster`'s (`BundleAdjustment.*`) plus the mapper's `Mapper.*` for
-    /// pycolmap, which adjusts with the mapper's global schedule: there the
-    /// `BundleAdjustment.*` ones are moved to their `Mapper.ba_global_*` / `Mapper.ba_*` names.
+    /// The command for `op` with `options` in COLMAP's CLI names, translated to the backend's.
+    /// For [`Op::Adjust`] the options are `bundle_adjuster`'s (`BundleAdjustment.*`) plus the
+    /// mapper's `Mapper.*` for pycolmap, which adjusts with the mapper's global schedule: there
+    /// the `BundleAdjustment.*` ones are moved to their `Mapper.ba_global_*` / `Mapper.ba_*`
+    /// names. Used for the mapping operations, whose lists the pipeline keeps in CLI names.
     pub fn command(
         &self,
         stage: String,
@@ -156,24 +172,58 @@ impl Backend {
         progress: ProgressKind,
         total_images: u64,
     ) -> Result<StageCommand, PycolmapError> {
-        let (command, options) = match self {
-            Backend::ColmapCli => {
-                let options = if op == Op::Adjust {
-                    options.into_iter().filter(|(k, _)| !k.starts_with("Mapper.")).collect()
-                } else {
-                    options
-                };
-                (op.colmap_command().to_string(), options)
+        let options = match self {
+            Backend::ColmapCli if op == Op::Adjust => {
+                options.into_iter().filter(|(k, _)| !k.starts_with("Mapper.")).collect()
             }
-            Backend::Pycolmap { pycolmap, script } => {
+            Backend::ColmapCli => options,
+            Backend::Pycolmap { pycolmap, .. } => {
                 let options = if op == Op::Adjust { adjuster_as_mapper(options)? } else { options };
-                let mut all = vec![("stage".to_string(), op.driver_stage().to_string())];
-                all.extend(pycolmap.translate_mapping(&options)?);
+                let mut all = pycolmap.translate_mapping(&options)?;
                 all.push(("mapper".into(), "incremental".into()));
+                all
+            }
+        };
+        self.stage_command(stage, op, options, progress, total_images)
+    }
+
+    /// The command for `op` with `options` already in the backend's names (a whole-clip
+    /// stage, whose lists the pipeline translates once with a note per renamed option).
+    pub fn stage_command(
+        &self,
+        stage: String,
+        op: Op,
+        options: Vec<(String, String)>,
+        progress: ProgressKind,
+        total_images: u64,
+    ) -> Result<StageCommand, PycolmapError> {
+        let (command, options) = match self {
+            Backend::ColmapCli => (op.colmap_command().to_string(), options),
+            Backend::Pycolmap { script, .. } => {
+                let Some(driver_stage) = op.driver_stage() else {
+                    return Err(PycolmapError::Unsupported(format!(
+                        "pycolmap has no `{}` (see the engines' capability table)",
+                        op.colmap_command()
+                    )));
+                };
+                let mut all = vec![("stage".to_string(), driver_stage.to_string())];
+                all.extend(options);
                 (script.display().to_string(), all)
             }
         };
         Ok(StageCommand { stage, command, options, extra_args: Vec::new(), progress, total_images })
+    }
+
+    /// What a stage's fingerprint keys on in place of its command: the COLMAP command for the
+    /// binary (the binary's version is checked apart); for pycolmap its version, the stage and
+    /// the driver's text (the script's path is the workspace's and decides nothing).
+    pub fn fingerprint_command(&self, stage: &str, cmd: &StageCommand) -> String {
+        match self {
+            Backend::ColmapCli => cmd.command.clone(),
+            Backend::Pycolmap { pycolmap, .. } => {
+                format!("{} {stage} driver {}", pycolmap.version(), super::pycolmap::driver_fingerprint())
+            }
+        }
     }
 }
 

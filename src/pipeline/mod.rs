@@ -2,6 +2,7 @@
 
 pub mod batch;
 pub mod chunked;
+pub mod error;
 pub mod failure;
 pub mod frames;
 pub mod intrinsics;

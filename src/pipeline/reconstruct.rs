@@ -28,12 +28,11 @@ mod space_check;
 pub mod stats;
 mod steps;
 
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::colmap::profile::ProfileError;
 use crate::colmap::runner::RunnerError;
-use crate::process::CancelReason;
+pub use crate::pipeline::error::ReconstructError;
+pub(crate) use crate::pipeline::error::ws_err;
 pub use options::ReconstructOptions;
 pub use report::{ReconstructReport, StageReport};
 pub use stats::{DatabaseStats, ModelStats, SubModelStats};
@@ -42,49 +41,6 @@ pub const DATABASE: &str = "database.db";
 pub const SPARSE: &str = "sparse";
 pub const REPORT: &str = "report.json";
 const STAGING: &str = ".staging";
-
-#[derive(Debug, thiserror::Error)]
-pub enum ReconstructError {
-    #[error("{0}")]
-    Input(String),
-    #[error(transparent)]
-    Profile(#[from] ProfileError),
-    #[error(transparent)]
-    Runner(#[from] RunnerError),
-    #[error("{stage}: {message}")]
-    Stage { stage: String, message: String },
-    #[error("workspace {}: {source}", path.display())]
-    Workspace { path: PathBuf, source: std::io::Error },
-    /// Another run holds the workspace: nothing of it was touched.
-    #[error(transparent)]
-    Locked(crate::pipeline::lock::LockError),
-    /// The space check refused to start (`--no-space-check` skips it).
-    #[error(transparent)]
-    Space(#[from] crate::pipeline::space::NotEnoughSpace),
-}
-
-impl ReconstructError {
-    /// The exit code the CLI uses: 130 after Ctrl-C, 124 after a timeout, 1 otherwise.
-    pub fn exit_code(&self) -> u8 {
-        match self {
-            ReconstructError::Runner(RunnerError::Cancelled { reason: CancelReason::Interrupt, .. }) => 130,
-            ReconstructError::Runner(RunnerError::Cancelled { reason: CancelReason::Timeout, .. }) => 124,
-            _ => 1,
-        }
-    }
-
-    fn status(&self) -> &'static str {
-        match self.exit_code() {
-            130 => "interrupted",
-            124 => "timeout",
-            _ => "failed",
-        }
-    }
-}
-
-pub(crate) fn ws_err(path: &Path) -> impl FnOnce(std::io::Error) -> ReconstructError + '_ {
-    move |source| ReconstructError::Workspace { path: path.to_path_buf(), source }
-}
 
 /// Runs the reconstruction. Writes `WS/report.json` whether it succeeds or not.
 pub async fn reconstruct(opts: &ReconstructOptions) -> Result<ReconstructReport, ReconstructError> {

@@ -29,6 +29,13 @@ pub type Options = Vec<(String, String)>;
 
 /// The driver script, as built into the binary.
 pub const DRIVER: &str = include_str!("driver.py");
+/// The fingerprint of the driver's text, which stages run on pycolmap key on.
+pub fn driver_fingerprint() -> String {
+    let mut f = crate::fingerprint::Fingerprint::new("pycolmap-driver");
+    f.field(DRIVER);
+    f.finish()
+}
+
 /// Its file name in `WS/logs/`.
 pub const DRIVER_FILE: &str = "vq3d_pycolmap.py";
 /// The variable that names the interpreter when no option does.

@@ -14,8 +14,8 @@ use super::stage::{ChunkedStage, stage_err};
 use super::{leftovers, merge};
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::set_option;
-use crate::colmap::runner::{self, ProgressKind, RunnerError};
-use crate::pipeline::reconstruct::{ReconstructError, ws_err};
+use crate::colmap::runner::RunnerError;
+use crate::pipeline::error::{ReconstructError, ws_err};
 use crate::process::Cancel;
 
 /// One final bundle adjustment.
@@ -70,22 +70,14 @@ pub async fn adjust(
     options.extend(stage.ba_options.iter().cloned());
     set_option(&mut options, "input_path", src.display().to_string());
     set_option(&mut options, "output_path", dst.display().to_string());
-    let cmd = stage.command(
-        format!("bundle_adjuster_{k}"),
-        crate::engine::Op::Adjust,
-        options,
-        ProgressKind::None,
-        m.images.len() as u64,
-    )?;
     let log = stage.ws.join("logs").join(format!("bundle_adjuster_{k}.log"));
-    tracing::info!("chunks: {}", crate::process::shell_join(&cmd.argv(&stage.program)));
-    let bar = indicatif::ProgressBar::hidden();
-    let run =
-        runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, &log, &bar, &mut cancel).await.map_err(|e| {
-            match e {
-                RunnerError::Cancelled { .. } => ReconstructError::Runner(e),
-                other => stage_err(format!("final bundle adjustment of model {k}: {other}")),
-            }
+    let name = format!("bundle_adjuster_{k}");
+    let run = stage
+        .run_child(name, "", crate::engine::Op::Adjust, options, m.images.len() as u64, &log, &mut cancel)
+        .await?
+        .map_err(|e| match e {
+            RunnerError::Cancelled { .. } => ReconstructError::Runner(e),
+            other => stage_err(format!("final bundle adjustment of model {k}: {other}")),
         })?;
     // Reading, checking and writing a model is CPU work: off the runtime's threads.
     let names = stage.names.clone();

@@ -71,6 +71,23 @@ pub const LOCAL_REFERENCE_FRAMES: usize = 10;
 
 // ---- merge.rs ----
 
+/// The similarity between two pieces counts a shared frame as an inlier when its centre lands
+/// within this fraction of the first piece's spread of centres (RMS distance from their
+/// centroid; floor 1e-6 model units)…
+///
+/// A guess: no bench has measured another value.
+pub const MERGE_CENTRE_THRESHOLD: f64 = 0.01;
+
+/// …and its rotation within this many degrees.
+///
+/// A guess: no bench has measured another value.
+pub const MERGE_ROTATION_THRESHOLD_DEG: f64 = 3.0;
+
+/// Observations farther than this (pixels) from their merged point are dropped, when the
+/// mapper's options do not say (`Mapper.filter_max_reproj_error`). Not tuned: COLMAP's own
+/// default for that option, so merged models are filtered as the mapper filters its own.
+pub const DEFAULT_MAX_REPROJ_ERROR_PX: f64 = 4.0;
+
 /// The largest scale between two joined pieces, either way. COLMAP's mapper normalises each
 /// model to one extent, so two pieces' scales differ by about the ratio of what they cover:
 /// 0.35–2.7 on the bench's accepted edges. At 1,920 frames one edge fitted 1.2e-6 (13 of 15

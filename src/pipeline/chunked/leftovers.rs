@@ -32,9 +32,9 @@ pub use super::heuristics::{LOCAL_REFERENCE_FRAMES, MAX_ERROR_RATIO, MAX_ROUNDS,
 use super::stage::ChunkedStage;
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::{get_option, set_option};
-use crate::colmap::runner::{self, ProgressKind, RunnerError};
+use crate::colmap::runner::RunnerError;
 use crate::engine::Op;
-use crate::pipeline::reconstruct::ReconstructError;
+use crate::pipeline::error::ReconstructError;
 use crate::process::Cancel;
 
 /// What registering leftover frames did for one merged model (`report.json`).
@@ -364,10 +364,8 @@ fn nearest_errors(old: &[(usize, f64)], f: usize, k: usize) -> Vec<f64> {
     out
 }
 
-/// Runs one COLMAP command of this step: `Ok(Err(message))` when it failed (the caller keeps
-/// what it has), `Err` when cancelled. Built here rather than by `ChunkedStage::command`, whose
-/// pycolmap translation has no `image_registrator` or `point_triangulator` stage: the step runs
-/// on the COLMAP engine only.
+/// Runs one operation of this step: `Ok(Err(message))` when it failed (the caller keeps
+/// what it has), `Err` when cancelled.
 pub(crate) async fn run(
     stage: &ChunkedStage,
     name: &str,
@@ -376,17 +374,13 @@ pub(crate) async fn run(
     logs: &Path,
     cancel: &mut Cancel,
 ) -> Result<Result<(), String>, ReconstructError> {
-    let command = op.colmap_command();
-    let cmd = stage.command(name.to_string(), op, options, ProgressKind::None, 0)?;
     let log = logs.join(format!("{name}.log"));
-    tracing::info!("chunks: {}", crate::process::shell_join(&cmd.argv(&stage.program)));
-    let bar = indicatif::ProgressBar::hidden();
-    match runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, &log, &bar, cancel).await {
+    match stage.run_child(name.to_string(), "", op, options, 0, &log, cancel).await? {
         Ok(_) => Ok(Ok(())),
         Err(e @ RunnerError::Cancelled { .. }) => Err(ReconstructError::Runner(e)),
         Err(e) => {
             tracing::warn!("chunks: {name} failed, keeping the model without it: {e}");
-            Ok(Err(format!("{command}: {e} (log {})", log.display())))
+            Ok(Err(format!("{}: {e} (log {})", op.colmap_command(), log.display())))
         }
     }
 }

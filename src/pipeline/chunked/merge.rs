@@ -62,7 +62,13 @@ pub struct MergeOptions {
 
 impl Default for MergeOptions {
     fn default() -> Self {
-        Self { min_shared: 5, centre_threshold: 0.01, rotation_threshold_deg: 3.0, max_reproj_error: 4.0 }
+        use super::heuristics as h;
+        Self {
+            min_shared: super::ChunkOptions::default().min_shared,
+            centre_threshold: h::MERGE_CENTRE_THRESHOLD,
+            rotation_threshold_deg: h::MERGE_ROTATION_THRESHOLD_DEG,
+            max_reproj_error: h::DEFAULT_MAX_REPROJ_ERROR_PX,
+        }
     }
 }
 

@@ -15,7 +15,7 @@ use super::scale::ScaleSplit;
 use super::stage::{ChunkedReport, ChunkedStage, ContinuityDrop, WindowReport, read_window, stage_err};
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::get_option;
-use crate::pipeline::reconstruct::{ReconstructError, ws_err};
+use crate::pipeline::error::{ReconstructError, ws_err};
 use crate::process::Cancel;
 
 /// The merge's input: the pieces, and what reading them took out or cut.
@@ -134,7 +134,7 @@ pub async fn merge_and_adjust(
 ) -> Result<(), ReconstructError> {
     let max_err = get_option(&stage.mapper_options, "Mapper.filter_max_reproj_error")
         .and_then(|v| v.parse::<f64>().ok())
-        .unwrap_or(4.0);
+        .unwrap_or(super::heuristics::DEFAULT_MAX_REPROJ_ERROR_PX);
     let mut windows = windows.to_vec();
     let (mut models, mut mreport, mut errors) = merge_windows(stage, &windows, max_err, report).await?;
     // Keyframe windows with a piece that looks bent: mapped again over their keyframes moved one

@@ -5,7 +5,7 @@
 use std::future::Future;
 
 use super::stage::stage_err;
-use crate::pipeline::reconstruct::ReconstructError;
+use crate::pipeline::error::ReconstructError;
 
 /// Runs `jobs`, at most `parallel` at a time, calling `on_done` as each finishes. The first
 /// failure stops the others: dropping the set aborts their tasks, and dropping a running

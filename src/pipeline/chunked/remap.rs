@@ -46,7 +46,7 @@ use super::merge::{MergeReport, NO_FRAME_AGREES};
 use super::stage::{ChunkedStage, WindowReport};
 use super::windows::Window;
 use crate::colmap::model::Reconstruction;
-use crate::pipeline::reconstruct::ReconstructError;
+use crate::pipeline::error::ReconstructError;
 use crate::process::Cancel;
 
 /// How a window that looks bent is mapped again (`report.json`'s `chunked.other_keyframes`

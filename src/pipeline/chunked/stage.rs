@@ -27,10 +27,10 @@ use super::windows::{ChunkOptions, Window};
 use crate::colmap::database::pair_id;
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::get_option;
-use crate::colmap::runner::{ProgressKind, StageCommand};
+use crate::colmap::runner::{self, ProgressKind, RunnerError, StageRun};
 use crate::engine::{Backend, Op};
-use crate::pipeline::reconstruct::manifest::Fingerprint;
-use crate::pipeline::reconstruct::{ReconstructError, ws_err};
+use crate::fingerprint::Fingerprint;
+use crate::pipeline::error::{ReconstructError, ws_err};
 use crate::process::Cancel;
 
 pub const CHUNKS: &str = "chunks";
@@ -64,7 +64,7 @@ pub struct WindowReport {
     /// Of such a run: the window's own keyframes then registered into its sub-models by PnP
     /// (`colmap image_registrator`), so that it shares frames with its neighbours (counted in
     /// no other field: `registered` is the mapper's).
-    #[serde(default, skip_serializing_if = "crate::pipeline::reconstruct::report::is_zero")]
+    #[serde(default, skip_serializing_if = "crate::io_util::is_zero")]
     pub keyframes_registered_by_pnp: usize,
     pub fingerprint: String,
     pub log: PathBuf,
@@ -165,18 +165,30 @@ pub struct ChunkedStage {
 }
 
 impl ChunkedStage {
-    /// The command for `op` with `options` in COLMAP's CLI names, whatever the backend.
-    pub(crate) fn command(
+    /// Runs `op` with `options` in COLMAP's CLI names on the stage's backend, as child `name`
+    /// with its output in `log`: the one way chunked mapping runs a child (windows,
+    /// registrations, triangulations, adjustments). `what` starts the log line that shows the
+    /// command. `Err`: the backend cannot build the command; `Ok(Err)`: the child failed or
+    /// was cancelled (each caller decides what that costs).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) async fn run_child(
         &self,
-        stage: String,
+        name: String,
+        what: &str,
         op: Op,
         options: Vec<(String, String)>,
-        progress: ProgressKind,
         total_images: u64,
-    ) -> Result<StageCommand, ReconstructError> {
-        self.engine
-            .command(stage.clone(), op, options, progress, total_images)
-            .map_err(|e| stage_err(format!("{stage}: {e}")))
+        log: &Path,
+        cancel: &mut Cancel,
+    ) -> Result<Result<StageRun, RunnerError>, ReconstructError> {
+        let progress = if op == Op::Map { ProgressKind::Registering } else { ProgressKind::None };
+        let cmd = self
+            .engine
+            .command(name.clone(), op, options, progress, total_images)
+            .map_err(|e| stage_err(format!("{name}: {e}")))?;
+        tracing::info!("chunks: {what}{}", crate::process::shell_join(&cmd.argv(&self.program)));
+        let bar = indicatif::ProgressBar::hidden();
+        Ok(runner::run_stage(&self.program, &cmd, &self.env, &self.ws, log, &bar, cancel).await)
     }
 
     /// Each frame file name's place in the clip's order.

@@ -12,9 +12,8 @@ use super::stage::{ChunkedStage, DONE, JumpRemap, WINDOW_DB, WindowReport, stage
 use super::windows::Window;
 use crate::colmap::model::{self, Reconstruction};
 use crate::colmap::profile::{get_option, set_option};
-use crate::colmap::runner::{self, ProgressKind};
 use crate::engine::Op;
-use crate::pipeline::reconstruct::{ReconstructError, ws_err};
+use crate::pipeline::error::{ReconstructError, ws_err};
 use crate::process::Cancel;
 
 /// Maps one window into `WS/chunks/NNN/` (reused when done). The database is only read.
@@ -337,17 +336,9 @@ async fn run_window(
     set_option(&mut options, "output_path", out.display().to_string());
     set_option(&mut options, "image_list_path", list.display().to_string());
     set_option(&mut options, "database_path", db.display().to_string());
-    let cmd =
-        stage.command(format!("chunk_{:03}", w.index), Op::Map, options, ProgressKind::Registering, w.len() as u64)?;
-    tracing::info!(
-        "chunks: window {} (frames {}..{}) {}",
-        w.index,
-        w.start,
-        w.end,
-        crate::process::shell_join(&cmd.argv(&stage.program))
-    );
-    let bar = indicatif::ProgressBar::hidden();
-    let run = runner::run_stage(&stage.program, &cmd, &stage.env, &stage.ws, log, &bar, cancel).await?;
+    let what = format!("window {} (frames {}..{}) ", w.index, w.start, w.end);
+    let name = format!("chunk_{:03}", w.index);
+    let run = stage.run_child(name, &what, Op::Map, options, w.len() as u64, log, cancel).await??;
     let subs = if has_model(out) {
         model::read_sparse(out).map_err(|e| stage_err(format!("window {}: {e}", w.index)))?
     } else {

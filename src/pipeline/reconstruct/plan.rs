@@ -11,7 +11,8 @@ use super::{DATABASE, ReconstructError, SPARSE, STAGING};
 use crate::colmap::profile::{Matcher, Profile, get_option, set_option};
 use crate::colmap::runner::{ProgressKind, StageCommand};
 use crate::ego4d::intrinsics::FixedCamera;
-use crate::engine::Backend;
+use crate::engine::pycolmap::PycolmapError;
+use crate::engine::{Backend, Op};
 use crate::loops::LoopOptions;
 use crate::matching::ExactPlan;
 use crate::pipeline::chunked::ChunkOptions;
@@ -389,34 +390,48 @@ impl ChunkedPlan {
 /// The COLMAP stages in order, with fingerprints chained from `input_fp` (the frames), for
 /// option lists already validated against the binary.
 pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_frames: u64) -> Vec<Planned> {
-    let mk = |stage: &str, command: &str, options: Vec<(String, String)>, progress| StageCommand {
-        stage: stage.into(),
-        command: command.into(),
-        options,
-        extra_args: Vec::new(),
-        progress,
-        total_images: num_frames,
+    // The binary has every whole-clip operation, so nothing here can be refused.
+    stages(&Backend::ColmapCli, program, opts, input_fp, num_frames).unwrap_or_default()
+}
+
+/// The stages of a run on `backend` in order (extraction, matching, loop pairs, mapping),
+/// whose option lists are already in the backend's names and checked against it, with
+/// fingerprints chained from `input_fp` (the frames). `program` runs each command (the
+/// binary, or pycolmap's interpreter). Written once for every backend: only the commands and
+/// what their fingerprints key on differ ([`Backend::stage_command`],
+/// [`Backend::fingerprint_command`]).
+pub fn stages(
+    backend: &Backend,
+    program: &Path,
+    opts: StageOptions,
+    input_fp: &str,
+    num_frames: u64,
+) -> Result<Vec<Planned>, PycolmapError> {
+    let mk = |stage: &str, op: Op, options: Vec<(String, String)>, progress| {
+        backend.stage_command(stage.into(), op, options, progress, num_frames)
     };
-    let matching_command = opts.matching_command();
+    let match_op = if opts.exact.is_some() {
+        Op::ImportMatches
+    } else {
+        Op::Match { sequential: opts.matcher == Matcher::Sequential }
+    };
     let exact = opts.exact.clone();
     let mut stages = vec![
-        (
-            "feature_extractor",
-            mk("feature_extractor", "feature_extractor", opts.feature_extractor, ProgressKind::Files),
-            None,
-        ),
-        ("matcher", mk("matcher", matching_command, opts.matching, ProgressKind::Matching), None),
+        ("feature_extractor", mk("feature_extractor", Op::Extract, opts.feature_extractor, ProgressKind::Files)?, None),
+        ("matcher", mk("matcher", match_op, opts.matching, ProgressKind::Matching)?, None),
     ];
     if let Some((lo, imp)) = opts.loops {
-        stages.push(("loop_pairs", mk("loop_pairs", "matches_importer", imp, ProgressKind::Matching), Some(lo)));
+        stages.push(("loop_pairs", mk("loop_pairs", Op::ImportMatches, imp, ProgressKind::Matching)?, Some(lo)));
     }
-    stages.push(("mapper", mk("mapper", "mapper", opts.mapper, ProgressKind::Registering), None));
+    stages.push(("mapper", mk("mapper", Op::Map, opts.mapper, ProgressKind::Registering)?, None));
     let mut prev = input_fp.to_string();
     let mut chunking = opts.chunking;
-    stages
+    Ok(stages
         .into_iter()
         .map(|(name, cmd, loops)| {
-            let mut fingerprint = stage_fingerprint(&prev, &cmd);
+            let mut keyed = cmd.clone();
+            keyed.command = backend.fingerprint_command(name, &cmd);
+            let mut fingerprint = stage_fingerprint(&prev, &keyed);
             let exact = exact.clone().filter(|_| name == "matcher" || name == "loop_pairs");
             if let Some(e) = &exact {
                 // The pairs and tests decide the matches (the importer's options only verify).
@@ -434,14 +449,14 @@ pub fn colmap_stages(program: &Path, opts: StageOptions, input_fp: &str, num_fra
             if name == "mapper"
                 && let Some(c) = chunking.take()
             {
-                let (plan, f) = ChunkedPlan::new(fingerprint, c, Backend::ColmapCli);
+                let (plan, f) = ChunkedPlan::new(fingerprint, c, backend.clone());
                 chunked = Some(plan);
                 fingerprint = f;
             }
             prev = fingerprint.clone();
             Planned { name, program: program.to_path_buf(), cmd, fingerprint, loops, exact, chunked }
         })
-        .collect()
+        .collect())
 }
 
 /// Option names left out of fingerprints: paths (the content they point to is fingerprinted

@@ -8,14 +8,14 @@ use std::path::Path;
 
 use crate::colmap::options_version::{MapperKind, StageKind};
 use crate::colmap::profile::{Matcher, Profile};
-use crate::colmap::runner::{ProgressKind, StageCommand};
+use crate::colmap::runner::ProgressKind;
 use crate::ego4d::intrinsics::FixedCamera;
 use crate::engine::backend::{COLMAP_CLI_CAPS, PYCOLMAP_CAPS};
 use crate::engine::pycolmap::{DRIVER, DRIVER_FILE, Pycolmap, PycolmapError, python_path};
 use crate::engine::{Backend, Engine, Need};
 
 use super::options::ReconstructOptions;
-use super::plan::{self, ChunkedPlan, Paths, Planned, StageOptions, stage_fingerprint};
+use super::plan::{self, Paths, Planned, StageOptions};
 use super::{ReconstructError, ReconstructReport};
 
 /// The engine a run uses, and why.
@@ -184,9 +184,8 @@ pub fn translate(py: &Pycolmap, stages: &mut StageOptions, mapper: MapperKind) -
 }
 
 /// The stages as [`Planned`] commands of the orchestrator (names `feature_extractor`,
-/// `matcher`, `mapper`, so staging, checks and commits are the CLI engine's), with
-/// fingerprints chained from `input_fp` that also cover the pycolmap version and the driver's
-/// text. Writes the driver to `logs/`.
+/// `matcher`, `mapper`, so staging, checks and commits are the CLI engine's), planned by
+/// [`plan::stages`] with the driver as the backend. Writes the driver to `logs/`.
 pub fn stages(
     py: &Pycolmap,
     opts: StageOptions,
@@ -196,49 +195,9 @@ pub fn stages(
 ) -> std::io::Result<Vec<Planned>> {
     let script = logs.join(DRIVER_FILE);
     crate::io_util::write_bytes_atomic(&script, DRIVER.as_bytes())?;
-    let mut f = crate::fingerprint::Fingerprint::new("pycolmap-driver");
-    f.field(DRIVER);
-    let driver_fp = f.finish();
-    let mk = |name: &'static str, stage: &str, options: Vec<(String, String)>, progress| {
-        let mut all = vec![("stage".to_string(), stage.to_string())];
-        all.extend(options);
-        StageCommand {
-            stage: name.into(),
-            command: script.display().to_string(),
-            options: all,
-            extra_args: Vec::new(),
-            progress,
-            total_images: num_frames,
-        }
-    };
-    let list = [
-        ("feature_extractor", mk("feature_extractor", "features", opts.feature_extractor, ProgressKind::Files)),
-        ("matcher", mk("matcher", "matching", opts.matching, ProgressKind::Matching)),
-        ("mapper", mk("mapper", "mapping", opts.mapper, ProgressKind::Registering)),
-    ];
-    let mut chunking = opts.chunking;
-    let engine = Backend::Pycolmap { pycolmap: py.clone(), script: script.clone() };
-    let mut prev = input_fp.to_string();
-    Ok(list
-        .into_iter()
-        .map(|(name, cmd)| {
-            // The script's path is the workspace's; its text and pycolmap's version are what
-            // decide the result.
-            let mut keyed = cmd.clone();
-            keyed.command = format!("{} {} driver {driver_fp}", py.version(), name);
-            let mut fingerprint = stage_fingerprint(&prev, &keyed);
-            let mut chunked = None;
-            if name == "mapper"
-                && let Some(c) = chunking.take()
-            {
-                let (plan, f) = ChunkedPlan::new(fingerprint, c, engine.clone());
-                chunked = Some(plan);
-                fingerprint = f;
-            }
-            prev = fingerprint.clone();
-            Planned { name, program: py.python.clone(), cmd, fingerprint, loops: None, exact: None, chunked }
-        })
-        .collect())
+    let engine = Backend::Pycolmap { pycolmap: py.clone(), script };
+    // `prepare` refused what the driver lacks (loop pairs, exact matching) before this.
+    plan::stages(&engine, &py.python, opts, input_fp, num_frames).map_err(std::io::Error::other)
 }
 
 /// What the driver's `--sequential_pairs 3.8` does, for `report.json`'s option notes.

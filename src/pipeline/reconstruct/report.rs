@@ -92,10 +92,7 @@ pub struct ReconstructReport {
     pub ground_truth: Option<ground_truth::GroundTruthStats>,
 }
 
-/// `skip_serializing_if` for counts that are left out of a report when zero.
-pub(crate) fn is_zero(n: &usize) -> bool {
-    *n == 0
-}
+pub(crate) use crate::io_util::is_zero;
 
 impl ReconstructReport {
     pub fn read(path: &Path) -> Result<Self, String> {

@@ -1,0 +1,413 @@
+//! The hard VQ3D suite (`demo --suite hard`, and `cargo bench --bench vq3d_suite` with more and
+//! longer clips): several `synth --preset hard --revisits --depth-error 1` clips, each run end to
+//! end (synth → reconstruct → register → localize) under every [`CONFIGS`] row, and one table
+//! over all queries of the suite with Table 1's columns (Succ, Succ*, L2, angle, QwP), plus per
+//! row the registered fraction, sub-models, frames posed by interpolation and their error
+//! against the truth by gap length, the wall time per clip, and why queries went unanswered.
+//!
+//! The rows: the simulated baseline's poses only; *the method* (COLMAP 3.8 `egoloc`, `register`
+//! with the reference filter, the last posed track frame, depth from the depth map); each
+//! addition of ours alone on top of it; and *ours*, every addition at once, chosen once for the
+//! whole suite. Reconstructions are shared between the rows that use them, and every step
+//! resumes, so a rerun into the same folder only scores again.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::Serialize;
+
+use super::{CONVENTION, REUSED_FILES, Script, p, read_json};
+use crate::engine::Engine;
+use crate::pipeline::reconstruct::{ReconstructOptions, ReconstructReport};
+use crate::poses::PoseTable;
+use crate::vq3d::annotations::AnnotationFile;
+use crate::vq3d::localize::FrameChoice;
+use crate::vq3d::metrics::{self, Scores};
+
+/// What a suite run is made of.
+#[derive(Clone, Debug, Serialize)]
+pub struct SuiteOptions {
+    pub out: PathBuf,
+    /// One clip per seed.
+    pub seeds: Vec<u64>,
+    pub frames: usize,
+    pub width: usize,
+    pub height: usize,
+    /// Queries per clip.
+    pub queries: usize,
+    /// `register --fill-gaps N` in the rows that fill gaps.
+    pub fill_gaps: usize,
+}
+
+impl SuiteOptions {
+    /// `demo --suite hard`: three clips of 240 frames (about an hour on 2 cores).
+    pub fn demo(out: PathBuf) -> Self {
+        Self { out, seeds: vec![61, 62, 63], frames: 240, width: 320, height: 240, queries: 10, fill_gaps: 4 }
+    }
+
+    /// `cargo bench --bench vq3d_suite`: six clips of 480 frames, ten queries each.
+    pub fn bench(out: PathBuf) -> Self {
+        Self { seeds: vec![61, 62, 63, 64, 65, 66], frames: 480, ..Self::demo(out) }
+    }
+}
+
+/// A reconstruction that rows share.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Recon {
+    /// COLMAP 3.8, `egoloc` (the method's).
+    Method,
+    /// The method's features and matches, plus `--loop-pairs 3` (COLMAP 3.8: loop pairs need
+    /// its `matches_importer`).
+    LoopPairs,
+    /// `egoloc` on the default engine (`--engine auto`: pycolmap 4.2.1 where installed).
+    DefaultEngine,
+}
+
+impl Recon {
+    fn dir(self) -> &'static str {
+        match self {
+            Recon::Method => "method",
+            Recon::LoopPairs => "loop_pairs",
+            Recon::DefaultEngine => "default_engine",
+        }
+    }
+}
+
+/// One row of the table: where the poses come from and how the queries are answered.
+#[derive(Clone, Copy, Debug)]
+pub struct Config {
+    pub name: &'static str,
+    /// `None`: the baseline's poses only.
+    pub recon: Option<Recon>,
+    pub fill_gaps: bool,
+    pub frame: FrameChoice,
+}
+
+const fn row(name: &'static str, recon: Option<Recon>, fill_gaps: bool, frame: FrameChoice) -> Config {
+    Config { name, recon, fill_gaps, frame }
+}
+
+/// The rows, in the table's order. *Ours* has no loop pairs: they need the COLMAP binary, so
+/// with them `--engine auto` would not be the default engine's pycolmap (the loop-pairs row
+/// shows what they add on the method's COLMAP).
+pub const CONFIGS: [Config; 7] = [
+    row("baseline poses only", None, false, FrameChoice::Last),
+    row("the method (COLMAP 3.8 egoloc)", Some(Recon::Method), false, FrameChoice::Last),
+    row("method + default engine", Some(Recon::DefaultEngine), false, FrameChoice::Last),
+    row("method + loop pairs", Some(Recon::LoopPairs), false, FrameChoice::Last),
+    row("method + gap filling", Some(Recon::Method), true, FrameChoice::Last),
+    row("method + median track frame", Some(Recon::Method), false, FrameChoice::Median),
+    row("ours (default engine + gap filling)", Some(Recon::DefaultEngine), true, FrameChoice::Last),
+];
+
+/// Interpolated frames of one gap length against the truth.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct GapRow {
+    pub gap: usize,
+    pub frames: usize,
+    pub rotation_median_deg: f64,
+    pub center_median_m: f64,
+}
+
+/// One row's results over the whole suite.
+#[derive(Clone, Debug, Serialize)]
+pub struct SuiteRow {
+    pub name: String,
+    pub scores: Scores,
+    /// Mean over clips of COLMAP's registered fraction (`None` for the baseline row).
+    pub registered_fraction: Option<f64>,
+    /// Sub-models over all clips.
+    pub sub_models: usize,
+    /// Mean over clips of the frames with a real world pose (not interpolated).
+    pub world_posed_fraction: f64,
+    pub interpolated_frames: usize,
+    pub interpolated_by_gap: Vec<GapRow>,
+    /// Mean over clips of the reconstruction's stage time (extraction, matching, mapping).
+    pub wall_per_clip_s: Option<f64>,
+    pub unanswered: BTreeMap<String, usize>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SuiteResults {
+    pub options: SuiteOptions,
+    pub queries: usize,
+    pub rows: Vec<SuiteRow>,
+    pub commands: Vec<String>,
+}
+
+/// What one clip contributes to a row.
+#[derive(Default)]
+struct RowParts {
+    predictions: Vec<AnnotationFile>,
+    registered: Vec<f64>,
+    sub_models: usize,
+    world_posed: Vec<f64>,
+    interp: BTreeMap<usize, (Vec<f64>, Vec<f64>)>,
+    walls: Vec<f64>,
+}
+
+/// Runs the suite into `opts.out` (`results.json`, `table.md`) and returns the results.
+pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
+    anyhow::ensure!(!opts.seeds.is_empty(), "the suite needs at least one clip");
+    let out = &opts.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let exe = std::env::current_exe().context("locating the vq3d-colmap binary")?;
+    let mut script = Script { exe, commands: Vec::new(), logs: out.join("logs") };
+    std::fs::create_dir_all(&script.logs).with_context(|| format!("creating {}", script.logs.display()))?;
+    let mut parts: Vec<RowParts> = CONFIGS.iter().map(|_| RowParts::default()).collect();
+    for &seed in &opts.seeds {
+        let dir = out.join(format!("clip_{seed}"));
+        let clip = dir.join("clip");
+        make_clip(&mut script, opts, seed, &clip).await?;
+        let truth = PoseTable::read_any(&clip.join("gt/poses.json"), None)
+            .with_context(|| format!("reading {}", clip.join("gt/poses.json").display()))?;
+        let mut reports: BTreeMap<Recon, ReconstructReport> = BTreeMap::new();
+        for (i, c) in CONFIGS.iter().enumerate() {
+            let poses = match c.recon {
+                None => clip.join("baseline"),
+                Some(r) => {
+                    if !reports.contains_key(&r) {
+                        reports.insert(r, reconstruct(&mut script, &dir, &clip, r).await?);
+                    }
+                    let reg = dir.join(format!("registered_{}{}", r.dir(), if c.fill_gaps { "_gaps" } else { "" }));
+                    register(&mut script, &dir.join(r.dir()), &clip, &reg, c.fill_gaps.then_some(opts.fill_gaps))
+                        .await?;
+                    reg.join("poses.json")
+                }
+            };
+            let pred = dir.join(format!("predictions_{i}.json"));
+            localize(&mut script, &clip, &poses, c.frame, &pred).await?;
+            let part = &mut parts[i];
+            part.predictions.push(AnnotationFile::read(&pred)?);
+            let table = PoseTable::read_any(&poses, None).with_context(|| format!("reading {}", poses.display()))?;
+            let real = (0..table.len()).filter(|&f| table.pose(f, true).is_some() && table.gap_of(f).is_none());
+            part.world_posed.push(real.count() as f64 / opts.frames as f64);
+            for (&f, &g) in &table.interpolated_gap {
+                if let (Some(p), Some(t)) = (table.pose(f, true), truth.pose(f, false)) {
+                    let e = part.interp.entry(g).or_default();
+                    e.0.push(crate::geometry::rotation_angle_deg(&(t.rotation * p.rotation.inverse())));
+                    e.1.push((t.center() - p.center()).norm());
+                }
+            }
+            if let Some(r) = c.recon.and_then(|r| reports.get(&r)) {
+                let m = r.model.clone().unwrap_or_default();
+                part.registered.push(m.fraction_posed);
+                part.sub_models += m.sub_models.len();
+                part.walls.push(r.stages.iter().map(|s| s.wall_s).sum());
+            }
+        }
+    }
+    let rows = CONFIGS.iter().zip(parts).map(|(c, part)| summarize(c, part)).collect::<anyhow::Result<Vec<_>>>()?;
+    let results =
+        SuiteResults { options: opts.clone(), queries: rows[0].scores.total, rows, commands: script.commands.clone() };
+    crate::io_util::write_json_atomic(&out.join("results.json"), &results)
+        .with_context(|| format!("writing {}", out.join("results.json").display()))?;
+    let md = out.join("table.md");
+    crate::io_util::write_bytes_atomic(&md, table(&results).as_bytes())
+        .with_context(|| format!("writing {}", md.display()))?;
+    Ok(results)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// One row over all clips: every clip's answers scored as one file.
+fn summarize(c: &Config, part: RowParts) -> anyhow::Result<SuiteRow> {
+    let mut all = AnnotationFile { videos: Vec::new(), extra: Default::default() };
+    for f in part.predictions {
+        all.videos.extend(f.videos);
+    }
+    let ev = metrics::evaluate(&all, CONVENTION).with_context(|| format!("scoring the row {}", c.name))?;
+    let mut unanswered: BTreeMap<String, usize> = BTreeMap::new();
+    for reasons in metrics::reasons_per_clip(&all).into_values() {
+        for (k, n) in reasons {
+            *unanswered.entry(k).or_default() += n;
+        }
+    }
+    let interpolated_frames = part.interp.values().map(|(r, _)| r.len()).sum();
+    let interpolated_by_gap = part
+        .interp
+        .into_iter()
+        .map(|(gap, (mut r, mut c))| GapRow {
+            gap,
+            frames: r.len(),
+            rotation_median_deg: median(&mut r),
+            center_median_m: median(&mut c),
+        })
+        .collect();
+    Ok(SuiteRow {
+        name: c.name.to_string(),
+        scores: ev.scores,
+        registered_fraction: mean(&part.registered),
+        sub_models: part.sub_models,
+        world_posed_fraction: mean(&part.world_posed).unwrap_or(0.0),
+        interpolated_frames,
+        interpolated_by_gap,
+        wall_per_clip_s: mean(&part.walls),
+        unanswered,
+    })
+}
+
+/// The clip of `seed`, unless an earlier run made it.
+async fn make_clip(script: &mut Script, opts: &SuiteOptions, seed: u64, clip: &Path) -> anyhow::Result<()> {
+    if clip.join("gt/poses.json").is_file() && clip.join("clip.json").is_file() {
+        return Ok(());
+    }
+    let n = |v: usize| v.to_string();
+    let args = [
+        "synth".to_string(),
+        "--out".into(),
+        p(clip),
+        "--preset".into(),
+        "hard".into(),
+        "--revisits".into(),
+        "--breaks".into(),
+        "4".into(),
+        "--depth-error".into(),
+        "1".into(),
+        "--frames".into(),
+        n(opts.frames),
+        "--width".into(),
+        n(opts.width),
+        "--height".into(),
+        n(opts.height),
+        "--queries".into(),
+        n(opts.queries),
+        "--seed".into(),
+        seed.to_string(),
+        "--baseline-coverage".into(),
+        "0.15".into(),
+    ];
+    script.run_owned("synth", &args).await
+}
+
+/// The reconstruction `r` of a clip in `dir/<r>/`; the loop-pairs one starts from a copy of
+/// the method's features and matches. Returns its report.
+async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> anyhow::Result<ReconstructReport> {
+    let ws = dir.join(r.dir());
+    if r == Recon::LoopPairs && !ws.join("manifest.json").is_file() {
+        let method = dir.join(Recon::Method.dir());
+        std::fs::create_dir_all(&ws).with_context(|| format!("creating {}", ws.display()))?;
+        for f in REUSED_FILES {
+            let (from, to) = (method.join(f), ws.join(f));
+            std::fs::copy(&from, &to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
+        }
+    }
+    let clip_json = read_json(&clip.join("clip.json"))?;
+    let cam = &clip_json["camera"];
+    let params: Vec<f64> =
+        cam["params"].as_array().map(|a| a.iter().filter_map(|v| v.as_f64()).collect()).unwrap_or_default();
+    let rec = ReconstructOptions {
+        images: Some(clip.join("images")),
+        workspace: ws.clone(),
+        loop_pairs: (r == Recon::LoopPairs).then_some(3),
+        profile: "egoloc".into(),
+        camera_model: Some(cam["model"].as_str().unwrap_or("PINHOLE").to_string()),
+        camera_params: (!params.is_empty()).then_some(params),
+        engine: if r == Recon::DefaultEngine { Engine::Auto } else { Engine::Colmap },
+        ground_truth: Some(clip.join("gt/poses.json")),
+        progress: false,
+        ..Default::default()
+    };
+    let args: Vec<String> =
+        crate::cli::reconstruct::to_cli_args(&rec).iter().map(|a| a.to_string_lossy().into_owned()).collect();
+    script.run_owned("reconstruct", &args).await?;
+    let path = ws.join(crate::pipeline::reconstruct::REPORT);
+    ReconstructReport::read(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// `register` with the reference filter (the method's), filling gaps of up to `fill` frames.
+async fn register(script: &mut Script, ws: &Path, clip: &Path, out: &Path, fill: Option<usize>) -> anyhow::Result<()> {
+    let mut args: Vec<String> = ["register", "--model"].map(String::from).to_vec();
+    args.extend([p(&ws.join("sparse")), "--reference".into(), p(&clip.join("baseline"))]);
+    args.extend(["--frames".into(), p(&ws.join("frames.json")), "--out".into(), p(out)]);
+    args.extend(["--reference-filter".into(), "good".into()]);
+    if let Some(n) = fill {
+        args.extend(["--fill-gaps".into(), n.to_string()]);
+    }
+    script.run_owned("register", &args).await
+}
+
+/// `localize` of the clip's queries with `poses`, depth from the depth maps.
+async fn localize(
+    script: &mut Script,
+    clip: &Path,
+    poses: &Path,
+    frame: FrameChoice,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let frame = clap::ValueEnum::to_possible_value(&frame).map(|x| x.get_name().to_string()).unwrap_or_default();
+    let mut args: Vec<String> = ["localize", "--annotations"].map(String::from).to_vec();
+    args.extend([p(&clip.join("annotations.json")), "--tracks".into(), p(&clip.join("tracks.json"))]);
+    args.extend(["--poses".into(), p(poses), "--depth".into(), p(&clip.join("depth"))]);
+    args.extend(["--intrinsics".into(), p(&clip.join("gt/sparse/0")), "--frame".into(), frame]);
+    args.extend(["--out".into(), p(out)]);
+    script.run_owned("localize", &args).await
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or("–".into(), |x| format!("{x:.1}"))
+}
+
+/// The suite's table in Markdown: Table 1's columns, then the pose columns, then the gaps and
+/// the reasons.
+pub fn table(r: &SuiteResults) -> String {
+    let o = &r.options;
+    let mut s = format!(
+        "{} clips (seeds {:?}) of {} frames at {}×{}, {} queries; {} convention.\n\n",
+        o.seeds.len(),
+        o.seeds,
+        o.frames,
+        o.width,
+        o.height,
+        r.queries,
+        CONVENTION
+    );
+    s.push_str("| configuration | Succ | Succ* | L2 | angle | QwP | registered | sub-models | world-posed | interpolated | s per clip |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for row in &r.rows {
+        let sc = &row.scores;
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1}% | {} | {} |\n",
+            row.name,
+            pct(sc.succ),
+            pct(sc.succ_star),
+            sc.l2.map_or("–".into(), |x| format!("{x:.2}")),
+            sc.angle_clamped.map_or("–".into(), |x| format!("{x:.2}")),
+            pct(sc.qwp),
+            row.registered_fraction.map_or("–".into(), |x| format!("{:.1}%", 100.0 * x)),
+            row.sub_models,
+            100.0 * row.world_posed_fraction,
+            row.interpolated_frames,
+            row.wall_per_clip_s.map_or("–".into(), |x| format!("{x:.0}")),
+        ));
+    }
+    for row in r.rows.iter().filter(|row| !row.interpolated_by_gap.is_empty()) {
+        s.push_str(&format!("\nInterpolated frames of \"{}\" against the truth, by gap length:\n\n", row.name));
+        s.push_str("| gap | frames | median rotation error | median centre error |\n|---|---|---|---|\n");
+        for g in &row.interpolated_by_gap {
+            s.push_str(&format!(
+                "| {} | {} | {:.2}° | {:.3} m |\n",
+                g.gap, g.frames, g.rotation_median_deg, g.center_median_m
+            ));
+        }
+    }
+    s.push_str("\nUnanswered queries, by reason:\n\n");
+    for row in &r.rows {
+        let reasons: Vec<String> = row.unanswered.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        s.push_str(&format!(
+            "- {}: {}\n",
+            row.name,
+            if reasons.is_empty() { "none".into() } else { reasons.join(", ") }
+        ));
+    }
+    s
+}

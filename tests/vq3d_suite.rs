@@ -1,0 +1,73 @@
+//! `vq3d-colmap demo --suite hard` end to end on one short clip with the real COLMAP 3.8 and
+//! pycolmap 4.2.1: every row of the suite's table is there and scores the same queries, and the
+//! rows that only add to another one answer at least as many (gap filling adds poses, a real
+//! pose always wins). The table's numbers at the suite's full size come from
+//! `cargo bench --bench vq3d_suite`.
+
+mod common;
+
+use serde_json::Value;
+
+#[test]
+fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
+    if !common::require_colmap("the_hard_suite_scores_every_configuration_on_the_same_queries") {
+        return;
+    }
+    if common::require_pycolmap("the_hard_suite_scores_every_configuration_on_the_same_queries").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("suite");
+    let stdout = common::run_ok([
+        "demo",
+        "--suite",
+        "hard",
+        "--clips",
+        "1",
+        "--frames",
+        "80",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    let v: Value = serde_json::from_str(&stdout).expect("demo --suite --json prints JSON");
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 7, "{stdout}");
+    let row = |prefix: &str| {
+        rows.iter()
+            .find(|r| r["name"].as_str().unwrap().starts_with(prefix))
+            .unwrap_or_else(|| panic!("no row {prefix}"))
+    };
+    let queries = v["queries"].as_u64().unwrap();
+    assert!(queries >= 10, "{queries} queries");
+    for r in rows {
+        assert_eq!(r["scores"]["total"].as_u64(), Some(queries), "{}", r["name"]);
+    }
+    let qwp = |r: &Value| r["scores"]["qwp"].as_f64().unwrap();
+    let (method, gaps, engine, ours) =
+        (row("the method"), row("method + gap filling"), row("method + default engine"), row("ours"));
+    eprintln!(
+        "QwP: baseline {:.1}, method {:.1}, +gaps {:.1}, +engine {:.1}, ours {:.1}",
+        qwp(row("baseline")),
+        qwp(method),
+        qwp(gaps),
+        qwp(engine),
+        qwp(ours)
+    );
+    assert!(qwp(gaps) >= qwp(method) && qwp(ours) >= qwp(engine), "gap filling lost answers");
+    // The rows without gap filling interpolate nothing; the method's COLMAP reports its models.
+    assert_eq!(method["interpolated_frames"], 0);
+    assert!(method["registered_fraction"].as_f64().unwrap() > 0.0);
+    assert!(method["sub_models"].as_u64().unwrap() >= 1);
+    assert!(row("baseline")["registered_fraction"].is_null());
+    // An interpolated frame is measured against the truth, by the gap it filled.
+    let by_gap = gaps["interpolated_by_gap"].as_array().unwrap();
+    let counted: u64 = by_gap.iter().map(|g| g["frames"].as_u64().unwrap()).sum();
+    assert_eq!(counted, gaps["interpolated_frames"].as_u64().unwrap());
+    assert!(by_gap.iter().all(|g| g["gap"].as_u64().unwrap() <= 4));
+    // The table the demo wrote names every row.
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    for r in rows {
+        assert!(table.contains(r["name"].as_str().unwrap()), "{table}");
+    }
+}
