@@ -168,8 +168,8 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
             let poses = match c.recon {
                 None => clip.join("baseline"),
                 Some(r) => {
-                    if !reports.contains_key(&r) {
-                        reports.insert(r, reconstruct(&mut script, &dir, &clip, r).await?);
+                    if let std::collections::btree_map::Entry::Vacant(e) = reports.entry(r) {
+                        e.insert(reconstruct(&mut script, &dir, &clip, r).await?);
                     }
                     let reg = dir.join(format!("registered_{}{}", r.dir(), if c.fill_gaps { "_gaps" } else { "" }));
                     register(&mut script, &dir.join(r.dir()), &clip, &reg, c.fill_gaps.then_some(opts.fill_gaps))
