@@ -37,7 +37,7 @@ pub struct Args {
     /// --preset hard --revisits --depth-error 1` clips under the baseline, the method, each of
     /// our additions alone and ours; docs/demo.md). `--frames` sets the clips' length (default
     /// 240), `--clips` their number.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, conflicts_with_all = ["quick", "seed", "breaks", "loop_pairs", "no_revisits"])]
     pub suite: Option<Suite>,
     /// Clips in the suite (seeds 61, 62, …).
     #[arg(long, requires = "suite", value_parser = clap::value_parser!(u64).range(1..=50))]
@@ -155,5 +155,8 @@ mod tests {
         assert_eq!((o.seeds, o.frames), (vec![61, 62], 120));
         assert!(args(&["--clips", "2"]).is_err(), "--clips without --suite");
         assert!(args(&["--suite", "hard", "--clips", "0"]).is_err());
+        // The one-clip demo's options mean nothing to the suite: refused, not ignored.
+        assert!(args(&["--suite", "hard", "--quick"]).is_err());
+        assert!(args(&["--suite", "hard", "--seed", "3"]).is_err());
     }
 }
