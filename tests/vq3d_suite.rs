@@ -1,4 +1,4 @@
-//! `vq3d-colmap demo --suite hard` end to end on one short clip with the real COLMAP 3.8 and
+//! `vq3d-colmap demo --suite hard` end to end on one short clip (100 frames) with the real COLMAP 3.8 and
 //! pycolmap 4.2.1: every row of the suite's table is there and scores the same queries, and the
 //! rows that only add to another one answer at least as many (gap filling adds poses, a real
 //! pose always wins). The table's numbers at the suite's full size come from
@@ -25,7 +25,7 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
         "--clips",
         "1",
         "--frames",
-        "80",
+        "100",
         "--out",
         out.to_str().unwrap(),
         "--json",

@@ -65,7 +65,8 @@ fn suite_options(args: &Args) -> SuiteOptions {
 
 async fn run_suite_cli(args: &Args) -> anyhow::Result<u8> {
     let opts = suite_options(args);
-    anyhow::ensure!(opts.frames >= 60, "--frames must be at least 60 for the suite (got {})", opts.frames);
+    // Four breaks of rooms A B C A B need 15 frames a part plus the breaks (`synth`).
+    anyhow::ensure!(opts.frames >= 100, "--frames must be at least 100 for the suite (got {})", opts.frames);
     let results = run_suite(&opts).await?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&results)?);
