@@ -58,7 +58,7 @@ fn suite_options(args: &Args) -> SuiteOptions {
         o.frames = f;
     }
     if let Some(k) = args.clips {
-        o.seeds = (0..k).map(|i| 61 + i).collect();
+        o.seeds = crate::demo::suite::seeds(k);
     }
     o
 }

@@ -243,6 +243,16 @@ async fn make_clip(script: &mut Script, opts: &DemoOptions, sz: &Size, l: &Layou
     script.run("synth", &[&args[..], if opts.revisits { &revisits[..] } else { &[] }].concat()).await
 }
 
+/// The generated clip's camera from its `clip.json`: COLMAP's model name (PINHOLE when it
+/// names none) and its parameters (`None` when it lists none), as `reconstruct` takes them.
+fn clip_camera(clip: &Path) -> anyhow::Result<(String, Option<Vec<f64>>)> {
+    let clip_json = read_json(&clip.join("clip.json"))?;
+    let cam = &clip_json["camera"];
+    let params: Vec<f64> =
+        cam["params"].as_array().map(|a| a.iter().filter_map(|v| v.as_f64()).collect()).unwrap_or_default();
+    Ok((cam["model"].as_str().unwrap_or("PINHOLE").to_string(), (!params.is_empty()).then_some(params)))
+}
+
 /// `register` of a workspace's sub-models into the baseline's world frame.
 async fn register(
     script: &mut Script,
@@ -266,17 +276,14 @@ async fn reconstruct_clip(
     ws: &Path,
     loop_pairs: Option<usize>,
 ) -> anyhow::Result<()> {
-    let clip_json: serde_json::Value = read_json(&clip.join("clip.json"))?;
-    let cam = &clip_json["camera"];
-    let params: Vec<f64> =
-        cam["params"].as_array().map(|a| a.iter().filter_map(|v| v.as_f64()).collect()).unwrap_or_default();
+    let (camera_model, camera_params) = clip_camera(clip)?;
     let mut rec = ReconstructOptions {
         images: Some(clip.join("images")),
         workspace: ws.to_path_buf(),
         loop_pairs,
         profile: "egoloc".into(),
-        camera_model: Some(cam["model"].as_str().unwrap_or("PINHOLE").to_string()),
-        camera_params: (!params.is_empty()).then_some(params),
+        camera_model: Some(camera_model),
+        camera_params,
         // The loop-pairs row reuses this workspace's database for COLMAP 3.8's loop stage, so
         // both rows then run on the binary; without it the default engine (`auto`) runs.
         engine: if opts.loop_pairs > 0 { crate::engine::Engine::Colmap } else { crate::engine::Engine::Auto },

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::Serialize;
 
-use super::{CONVENTION, REUSED_FILES, Script, p, read_json};
+use super::{CONVENTION, REUSED_FILES, Script, clip_camera, p};
 use crate::engine::Engine;
 use crate::pipeline::reconstruct::{ReconstructOptions, ReconstructReport};
 use crate::poses::PoseTable;
@@ -40,15 +40,27 @@ pub struct SuiteOptions {
     pub fill_gaps: usize,
 }
 
-impl SuiteOptions {
-    /// `demo --suite hard`: three clips of 240 frames (about an hour on 2 cores).
-    pub fn demo(out: PathBuf) -> Self {
-        Self { out, seeds: vec![61, 62, 63], frames: 240, width: 320, height: 240, queries: 10, fill_gaps: 4 }
-    }
+/// The first clip's seed; clip k has seed `FIRST_SEED + k`.
+pub const FIRST_SEED: u64 = 61;
 
-    /// `cargo bench --bench vq3d_suite`: six clips of 480 frames, ten queries each.
-    pub fn bench(out: PathBuf) -> Self {
-        Self { seeds: vec![61, 62, 63, 64, 65, 66], frames: 480, ..Self::demo(out) }
+/// The seeds of a suite of `clips` clips.
+pub fn seeds(clips: u64) -> Vec<u64> {
+    (0..clips).map(|k| FIRST_SEED + k).collect()
+}
+
+impl SuiteOptions {
+    /// `demo --suite hard`: three clips of 240 frames (`cargo bench --bench vq3d_suite` asks
+    /// for six of 480 through `--clips` and `--frames`).
+    pub fn demo(out: PathBuf) -> Self {
+        Self {
+            out,
+            seeds: seeds(3),
+            frames: 240,
+            width: 320,
+            height: 240,
+            queries: 10,
+            fill_gaps: crate::register::gaps::DEFAULT_FILL_GAPS,
+        }
     }
 }
 
@@ -192,9 +204,10 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
                 }
             }
             if let Some(r) = c.recon.and_then(|r| reports.get(&r)) {
-                let m = r.model.clone().unwrap_or_default();
-                part.registered.push(m.fraction_posed);
-                part.sub_models += m.sub_models.len();
+                if let Some(m) = &r.model {
+                    part.registered.push(m.fraction_posed);
+                    part.sub_models += m.sub_models.len();
+                }
                 part.walls.push(r.stages.iter().map(|s| s.wall_s).sum());
             }
         }
@@ -301,17 +314,14 @@ async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> 
             std::fs::copy(&from, &to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
         }
     }
-    let clip_json = read_json(&clip.join("clip.json"))?;
-    let cam = &clip_json["camera"];
-    let params: Vec<f64> =
-        cam["params"].as_array().map(|a| a.iter().filter_map(|v| v.as_f64()).collect()).unwrap_or_default();
+    let (camera_model, camera_params) = clip_camera(clip)?;
     let rec = ReconstructOptions {
         images: Some(clip.join("images")),
         workspace: ws.clone(),
         loop_pairs: (r == Recon::LoopPairs).then_some(3),
         profile: "egoloc".into(),
-        camera_model: Some(cam["model"].as_str().unwrap_or("PINHOLE").to_string()),
-        camera_params: (!params.is_empty()).then_some(params),
+        camera_model: Some(camera_model),
+        camera_params,
         engine: if r == Recon::DefaultEngine { Engine::Auto } else { Engine::Colmap },
         ground_truth: Some(clip.join("gt/poses.json")),
         progress: false,
