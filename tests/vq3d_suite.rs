@@ -32,7 +32,7 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
     ]);
     let v: Value = serde_json::from_str(&stdout).expect("demo --suite --json prints JSON");
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 7, "{stdout}");
+    assert_eq!(rows.len(), 10, "{stdout}");
     let row = |prefix: &str| {
         rows.iter()
             .find(|r| r["name"].as_str().unwrap().starts_with(prefix))
@@ -44,17 +44,25 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
         assert_eq!(r["scores"]["total"].as_u64(), Some(queries), "{}", r["name"]);
     }
     let qwp = |r: &Value| r["scores"]["qwp"].as_f64().unwrap();
-    let (method, gaps, engine, ours) =
-        (row("the method"), row("method + gap filling"), row("method + default engine"), row("ours"));
+    let (method, gaps, engine, loops) = (
+        row("the method"),
+        row("method + gap filling"),
+        row("method + default engine"),
+        row("default engine + loop pairs"),
+    );
+    let (engine_gaps, ours) = (row("default engine + gap filling"), row("ours"));
     eprintln!(
-        "QwP: baseline {:.1}, method {:.1}, +gaps {:.1}, +engine {:.1}, ours {:.1}",
+        "QwP: baseline {:.1}, method {:.1}, +gaps {:.1}, +engine {:.1}, engine + loops {:.1}, ours {:.1}",
         qwp(row("baseline")),
         qwp(method),
         qwp(gaps),
         qwp(engine),
+        qwp(loops),
         qwp(ours)
     );
-    assert!(qwp(gaps) >= qwp(method) && qwp(ours) >= qwp(engine), "gap filling lost answers");
+    for (without, with) in [(method, gaps), (engine, engine_gaps), (loops, ours)] {
+        assert!(qwp(with) >= qwp(without), "gap filling lost answers: {} -> {}", without["name"], with["name"]);
+    }
     // The rows without gap filling interpolate nothing; the method's COLMAP reports its models.
     assert_eq!(method["interpolated_frames"], 0);
     assert!(method["registered_fraction"].as_f64().unwrap() > 0.0);

@@ -7,8 +7,8 @@
 //!
 //! The rows: the simulated baseline's poses only; *the method* (COLMAP 3.8 `egoloc`, `register`
 //! with the reference filter, the last posed track frame, depth from the depth map); each
-//! addition of ours alone on top of it; and *ours*, every addition at once, chosen once for the
-//! whole suite. Reconstructions are shared between the rows that use them, and every step
+//! addition of ours alone on top of it; combinations on the default engine; and *ours*, the
+//! additions that measure best together, chosen once for the whole suite. Reconstructions are shared between the rows that use them, and every step
 //! resumes, so a rerun into the same folder only scores again.
 
 use std::collections::BTreeMap;
@@ -70,11 +70,16 @@ impl SuiteOptions {
 pub enum Recon {
     /// COLMAP 3.8, `egoloc` (the method's).
     Method,
-    /// The method's features and matches, plus `--loop-pairs 3` (COLMAP 3.8: loop pairs need
-    /// its `matches_importer`).
+    /// The method's features and matches, plus `--loop-pairs 3` on COLMAP 3.8.
     LoopPairs,
     /// `egoloc` on the default engine (`--engine auto`: pycolmap 4.2.1 where installed).
     DefaultEngine,
+    /// [`Recon::DefaultEngine`]'s features and matches, plus `--loop-pairs 3`.
+    DefaultLoops,
+    /// `--profile long` (keyframe windows, leftovers registered into the merged models, one
+    /// final adjustment) on the default engine, from [`Recon::DefaultLoops`]'s features,
+    /// matches and loop pairs (`long` extracts and matches as `egoloc` does).
+    LongLoops,
 }
 
 impl Recon {
@@ -83,7 +88,35 @@ impl Recon {
             Recon::Method => "method",
             Recon::LoopPairs => "loop_pairs",
             Recon::DefaultEngine => "default_engine",
+            Recon::DefaultLoops => "default_engine_loops",
+            Recon::LongLoops => "long_loops",
         }
+    }
+
+    /// The reconstruction whose features and matches this one starts from (a copy of its
+    /// database; the stages with the same fingerprint are reused).
+    fn base(self) -> Option<Recon> {
+        match self {
+            Recon::LoopPairs => Some(Recon::Method),
+            Recon::DefaultLoops => Some(Recon::DefaultEngine),
+            Recon::LongLoops => Some(Recon::DefaultLoops),
+            Recon::Method | Recon::DefaultEngine => None,
+        }
+    }
+
+    fn loop_pairs(self) -> Option<usize> {
+        matches!(self, Recon::LoopPairs | Recon::DefaultLoops | Recon::LongLoops).then_some(3)
+    }
+
+    fn engine(self) -> Engine {
+        match self {
+            Recon::Method | Recon::LoopPairs => Engine::Colmap,
+            Recon::DefaultEngine | Recon::DefaultLoops | Recon::LongLoops => Engine::Auto,
+        }
+    }
+
+    fn profile(self) -> &'static str {
+        if self == Recon::LongLoops { "long" } else { "egoloc" }
     }
 }
 
@@ -101,17 +134,20 @@ const fn row(name: &'static str, recon: Option<Recon>, fill_gaps: bool, frame: F
     Config { name, recon, fill_gaps, frame }
 }
 
-/// The rows, in the table's order. *Ours* has no loop pairs: they need the COLMAP binary, so
-/// with them `--engine auto` would not be the default engine's pycolmap (the loop-pairs row
-/// shows what they add on the method's COLMAP).
-pub const CONFIGS: [Config; 7] = [
+/// The rows, in the table's order: the baseline, the method, each addition alone on top of
+/// the method, combinations on the default engine, and ours. Ours maps with `egoloc`, not
+/// `long`: on these clips `long`'s keyframe windows register fewer frames (the `long` row).
+pub const CONFIGS: [Config; 10] = [
     row("baseline poses only", None, false, FrameChoice::Last),
     row("the method (COLMAP 3.8 egoloc)", Some(Recon::Method), false, FrameChoice::Last),
     row("method + default engine", Some(Recon::DefaultEngine), false, FrameChoice::Last),
     row("method + loop pairs", Some(Recon::LoopPairs), false, FrameChoice::Last),
     row("method + gap filling", Some(Recon::Method), true, FrameChoice::Last),
     row("method + median track frame", Some(Recon::Method), false, FrameChoice::Median),
-    row("ours (default engine + gap filling)", Some(Recon::DefaultEngine), true, FrameChoice::Last),
+    row("default engine + gap filling", Some(Recon::DefaultEngine), true, FrameChoice::Last),
+    row("default engine + loop pairs", Some(Recon::DefaultLoops), false, FrameChoice::Last),
+    row("default engine + long + loop pairs + gap filling", Some(Recon::LongLoops), true, FrameChoice::Last),
+    row("ours (default engine + loop pairs + gap filling)", Some(Recon::DefaultLoops), true, FrameChoice::Last),
 ];
 
 /// Interpolated frames of one gap length against the truth.
@@ -180,8 +216,16 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
             let poses = match c.recon {
                 None => clip.join("baseline"),
                 Some(r) => {
-                    if let std::collections::btree_map::Entry::Vacant(e) = reports.entry(r) {
-                        e.insert(reconstruct(&mut script, &dir, &clip, r).await?);
+                    // The reconstructions it starts from first, then its own.
+                    let mut chain = vec![r];
+                    while let Some(b) = chain.last().and_then(|x| x.base()) {
+                        chain.push(b);
+                    }
+                    for x in chain.into_iter().rev() {
+                        if !reports.contains_key(&x) {
+                            let rep = reconstruct(&mut script, &dir, &clip, x).await?;
+                            reports.insert(x, rep);
+                        }
                     }
                     let reg = dir.join(format!("registered_{}{}", r.dir(), if c.fill_gaps { "_gaps" } else { "" }));
                     register(&mut script, &dir.join(r.dir()), &clip, &reg, c.fill_gaps.then_some(opts.fill_gaps))
@@ -302,15 +346,17 @@ async fn make_clip(script: &mut Script, opts: &SuiteOptions, seed: u64, clip: &P
     script.run_owned("synth", &args).await
 }
 
-/// The reconstruction `r` of a clip in `dir/<r>/`; the loop-pairs one starts from a copy of
-/// the method's features and matches. Returns its report.
+/// The reconstruction `r` of a clip in `dir/<r>/`, starting from a copy of the features and
+/// matches of [`Recon::base`] (reconstructed before). Returns its report.
 async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> anyhow::Result<ReconstructReport> {
     let ws = dir.join(r.dir());
-    if r == Recon::LoopPairs && !ws.join("manifest.json").is_file() {
-        let method = dir.join(Recon::Method.dir());
+    if let Some(base) = r.base()
+        && !ws.join("manifest.json").is_file()
+    {
+        let from_ws = dir.join(base.dir());
         std::fs::create_dir_all(&ws).with_context(|| format!("creating {}", ws.display()))?;
         for f in REUSED_FILES {
-            let (from, to) = (method.join(f), ws.join(f));
+            let (from, to) = (from_ws.join(f), ws.join(f));
             std::fs::copy(&from, &to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
         }
     }
@@ -318,11 +364,11 @@ async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> 
     let rec = ReconstructOptions {
         images: Some(clip.join("images")),
         workspace: ws.clone(),
-        loop_pairs: (r == Recon::LoopPairs).then_some(3),
-        profile: "egoloc".into(),
+        loop_pairs: r.loop_pairs(),
+        profile: r.profile().into(),
         camera_model: Some(camera_model),
         camera_params,
-        engine: if r == Recon::DefaultEngine { Engine::Auto } else { Engine::Colmap },
+        engine: r.engine(),
         ground_truth: Some(clip.join("gt/poses.json")),
         progress: false,
         ..Default::default()

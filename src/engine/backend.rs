@@ -22,7 +22,8 @@ pub enum Op {
     /// the next ones) or exhaustive (every pair).
     Match { sequential: bool },
     /// Pairs (or raw matches) from a list, imported and verified (`matches_importer`): loop
-    /// pairs and exact matching.
+    /// pairs and exact matching. pycolmap matches and verifies a pair list
+    /// (`match_image_pairs`) but has no import of raw matches: see [`Caps`].
     ImportMatches,
     /// The incremental mapper over a database (an image list restricts it to a window).
     Map,
@@ -51,28 +52,30 @@ impl Op {
         }
     }
 
-    /// The pycolmap driver's `--stage` for it (`None`: the driver has none, see [`Caps`]).
-    pub fn driver_stage(self) -> Option<&'static str> {
-        Some(match self {
+    /// The pycolmap driver's `--stage` for it.
+    pub fn driver_stage(self) -> &'static str {
+        match self {
             Op::Extract => "features",
             Op::Match { .. } => "matching",
-            Op::ImportMatches => return None,
+            Op::ImportMatches => "import_pairs",
             Op::Map => "mapping",
             Op::RegisterImages => "register",
             Op::Triangulate => "triangulate",
             Op::Adjust => "bundle_adjust",
-        })
+        }
     }
 }
 
 /// What a backend can do beyond the operations every backend has.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Caps {
-    /// Loop pairs imported and verified (`matches_importer`).
+    /// Loop pairs matched and verified from a pair list (`matches_importer --match_type
+    /// pairs`, pycolmap's `match_image_pairs`).
     pub loop_pairs: bool,
     /// A FLANN vocabulary tree (COLMAP 3.8's format) for loop detection.
     pub vocab_tree: bool,
-    /// Matches computed in Rust imported and verified (`matches_importer`).
+    /// Matches computed in Rust imported and verified (`matches_importer --match_type raw`;
+    /// pycolmap has no import of raw matches).
     pub exact_matching: bool,
     /// The global mapper.
     pub global_mapper: bool,
@@ -92,9 +95,7 @@ pub enum Need {
 impl Need {
     fn what(self) -> &'static str {
         match self {
-            Need::LoopPairs => {
-                "loop pairs (--loop-pairs, or the profile's `loop_pairs`), verified by COLMAP's CLI `matches_importer`"
-            }
+            Need::LoopPairs => "loop pairs (--loop-pairs, or the profile's `loop_pairs`)",
             Need::VocabTree => "--vocab-tree (COLMAP 3.8's FLANN vocabulary trees; COLMAP 4 reads faiss ones)",
             Need::ExactMatching => {
                 "exact matching (--exact-matching, or the profile's `exact_matching`), verified by COLMAP's CLI `matches_importer`"
@@ -131,7 +132,7 @@ pub const COLMAP_CLI_CAPS: Caps =
     Caps { loop_pairs: true, vocab_tree: true, exact_matching: true, global_mapper: false, adjust_threads: false };
 /// The capabilities of pycolmap 4.x.
 pub const PYCOLMAP_CAPS: Caps =
-    Caps { loop_pairs: false, vocab_tree: false, exact_matching: false, global_mapper: true, adjust_threads: true };
+    Caps { loop_pairs: true, vocab_tree: false, exact_matching: false, global_mapper: true, adjust_threads: true };
 
 /// What runs an operation.
 #[derive(Clone, Debug, Default)]
@@ -200,13 +201,7 @@ impl Backend {
         let (command, options) = match self {
             Backend::ColmapCli => (op.colmap_command().to_string(), options),
             Backend::Pycolmap { script, .. } => {
-                let Some(driver_stage) = op.driver_stage() else {
-                    return Err(PycolmapError::Unsupported(format!(
-                        "pycolmap has no `{}` (see the engines' capability table)",
-                        op.colmap_command()
-                    )));
-                };
-                let mut all = vec![("stage".to_string(), driver_stage.to_string())];
+                let mut all = vec![("stage".to_string(), op.driver_stage().to_string())];
                 all.extend(options);
                 (script.display().to_string(), all)
             }
@@ -293,8 +288,8 @@ mod tests {
 
     #[test]
     fn one_refusal_message_names_the_need_and_the_other_engine() {
-        let m = PYCOLMAP_CAPS.refuse("pycolmap", &[Need::LoopPairs]).unwrap();
-        assert!(m.contains("loop pairs") && m.contains("--engine colmap"), "{m}");
+        let m = PYCOLMAP_CAPS.refuse("pycolmap", &[Need::LoopPairs, Need::ExactMatching]).unwrap();
+        assert!(m.contains("exact matching") && m.contains("--engine colmap"), "{m}");
         assert!(COLMAP_CLI_CAPS.refuse("colmap", &[Need::LoopPairs, Need::ExactMatching]).is_none());
         let m = COLMAP_CLI_CAPS.refuse("colmap", &[Need::GlobalMapper]).unwrap();
         assert!(m.contains("global mapper") && m.contains("--engine pycolmap"), "{m}");

@@ -10,6 +10,11 @@
 #       [--image_list_path FILE] [--output_path DIR] [--matcher sequential|exhaustive]
 #       [--mapper incremental|global] [--camera_mode auto|single|per_folder|per_image]
 #       [--sequential_pairs 3.8|native] [--GROUP.leaf.path VALUE ...]
+#   python driver.py --stage import_pairs --database_path DB --match_list_path FILE
+#       [--matching.* --verification.* ...]
+#       COLMAP's `matches_importer --match_type pairs` (pycolmap's `match_image_pairs`): the
+#       pairs FILE lists (`name1 name2` per line) matched and verified; pairs already in DB are
+#       skipped. The loop-closure stage.
 #   python driver.py --stage bundle_adjust --input_path MODEL --output_path DIR [--mapping.* ...]
 #       one global bundle adjustment of MODEL with the incremental mapper's global schedule
 #       (what `mapping.*` sets: intrinsics refined, iterations, tolerances, threads), written to
@@ -44,7 +49,7 @@ import sys
 sys.stdout.reconfigure(line_buffering=True)
 
 PLAIN = {"stage", "database_path", "image_path", "image_list_path", "output_path", "matcher", "mapper",
-         "camera_mode", "sequential_pairs", "input_path"}
+         "camera_mode", "sequential_pairs", "input_path", "match_list_path"}
 
 
 def fail(msg):
@@ -301,6 +306,11 @@ def main():
                   f"quadratic overlap {pairing.overlap} pairs)", flush=True)
             pycolmap.match_sequential(db, matching_options=objs["matching"], pairing_options=linear,
                                       verification_options=objs["verification"], device=device)
+    elif stage == "import_pairs":
+        pairing = pycolmap.ImportedPairingOptions()
+        pairing.match_list_path = need(plain, "match_list_path")
+        pycolmap.match_image_pairs(db, matching_options=objs["matching"], pairing_options=pairing,
+                                   verification_options=objs["verification"], device=device)
     elif stage == "mapping":
         out = need(plain, "output_path")
         os.makedirs(out, exist_ok=True)
@@ -342,7 +352,8 @@ def main():
 
                 shutil.rmtree(os.path.join(out, name))
     else:
-        fail(f"--stage {stage!r}: one of probe, features, matching, mapping, register, triangulate, bundle_adjust")
+        fail(f"--stage {stage!r}: one of probe, features, matching, import_pairs, mapping, register, triangulate, "
+             "bundle_adjust")
     settle_database(db)
 
 

@@ -180,7 +180,41 @@ pub fn translate(py: &Pycolmap, stages: &mut StageOptions, mapper: MapperKind) -
         }
         *list = out;
     }
+    if let Some((_, list)) = &mut stages.loops {
+        let (out, n) = loop_list(py, list, sequential, mapper)?;
+        notes.extend(n);
+        *list = out;
+    }
     Ok(notes)
+}
+
+/// The loop stage's list (`matches_importer`'s, in CLI names) for the driver's `import_pairs`
+/// (pycolmap's `match_image_pairs`): the pair list's path passes as it is, the matching and
+/// verification options are translated as the matcher's are.
+fn loop_list(
+    py: &Pycolmap,
+    list: &[(String, String)],
+    sequential: bool,
+    mapper: MapperKind,
+) -> Result<(Vec<(String, String)>, Vec<String>), PycolmapError> {
+    let mut plain = Vec::new();
+    let mut rest = Vec::new();
+    for (k, v) in list {
+        match k.as_str() {
+            "match_list_path" => plain.push((k.clone(), v.clone())),
+            // Raw matches are exact matching's, which `prepare` refused before this.
+            "match_type" if v != "pairs" => {
+                return Err(PycolmapError::Unsupported(format!(
+                    "pycolmap matches a pair list, not `--match_type {v}`"
+                )));
+            }
+            "match_type" => {}
+            _ => rest.push((k.clone(), v.clone())),
+        }
+    }
+    let (mut out, notes) = py.translate_list(&rest, StageKind::Matching, sequential, mapper)?;
+    out.extend(plain);
+    Ok((out, notes))
 }
 
 /// The stages as [`Planned`] commands of the orchestrator (names `feature_extractor`,
@@ -196,7 +230,7 @@ pub fn stages(
     let script = logs.join(DRIVER_FILE);
     crate::io_util::write_bytes_atomic(&script, DRIVER.as_bytes())?;
     let engine = Backend::Pycolmap { pycolmap: py.clone(), script };
-    // `prepare` refused what the driver lacks (loop pairs, exact matching) before this.
+    // `prepare` refused what the driver lacks (exact matching) before this.
     plan::stages(&engine, &py.python, opts, input_fp, num_frames).map_err(std::io::Error::other)
 }
 

@@ -7,6 +7,8 @@
 //! COLMAP verified every candidate. Then the VQ3D rows (`register` → `localize` → `evaluate`)
 //! with the clip's sparse baseline: QwP with loop pairs is at least QwP without, and higher on
 //! this clip (the second visit of A has too few baseline frames to register on its own).
+//! The same join on pycolmap 4.2.1 (`match_image_pairs` in place of `matches_importer`):
+//! [`loop_pairs_join_the_visits_on_pycolmap`].
 
 mod common;
 
@@ -268,4 +270,61 @@ fn loop_pairs_raise_the_queries_with_a_pose() {
     );
     assert!(q(&with, "qwp") >= q(&without, "qwp"), "QwP fell with loop pairs: {without} → {with}");
     assert!(q(&with, "qwp") > q(&without, "qwp"), "QwP did not rise on this clip: {without} → {with}");
+}
+
+/// A `fast` run on pycolmap into a fresh copy of `base`'s extraction and matching (or from the
+/// images when `base` is None), with `extra` arguments.
+fn pycolmap_ws(key: &str, clip: &Path, base: Option<&Path>, extra: &[&str]) -> PathBuf {
+    common::cached(key, |dir| {
+        if let Some(base) = base {
+            for f in ["database.db", "manifest.json", "frames.json", "image_list.txt"] {
+                std::fs::copy(base.join(f), dir.join(f)).unwrap();
+            }
+        }
+        let mut args: Vec<std::ffi::OsString> = vec!["reconstruct".into(), "--engine".into(), "pycolmap".into()];
+        args.extend(["--images".into(), clip.join("images").into_os_string()]);
+        args.extend(["--workspace".into(), dir.as_os_str().to_owned(), "--no-progress".into()]);
+        args.extend(["--profile", "fast"].iter().chain(extra).map(std::ffi::OsString::from));
+        common::run_ok(args);
+    })
+}
+
+#[test]
+fn loop_pairs_join_the_visits_on_pycolmap() {
+    if common::require_pycolmap("loop_pairs_join_the_visits_on_pycolmap").is_none() {
+        return;
+    }
+    let clip = clip();
+    let meta = read_json(&clip.join("clip.json"));
+    let base_ws = pycolmap_ws("revisits120-pycolmap-fast", &clip, None, &[]);
+    let ws = pycolmap_ws("revisits120-pycolmap-fast-loops3", &clip, Some(&base_ws), &["--loop-pairs", "3"]);
+    let (base, with) = (read_sparse(&base_ws.join("sparse")).unwrap(), read_sparse(&ws.join("sparse")).unwrap());
+    let (base_parts, with_parts) = (parts_of(&base, &meta), parts_of(&with, &meta));
+    let report = read_json(&ws.join("report.json"));
+    let lp = &report["loop_pairs"];
+    let reg = |m: &[(String, Reconstruction)]| m.iter().map(|(_, r)| r.images.len()).sum::<usize>();
+    eprintln!(
+        "pycolmap: {base_parts:?} ({} registered) without loop pairs, {with_parts:?} ({}) with; {} candidates, {} verified",
+        reg(&base),
+        reg(&with),
+        lp["candidates"],
+        lp["verified"]
+    );
+    assert_eq!(report["engine"], "pycolmap", "{}", report["engine_reason"]);
+    assert!(base_parts.iter().all(|p| p.len() == 1), "a sub-model spans visits without loop pairs: {base_parts:?}");
+    assert!(
+        with_parts.iter().any(|p| p.contains(&0) && p.contains(&2)),
+        "the two visits of room A stay apart on pycolmap: {with_parts:?}"
+    );
+    assert!(reg(&with) >= reg(&base), "registered {} with loop pairs < {} without", reg(&with), reg(&base));
+    let cands = lp["candidates"].as_u64().unwrap();
+    assert!(cands > 0, "no loop candidates: {lp}");
+    assert_eq!(lp["verified"].as_u64(), Some(cands), "not every candidate verified: {lp}");
+    let stages: Vec<(&str, bool)> = report["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| (s["name"].as_str().unwrap(), s["reused"].as_bool().unwrap()))
+        .collect();
+    assert_eq!(stages, [("feature_extractor", true), ("matcher", true), ("loop_pairs", false), ("mapper", false)]);
 }
