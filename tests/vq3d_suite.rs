@@ -1,7 +1,8 @@
 //! `vq3d-colmap demo --suite hard` end to end on one short clip (100 frames) with the real COLMAP 3.8 and
 //! pycolmap 4.2.1: every row of the suite's table is there and scores the same queries, and the
 //! rows that only add to another one answer at least as many (gap filling adds poses, a real
-//! pose always wins). The table's numbers at the suite's full size come from
+//! pose always wins), and the gap study behind the default `--fill-gaps` fills at least the
+//! gaps the rows fill. The table's numbers at the suite's full size come from
 //! `cargo bench --bench vq3d_suite`.
 
 mod common;
@@ -72,7 +73,26 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
     let by_gap = gaps["interpolated_by_gap"].as_array().unwrap();
     let counted: u64 = by_gap.iter().map(|g| g["frames"].as_u64().unwrap()).sum();
     assert_eq!(counted, gaps["interpolated_frames"].as_u64().unwrap());
-    assert!(by_gap.iter().all(|g| g["gap"].as_u64().unwrap() <= 4));
+    let fill = v["options"]["fill_gaps"].as_u64().unwrap();
+    assert!(by_gap.iter().all(|g| g["gap"].as_u64().unwrap() <= fill), "{by_gap:?}");
+    // The gap study fills every gap of up to its maximum in the method's reconstruction (and
+    // ours'): at least the frames the method's gap-filling row filled, at each gap length.
+    let study = &v["gap_study"];
+    let max_gap = study["max_gap"].as_u64().unwrap();
+    assert!(max_gap > fill);
+    let study_frames = |gap: u64| {
+        study["by_gap"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|g| g["gap"] == gap)
+            .map_or(0, |g| g["frames"].as_u64().unwrap())
+    };
+    for g in by_gap {
+        let gap = g["gap"].as_u64().unwrap();
+        assert!(study_frames(gap) >= g["frames"].as_u64().unwrap(), "gap {gap}: {study}");
+    }
+    assert!(study["largest_gap_within_limit"].as_u64().unwrap() <= max_gap);
     // The table the demo wrote names every row.
     let table = std::fs::read_to_string(out.join("table.md")).unwrap();
     for r in rows {

@@ -150,6 +150,14 @@ pub const CONFIGS: [Config; 10] = [
     row("ours (default engine + loop pairs + gap filling)", Some(Recon::DefaultLoops), true, FrameChoice::Last),
 ];
 
+/// The reconstructions whose gaps the study fills up to [`GAP_STUDY_MAX`] frames: the method's
+/// and ours'.
+pub const GAP_STUDY: [Recon; 2] = [Recon::Method, Recon::DefaultLoops];
+/// The longest gap the study fills (`register --fill-gaps 6`), beyond any default worth having.
+pub const GAP_STUDY_MAX: usize = 6;
+/// The rotation error a gap length's median may reach for the default `--fill-gaps` to cover it.
+pub const GAP_ROTATION_LIMIT_DEG: f64 = 5.0;
+
 /// Interpolated frames of one gap length against the truth.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct GapRow {
@@ -177,12 +185,60 @@ pub struct SuiteRow {
     pub unanswered: BTreeMap<String, usize>,
 }
 
+/// Every gap of up to [`GAP_STUDY_MAX`] frames filled in [`GAP_STUDY`]'s reconstructions, and
+/// the error of the interpolated frames against the truth, pooled over both and every clip:
+/// the evidence for the default `--fill-gaps`.
+#[derive(Clone, Debug, Serialize)]
+pub struct GapStudy {
+    pub reconstructions: Vec<Recon>,
+    pub max_gap: usize,
+    pub by_gap: Vec<GapRow>,
+    /// The largest measured gap length N such that every measured gap length up to N has a
+    /// median rotation error within [`GAP_ROTATION_LIMIT_DEG`] (0: not even the shortest).
+    pub largest_gap_within_limit: usize,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct SuiteResults {
     pub options: SuiteOptions,
     pub queries: usize,
     pub rows: Vec<SuiteRow>,
+    pub gap_study: GapStudy,
     pub commands: Vec<String>,
+}
+
+/// Rotation (°) and centre (m) errors of interpolated frames, by gap length.
+type GapErrors = BTreeMap<usize, (Vec<f64>, Vec<f64>)>;
+
+/// Adds the errors of `table`'s interpolated frames against `truth` to `into`.
+fn add_gap_errors(table: &PoseTable, truth: &PoseTable, into: &mut GapErrors) {
+    for (&f, &g) in &table.interpolated_gap {
+        if let (Some(p), Some(t)) = (table.pose(f, true), truth.pose(f, false)) {
+            let e = into.entry(g).or_default();
+            e.0.push(crate::geometry::rotation_angle_deg(&(t.rotation * p.rotation.inverse())));
+            e.1.push((t.center() - p.center()).norm());
+        }
+    }
+}
+
+/// The medians per gap length, sorted by it.
+fn gap_rows(errors: GapErrors) -> Vec<GapRow> {
+    let med = |v: &mut Vec<f64>| crate::geometry::robust::median_in_place(v).unwrap_or(f64::NAN);
+    errors
+        .into_iter()
+        .map(|(gap, (mut r, mut c))| GapRow {
+            gap,
+            frames: r.len(),
+            rotation_median_deg: med(&mut r),
+            center_median_m: med(&mut c),
+        })
+        .collect()
+}
+
+/// The largest measured gap length N such that every measured gap length up to N is within
+/// the limit (a length no gap had says nothing either way); 0 when the shortest fails.
+fn largest_gap_within_limit(rows: &[GapRow]) -> usize {
+    rows.iter().take_while(|r| r.rotation_median_deg <= GAP_ROTATION_LIMIT_DEG).last().map_or(0, |r| r.gap)
 }
 
 /// What one clip contributes to a row.
@@ -192,7 +248,7 @@ struct RowParts {
     registered: Vec<f64>,
     sub_models: usize,
     world_posed: Vec<f64>,
-    interp: BTreeMap<usize, (Vec<f64>, Vec<f64>)>,
+    interp: GapErrors,
     walls: Vec<f64>,
 }
 
@@ -205,6 +261,7 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
     let mut script = Script { exe, commands: Vec::new(), logs: out.join("logs") };
     std::fs::create_dir_all(&script.logs).with_context(|| format!("creating {}", script.logs.display()))?;
     let mut parts: Vec<RowParts> = CONFIGS.iter().map(|_| RowParts::default()).collect();
+    let mut study = GapErrors::new();
     for &seed in &opts.seeds {
         let dir = out.join(format!("clip_{seed}"));
         let clip = dir.join("clip");
@@ -222,9 +279,8 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
                         chain.push(b);
                     }
                     for x in chain.into_iter().rev() {
-                        if !reports.contains_key(&x) {
-                            let rep = reconstruct(&mut script, &dir, &clip, x).await?;
-                            reports.insert(x, rep);
+                        if let std::collections::btree_map::Entry::Vacant(e) = reports.entry(x) {
+                            e.insert(reconstruct(&mut script, &dir, &clip, x).await?);
                         }
                     }
                     let reg = dir.join(format!("registered_{}{}", r.dir(), if c.fill_gaps { "_gaps" } else { "" }));
@@ -240,13 +296,7 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
             let table = PoseTable::read_any(&poses, None).with_context(|| format!("reading {}", poses.display()))?;
             let real = (0..table.len()).filter(|&f| table.pose(f, true).is_some() && table.gap_of(f).is_none());
             part.world_posed.push(real.count() as f64 / opts.frames as f64);
-            for (&f, &g) in &table.interpolated_gap {
-                if let (Some(p), Some(t)) = (table.pose(f, true), truth.pose(f, false)) {
-                    let e = part.interp.entry(g).or_default();
-                    e.0.push(crate::geometry::rotation_angle_deg(&(t.rotation * p.rotation.inverse())));
-                    e.1.push((t.center() - p.center()).norm());
-                }
-            }
+            add_gap_errors(&table, &truth, &mut part.interp);
             if let Some(r) = c.recon.and_then(|r| reports.get(&r)) {
                 if let Some(m) = &r.model {
                     part.registered.push(m.fraction_posed);
@@ -255,21 +305,35 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
                 part.walls.push(r.stages.iter().map(|s| s.wall_s).sum());
             }
         }
+        for r in GAP_STUDY {
+            let reg = dir.join(format!("registered_{}_study", r.dir()));
+            register(&mut script, &dir.join(r.dir()), &clip, &reg, Some(GAP_STUDY_MAX)).await?;
+            let poses = reg.join("poses.json");
+            let table = PoseTable::read_any(&poses, None).with_context(|| format!("reading {}", poses.display()))?;
+            add_gap_errors(&table, &truth, &mut study);
+        }
     }
     let rows = CONFIGS.iter().zip(parts).map(|(c, part)| summarize(c, part)).collect::<anyhow::Result<Vec<_>>>()?;
-    let results =
-        SuiteResults { options: opts.clone(), queries: rows[0].scores.total, rows, commands: script.commands.clone() };
+    let by_gap = gap_rows(study);
+    let gap_study = GapStudy {
+        reconstructions: GAP_STUDY.to_vec(),
+        max_gap: GAP_STUDY_MAX,
+        largest_gap_within_limit: largest_gap_within_limit(&by_gap),
+        by_gap,
+    };
+    let results = SuiteResults {
+        options: opts.clone(),
+        queries: rows[0].scores.total,
+        rows,
+        gap_study,
+        commands: script.commands.clone(),
+    };
     crate::io_util::write_json_atomic(&out.join("results.json"), &results)
         .with_context(|| format!("writing {}", out.join("results.json").display()))?;
     let md = out.join("table.md");
     crate::io_util::write_bytes_atomic(&md, table(&results).as_bytes())
         .with_context(|| format!("writing {}", md.display()))?;
     Ok(results)
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
 }
 
 fn mean(v: &[f64]) -> Option<f64> {
@@ -290,16 +354,7 @@ fn summarize(c: &Config, part: RowParts) -> anyhow::Result<SuiteRow> {
         }
     }
     let interpolated_frames = part.interp.values().map(|(r, _)| r.len()).sum();
-    let interpolated_by_gap = part
-        .interp
-        .into_iter()
-        .map(|(gap, (mut r, mut c))| GapRow {
-            gap,
-            frames: r.len(),
-            rotation_median_deg: median(&mut r),
-            center_median_m: median(&mut c),
-        })
-        .collect();
+    let interpolated_by_gap = gap_rows(part.interp);
     Ok(SuiteRow {
         name: c.name.to_string(),
         scores: ev.scores,
@@ -446,16 +501,27 @@ pub fn table(r: &SuiteResults) -> String {
             row.wall_per_clip_s.map_or("–".into(), |x| format!("{x:.0}")),
         ));
     }
-    for row in r.rows.iter().filter(|row| !row.interpolated_by_gap.is_empty()) {
-        s.push_str(&format!("\nInterpolated frames of \"{}\" against the truth, by gap length:\n\n", row.name));
-        s.push_str("| gap | frames | median rotation error | median centre error |\n|---|---|---|---|\n");
-        for g in &row.interpolated_by_gap {
-            s.push_str(&format!(
-                "| {} | {} | {:.2}° | {:.3} m |\n",
-                g.gap, g.frames, g.rotation_median_deg, g.center_median_m
-            ));
-        }
+    let g = &r.gap_study;
+    let names: Vec<&str> = g.reconstructions.iter().map(|x| x.dir()).collect();
+    s.push_str(&format!(
+        "\nInterpolated frames against the truth by gap length, every gap of up to {} frames filled \
+         (`register --fill-gaps {}` on the reconstructions {}, pooled):\n\n",
+        g.max_gap,
+        g.max_gap,
+        names.join(" and ")
+    ));
+    s.push_str("| gap | frames | median rotation error | median centre error |\n|---|---|---|---|\n");
+    for x in &g.by_gap {
+        s.push_str(&format!(
+            "| {} | {} | {:.2}° | {:.3} m |\n",
+            x.gap, x.frames, x.rotation_median_deg, x.center_median_m
+        ));
     }
+    s.push_str(&format!(
+        "\nLargest gap length with every median rotation error up to it within {GAP_ROTATION_LIMIT_DEG}°: {} \
+         (the rows fill gaps of up to {} frames).\n",
+        g.largest_gap_within_limit, o.fill_gaps
+    ));
     s.push_str("\nUnanswered queries, by reason:\n\n");
     for row in &r.rows {
         let reasons: Vec<String> = row.unanswered.iter().map(|(k, n)| format!("{k} {n}")).collect();
@@ -466,4 +532,22 @@ pub fn table(r: &SuiteResults) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn g(gap: usize, rot: f64) -> GapRow {
+        GapRow { gap, frames: 1, rotation_median_deg: rot, center_median_m: 0.0 }
+    }
+
+    #[test]
+    fn the_default_gap_is_the_last_length_before_the_first_one_over_the_limit() {
+        assert_eq!(largest_gap_within_limit(&[g(1, 1.0), g(2, 3.2), g(3, 1.5), g(4, 8.6), g(5, 2.0)]), 3);
+        // A length no gap had neither counts nor stops the count.
+        assert_eq!(largest_gap_within_limit(&[g(2, 4.5), g(4, 8.3)]), 2);
+        assert_eq!(largest_gap_within_limit(&[g(1, 5.1), g(2, 1.0)]), 0);
+        assert_eq!(largest_gap_within_limit(&[]), 0);
+    }
 }

@@ -196,7 +196,7 @@ fn loop_list(
     list: &[(String, String)],
     sequential: bool,
     mapper: MapperKind,
-) -> Result<(Vec<(String, String)>, Vec<String>), PycolmapError> {
+) -> Result<(crate::engine::pycolmap::Options, Vec<String>), PycolmapError> {
     let mut plain = Vec::new();
     let mut rest = Vec::new();
     for (k, v) in list {
