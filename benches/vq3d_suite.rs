@@ -1,6 +1,6 @@
 //! The hard VQ3D suite at its full size (`cargo bench --bench vq3d_suite`): `vq3d-colmap demo
 //! --suite hard` with six clips of 480 frames (seeds 61–66; `synth --preset hard --revisits
-//! --breaks 4 --depth-error 1`, 320×240, ten queries each), every row end to end with the real
+//! --breaks 4 --depth-error 1`, one break per 120 frames; 320×240, ten queries each), every row end to end with the real
 //! COLMAP 3.8 and pycolmap 4.2.1 (see `vq3d_colmap::demo::suite`). Prints the table, then what
 //! the acceptance compares: *ours* against *the method* measured in the same run (QwP points
 //! and Succ), and the load average before and after.

@@ -368,6 +368,18 @@ fn summarize(c: &Config, part: RowParts) -> anyhow::Result<SuiteRow> {
     })
 }
 
+/// Frames per tracking break in a suite clip: the hard preset's other hazards come at a rate
+/// per 100 frames, and the breaks follow the clip's length too, so that a shorter clip is not
+/// harder than a longer one (four fixed breaks left COLMAP 3.8 `egoloc` 35–54% of 240-frame
+/// clips, under the 50–90% the suite asks of its clips; 46–76% of 480-frame ones).
+pub const FRAMES_PER_BREAK: usize = 120;
+
+/// The breaks of a suite clip of `frames` frames: one per [`FRAMES_PER_BREAK`], at least the
+/// two a revisit needs.
+pub fn breaks(frames: usize) -> usize {
+    (frames / FRAMES_PER_BREAK).max(2)
+}
+
 /// The clip of `seed`, unless an earlier run made it.
 async fn make_clip(script: &mut Script, opts: &SuiteOptions, seed: u64, clip: &Path) -> anyhow::Result<()> {
     if clip.join("gt/poses.json").is_file() && clip.join("clip.json").is_file() {
@@ -382,7 +394,7 @@ async fn make_clip(script: &mut Script, opts: &SuiteOptions, seed: u64, clip: &P
         "hard".into(),
         "--revisits".into(),
         "--breaks".into(),
-        "4".into(),
+        breaks(opts.frames).to_string(),
         "--depth-error".into(),
         "1".into(),
         "--frames".into(),
