@@ -60,14 +60,20 @@ fn baseline_ws(clip: &Path) -> PathBuf {
     )
 }
 
+/// A workspace's database and manifest copied into `dir`, so that a run there reuses its
+/// extraction and matching.
+fn copy_features_and_matches(base: &Path, dir: &Path) {
+    for f in ["database.db", "manifest.json", "frames.json", "image_list.txt"] {
+        std::fs::copy(base.join(f), dir.join(f)).unwrap();
+    }
+}
+
 /// The same workspace, copied, rerun with `--loop-pairs 3`: extraction and matching are reused
 /// from the copy, so only the loop stage and the mapper run.
 fn loops_ws(clip: &Path) -> PathBuf {
     let base = baseline_ws(clip);
     common::cached("revisits120-fast-exact-loops3", |dir| {
-        for f in ["database.db", "manifest.json", "frames.json", "image_list.txt"] {
-            std::fs::copy(base.join(f), dir.join(f)).unwrap();
-        }
+        copy_features_and_matches(&base, dir);
         common::run_ok([
             "reconstruct".as_ref(),
             "--engine".as_ref(),
@@ -277,9 +283,7 @@ fn loop_pairs_raise_the_queries_with_a_pose() {
 fn pycolmap_ws(key: &str, clip: &Path, base: Option<&Path>, extra: &[&str]) -> PathBuf {
     common::cached(key, |dir| {
         if let Some(base) = base {
-            for f in ["database.db", "manifest.json", "frames.json", "image_list.txt"] {
-                std::fs::copy(base.join(f), dir.join(f)).unwrap();
-            }
+            copy_features_and_matches(base, dir);
         }
         let mut args: Vec<std::ffi::OsString> = vec!["reconstruct".into(), "--engine".into(), "pycolmap".into()];
         args.extend(["--images".into(), clip.join("images").into_os_string()]);
