@@ -1,8 +1,8 @@
 //! `register --fill-gaps` and the reasons `localize` gives for the queries it cannot fully
 //! answer, on synthetic hard clips:
 //! - the interpolation error by gap length against the ground truth of a 240-frame
-//!   `synth --preset hard --revisits` clip (the measurement behind the default gap length in
-//!   docs/register.md; no COLMAP);
+//!   `synth --preset hard --revisits` clip (the motion model's own error, docs/register.md; the
+//!   default gap length comes from the hard VQ3D suite's registered models; no COLMAP);
 //! - with the real COLMAP, on the 100-frame hard clip tests/synth_hard.rs reconstructs (the same
 //!   cached workspace): one query set per frame, so QwP is the fraction of frames whose pose a
 //!   query may use; gap filling raises it by exactly the interpolated frames, `--no-interpolated`
@@ -56,10 +56,12 @@ fn interpolation_error_by_gap_length_on_a_hard_clip() {
         );
     }
     let at = |g: usize| rows.iter().find(|r| r.gap == g).unwrap();
-    // The default is the largest gap whose median rotation error stays within 5°.
+    // The default comes from the suite's registered models (gaps where COLMAP failed, at the
+    // hazards); gaps cut anywhere out of the true path measure the motion model alone, which
+    // must hold the default within 5° with room to spare, and grow with the gap.
     assert!(at(DEFAULT_FILL_GAPS).rotation_median_deg <= 5.0, "{:?}", at(DEFAULT_FILL_GAPS));
-    assert!(at(DEFAULT_FILL_GAPS + 1).rotation_median_deg > 5.0, "{:?}", at(DEFAULT_FILL_GAPS + 1));
     assert!(at(1).rotation_median_deg < at(DEFAULT_FILL_GAPS).rotation_median_deg);
+    assert!(at(16).rotation_median_deg > 5.0, "{:?}", at(16));
 }
 
 /// The clip and workspace of tests/synth_hard.rs (same keys, same arguments: one cache entry).

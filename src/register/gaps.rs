@@ -23,11 +23,12 @@ use crate::geometry::Rigid3;
 use crate::geometry::robust::median_in_place as median;
 use crate::poses::{FramePose, INTERPOLATED, PoseTable, Unposed};
 
-/// The gap length `--fill-gaps` uses when given without a number (docs/register.md: the
-/// largest gap whose median rotation error stayed ≤ 5° on the measured hard clip).
-pub const DEFAULT_FILL_GAPS: usize = 4;
+/// The gap length `--fill-gaps` uses when given without a number: the largest gap whose
+/// median rotation error stays ≤ 5° on the hard VQ3D suite's registered models, where the gaps
+/// are where COLMAP failed (`cargo bench --bench vq3d_suite`, its gap study; docs/register.md).
+pub const DEFAULT_FILL_GAPS: usize = 3;
 /// [`DEFAULT_FILL_GAPS`] as the command line's `--fill-gaps` default.
-pub const DEFAULT_FILL_GAPS_ARG: &str = "4";
+pub const DEFAULT_FILL_GAPS_ARG: &str = "3";
 /// A gap's centre step per frame above this many times the neighbours' median step is a break.
 pub const BREAK_FACTOR: f64 = 3.0;
 /// Steps below this (metres per frame) are never a break (a camera that stood still).
