@@ -1,5 +1,5 @@
-//! `vq3d-colmap demo --suite hard` end to end on one short clip (100 frames) with the real COLMAP 3.8 and
-//! pycolmap 4.2.1: every row of the suite's table is there and scores the same queries, and the
+//! `vq3d-colmap demo --suite hard` end to end on one short clip (100 frames) with the real
+//! COLMAP 3.8 and pycolmap 4.2.1: every row of the suite's table is there and scores the same queries, and the
 //! rows that only add to another one answer at least as many (gap filling adds poses, a real
 //! pose always wins), and the gap study behind the default `--fill-gaps` fills at least the
 //! gaps the rows fill. The table's numbers at the suite's full size come from

@@ -253,6 +253,17 @@ fn clip_camera(clip: &Path) -> anyhow::Result<(String, Option<Vec<f64>>)> {
     Ok((cam["model"].as_str().unwrap_or("PINHOLE").to_string(), (!params.is_empty()).then_some(params)))
 }
 
+/// A workspace's database and manifest ([`REUSED_FILES`]) copied into `to` (made if missing),
+/// so that `reconstruct` there reuses its extraction and matching.
+fn copy_features_and_matches(from: &Path, to: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(to).with_context(|| format!("creating {}", to.display()))?;
+    for f in REUSED_FILES {
+        let (a, b) = (from.join(f), to.join(f));
+        std::fs::copy(&a, &b).with_context(|| format!("copying {} to {}", a.display(), b.display()))?;
+    }
+    Ok(())
+}
+
 /// `register` of a workspace's sub-models into the baseline's world frame.
 async fn register(
     script: &mut Script,
@@ -379,11 +390,7 @@ async fn loop_pairs_row(
     if l.ws_loops.exists() {
         std::fs::remove_dir_all(&l.ws_loops).with_context(|| format!("clearing {}", l.ws_loops.display()))?;
     }
-    std::fs::create_dir_all(&l.ws_loops).with_context(|| format!("creating {}", l.ws_loops.display()))?;
-    for f in REUSED_FILES {
-        let (from, to) = (l.ws.join(f), l.ws_loops.join(f));
-        std::fs::copy(&from, &to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
-    }
+    copy_features_and_matches(&l.ws, &l.ws_loops)?;
     let files: Vec<String> = REUSED_FILES.iter().map(|f| p(&l.ws.join(f))).collect();
     script.commands.push(format!("mkdir -p {0} && cp {1} {0}/", p(&l.ws_loops), files.join(" ")));
     let t0 = Instant::now();

@@ -8,8 +8,9 @@
 //! The rows: the simulated baseline's poses only; *the method* (COLMAP 3.8 `egoloc`, `register`
 //! with the reference filter, the last posed track frame, depth from the depth map); each
 //! addition of ours alone on top of it; combinations on the default engine; and *ours*, the
-//! additions that measure best together, chosen once for the whole suite. Reconstructions are shared between the rows that use them, and every step
-//! resumes, so a rerun into the same folder only scores again.
+//! additions that measure best together, chosen once for the whole suite. Reconstructions are
+//! shared between the rows that use them, and every step resumes, so a rerun into the same
+//! folder only scores again.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -17,7 +18,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::Serialize;
 
-use super::{CONVENTION, REUSED_FILES, Script, clip_camera, p};
+use super::{CONVENTION, Script, clip_camera, copy_features_and_matches, p};
 use crate::engine::Engine;
 use crate::pipeline::reconstruct::{ReconstructOptions, ReconstructReport};
 use crate::poses::PoseTable;
@@ -273,16 +274,7 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
             let poses = match c.recon {
                 None => clip.join("baseline"),
                 Some(r) => {
-                    // The reconstructions it starts from first, then its own.
-                    let mut chain = vec![r];
-                    while let Some(b) = chain.last().and_then(|x| x.base()) {
-                        chain.push(b);
-                    }
-                    for x in chain.into_iter().rev() {
-                        if let std::collections::btree_map::Entry::Vacant(e) = reports.entry(x) {
-                            e.insert(reconstruct(&mut script, &dir, &clip, x).await?);
-                        }
-                    }
+                    ensure_reconstructed(&mut script, &dir, &clip, r, &mut reports).await?;
                     let reg = dir.join(format!("registered_{}{}", r.dir(), if c.fill_gaps { "_gaps" } else { "" }));
                     register(&mut script, &dir.join(r.dir()), &clip, &reg, c.fill_gaps.then_some(opts.fill_gaps))
                         .await?;
@@ -306,6 +298,7 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
             }
         }
         for r in GAP_STUDY {
+            ensure_reconstructed(&mut script, &dir, &clip, r, &mut reports).await?;
             let reg = dir.join(format!("registered_{}_study", r.dir()));
             register(&mut script, &dir.join(r.dir()), &clip, &reg, Some(GAP_STUDY_MAX)).await?;
             let poses = reg.join("poses.json");
@@ -413,6 +406,27 @@ async fn make_clip(script: &mut Script, opts: &SuiteOptions, seed: u64, clip: &P
     script.run_owned("synth", &args).await
 }
 
+/// The reconstruction `r` of a clip, and before it those it starts from ([`Recon::base`]),
+/// unless `reports` has them already; their reports go into `reports`.
+async fn ensure_reconstructed(
+    script: &mut Script,
+    dir: &Path,
+    clip: &Path,
+    r: Recon,
+    reports: &mut BTreeMap<Recon, ReconstructReport>,
+) -> anyhow::Result<()> {
+    let mut chain = vec![r];
+    while let Some(b) = chain.last().and_then(|x| x.base()) {
+        chain.push(b);
+    }
+    for x in chain.into_iter().rev() {
+        if let std::collections::btree_map::Entry::Vacant(e) = reports.entry(x) {
+            e.insert(reconstruct(script, dir, clip, x).await?);
+        }
+    }
+    Ok(())
+}
+
 /// The reconstruction `r` of a clip in `dir/<r>/`, starting from a copy of the features and
 /// matches of [`Recon::base`] (reconstructed before). Returns its report.
 async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> anyhow::Result<ReconstructReport> {
@@ -420,12 +434,7 @@ async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> 
     if let Some(base) = r.base()
         && !ws.join("manifest.json").is_file()
     {
-        let from_ws = dir.join(base.dir());
-        std::fs::create_dir_all(&ws).with_context(|| format!("creating {}", ws.display()))?;
-        for f in REUSED_FILES {
-            let (from, to) = (from_ws.join(f), ws.join(f));
-            std::fs::copy(&from, &to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
-        }
+        copy_features_and_matches(&dir.join(base.dir()), &ws)?;
     }
     let (camera_model, camera_params) = clip_camera(clip)?;
     let rec = ReconstructOptions {
