@@ -5,8 +5,8 @@
 //!   binary, with the reason, and no error;
 //! - both runs of `long` (keyframe windows, leftover registration, final adjustment) plan the
 //!   same windows over the same frames and report the same steps: windows, merge, leftovers
-//!   registered by PnP and triangulated, one final adjustment per merged model; both register
-//!   ≥ 95% of the clip with a centre RMSE ≤ 0.5% of the path.
+//!   registered by PnP and triangulated (≥ 90% of the ≥ 10 offered), one final adjustment per
+//!   merged model; both register ≥ 95% of the clip with a centre RMSE ≤ 0.5% of the path.
 //!
 //! Skipped without COLMAP or pycolmap unless `VQ3D_REQUIRE_COLMAP=1`.
 
@@ -54,8 +54,15 @@ fn check_long(r: &Value, engine: &str) {
     assert_eq!(c["options"]["stride"], 2, "{engine}: keyframe windows");
     let leftovers = c["leftovers"].as_array().unwrap();
     assert!(!leftovers.is_empty(), "{engine}: no leftover step in {c:#}");
+    // How many frames are left over depends on the draw: a window remapped over every frame
+    // (`remap`) leaves none in its range. So the step must have had work and done nearly all of it.
     let registered: u64 = leftovers.iter().map(|l| l["registered"].as_u64().unwrap()).sum();
-    assert!(registered >= 20, "{engine}: only {registered} leftover frames registered: {leftovers:#?}");
+    let offered: u64 = leftovers.iter().map(|l| l["candidates"].as_u64().unwrap()).sum();
+    assert!(offered >= 10, "{engine}: only {offered} leftover candidates: {leftovers:#?}");
+    assert!(
+        registered * 10 >= offered * 9,
+        "{engine}: {registered} of {offered} leftover frames registered: {leftovers:#?}"
+    );
     assert!(leftovers.iter().all(|l| l["error"].is_null()), "{engine}: a leftover command failed: {leftovers:#?}");
     let models = r["model"]["sub_models"].as_array().map_or(0, Vec::len);
     assert_eq!(c["final_ba"].as_array().unwrap().len(), models, "{engine}: one final adjustment per merged model");
