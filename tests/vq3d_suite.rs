@@ -2,7 +2,8 @@
 //! COLMAP 3.8 and pycolmap 4.2.1: every row of the suite's table is there and scores the same queries, and the
 //! rows that only add to another one answer at least as many (gap filling adds poses, a real
 //! pose always wins), and the gap study behind the default `--fill-gaps` fills at least the
-//! gaps the rows fill. The table's numbers at the suite's full size come from
+//! gaps the rows fill; every unanswered query is labelled by the hazard at the frames it lacks.
+//! The table's numbers at the suite's full size come from
 //! `cargo bench --bench vq3d_suite`.
 
 mod common;
@@ -93,6 +94,14 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
         assert!(study_frames(gap) >= g["frames"].as_u64().unwrap(), "gap {gap}: {study}");
     }
     assert!(study["largest_gap_within_limit"].as_u64().unwrap() <= max_gap);
+    // Every unanswered query is labelled once by the hazard at the frames it lacks, and every
+    // query frame by its own.
+    let sum = |m: &Value| m.as_object().unwrap().values().map(|n| n.as_u64().unwrap()).sum::<u64>();
+    assert_eq!(sum(&v["query_frame_hazards"]), queries, "{}", v["query_frame_hazards"]);
+    for r in rows {
+        let answered = (qwp(r) * queries as f64 / 100.0).round() as u64;
+        assert_eq!(sum(&r["unanswered_by_hazard"]), queries - answered, "{}: {}", r["name"], r["unanswered_by_hazard"]);
+    }
     // The table the demo wrote names every row.
     let table = std::fs::read_to_string(out.join("table.md")).unwrap();
     for r in rows {

@@ -16,6 +16,7 @@
 //! `--quick` keeps its three disjoint rooms and no loop row: with no room visited twice the
 //! row could only repeat the plain one, at the cost of a second mapper run.
 
+mod hazards;
 mod report;
 pub mod suite;
 

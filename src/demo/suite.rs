@@ -3,7 +3,9 @@
 //! end (synth → reconstruct → register → localize) under every [`CONFIGS`] row, and one table
 //! over all queries of the suite with Table 1's columns (Succ, Succ*, L2, angle, QwP), plus per
 //! row the registered fraction, sub-models, frames posed by interpolation and their error
-//! against the truth by gap length, the wall time per clip, and why queries went unanswered.
+//! against the truth by gap length, the wall time per clip, and why queries went unanswered
+//! (the tool's reasons, and the hazard the clip's truth shows at the frames they lack:
+//! `demo/hazards.rs`).
 //!
 //! The rows: the simulated baseline's poses only; *the method* (COLMAP 3.8 `egoloc`, `register`
 //! with the reference filter, the last posed track frame, depth from the depth map); each
@@ -18,7 +20,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::Serialize;
 
-use super::{CONVENTION, Script, clip_camera, copy_features_and_matches, p};
+use super::{CONVENTION, Script, clip_camera, copy_features_and_matches, hazards, p};
 use crate::engine::Engine;
 use crate::pipeline::reconstruct::{ReconstructOptions, ReconstructReport};
 use crate::poses::PoseTable;
@@ -184,6 +186,9 @@ pub struct SuiteRow {
     /// Mean over clips of the reconstruction's stage time (extraction, matching, mapping).
     pub wall_per_clip_s: Option<f64>,
     pub unanswered: BTreeMap<String, usize>,
+    /// The unanswered queries by the hazard at the frames they lack a pose for
+    /// ([`hazards::ClipHazards::label`]; the clip's truth, not the tool's knowledge).
+    pub unanswered_by_hazard: BTreeMap<String, usize>,
 }
 
 /// Every gap of up to [`GAP_STUDY_MAX`] frames filled in [`GAP_STUDY`]'s reconstructions, and
@@ -205,6 +210,8 @@ pub struct SuiteResults {
     pub queries: usize,
     pub rows: Vec<SuiteRow>,
     pub gap_study: GapStudy,
+    /// Every query's query frame by its hazard (what the suite asks, whatever a row answers).
+    pub query_frame_hazards: BTreeMap<String, usize>,
     pub commands: Vec<String>,
 }
 
@@ -251,6 +258,7 @@ struct RowParts {
     world_posed: Vec<f64>,
     interp: GapErrors,
     walls: Vec<f64>,
+    hazards: BTreeMap<String, usize>,
 }
 
 /// Runs the suite into `opts.out` (`results.json`, `table.md`) and returns the results.
@@ -263,12 +271,15 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
     std::fs::create_dir_all(&script.logs).with_context(|| format!("creating {}", script.logs.display()))?;
     let mut parts: Vec<RowParts> = CONFIGS.iter().map(|_| RowParts::default()).collect();
     let mut study = GapErrors::new();
+    let mut query_frame_hazards = BTreeMap::new();
     for &seed in &opts.seeds {
         let dir = out.join(format!("clip_{seed}"));
         let clip = dir.join("clip");
         make_clip(&mut script, opts, seed, &clip).await?;
         let truth = PoseTable::read_any(&clip.join("gt/poses.json"), None)
             .with_context(|| format!("reading {}", clip.join("gt/poses.json").display()))?;
+        let hz = hazards::ClipHazards::read(&clip)?;
+        hz.add_query_frames(&mut query_frame_hazards);
         let mut reports: BTreeMap<Recon, ReconstructReport> = BTreeMap::new();
         for (i, c) in CONFIGS.iter().enumerate() {
             let poses = match c.recon {
@@ -284,7 +295,9 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
             let pred = dir.join(format!("predictions_{i}.json"));
             localize(&mut script, &clip, &poses, c.frame, &pred).await?;
             let part = &mut parts[i];
-            part.predictions.push(AnnotationFile::read(&pred)?);
+            let predictions = AnnotationFile::read(&pred)?;
+            hazards::add_unanswered(&predictions, &hz, &mut part.hazards);
+            part.predictions.push(predictions);
             let table = PoseTable::read_any(&poses, None).with_context(|| format!("reading {}", poses.display()))?;
             let real = (0..table.len()).filter(|&f| table.pose(f, true).is_some() && table.gap_of(f).is_none());
             part.world_posed.push(real.count() as f64 / opts.frames as f64);
@@ -319,6 +332,7 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
         queries: rows[0].scores.total,
         rows,
         gap_study,
+        query_frame_hazards,
         commands: script.commands.clone(),
     };
     crate::io_util::write_json_atomic(&out.join("results.json"), &results)
@@ -358,6 +372,7 @@ fn summarize(c: &Config, part: RowParts) -> anyhow::Result<SuiteRow> {
         interpolated_by_gap,
         wall_per_clip_s: mean(&part.walls),
         unanswered,
+        unanswered_by_hazard: part.hazards,
     })
 }
 
@@ -551,6 +566,19 @@ pub fn table(r: &SuiteResults) -> String {
             row.name,
             if reasons.is_empty() { "none".into() } else { reasons.join(", ") }
         ));
+    }
+    let list = |m: &BTreeMap<String, usize>| {
+        let v: Vec<String> = m.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        if v.is_empty() { "none".into() } else { v.join(", ") }
+    };
+    s.push_str(&format!(
+        "\nUnanswered queries, by the hazard at the frames they lack a pose for (the generator's truth; \
+         the query frames of all {} queries: {}):\n\n",
+        r.queries,
+        list(&r.query_frame_hazards)
+    ));
+    for row in &r.rows {
+        s.push_str(&format!("- {}: {}\n", row.name, list(&row.unanswered_by_hazard)));
     }
     s
 }
