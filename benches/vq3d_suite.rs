@@ -58,5 +58,11 @@ fn main() {
         f(&method, "succ"),
         f(&ours, "succ") - f(&method, "succ"),
     );
+    let range = &method["registered_range"];
+    println!(
+        "the method's COLMAP 3.8 egoloc registered {:.1}-{:.1}% of a clip (target: every clip within 50-90%)",
+        range[0].as_f64().unwrap_or(f64::NAN) * 100.0,
+        range[1].as_f64().unwrap_or(f64::NAN) * 100.0
+    );
     println!("{} queries; wall {wall:.0} s; load after: {}", v["queries"], load());
 }

@@ -177,6 +177,9 @@ pub struct SuiteRow {
     pub scores: Scores,
     /// Mean over clips of COLMAP's registered fraction (`None` for the baseline row).
     pub registered_fraction: Option<f64>,
+    /// The lowest and highest registered fraction of a clip (the preset's 50–90% window is
+    /// per clip).
+    pub registered_range: Option<[f64; 2]>,
     /// Sub-models over all clips.
     pub sub_models: usize,
     /// Mean over clips of the frames with a real world pose (not interpolated).
@@ -366,6 +369,10 @@ fn summarize(c: &Config, part: RowParts) -> anyhow::Result<SuiteRow> {
         name: c.name.to_string(),
         scores: ev.scores,
         registered_fraction: mean(&part.registered),
+        registered_range: (!part.registered.is_empty()).then(|| {
+            let lo = part.registered.iter().copied().fold(f64::INFINITY, f64::min);
+            [lo, part.registered.iter().copied().fold(lo, f64::max)]
+        }),
         sub_models: part.sub_models,
         world_posed_fraction: mean(&part.world_posed).unwrap_or(0.0),
         interpolated_frames,
@@ -518,7 +525,7 @@ pub fn table(r: &SuiteResults) -> String {
         r.queries,
         CONVENTION
     );
-    s.push_str("| configuration | Succ | Succ* | L2 | angle | QwP | registered | sub-models | world-posed | interpolated | s per clip |\n");
+    s.push_str("| configuration | Succ | Succ* | L2 | angle | QwP | registered (clips) | sub-models | world-posed | interpolated | s per clip |\n");
     s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
     for row in &r.rows {
         let sc = &row.scores;
@@ -530,7 +537,10 @@ pub fn table(r: &SuiteResults) -> String {
             sc.l2.map_or("–".into(), |x| format!("{x:.2}")),
             sc.angle_clamped.map_or("–".into(), |x| format!("{x:.2}")),
             pct(sc.qwp),
-            row.registered_fraction.map_or("–".into(), |x| format!("{:.1}%", 100.0 * x)),
+            match (row.registered_fraction, row.registered_range) {
+                (Some(x), Some([lo, hi])) => format!("{:.1}% ({:.0}–{:.0})", 100.0 * x, 100.0 * lo, 100.0 * hi),
+                _ => "–".into(),
+            },
             row.sub_models,
             100.0 * row.world_posed_fraction,
             row.interpolated_frames,
