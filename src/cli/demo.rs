@@ -36,7 +36,7 @@ pub struct Args {
     /// Instead of the one-clip demo, a suite of clips scored as one table (`hard`: `synth
     /// --preset hard --revisits --depth-error 1` clips under the baseline, the method, each of
     /// our additions alone and ours; docs/demo.md). `--frames` sets the clips' length (default
-    /// 240), `--clips` their number.
+    /// 480), `--clips` their number (default 2: the first two of the bench's six).
     #[arg(long, value_enum, conflicts_with_all = ["quick", "seed", "breaks", "loop_pairs", "no_revisits"])]
     pub suite: Option<Suite>,
     /// Clips in the suite (seeds 61, 62, …).
@@ -151,7 +151,7 @@ mod tests {
     fn the_suite_takes_its_clips_and_length_from_the_arguments() {
         let args = |argv: &[&str]| Cli::try_parse_from([&["demo"], argv].concat()).map(|c| c.args);
         let o = suite_options(&args(&["--suite", "hard"]).unwrap());
-        assert_eq!((o.seeds.clone(), o.frames), (vec![61, 62, 63], 240));
+        assert_eq!((o.seeds.clone(), o.frames), (vec![61, 62], 480));
         let o = suite_options(&args(&["--suite", "hard", "--clips", "2", "--frames", "120"]).unwrap());
         assert_eq!((o.seeds, o.frames), (vec![61, 62], 120));
         assert!(args(&["--clips", "2"]).is_err(), "--clips without --suite");

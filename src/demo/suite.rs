@@ -52,13 +52,17 @@ pub fn seeds(clips: u64) -> Vec<u64> {
 }
 
 impl SuiteOptions {
-    /// `demo --suite hard`: three clips of 240 frames (`cargo bench --bench vq3d_suite` asks
-    /// for six of 480 through `--clips` and `--frames`).
+    /// `demo --suite hard`: the first two of the bench's clips (`cargo bench --bench
+    /// vq3d_suite` asks for six through `--clips`). Not shorter ones: at 240 frames COLMAP 3.8
+    /// `egoloc` registered 25–64% of a clip (seeds 61–64), because a clip of three parts that
+    /// fails to start its second model ("No good initial image pair found": COLMAP relaxes
+    /// its initial-pair thresholds only before the first model) loses two thirds of itself,
+    /// under the suite's 50–90% window; docs/demo.md.
     pub fn demo(out: PathBuf) -> Self {
         Self {
             out,
-            seeds: seeds(3),
-            frames: 240,
+            seeds: seeds(2),
+            frames: 480,
             width: 320,
             height: 240,
             queries: 10,
