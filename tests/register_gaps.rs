@@ -253,12 +253,32 @@ fn gap_filling_raises_qwp_on_a_hard_clip_and_unanswered_queries_say_why() {
         let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
         eprintln!("gap {g}: {} frames, rotation error max {:.2}°, centre error max {:.3} m", r.len(), max(r), max(c));
     }
-    // A sanity check of the interpolation itself: halfway between two real poses.
-    let (&f0, _) = poses.interpolated_gap.iter().next().unwrap();
-    let a = (0..f0).rev().find(|&f| poses.get(f).is_some_and(|p| p.source != INTERPOLATED)).unwrap();
-    let b = (f0..100).find(|&f| poses.get(f).is_some_and(|p| p.source != INTERPOLATED)).unwrap();
-    let mid = interpolate(poses.pose(a, true).unwrap(), poses.pose(b, true).unwrap(), (f0 - a) as f64 / (b - a) as f64);
-    assert!((mid.unwrap().to_matrix3x4() - poses.pose(f0, true).unwrap().to_matrix3x4()).norm() < 1e-9);
+    // A sanity check of the interpolation itself, where the ends are the nearest real poses and
+    // both are their sub-model's (elsewhere an end may be a sub-model pose the table does not
+    // hold: a frame the reference poses too, or a sub-model frame beyond reference frames).
+    let real = |f: usize| poses.get(f).filter(|p| p.source != INTERPOLATED);
+    let checked = poses
+        .interpolated_gap
+        .iter()
+        .filter_map(|(&f0, &gap)| {
+            let a = (0..f0).rev().find(|&f| real(f).is_some())?;
+            let b = (f0..100).find(|&f| real(f).is_some())?;
+            let same = real(a)?.source == real(b)?.source && real(a)?.source.starts_with("submodel:");
+            (same && b - a - 1 == gap).then_some((f0, a, b))
+        })
+        .inspect(|&(f0, a, b)| {
+            let mid = interpolate(
+                poses.pose(a, true).unwrap(),
+                poses.pose(b, true).unwrap(),
+                (f0 - a) as f64 / (b - a) as f64,
+            );
+            assert!(
+                (mid.unwrap().to_matrix3x4() - poses.pose(f0, true).unwrap().to_matrix3x4()).norm() < 1e-9,
+                "frame {f0}"
+            );
+        })
+        .count();
+    assert!(checked > 0, "no gap between two frames of one sub-model: {gaps}");
 
     // One query set per frame and query: QwP is the share of frames a query can use.
     let ann = tmp.path().join("annotations.json");

@@ -1,7 +1,10 @@
 //! Poses for the frames between (`register --fill-gaps N`): a frame that no source posed gets a
 //! world pose interpolated between the nearest posed frames before and after it, when the gap
 //! between them holds at most `N` unposed frames and both ends belong to the same run of poses
-//! — one registered sub-model, or the reference. The rotation is SLERP'd and the camera centre
+//! — one registered sub-model, or the reference — or, where the nearest posed frames on one
+//! side are reference frames COLMAP did not register, when frames of one sub-model lie on both
+//! sides within `N` frames with only reference frames between (the sub-model's own poses are
+//! the ends, never the reference's). The rotation is SLERP'd and the camera centre
 //! moves linearly in time (`t = (f − a) / (b − a)`); docs/register.md has the measured error by
 //! gap length behind [`DEFAULT_FILL_GAPS`].
 //!
@@ -67,29 +70,29 @@ pub fn interpolate(a: &Rigid3, b: &Rigid3, t: f64) -> Option<Rigid3> {
     Some(Rigid3::new(rotation, -(rotation * center)))
 }
 
-/// The median centre step of consecutive posed frames of `seg` in `range`.
-fn median_step(
-    poses: &PoseTable,
-    segment: &[Option<Segment>],
-    seg: Segment,
-    range: std::ops::Range<usize>,
-) -> Option<f64> {
-    let same = |f: usize| segment.get(f).copied().flatten() == Some(seg);
+/// A frame's pose in the run it belongs to: a good reference pose, or the pose its sub-model
+/// gives it in the world frame (which may differ from the table's where the reference wins).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunPose {
+    pub segment: Segment,
+    pub cam_from_world: Rigid3,
+}
+
+/// The median centre step of consecutive frames of `seg` in `range`.
+fn median_step(runs: &[Option<RunPose>], seg: Segment, range: std::ops::Range<usize>) -> Option<f64> {
+    let of = |f: usize| runs.get(f).copied().flatten().filter(|r| r.segment == seg);
     let mut steps: Vec<f64> = range
-        .filter(|&f| same(f) && same(f + 1))
-        .filter_map(|f| {
-            Some((poses.get(f + 1)?.cam_from_world.center() - poses.get(f)?.cam_from_world.center()).norm())
-        })
+        .filter_map(|f| Some((of(f + 1)?.cam_from_world.center() - of(f)?.cam_from_world.center()).norm()))
         .collect();
     median(&mut steps)
 }
 
 /// Whether the motion across the gap `a..b` jumps compared with the motion around it.
-fn is_break(poses: &PoseTable, segment: &[Option<Segment>], seg: Segment, a: usize, b: usize) -> bool {
-    let (Some(pa), Some(pb)) = (poses.get(a), poses.get(b)) else { return true };
+fn is_break(runs: &[Option<RunPose>], seg: Segment, a: usize, b: usize) -> bool {
+    let (Some(pa), Some(pb)) = (runs[a], runs[b]) else { return true };
     let step = (pb.cam_from_world.center() - pa.cam_from_world.center()).norm() / (b - a) as f64;
-    let before = median_step(poses, segment, seg, a.saturating_sub(BREAK_CONTEXT)..a);
-    let after = median_step(poses, segment, seg, b..b + BREAK_CONTEXT);
+    let before = median_step(runs, seg, a.saturating_sub(BREAK_CONTEXT)..a);
+    let after = median_step(runs, seg, b..b + BREAK_CONTEXT);
     let around = match (before, after) {
         (Some(x), Some(y)) => x.max(y),
         (Some(x), None) | (None, Some(x)) => x,
@@ -98,55 +101,89 @@ fn is_break(poses: &PoseTable, segment: &[Option<Segment>], seg: Segment, a: usi
     step > BREAK_FLOOR_M && step > BREAK_FACTOR * around
 }
 
-/// Fills every gap of at most `max_gap` unposed frames whose two ends are good poses of the same
-/// segment (`segment[f]`: the run frame `f`'s pose belongs to; `None` for a pose that belongs
-/// to no run, which ends a gap unfilled). Interpolated poses are `good` with source
-/// [`INTERPOLATED`] and their gap length in the table.
-pub fn fill_gaps(poses: &mut PoseTable, segment: &[Option<Segment>], max_gap: usize) -> GapReport {
+/// The nearest sub-model frame from `from` in the direction `step` (±1) with only unposed or
+/// reference frames on the way, at most `reach` frames away.
+fn nearest_submodel(
+    poses: &PoseTable,
+    runs: &[Option<RunPose>],
+    from: usize,
+    step: isize,
+    reach: usize,
+) -> Option<usize> {
+    let mut f = from;
+    for _ in 0..=reach {
+        match runs.get(f).copied().flatten() {
+            Some(RunPose { segment: Segment::Submodel(_), .. }) => return Some(f),
+            Some(RunPose { segment: Segment::Reference, .. }) => {}
+            // A pose of no run (a reference pose the filter rejected) ends the search.
+            None if poses.get(f).is_some() => return None,
+            None => {}
+        }
+        f = f.checked_add_signed(step).filter(|&g| g < runs.len())?;
+    }
+    None
+}
+
+/// Fills every run of unposed frames whose nearest posed frames on both sides are good poses
+/// of the same segment at most `max_gap` frames apart (frames between them), or, failing that,
+/// whose nearest frames of one sub-model on both sides are, with only reference frames beside
+/// it in between (COLMAP left out frames the baseline posed; the sub-model's own poses are
+/// the ends, never the reference's). `runs[f]` is the run frame `f`'s pose belongs to (`None`
+/// for none: a pose of no run ends a gap unfilled). Interpolated poses are `good` with source
+/// [`INTERPOLATED`] and their gap length (the frames between the two ends) in the table.
+pub fn fill_gaps(poses: &mut PoseTable, runs: &[Option<RunPose>], max_gap: usize) -> GapReport {
     let mut report = GapReport { max_gap, ..Default::default() };
-    let posed: Vec<usize> = (0..poses.len()).filter(|&f| poses.get(f).is_some()).collect();
+    let n = poses.len().min(runs.len());
+    let posed: Vec<usize> = (0..n).filter(|&f| poses.get(f).is_some()).collect();
     let mut fills = Vec::new();
     for w in posed.windows(2) {
         let (a, b) = (w[0], w[1]);
-        let gap = b - a - 1;
-        if gap == 0 {
+        if b - a == 1 {
             continue;
         }
-        if gap > max_gap {
-            report.gaps_too_long += 1;
-            continue;
-        }
-        let seg = |f: usize| segment.get(f).copied().flatten().filter(|_| poses.pose(f, true).is_some());
-        let (Some(sa), Some(sb)) = (seg(a), seg(b)) else {
-            report.gaps_across_boundary += 1;
+        let run = |f: usize| runs[f].map(|r| r.segment);
+        let direct = run(a).is_some() && run(a) == run(b);
+        let ends = if direct && b - a - 1 <= max_gap {
+            Some((a, b))
+        } else {
+            let left = nearest_submodel(poses, runs, a, -1, max_gap);
+            let right = nearest_submodel(poses, runs, b, 1, max_gap);
+            match (left, right) {
+                (Some(l), Some(r)) if run(l) == run(r) && r - l - 1 <= max_gap => Some((l, r)),
+                _ => None,
+            }
+        };
+        let Some((l, r)) = ends else {
+            if direct {
+                report.gaps_too_long += 1;
+            } else {
+                report.gaps_across_boundary += 1;
+            }
             continue;
         };
-        if sa != sb {
-            report.gaps_across_boundary += 1;
-            continue;
-        }
-        if is_break(poses, segment, sa, a, b) {
+        if is_break(runs, runs[l].unwrap().segment, l, r) {
             report.gaps_at_scale_break += 1;
             continue;
         }
-        fills.push((a, b));
+        fills.push((l, r, a + 1..b));
     }
-    for (a, b) in fills {
-        let (pa, pb) = (poses.get(a).unwrap().cam_from_world, poses.get(b).unwrap().cam_from_world);
-        let gap = b - a - 1;
-        let inner: Option<Vec<Rigid3>> =
-            (a + 1..b).map(|f| interpolate(&pa, &pb, (f - a) as f64 / (b - a) as f64)).collect();
-        let Some(inner) = inner else {
+    for (l, r, inner) in fills {
+        let (pl, pr) = (runs[l].unwrap().cam_from_world, runs[r].unwrap().cam_from_world);
+        let gap = r - l - 1;
+        let filled: Option<Vec<Rigid3>> =
+            inner.clone().map(|f| interpolate(&pl, &pr, (f - l) as f64 / (r - l) as f64)).collect();
+        let Some(filled) = filled else {
             report.gaps_at_scale_break += 1;
             continue;
         };
-        for (f, p) in (a + 1..b).zip(inner) {
+        let count = filled.len();
+        for (f, p) in inner.zip(filled) {
             poses.set(f, FramePose { cam_from_world: p, good: true, source: INTERPOLATED.into() });
             poses.interpolated_gap.insert(f, gap);
         }
         report.gaps_filled += 1;
-        report.frames_filled += gap;
-        *report.frames_by_gap_length.entry(gap).or_default() += gap;
+        report.frames_filled += count;
+        *report.frames_by_gap_length.entry(gap).or_default() += count;
     }
     report
 }
@@ -238,6 +275,11 @@ mod tests {
         t
     }
 
+    /// The run of each posed frame of `t`: `seg(f)`, with the table's pose.
+    fn runs(t: &PoseTable, seg: impl Fn(usize) -> Segment) -> Vec<Option<RunPose>> {
+        (0..t.len()).map(|f| t.get(f).map(|p| RunPose { segment: seg(f), cam_from_world: p.cam_from_world })).collect()
+    }
+
     fn close(a: &Rigid3, b: &Rigid3) -> bool {
         (a.to_matrix3x4() - b.to_matrix3x4()).norm() < 1e-9
     }
@@ -251,7 +293,7 @@ mod tests {
     fn a_constant_pose_is_kept_exactly() {
         let p = pose(Vector3::new(0.3, -0.2, 1.1), Vector3::new(1.0, 2.0, -0.5));
         let mut t = table(&[(2, p, "submodel:0"), (9, p, "submodel:0")], 12);
-        let seg = vec![Some(Segment::Submodel(0)); 12];
+        let seg = runs(&t, |_| Segment::Submodel(0));
         let r = fill_gaps(&mut t, &seg, 8);
         assert_eq!((r.gaps_filled, r.frames_filled), (1, 6));
         for f in 3..9 {
@@ -268,7 +310,8 @@ mod tests {
         let axis = Vector3::new(0.2, 1.0, -0.3).normalize();
         let truth = |f: usize| pose(axis * (0.05 * f as f64), Vector3::new(0.1, 0.0, 0.03) * f as f64);
         let mut t = table(&[(0, truth(0), "reference"), (7, truth(7), "reference")], 8);
-        let r = fill_gaps(&mut t, &[Some(Segment::Reference); 8], 6);
+        let seg = runs(&t, |_| Segment::Reference);
+        let r = fill_gaps(&mut t, &seg, 6);
         assert_eq!(r.frames_filled, 6);
         for f in 1..7 {
             assert!(close(t.pose(f, true).unwrap(), &truth(f)), "frame {f}");
@@ -284,12 +327,12 @@ mod tests {
         let mut rows: Vec<(usize, Rigid3, &str)> = (0..4).map(|f| (f, p(f), "submodel:0")).collect();
         rows.extend((6..10).map(|f| (f, p(f), "submodel:1")));
         let mut t = table(&rows, 10);
-        let mut seg: Vec<Option<Segment>> = (0..10).map(|f| Some(Segment::Submodel((f >= 6) as usize))).collect();
+        let seg = runs(&t, |f| Segment::Submodel((f >= 6) as usize));
         let r = fill_gaps(&mut t, &seg, 8);
         assert_eq!((r.gaps_filled, r.gaps_across_boundary), (0, 1));
         assert!(t.get(4).is_none() && t.get(5).is_none());
         // The same gap inside one sub-model is filled, but not when limited to one frame.
-        seg.iter_mut().for_each(|s| *s = Some(Segment::Submodel(0)));
+        let seg = runs(&t, |_| Segment::Submodel(0));
         let r = fill_gaps(&mut t.clone(), &seg, 1);
         assert_eq!((r.gaps_filled, r.gaps_too_long), (0, 1));
         assert_eq!(fill_gaps(&mut t.clone(), &seg, 2).frames_filled, 2);
@@ -298,10 +341,36 @@ mod tests {
         for f in 6..10 {
             t.set(f, FramePose { cam_from_world: jump.compose(&p(f)), good: true, source: "submodel:0".into() });
         }
+        let seg = runs(&t, |_| Segment::Submodel(0));
         let r = fill_gaps(&mut t, &seg, 8);
         assert_eq!((r.gaps_filled, r.gaps_at_scale_break), (0, 1));
         mark_unposed(&mut t, &[false, false, false, false, true, false, false, false, false, false], true);
         assert_eq!(t.unposed.get(&4), Some(&Unposed::SubmodelUnregistered));
         assert_eq!(t.unposed.get(&5), Some(&Unposed::OutsideGaps));
+    }
+
+    #[test]
+    fn a_sub_model_bridges_reference_frames_with_its_own_poses() {
+        // Sub-model 0 poses 0..=3 and 7..=9; the baseline poses 4 and 5 (its poses 1 m off, so
+        // that using one as an end would show); 6 has no pose.
+        let p = |f: usize| pose(Vector3::new(0.0, 0.02 * f as f64, 0.0), Vector3::new(0.01 * f as f64, 0.0, 0.0));
+        let off = |f: usize| pose(Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)).compose(&p(f));
+        let mut rows: Vec<(usize, Rigid3, &str)> = (0..4).chain(7..10).map(|f| (f, p(f), "submodel:0")).collect();
+        rows.extend([(4, off(4), "reference"), (5, off(5), "reference")]);
+        let t = table(&rows, 10);
+        let sub = |f: usize| if f == 4 || f == 5 { Segment::Reference } else { Segment::Submodel(0) };
+        let r = fill_gaps(&mut t.clone(), &runs(&t, sub), 2);
+        assert_eq!((r.gaps_filled, r.gaps_too_long + r.gaps_across_boundary), (0, 1), "3..=7 holds 3 frames: {r:?}");
+        let mut filled = t.clone();
+        let r = fill_gaps(&mut filled, &runs(&t, sub), 3);
+        assert_eq!((r.gaps_filled, r.frames_filled), (1, 1), "{r:?}");
+        let (q3, q7) = (p(3), p(7));
+        assert!(close(filled.pose(6, true).unwrap(), &interpolate(&q3, &q7, 0.75).unwrap()), "between 3 and 7");
+        assert_eq!(filled.gap_of(6), Some(3));
+        assert!(close(filled.pose(4, true).unwrap(), &off(4)), "a real pose always wins");
+        // Another sub-model between the ends is a boundary: not filled.
+        let other = |f: usize| if f == 5 { Segment::Submodel(1) } else { sub(f) };
+        let r = fill_gaps(&mut t.clone(), &runs(&t, other), 3);
+        assert_eq!((r.gaps_filled, r.gaps_across_boundary), (0, 1), "{r:?}");
     }
 }

@@ -395,8 +395,12 @@ pub fn register(
     let mut several = 0;
     // The run each posed frame belongs to (for gap filling), and the images of unregistered
     // sub-models (for the reason a frame has no pose).
-    let mut segment: Vec<Option<gaps::Segment>> =
-        from_ref.iter().map(|&r| r.then_some(gaps::Segment::Reference)).collect();
+    let mut runs: Vec<Option<gaps::RunPose>> = vec![None; n];
+    for (&f, p) in &reference.by_frame {
+        if let (true, Some(cfw)) = (from_ref[f], p.cam_from_world) {
+            runs[f] = Some(gaps::RunPose { segment: gaps::Segment::Reference, cam_from_world: cfw });
+        }
+    }
     let mut in_unregistered = vec![false; n];
     for (res, (_, rec)) in submodels.iter_mut().zip(models) {
         let (true, Some(s)) = (res.registered, res.world_from_model) else {
@@ -406,30 +410,22 @@ pub fn register(
         let source = format!("submodel:{}", res.index);
         for im in rec.images.values() {
             let Some(f) = frames.frame_of(&im.name) else { continue };
-            if segment[f].is_none_or(|s| s == gaps::Segment::Reference) && !from_colmap[f] {
-                segment[f] = Some(gaps::Segment::Submodel(res.index));
-            }
             if from_colmap[f] {
                 several += 1;
                 continue;
             }
+            let in_world = s.transform_cam_from(&im.cam_from_world);
+            runs[f] = Some(gaps::RunPose { segment: gaps::Segment::Submodel(res.index), cam_from_world: in_world });
             if from_ref[f] && opts.prefer == Prefer::Reference {
                 continue;
             }
-            poses.set(
-                f,
-                FramePose {
-                    cam_from_world: s.transform_cam_from(&im.cam_from_world),
-                    good: true,
-                    source: source.clone(),
-                },
-            );
+            poses.set(f, FramePose { cam_from_world: in_world, good: true, source: source.clone() });
             from_colmap[f] = true;
             from_ref[f] = false;
             res.frames_posed += 1;
         }
     }
-    let gap_report = (opts.fill_gaps > 0).then(|| gaps::fill_gaps(&mut poses, &segment, opts.fill_gaps));
+    let gap_report = (opts.fill_gaps > 0).then(|| gaps::fill_gaps(&mut poses, &runs, opts.fill_gaps));
     gaps::mark_unposed(&mut poses, &in_unregistered, gap_report.is_some());
     let frames_from_reference = from_ref.iter().filter(|x| **x).count();
     let frames_from_colmap = from_colmap.iter().filter(|x| **x).count();
