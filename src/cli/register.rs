@@ -47,6 +47,11 @@ pub struct Args {
     /// (docs/register.md). Marked `source: "interpolated"` in the outputs.
     #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = register::gaps::DEFAULT_FILL_GAPS_ARG)]
     pub fill_gaps: Option<usize>,
+    /// With `--fill-gaps`: also pose the frames of longer gaps (fast head turns) that share a
+    /// verified image pair with a frame of a sub-model, from this reconstruction's COLMAP
+    /// database (WS/database.db; docs/register.md). Marked like interpolated frames.
+    #[arg(long, requires = "fill_gaps")]
+    pub database: Option<PathBuf>,
     /// Print registration.json to stdout instead of the summary table.
     #[arg(long)]
     pub json: bool,
@@ -76,7 +81,14 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         seed: args.seed,
         fill_gaps: args.fill_gaps.unwrap_or(0),
     };
-    let reg = register::register(&models, &reference, &frames, &opts)?;
+    let pairs = match &args.database {
+        Some(db) => Some(
+            register::pairs::PairMatches::read(db, &frames)
+                .with_context(|| format!("reading the verified pairs of {}", db.display()))?,
+        ),
+        None => None,
+    };
+    let reg = register::register_with_pairs(&models, &reference, &frames, &opts, pairs.as_ref())?;
     let clip = args.clip_uid.clone().or_else(|| reference.clip_uid.clone()).unwrap_or_else(|| "clip".into());
     register::write_outputs_as(&reg, &models, &args.out, &clip, args.write_format)?;
     if args.json {

@@ -294,8 +294,14 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
                 Some(r) => {
                     ensure_reconstructed(&mut script, &dir, &clip, r, &mut reports).await?;
                     let reg = dir.join(format!("registered_{}{}", r.dir(), if c.fill_gaps { "_gaps" } else { "" }));
-                    register(&mut script, &dir.join(r.dir()), &clip, &reg, c.fill_gaps.then_some(opts.fill_gaps))
-                        .await?;
+                    register(
+                        &mut script,
+                        &dir.join(r.dir()),
+                        &clip,
+                        &reg,
+                        if c.fill_gaps { Fill::WithPairs(opts.fill_gaps) } else { Fill::None },
+                    )
+                    .await?;
                     reg.join("poses.json")
                 }
             };
@@ -320,7 +326,7 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
         for r in GAP_STUDY {
             ensure_reconstructed(&mut script, &dir, &clip, r, &mut reports).await?;
             let reg = dir.join(format!("registered_{}_study", r.dir()));
-            register(&mut script, &dir.join(r.dir()), &clip, &reg, Some(GAP_STUDY_MAX)).await?;
+            register(&mut script, &dir.join(r.dir()), &clip, &reg, Fill::InterpolateOnly(GAP_STUDY_MAX)).await?;
             let poses = reg.join("poses.json");
             let table = PoseTable::read_any(&poses, None).with_context(|| format!("reading {}", poses.display()))?;
             add_gap_errors(&table, &truth, &mut study);
@@ -483,13 +489,28 @@ async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> 
 }
 
 /// `register` with the reference filter (the method's), filling gaps of up to `fill` frames.
-async fn register(script: &mut Script, ws: &Path, clip: &Path, out: &Path, fill: Option<usize>) -> anyhow::Result<()> {
+/// How a row's `register` fills gaps.
+#[derive(Clone, Copy)]
+enum Fill {
+    None,
+    /// `--fill-gaps N --database WS/database.db`: short gaps and the frames of longer ones
+    /// with a verified pair (the rows).
+    WithPairs(usize),
+    /// `--fill-gaps N` alone: interpolation only (the gap study measures it).
+    InterpolateOnly(usize),
+}
+
+async fn register(script: &mut Script, ws: &Path, clip: &Path, out: &Path, fill: Fill) -> anyhow::Result<()> {
     let mut args: Vec<String> = ["register", "--model"].map(String::from).to_vec();
     args.extend([p(&ws.join("sparse")), "--reference".into(), p(&clip.join("baseline"))]);
     args.extend(["--frames".into(), p(&ws.join("frames.json")), "--out".into(), p(out)]);
     args.extend(["--reference-filter".into(), "good".into()]);
-    if let Some(n) = fill {
-        args.extend(["--fill-gaps".into(), n.to_string()]);
+    match fill {
+        Fill::None => {}
+        Fill::WithPairs(n) => {
+            args.extend(["--fill-gaps".into(), n.to_string(), "--database".into(), p(&ws.join("database.db"))]);
+        }
+        Fill::InterpolateOnly(n) => args.extend(["--fill-gaps".into(), n.to_string()]),
     }
     script.run_owned("register", &args).await
 }

@@ -59,6 +59,9 @@ pub struct GapReport {
     pub gaps_at_scale_break: usize,
     /// Interpolated frames by the length of their gap.
     pub frames_by_gap_length: BTreeMap<usize, usize>,
+    /// Frames of longer gaps posed from verified image pairs (`--database`, [`super::pairs`]);
+    /// not in the counts above.
+    pub from_pairs: usize,
 }
 
 /// `cam_from_world` at `t ∈ [0, 1]` between `a` (t = 0) and `b` (t = 1): rotation by SLERP,
@@ -88,7 +91,7 @@ fn median_step(runs: &[Option<RunPose>], seg: Segment, range: std::ops::Range<us
 }
 
 /// Whether the motion across the gap `a..b` jumps compared with the motion around it.
-fn is_break(runs: &[Option<RunPose>], seg: Segment, a: usize, b: usize) -> bool {
+pub(super) fn is_break(runs: &[Option<RunPose>], seg: Segment, a: usize, b: usize) -> bool {
     let (Some(pa), Some(pb)) = (runs[a], runs[b]) else { return true };
     let step = (pb.cam_from_world.center() - pa.cam_from_world.center()).norm() / (b - a) as f64;
     let before = median_step(runs, seg, a.saturating_sub(BREAK_CONTEXT)..a);
@@ -103,7 +106,7 @@ fn is_break(runs: &[Option<RunPose>], seg: Segment, a: usize, b: usize) -> bool 
 
 /// The nearest sub-model frame from `from` in the direction `step` (±1) with only unposed or
 /// reference frames on the way, at most `reach` frames away.
-fn nearest_submodel(
+pub(super) fn nearest_submodel(
     poses: &PoseTable,
     runs: &[Option<RunPose>],
     from: usize,

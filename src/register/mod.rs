@@ -20,6 +20,7 @@
 
 mod estimate;
 pub mod gaps;
+pub mod pairs;
 
 pub mod reference;
 
@@ -335,6 +336,18 @@ pub fn register(
     frames: &FrameIndex,
     opts: &RegisterOptions,
 ) -> Result<Registration, RegisterError> {
+    register_with_pairs(models, reference, frames, opts, None)
+}
+
+/// [`register`], and with gap filling on, the frames of longer gaps posed from the verified
+/// image pairs of the reconstruction's database ([`pairs`]).
+pub fn register_with_pairs(
+    models: &[(String, Reconstruction)],
+    reference: &Reference,
+    frames: &FrameIndex,
+    opts: &RegisterOptions,
+    pairs: Option<&pairs::PairMatches>,
+) -> Result<Registration, RegisterError> {
     if !(opts.max_error > 0.0 && opts.max_error.is_finite()) {
         return Err(RegisterError::BadMaxError(opts.max_error));
     }
@@ -402,6 +415,8 @@ pub fn register(
         }
     }
     let mut in_unregistered = vec![false; n];
+    // The sub-model image of each frame a run of a sub-model holds: (model, image id).
+    let mut image_at: std::collections::HashMap<usize, (usize, u32)> = Default::default();
     for (res, (_, rec)) in submodels.iter_mut().zip(models) {
         let (true, Some(s)) = (res.registered, res.world_from_model) else {
             rec.images.values().filter_map(|im| frames.frame_of(&im.name)).for_each(|f| in_unregistered[f] = true);
@@ -416,6 +431,7 @@ pub fn register(
             }
             let in_world = s.transform_cam_from(&im.cam_from_world);
             runs[f] = Some(gaps::RunPose { segment: gaps::Segment::Submodel(res.index), cam_from_world: in_world });
+            image_at.insert(f, (res.index, im.id));
             if from_ref[f] && opts.prefer == Prefer::Reference {
                 continue;
             }
@@ -425,7 +441,17 @@ pub fn register(
             res.frames_posed += 1;
         }
     }
-    let gap_report = (opts.fill_gaps > 0).then(|| gaps::fill_gaps(&mut poses, &runs, opts.fill_gaps));
+    let mut gap_report = (opts.fill_gaps > 0).then(|| gaps::fill_gaps(&mut poses, &runs, opts.fill_gaps));
+    if let (Some(report), Some(pairs)) = (gap_report.as_mut(), pairs) {
+        let point_of = |g: usize, k: u32| {
+            let &(m, id) = image_at.get(&g)?;
+            let rec = &models[m].1;
+            let p3 = rec.images.get(&id)?.points2d.get(k as usize)?.point3d()?;
+            let sim = submodels[m].world_from_model?;
+            Some(sim.transform_point(&rec.points3d.get(&p3)?.xyz))
+        };
+        report.from_pairs = pairs::pose_from_pairs(&mut poses, &runs, pairs, point_of);
+    }
     gaps::mark_unposed(&mut poses, &in_unregistered, gap_report.is_some());
     let frames_from_reference = from_ref.iter().filter(|x| **x).count();
     let frames_from_colmap = from_colmap.iter().filter(|x| **x).count();
@@ -578,6 +604,9 @@ pub fn summary_table(reg: &Registration) -> String {
              scale break",
             g.max_gap, g.gaps_filled, g.frames_filled, g.gaps_too_long, g.gaps_across_boundary, g.gaps_at_scale_break
         );
+        if g.from_pairs > 0 {
+            let _ = writeln!(s, "{} frames of longer gaps posed from verified image pairs", g.from_pairs);
+        }
     }
     s
 }
