@@ -190,6 +190,9 @@ pub struct SuiteRow {
     pub world_posed_fraction: f64,
     pub interpolated_frames: usize,
     pub interpolated_by_gap: Vec<GapRow>,
+    /// The frames of gaps longer than `--fill-gaps` (posed from verified pairs, `register
+    /// --database`) against the truth, pooled (`gap` 0; `None` without any).
+    pub from_pairs: Option<GapRow>,
     /// Mean over clips of the reconstruction's stage time (extraction, matching, mapping).
     pub wall_per_clip_s: Option<f64>,
     pub unanswered: BTreeMap<String, usize>,
@@ -332,7 +335,11 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
             add_gap_errors(&table, &truth, &mut study);
         }
     }
-    let rows = CONFIGS.iter().zip(parts).map(|(c, part)| summarize(c, part)).collect::<anyhow::Result<Vec<_>>>()?;
+    let rows = CONFIGS
+        .iter()
+        .zip(parts)
+        .map(|(c, part)| summarize(c, part, opts.fill_gaps))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let by_gap = gap_rows(study);
     let gap_study = GapStudy {
         reconstructions: GAP_STUDY.to_vec(),
@@ -361,7 +368,7 @@ fn mean(v: &[f64]) -> Option<f64> {
 }
 
 /// One row over all clips: every clip's answers scored as one file.
-fn summarize(c: &Config, part: RowParts) -> anyhow::Result<SuiteRow> {
+fn summarize(c: &Config, part: RowParts, fill: usize) -> anyhow::Result<SuiteRow> {
     let mut all = AnnotationFile { videos: Vec::new(), extra: Default::default() };
     for f in part.predictions {
         all.videos.extend(f.videos);
@@ -374,6 +381,15 @@ fn summarize(c: &Config, part: RowParts) -> anyhow::Result<SuiteRow> {
         }
     }
     let interpolated_frames = part.interp.values().map(|(r, _)| r.len()).sum();
+    // Interpolation never fills more than `fill` frames between two ends: a longer gap is a
+    // frame posed from a verified pair.
+    let mut longer = GapErrors::new();
+    for (_, (r, c)) in part.interp.range(fill + 1..) {
+        let e = longer.entry(0).or_default();
+        e.0.extend(r);
+        e.1.extend(c);
+    }
+    let from_pairs = gap_rows(longer).into_iter().next();
     let interpolated_by_gap = gap_rows(part.interp);
     Ok(SuiteRow {
         name: c.name.to_string(),
@@ -387,6 +403,7 @@ fn summarize(c: &Config, part: RowParts) -> anyhow::Result<SuiteRow> {
         world_posed_fraction: mean(&part.world_posed).unwrap_or(0.0),
         interpolated_frames,
         interpolated_by_gap,
+        from_pairs,
         wall_per_clip_s: mean(&part.walls),
         unanswered,
         unanswered_by_hazard: part.hazards,
@@ -593,6 +610,17 @@ pub fn table(r: &SuiteResults) -> String {
          (the rows fill gaps of up to {} frames).\n",
         g.largest_gap_within_limit, o.fill_gaps
     ));
+    s.push_str(&format!(
+        "\nFrames of gaps longer than {} posed from verified pairs (`register --database`), against the truth:\n\n",
+        o.fill_gaps
+    ));
+    for row in r.rows.iter().filter(|row| row.from_pairs.is_some()) {
+        let x = row.from_pairs.as_ref().unwrap();
+        s.push_str(&format!(
+            "- {}: {} frames, median rotation error {:.2}°, median centre error {:.3} m\n",
+            row.name, x.frames, x.rotation_median_deg, x.center_median_m
+        ));
+    }
     s.push_str("\nUnanswered queries, by reason:\n\n");
     for row in &r.rows {
         let reasons: Vec<String> = row.unanswered.iter().map(|(k, n)| format!("{k} {n}")).collect();
