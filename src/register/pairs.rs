@@ -129,7 +129,8 @@ pub fn rotation_from_rays(dirs: &[Vector3<f64>], rays: &[Vector3<f64>]) -> Optio
     let agreeing = |r: &UnitQuaternion<f64>| -> Vec<usize> {
         (0..n).filter(|&i| (r * dirs[i]).angle(&rays[i]) <= limit).collect()
     };
-    // Pairs (i, j) a golden-ratio step apart: spread over the list, the same every run.
+    // Up to 200 pairs (i, j): every i with a partner spread over the list by a fixed
+    // arithmetic pattern, so that the result is the same on every run.
     let mut best: Vec<usize> = Vec::new();
     for s in 0..n.min(200) {
         let (i, j) = (s, (s + 1 + (s * 61 + n / 2) % (n - 1)) % n);
