@@ -106,7 +106,7 @@ pub(super) fn is_break(runs: &[Option<RunPose>], seg: Segment, a: usize, b: usiz
 
 /// The nearest sub-model frame from `from` in the direction `step` (±1) with only unposed or
 /// reference frames on the way, at most `reach` frames away.
-pub(super) fn nearest_submodel(
+fn nearest_submodel(
     poses: &PoseTable,
     runs: &[Option<RunPose>],
     from: usize,
@@ -125,6 +125,21 @@ pub(super) fn nearest_submodel(
         f = f.checked_add_signed(step).filter(|&g| g < runs.len())?;
     }
     None
+}
+
+/// The nearest frames of one sub-model at or before `before` and at or after `after`, with only
+/// unposed or reference frames between them and at most `max_gap` frames between the two.
+pub(super) fn submodel_ends(
+    poses: &PoseTable,
+    runs: &[Option<RunPose>],
+    before: usize,
+    after: usize,
+    max_gap: usize,
+) -> Option<(usize, usize)> {
+    let l = nearest_submodel(poses, runs, before, -1, max_gap)?;
+    let r = nearest_submodel(poses, runs, after, 1, max_gap)?;
+    let seg = |f: usize| runs[f].map(|p| p.segment);
+    (seg(l) == seg(r) && r - l - 1 <= max_gap).then_some((l, r))
 }
 
 /// Fills every run of unposed frames whose nearest posed frames on both sides are good poses
@@ -146,16 +161,8 @@ pub fn fill_gaps(poses: &mut PoseTable, runs: &[Option<RunPose>], max_gap: usize
         }
         let run = |f: usize| runs[f].map(|r| r.segment);
         let direct = run(a).is_some() && run(a) == run(b);
-        let ends = if direct && b - a - 1 <= max_gap {
-            Some((a, b))
-        } else {
-            let left = nearest_submodel(poses, runs, a, -1, max_gap);
-            let right = nearest_submodel(poses, runs, b, 1, max_gap);
-            match (left, right) {
-                (Some(l), Some(r)) if run(l) == run(r) && r - l - 1 <= max_gap => Some((l, r)),
-                _ => None,
-            }
-        };
+        let ends =
+            if direct && b - a - 1 <= max_gap { Some((a, b)) } else { submodel_ends(poses, runs, a, b, max_gap) };
         let Some((l, r)) = ends else {
             if direct {
                 report.gaps_too_long += 1;

@@ -19,7 +19,7 @@ use std::path::Path;
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 
-use super::gaps::{RunPose, is_break, nearest_submodel};
+use super::gaps::{RunPose, is_break, submodel_ends};
 use crate::colmap::database::{Database, DatabaseError};
 use crate::geometry::Rigid3;
 use crate::poses::{FrameIndex, FramePose, INTERPOLATED, PoseTable};
@@ -64,14 +64,9 @@ impl PairMatches {
                 image_of.insert(f, (im.id, im.camera_id));
             }
         }
-        let mut rays_cache: HashMap<u32, Vec<Option<Vector3<f64>>>> = HashMap::new();
-        let mut rays_of = |id: u32, camera: u32| -> Result<Vec<Option<Vector3<f64>>>, DatabaseError> {
-            if let Some(r) = rays_cache.get(&id) {
-                return Ok(r.clone());
-            }
-            let kp = db.keypoints(id)?;
-            let cam = cameras.get(&camera);
-            let rays: Vec<Option<Vector3<f64>>> = match (kp, cam) {
+        // The viewing rays of an image's keypoints (only read for a frame that has a pair).
+        let rays_of = |id: u32, camera: u32| -> Result<Vec<Option<Vector3<f64>>>, DatabaseError> {
+            Ok(match (db.keypoints(id)?, cameras.get(&camera)) {
                 (Some(kp), Some(cam)) => (0..kp.len())
                     .map(|i| {
                         let (x, y) = kp.xy(i);
@@ -79,22 +74,24 @@ impl PairMatches {
                     })
                     .collect(),
                 _ => Vec::new(),
-            };
-            rays_cache.insert(id, rays.clone());
-            Ok(rays)
+            })
         };
         let mut out = PairMatches::default();
         let mut frame_list: Vec<usize> = image_of.keys().copied().collect();
         frame_list.sort_unstable();
         for &f in &frame_list {
             let (id_f, cam_f) = image_of[&f];
+            let mut rays_f: Option<Vec<Option<Vector3<f64>>>> = None;
             for g in f.saturating_sub(PAIR_MAX_APART)..=f + PAIR_MAX_APART {
                 let Some(&(id_g, _)) = image_of.get(&g).filter(|_| g != f) else { continue };
                 let Some(tvg) = db.two_view_geometry(id_f, id_g)? else { continue };
                 if tvg.inliers.len() < PAIR_MIN_INLIERS {
                     continue;
                 }
-                let rays_f = rays_of(id_f, cam_f)?;
+                let rays_f = match &mut rays_f {
+                    Some(r) => r,
+                    None => rays_f.insert(rays_of(id_f, cam_f)?),
+                };
                 let (rays, other_keypoints): (Vec<_>, Vec<_>) = tvg
                     .inliers
                     .iter()
@@ -168,14 +165,11 @@ pub fn pose_from_pairs(
     let mut posed = Vec::new();
     for f in (0..n).filter(|&f| poses.get(f).is_none()) {
         let Some(matches) = pairs.by_frame.get(&f) else { continue };
-        let (Some(l), Some(r)) = (
-            f.checked_sub(1).and_then(|g| nearest_submodel(poses, runs, g, -1, PAIR_CENTRE_GAP)),
-            nearest_submodel(poses, runs, f + 1, 1, PAIR_CENTRE_GAP),
-        ) else {
+        let Some((l, r)) = f.checked_sub(1).and_then(|a| submodel_ends(poses, runs, a, f + 1, PAIR_CENTRE_GAP)) else {
             continue;
         };
         let (Some(rl), Some(rr)) = (runs[l], runs[r]) else { continue };
-        if rl.segment != rr.segment || r - l - 1 > PAIR_CENTRE_GAP || is_break(runs, rl.segment, l, r) {
+        if is_break(runs, rl.segment, l, r) {
             continue;
         }
         let t = (f - l) as f64 / (r - l) as f64;
