@@ -32,48 +32,7 @@ fn frames_of_fast_turns_get_poses_from_verified_pairs() {
         return;
     }
     let Some(py) = common::require_pycolmap("frames_of_fast_turns_get_poses_from_verified_pairs") else { return };
-    let clip = common::synth_clip(
-        "turns140",
-        &[
-            "--preset",
-            "hard",
-            "--fast-turns",
-            "4",
-            "--frames",
-            "140",
-            "--width",
-            "320",
-            "--height",
-            "240",
-            "--seed",
-            "6",
-        ],
-    );
-    let images = clip.join("images").display().to_string();
-    let py = py.display().to_string();
-    let ws = common::cached("turns140-pycolmap-egoloc-t1", |dir| {
-        let dir = dir.display().to_string();
-        common::run_ok([
-            "reconstruct",
-            "--engine",
-            "pycolmap",
-            "--pycolmap-python",
-            &py,
-            "--images",
-            &images,
-            "--workspace",
-            &dir,
-            "--profile",
-            "egoloc",
-            "--camera-model",
-            "PINHOLE",
-            "--camera-params",
-            "192,192,160,120",
-            "--threads",
-            "1",
-            "--no-progress",
-        ]);
-    });
+    let (clip, ws) = common::turns140_pycolmap(&py);
     let tmp = tempfile::tempdir().unwrap();
     let (plain, paired) = (tmp.path().join("plain"), tmp.path().join("paired"));
     let r_plain = register(&clip, &ws, &plain, false);

@@ -34,7 +34,7 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
     ]);
     let v: Value = serde_json::from_str(&stdout).expect("demo --suite --json prints JSON");
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 10, "{stdout}");
+    assert_eq!(rows.len(), 12, "{stdout}");
     let row = |prefix: &str| {
         rows.iter()
             .find(|r| r["name"].as_str().unwrap().starts_with(prefix))
@@ -52,7 +52,8 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
         row("method + default engine"),
         row("default engine + loop pairs"),
     );
-    let (engine_gaps, ours) = (row("default engine + gap filling"), row("ours"));
+    let (engine_gaps, loops_gaps, ours) =
+        (row("default engine + gap filling"), row("default engine + loop pairs + gap filling"), row("ours"));
     eprintln!(
         "QwP: baseline {:.1}, method {:.1}, +gaps {:.1}, +engine {:.1}, engine + loops {:.1}, ours {:.1}",
         qwp(row("baseline")),
@@ -62,7 +63,7 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
         qwp(loops),
         qwp(ours)
     );
-    for (without, with) in [(method, gaps), (engine, engine_gaps), (loops, ours)] {
+    for (without, with) in [(method, gaps), (engine, engine_gaps), (loops, loops_gaps)] {
         assert!(qwp(with) >= qwp(without), "gap filling lost answers: {} -> {}", without["name"], with["name"]);
     }
     // The rows without gap filling interpolate nothing; the method's COLMAP reports its models.

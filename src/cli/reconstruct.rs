@@ -72,6 +72,12 @@ pub struct ReconstructArgs {
     /// `loop_pairs`; 0 = off).
     #[arg(long, value_name = "K")]
     pub loop_pairs: Option<usize>,
+    /// After the mapper, match every frame it left in no sub-model with the K registered frames
+    /// most like it (tf-idf, outside the sequential window) and register it where COLMAP can
+    /// (PnP rounds, no pose moves): fast turns and blurred frames that the sequential pairs
+    /// cannot place (docs/register.md; 0 = off).
+    #[arg(long, value_name = "K")]
+    pub retrieve: Option<usize>,
     /// Match descriptors exactly in Rust (every pair the matcher would try, COLMAP's ratio,
     /// distance and cross-check tests) and verify them with `colmap matches_importer`: the same
     /// images give the same database on every run, which COLMAP 3.8's own CPU matcher does not.
@@ -177,6 +183,7 @@ impl ReconstructArgs {
             matcher: self.matcher,
             vocab_tree: self.vocab_tree.clone(),
             loop_pairs: self.loop_pairs,
+            retrieve: self.retrieve,
             exact_matching: self.exact_matching,
             chunk_frames: self.chunk_frames,
             chunk_overlap: self.chunk_overlap,
@@ -258,6 +265,9 @@ pub fn to_cli_args(opts: &ReconstructOptions) -> Vec<std::ffi::OsString> {
     }
     if let Some(k) = opts.loop_pairs {
         flag("loop-pairs", k.to_string().into());
+    }
+    if let Some(k) = opts.retrieve {
+        flag("retrieve", k.to_string().into());
     }
     if let Some(n) = opts.chunk_frames {
         flag("chunk-frames", n.to_string().into());

@@ -87,7 +87,14 @@ pub enum Recon {
     /// final adjustment) on the default engine, from [`Recon::DefaultLoops`]'s features,
     /// matches and loop pairs (`long` extracts and matches as `egoloc` does).
     LongLoops,
+    /// The method's features and matches, plus `--retrieve 20` on COLMAP 3.8.
+    Retrieval,
+    /// [`Recon::DefaultLoops`]'s features, matches and loop pairs, plus `--retrieve 20`: ours.
+    Ours,
 }
+
+/// `--retrieve K` in the rows that retrieve (docs/register.md).
+pub const RETRIEVE_K: usize = 20;
 
 impl Recon {
     fn dir(self) -> &'static str {
@@ -97,6 +104,8 @@ impl Recon {
             Recon::DefaultEngine => "default_engine",
             Recon::DefaultLoops => "default_engine_loops",
             Recon::LongLoops => "long_loops",
+            Recon::Retrieval => "retrieval",
+            Recon::Ours => "ours",
         }
     }
 
@@ -106,19 +115,24 @@ impl Recon {
         match self {
             Recon::LoopPairs => Some(Recon::Method),
             Recon::DefaultLoops => Some(Recon::DefaultEngine),
-            Recon::LongLoops => Some(Recon::DefaultLoops),
+            Recon::LongLoops | Recon::Ours => Some(Recon::DefaultLoops),
+            Recon::Retrieval => Some(Recon::Method),
             Recon::Method | Recon::DefaultEngine => None,
         }
     }
 
     fn loop_pairs(self) -> Option<usize> {
-        matches!(self, Recon::LoopPairs | Recon::DefaultLoops | Recon::LongLoops).then_some(3)
+        matches!(self, Recon::LoopPairs | Recon::DefaultLoops | Recon::LongLoops | Recon::Ours).then_some(3)
+    }
+
+    fn retrieve(self) -> Option<usize> {
+        matches!(self, Recon::Retrieval | Recon::Ours).then_some(RETRIEVE_K)
     }
 
     fn engine(self) -> Engine {
         match self {
-            Recon::Method | Recon::LoopPairs => Engine::Colmap,
-            Recon::DefaultEngine | Recon::DefaultLoops | Recon::LongLoops => Engine::Auto,
+            Recon::Method | Recon::LoopPairs | Recon::Retrieval => Engine::Colmap,
+            Recon::DefaultEngine | Recon::DefaultLoops | Recon::LongLoops | Recon::Ours => Engine::Auto,
         }
     }
 
@@ -144,22 +158,24 @@ const fn row(name: &'static str, recon: Option<Recon>, fill_gaps: bool, frame: F
 /// The rows, in the table's order: the baseline, the method, each addition alone on top of
 /// the method, combinations on the default engine, and ours. Ours maps with `egoloc`, not
 /// `long`: on these clips `long`'s keyframe windows register fewer frames (the `long` row).
-pub const CONFIGS: [Config; 10] = [
+pub const CONFIGS: [Config; 12] = [
     row("baseline poses only", None, false, FrameChoice::Last),
     row("the method (COLMAP 3.8 egoloc)", Some(Recon::Method), false, FrameChoice::Last),
     row("method + default engine", Some(Recon::DefaultEngine), false, FrameChoice::Last),
     row("method + loop pairs", Some(Recon::LoopPairs), false, FrameChoice::Last),
+    row("method + retrieval", Some(Recon::Retrieval), false, FrameChoice::Last),
     row("method + gap filling", Some(Recon::Method), true, FrameChoice::Last),
     row("method + median track frame", Some(Recon::Method), false, FrameChoice::Median),
     row("default engine + gap filling", Some(Recon::DefaultEngine), true, FrameChoice::Last),
     row("default engine + loop pairs", Some(Recon::DefaultLoops), false, FrameChoice::Last),
     row("default engine + long + loop pairs + gap filling", Some(Recon::LongLoops), true, FrameChoice::Last),
-    row("ours (default engine + loop pairs + gap filling)", Some(Recon::DefaultLoops), true, FrameChoice::Last),
+    row("default engine + loop pairs + gap filling", Some(Recon::DefaultLoops), true, FrameChoice::Last),
+    row("ours (default engine + loop pairs + retrieval + gap filling)", Some(Recon::Ours), true, FrameChoice::Last),
 ];
 
 /// The reconstructions whose gaps the study fills up to [`GAP_STUDY_MAX`] frames: the method's
 /// and ours'.
-pub const GAP_STUDY: [Recon; 2] = [Recon::Method, Recon::DefaultLoops];
+pub const GAP_STUDY: [Recon; 2] = [Recon::Method, Recon::Ours];
 /// The longest gap the study fills (`register --fill-gaps 6`), beyond any default worth having.
 pub const GAP_STUDY_MAX: usize = 6;
 /// The rotation error a gap length's median may reach for the default `--fill-gaps` to cover it.
@@ -490,6 +506,7 @@ async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> 
         images: Some(clip.join("images")),
         workspace: ws.clone(),
         loop_pairs: r.loop_pairs(),
+        retrieve: r.retrieve(),
         profile: r.profile().into(),
         camera_model: Some(camera_model),
         camera_params,

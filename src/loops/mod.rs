@@ -16,6 +16,7 @@
 //! is what COLMAP's verification needs.
 //! Everything is deterministic for a seed.
 
+pub mod retrieval;
 pub mod tfidf;
 pub mod vocabulary;
 
@@ -133,13 +134,13 @@ pub struct LoopCandidates {
 }
 
 /// Descriptors as f32 rows, per image in name order.
-struct Clip {
+pub(crate) struct Clip {
     ids: Vec<u32>,
     names: Vec<String>,
     desc: Vec<Vec<f32>>,
 }
 
-fn read_clip(db: &Database) -> Result<Clip, LoopError> {
+pub(crate) fn read_clip(db: &Database) -> Result<Clip, LoopError> {
     let mut images = db.images()?;
     images.sort_by(|a, b| a.name.cmp(&b.name));
     let mut clip = Clip { ids: Vec::new(), names: Vec::new(), desc: Vec::new() };
@@ -195,6 +196,39 @@ fn median(mut v: Vec<f32>) -> Option<f32> {
     Some(v[v.len() / 2])
 }
 
+/// A clip's tf-idf similarities: `scores[i][j]` between the images `i` and `j` of the clip in
+/// name order, `None` when the clip has too few descriptors to train a vocabulary on.
+pub(crate) struct Scored {
+    pub scores: Option<Vec<Vec<f32>>>,
+    pub descriptors: usize,
+    pub sampled: usize,
+    pub words: usize,
+    /// Training and scoring together.
+    pub seconds_vocabulary: f64,
+}
+
+/// Trains the clip's vocabulary on a sample of its descriptors and scores every image pair.
+pub(crate) fn score_clip(clip: &Clip, opts: &LoopOptions) -> Scored {
+    let t1 = Instant::now();
+    let sample = sample(clip, opts.sample_per_image, opts.max_sample, opts.seed);
+    let descriptors: usize = clip.desc.iter().map(|d| d.len() / DIM).sum();
+    let sampled = sample.len() / DIM;
+    if sampled < opts.branching {
+        return Scored { scores: None, descriptors, sampled, words: 0, seconds_vocabulary: 0.0 };
+    }
+    let vocab = Vocabulary::train(&sample, opts.branching, opts.kmeans_iters, opts.seed);
+    let bags: Vec<tfidf::Bag> =
+        clip.desc.par_iter().map(|d| tfidf::bag(d.chunks_exact(DIM).map(|x| vocab.word(x)).collect())).collect();
+    let scores = tfidf::similarity(&bags, vocab.num_words);
+    Scored {
+        scores: Some(scores),
+        descriptors,
+        sampled,
+        words: vocab.num_words,
+        seconds_vocabulary: t1.elapsed().as_secs_f64(),
+    }
+}
+
 /// Finds loop candidates in the COLMAP database at `db_path` (read-only).
 pub fn find_loop_pairs(db_path: &Path, opts: &LoopOptions) -> Result<LoopCandidates, LoopError> {
     opts.validate()?;
@@ -208,31 +242,22 @@ pub fn find_loop_pairs(db_path: &Path, opts: &LoopOptions) -> Result<LoopCandida
     };
     let seconds_read = t0.elapsed().as_secs_f64();
 
-    let t1 = Instant::now();
-    let sample = sample(&clip, opts.sample_per_image, opts.max_sample, opts.seed);
-    let descriptors: usize = clip.desc.iter().map(|d| d.len() / DIM).sum();
+    let scored = score_clip(&clip, opts);
     let mut out = LoopCandidates {
         options: opts.clone(),
         images: clip.ids.len(),
-        descriptors,
-        sampled: sample.len() / DIM,
-        words: 0,
+        descriptors: scored.descriptors,
+        sampled: scored.sampled,
+        words: scored.words,
         candidates: Vec::new(),
         seconds_read,
-        seconds_vocabulary: 0.0,
+        seconds_vocabulary: scored.seconds_vocabulary,
         seconds_score: 0.0,
     };
-    if out.sampled < opts.branching {
+    let Some(scores) = scored.scores else {
         return Ok(out); // too few descriptors for a vocabulary: nothing to propose
-    }
-    let vocab = Vocabulary::train(&sample, opts.branching, opts.kmeans_iters, opts.seed);
-    out.words = vocab.num_words;
-    out.seconds_vocabulary = t1.elapsed().as_secs_f64();
-
+    };
     let t2 = Instant::now();
-    let bags: Vec<tfidf::Bag> =
-        clip.desc.par_iter().map(|d| tfidf::bag(d.chunks_exact(DIM).map(|x| vocab.word(x)).collect())).collect();
-    let scores = tfidf::similarity(&bags, vocab.num_words);
     let n = clip.ids.len();
     let w = opts.window;
     // Each image's reference: the median score with its sequential neighbours. An image with
@@ -428,7 +453,7 @@ mod tests {
     /// A COLMAP-shaped database of 30 images in name order: 0–9 walk through place A, 10–19
     /// through place B, 20–29 through place A again (the same landmarks in the other
     /// direction); each image sees a sliding window of its place's landmarks, with noise.
-    fn revisit_db(dir: &Path) -> PathBuf {
+    pub(super) fn revisit_db(dir: &Path) -> PathBuf {
         let path = dir.join("database.db");
         let conn = rusqlite::Connection::open(&path).unwrap();
         conn.execute_batch(crate::colmap::database::TEST_SCHEMA).unwrap();

@@ -9,5 +9,6 @@ pub mod intrinsics;
 pub mod limits;
 pub mod lock;
 pub mod reconstruct;
+pub mod retrieve;
 pub mod sharpness;
 pub mod space;

@@ -296,3 +296,41 @@ pub fn centre_rmse_between(a: &Path, b: &Path, gt: &Path) -> f64 {
     let d: Vec<f64> = ca.iter().filter_map(|(k, p)| cb.get(k).map(|q| (p - q).norm_squared())).collect();
     (d.iter().sum::<f64>() / d.len().max(1) as f64).sqrt()
 }
+
+/// The 140-frame `synth --preset hard --fast-turns 4` clip (seed 6) and its `egoloc`
+/// reconstruction on pycolmap with one thread (so that it repeats), made once per run: the
+/// clip of the fast-turn tests (tests/register_pairs.rs, tests/retrieve.rs).
+pub fn turns140_pycolmap(py: &Path) -> (PathBuf, PathBuf) {
+    let clip = synth_clip(
+        "turns140",
+        &[
+            "--preset",
+            "hard",
+            "--fast-turns",
+            "4",
+            "--frames",
+            "140",
+            "--width",
+            "320",
+            "--height",
+            "240",
+            "--seed",
+            "6",
+        ],
+    );
+    let ws = cached("turns140-pycolmap-egoloc-t1", |dir| {
+        run_ok(turns140_reconstruct(py, &clip, dir));
+    });
+    (clip, ws)
+}
+
+/// `reconstruct`'s arguments for [`turns140_pycolmap`]'s workspace at `ws`.
+pub fn turns140_reconstruct(py: &Path, clip: &Path, ws: &Path) -> Vec<String> {
+    let mut a: Vec<String> = ["reconstruct", "--engine", "pycolmap", "--pycolmap-python"].map(String::from).to_vec();
+    a.extend([py.display().to_string(), "--images".into(), clip.join("images").display().to_string()]);
+    a.extend(["--workspace".into(), ws.display().to_string()]);
+    let rest = ["--profile", "egoloc", "--camera-model", "PINHOLE", "--camera-params", "192,192,160,120"];
+    a.extend(rest.map(String::from));
+    a.extend(["--threads", "1", "--no-progress"].map(String::from));
+    a
+}

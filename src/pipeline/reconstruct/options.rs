@@ -49,6 +49,10 @@ pub struct ReconstructOptions {
     /// Native loop-closure pairs: K candidates per image after matching (overrides the
     /// profile's `loop_pairs`; 0 turns them off).
     pub loop_pairs: Option<usize>,
+    /// After the mapper: each frame in no sub-model matched with its K most similar registered
+    /// frames and registered where it can be ([`crate::pipeline::retrieve`]; 0 or `None`: off).
+    #[serde(default)]
+    pub retrieve: Option<usize>,
     /// Exact matching in Rust, verified by `matches_importer` (also the profile's
     /// `exact_matching`): the database becomes reproducible ([`crate::matching`]).
     #[serde(default)]
@@ -128,6 +132,7 @@ impl Default for ReconstructOptions {
             matcher: None,
             vocab_tree: None,
             loop_pairs: None,
+            retrieve: None,
             exact_matching: false,
             chunk_frames: None,
             chunk_overlap: None,
@@ -252,6 +257,11 @@ pub fn validate(opts: &ReconstructOptions) -> Result<(), ReconstructError> {
         && k > 100
     {
         return bad(format!("--loop-pairs {k} is more than 100 candidates per image"));
+    }
+    if let Some(k) = opts.retrieve
+        && k > 100
+    {
+        return bad(format!("--retrieve {k} is more than 100 candidates per frame"));
     }
     if opts.threads == Some(0) {
         return bad("--threads must be at least 1".into());

@@ -17,6 +17,7 @@ use crate::loops::LoopOptions;
 use crate::matching::ExactPlan;
 use crate::pipeline::chunked::ChunkOptions;
 use crate::pipeline::reconstruct::frames::IMAGE_LIST;
+use crate::pipeline::retrieve::{RETRIEVE_DB, RETRIEVE_PAIRS, RetrievePlan};
 
 /// Where everything of one workspace lives.
 #[derive(Clone, Debug)]
@@ -99,6 +100,8 @@ pub struct StageOptions {
     /// With exact matching: the pairs and tests; `matching` is then `matches_importer`'s
     /// list (raw mode), and the loop pairs are matched exactly too.
     pub exact: Option<ExactPlan>,
+    /// With `--retrieve K`: the step after the mapper ([`crate::pipeline::retrieve`]).
+    pub retrieve: Option<RetrievePlan>,
 }
 
 impl StageOptions {
@@ -282,6 +285,31 @@ pub fn stage_options(
             crate::pipeline::chunked::WINDOW_INIT_MIN_TRI_ANGLE_DEG.to_string(),
         );
     }
+    let retrieve = match opts.retrieve.filter(|&k| k > 0) {
+        Some(_) if exact.is_some() => {
+            return Err(ReconstructError::Input(
+                "--retrieve matches its pairs with COLMAP's matcher, which --exact-matching replaces: use one of them"
+                    .into(),
+            ));
+        }
+        Some(k) => {
+            let mut imp = vec![
+                ("database_path".to_string(), s(&paths.staging.join(RETRIEVE_DB))),
+                ("match_list_path".to_string(), s(&paths.staging.join(RETRIEVE_PAIRS))),
+                ("match_type".to_string(), "pairs".to_string()),
+            ];
+            if let Some(t) = &threads {
+                imp.push(("SiftMatching.num_threads".into(), t.clone()));
+            }
+            imp.extend(gpu("SiftMatching.use_gpu", profile.stage("matching")));
+            Some(RetrievePlan {
+                options: LoopOptions { top_k: k, window: loop_window, ..Default::default() },
+                import: merged(profile, opts, &["matching"], imp),
+                cli_mapper: mapper.clone(),
+            })
+        }
+        None => None,
+    };
     let chunking = chunk_options.map(|c| Chunking {
         options: c,
         ba_options: bundle_adjuster_options(&mapper, profile, opts),
@@ -295,6 +323,7 @@ pub fn stage_options(
         loops,
         chunking,
         exact,
+        retrieve,
     })
 }
 
@@ -346,6 +375,8 @@ pub struct Planned {
     /// mapper's fingerprint that the windows chain from (the stage's own `fingerprint` adds
     /// the merge settings).
     pub chunked: Option<ChunkedPlan>,
+    /// The mapper stage with `--retrieve`: the step after the mapper, and what runs it.
+    pub retrieve: Option<(RetrievePlan, Backend)>,
 }
 
 #[derive(Clone, Debug)]
@@ -426,6 +457,7 @@ pub fn stages(
     stages.push(("mapper", mk("mapper", Op::Map, opts.mapper, ProgressKind::Registering)?, None));
     let mut prev = input_fp.to_string();
     let mut chunking = opts.chunking;
+    let mut retrieve = opts.retrieve;
     Ok(stages
         .into_iter()
         .map(|(name, cmd, loops)| {
@@ -453,8 +485,27 @@ pub fn stages(
                 chunked = Some(plan);
                 fingerprint = f;
             }
+            let mut retrieval = None;
+            if name == "mapper"
+                && let Some(r) = retrieve.take()
+            {
+                // The step's candidates per frame and window decide what it adds.
+                let mut f = Fingerprint::new("retrieve");
+                f.field(&fingerprint).field(&format!("{} {}", r.options.top_k, r.options.window));
+                fingerprint = f.finish();
+                retrieval = Some((r, backend.clone()));
+            }
             prev = fingerprint.clone();
-            Planned { name, program: program.to_path_buf(), cmd, fingerprint, loops, exact, chunked }
+            Planned {
+                name,
+                program: program.to_path_buf(),
+                cmd,
+                fingerprint,
+                loops,
+                exact,
+                chunked,
+                retrieve: retrieval,
+            }
         })
         .collect())
 }

@@ -218,3 +218,37 @@ fn the_final_adjustment_follows_the_mappers_global_schedule_unless_told_otherwis
     let cli = ba("", &[("BundleAdjustment.max_num_iterations", "7")], Some(table));
     assert_eq!(get_option(&cli, "BundleAdjustment.max_num_iterations"), Some("7"));
 }
+
+#[test]
+fn retrieval_is_part_of_the_mapper_stage_and_of_its_fingerprint_only() {
+    let opts = ReconstructOptions { images: Some("/frames".into()), profile: "egoloc".into(), ..Default::default() };
+    let none = colmap_stages(Path::new("colmap"), plan(&opts, false), "in", 10);
+    let with = ReconstructOptions { retrieve: Some(20), threads: Some(2), ..opts.clone() };
+    let p = plan(&with, false);
+    let r = p.retrieve.clone().expect("retrieval planned");
+    assert_eq!((r.options.top_k, r.options.window), (20, 10), "K from the flag, the window from egoloc's overlap");
+    let get = |o: &[(String, String)], k: &str| get_option(o, k).map(str::to_string);
+    assert_eq!(get(&r.import, "database_path").as_deref(), Some("/ws/.staging/retrieve.db"));
+    assert_eq!(get(&r.import, "match_list_path").as_deref(), Some("/ws/.staging/retrieve_pairs.txt"));
+    assert_eq!(get(&r.import, "SiftMatching.num_threads").as_deref(), Some("2"));
+    assert_eq!(get(&r.cli_mapper, "image_path").as_deref(), Some("/frames"), "the rounds triangulate from the images");
+    let a = colmap_stages(Path::new("colmap"), p, "in", 10);
+    let names: Vec<_> = a.iter().map(|p| p.name).collect();
+    assert_eq!(names, ["feature_extractor", "matcher", "mapper"], "no stage of its own");
+    assert!(a[2].retrieve.is_some() && a[1].retrieve.is_none());
+    assert_eq!((&a[0].fingerprint, &a[1].fingerprint), (&none[0].fingerprint, &none[1].fingerprint));
+    assert_ne!(a[2].fingerprint, none[2].fingerprint, "the mapper runs again");
+    let b = colmap_stages(
+        Path::new("colmap"),
+        plan(&ReconstructOptions { retrieve: Some(10), ..with.clone() }, false),
+        "in",
+        10,
+    );
+    assert_ne!(a[2].fingerprint, b[2].fingerprint, "another K is another mapper stage");
+    assert!(plan(&ReconstructOptions { retrieve: Some(0), ..opts.clone() }, false).retrieve.is_none(), "0 = off");
+    // Exact matching would match the pairs with another matcher than the clip's: refused.
+    let profile = Profile::load("egoloc").unwrap();
+    let exact = ReconstructOptions { exact_matching: true, ..with };
+    let e = stage_options(&exact, &profile, false, &Paths::new(Path::new("/ws"), &exact), None).unwrap_err();
+    assert!(e.to_string().contains("--retrieve") && e.to_string().contains("--exact-matching"), "{e}");
+}

@@ -185,6 +185,12 @@ pub fn translate(py: &Pycolmap, stages: &mut StageOptions, mapper: MapperKind) -
         notes.extend(n);
         *list = out;
     }
+    if let Some(r) = &mut stages.retrieve {
+        // The rounds translate the mapper's list (kept in CLI names) themselves.
+        let (out, n) = loop_list(py, &r.import, sequential, mapper)?;
+        notes.extend(n);
+        r.import = out;
+    }
     Ok(notes)
 }
 

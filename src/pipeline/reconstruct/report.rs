@@ -77,6 +77,9 @@ pub struct ReconstructReport {
     /// COLMAP verified, and their inliers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub loop_pairs: Option<crate::loops::LoopPairsReport>,
+    /// With `--retrieve K`: the frames the mapper left, matched and registered after it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub retrieval: Option<crate::pipeline::retrieve::RetrievalReport>,
     /// Exact matching (`--exact-matching`): pairs, matches and seconds of the native step.
     #[serde(default)]
     pub exact_matching: Option<crate::matching::ExactReport>,

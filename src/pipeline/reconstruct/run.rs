@@ -102,6 +102,12 @@ async fn prepare(
         *list = checked;
         notes.extend(n);
     }
+    if let Some(r) = &mut stages.retrieve {
+        let (checked, n) = colmap.prepare("matches_importer", &r.import).await?;
+        r.import = checked;
+        notes.extend(n);
+        r.cli_mapper = stages.mapper.clone();
+    }
     if let Some(c) = &mut stages.chunking {
         let (checked, n) = colmap.prepare("bundle_adjuster", &c.ba_options).await?;
         c.ba_options = checked;
@@ -389,6 +395,9 @@ async fn colmap_stages(
         bar.finish_and_clear();
         let mut run = run?;
         report.children_wall_s += run.wall_s;
+        if p.retrieve.is_some() {
+            run.wall_s += steps::retrieve(p, opts, paths, frame_map, &env, cancel, report).await?;
+        }
         run.wall_s += native_s;
         if let Some(found) = loops_found.take() {
             run.wall_s += steps::record_loops(p, paths, &found, report)?;
@@ -630,7 +639,8 @@ fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
         return Err("the mapper exited normally but wrote no model".into());
     }
     crate::io_util::commit_dir(&paths.stage_sparse, &paths.sparse)
-        .map_err(|e| format!("moving the model into {}: {e}", paths.sparse.display()))
+        .map_err(|e| format!("moving the model into {}: {e}", paths.sparse.display()))?;
+    steps::commit_retrieval(paths)
 }
 
 fn clear_matches(db: &Path) -> Result<(), String> {

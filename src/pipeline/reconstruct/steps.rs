@@ -19,6 +19,10 @@ pub(super) fn reuse(p: &Planned, paths: &Paths, report: &mut ReconstructReport, 
     if p.name == "loop_pairs" {
         report.loop_pairs = std::fs::read(&paths.loop_report).ok().and_then(|b| serde_json::from_slice(&b).ok());
     }
+    if p.name == "mapper" && p.retrieve.is_some() {
+        let kept = retrieval_json(paths).1;
+        report.retrieval = std::fs::read(kept).ok().and_then(|b| serde_json::from_slice(&b).ok());
+    }
     if p.name == "matcher" && p.exact.is_some() {
         // Absent for a workspace matched before the file was kept: then nothing is known.
         report.exact_matching = std::fs::read(&paths.exact_report).ok().and_then(|b| serde_json::from_slice(&b).ok());
@@ -126,4 +130,59 @@ pub(super) fn after_run(
         _ => {}
     }
     Ok(())
+}
+
+/// `--retrieve`: the step after the mapper, on the staged models
+/// ([`crate::pipeline::retrieve`]); its record is staged beside them. Returns its seconds.
+pub(super) async fn retrieve(
+    p: &Planned,
+    opts: &ReconstructOptions,
+    paths: &Paths,
+    frame_map: &FrameMap,
+    env: &[(String, String)],
+    cancel: &mut Cancel,
+    report: &mut ReconstructReport,
+) -> Result<f64, ReconstructError> {
+    let Some((plan, engine)) = &p.retrieve else { return Ok(0.0) };
+    let names: Vec<String> = frame_map.frames.iter().map(|f| f.file.clone()).collect();
+    let r = crate::pipeline::retrieve::RetrieveRun {
+        plan,
+        engine,
+        program: &p.program,
+        sparse: &paths.stage_sparse,
+        db: &paths.db,
+        staging: &paths.staging,
+        ws: &paths.ws,
+        logs: &paths.logs,
+        names: &names,
+        threads: opts.threads.unwrap_or_else(crate::process::cores),
+        env,
+    };
+    let r = crate::pipeline::retrieve::run(r, cancel).await?;
+    let seconds = r.wall_s;
+    let json = retrieval_json(paths).0;
+    crate::io_util::write_json_atomic(&json, &r).map_err(ws_err(&json))?;
+    report.retrieval = Some(r);
+    Ok(seconds)
+}
+
+/// The retrieval step's record in the staging folder and in the workspace.
+fn retrieval_json(paths: &Paths) -> (std::path::PathBuf, std::path::PathBuf) {
+    let name = crate::pipeline::retrieve::RETRIEVAL_JSON;
+    (paths.staging.join(name), paths.ws.join(name))
+}
+
+/// With the mapper's models: the retrieval step's record goes with the models it extended;
+/// without the step an older run's file would describe other models.
+pub(super) fn commit_retrieval(paths: &Paths) -> Result<(), String> {
+    let (staged, kept) = retrieval_json(paths);
+    let moved = if staged.is_file() {
+        std::fs::rename(&staged, &kept)
+    } else {
+        std::fs::remove_file(&kept).or_else(|e| match e.kind() {
+            std::io::ErrorKind::NotFound => Ok(()),
+            _ => Err(e),
+        })
+    };
+    moved.map_err(|e| format!("{}: {e}", kept.display()))
 }
