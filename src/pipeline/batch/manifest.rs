@@ -21,6 +21,7 @@
 //! scan = "unict_Baker_32"               # reconstruct with that scan's fixed fisheye camera
 //! ground_truth = "gt/sparse/0"          # reconstruct --ground-truth: centre RMSE in the summary
 //! loop_pairs = 3                        # reconstruct --loop-pairs: native loop-closure pairs
+//! retrieve = 20                         # reconstruct --retrieve: frames the mapper left, registered
 //! # vocab_tree = "trees/vocab.bin"      # or COLMAP's own loop detection with a tree
 //! # exact_matching = true               # reconstruct --exact-matching: reproducible database
 //! # no_space_check = true               # reconstruct --no-space-check: start on a tight disk
@@ -124,6 +125,9 @@ pub struct ClipFields {
     /// `reconstruct --loop-pairs K`: K native loop-closure candidates per image after
     /// sequential matching (0 turns off a profile's `loop_pairs`).
     pub loop_pairs: Option<usize>,
+    /// `reconstruct --retrieve K`: the frames the mapper left, matched with their K most
+    /// similar registered frames and registered where COLMAP can (0 = off).
+    pub retrieve: Option<usize>,
     /// `reconstruct --vocab-tree FILE`: COLMAP's own loop detection with that tree.
     pub vocab_tree: Option<PathBuf>,
     /// `exact_matching = true`: `reconstruct --exact-matching` (reproducible databases).
@@ -191,6 +195,7 @@ pub struct ClipSpec {
     pub scan: Option<String>,
     pub ground_truth: Option<PathBuf>,
     pub loop_pairs: Option<usize>,
+    pub retrieve: Option<usize>,
     pub vocab_tree: Option<PathBuf>,
     #[serde(default)]
     pub exact_matching: Option<bool>,
@@ -351,6 +356,9 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
     if let Some(k) = pick!(loop_pairs) {
         crate::pipeline::limits::check_loop_pairs(k).map_err(|e| format!("{who}: `loop_pairs` {e}"))?;
     }
+    if let Some(k) = pick!(retrieve) {
+        crate::pipeline::limits::check_loop_pairs(k).map_err(|e| format!("{who}: `retrieve` {e}"))?;
+    }
     // The chunking numbers on their own; against each other (and a profile's `[chunking]`)
     // when reconstruct resolves them.
     if let Some(n) = pick!(chunk_frames)
@@ -411,6 +419,7 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         scan: pick!(scan),
         ground_truth: p(pick!(ground_truth)),
         loop_pairs: pick!(loop_pairs),
+        retrieve: pick!(retrieve),
         vocab_tree: p(pick!(vocab_tree)),
         exact_matching: pick!(exact_matching),
         no_space_check: pick!(no_space_check),

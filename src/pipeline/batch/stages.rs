@@ -106,6 +106,9 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(k) = c.loop_pairs {
                 a.extend([os("--loop-pairs"), os(k.to_string())]);
             }
+            if let Some(k) = c.retrieve {
+                a.extend([os("--retrieve"), os(k.to_string())]);
+            }
             if let Some(v) = &c.vocab_tree {
                 a.extend([os("--vocab-tree"), os(v)]);
             }
@@ -270,6 +273,7 @@ pub fn reconstruct_options(ctx: &StageCtx) -> Result<ReconstructOptions, String>
         scan: c.scan.clone(),
         ground_truth: c.ground_truth.clone(),
         loop_pairs: c.loop_pairs,
+        retrieve: c.retrieve,
         vocab_tree: c.vocab_tree.clone(),
         exact_matching: c.exact_matching == Some(true),
         no_space_check: c.no_space_check == Some(true),
@@ -503,10 +507,12 @@ depth = "depth"
         let tree = d.path().join("tree.bin");
         std::fs::write(&tree, b"tree").unwrap();
         let base = "[[clip]]\nid = \"c\"\nimages = \"f\"\n";
-        let with = format!("{base}loop_pairs = 3\nvocab_tree = \"{}\"\n", tree.display());
+        let with = format!("{base}loop_pairs = 3\nretrieve = 20\nvocab_tree = \"{}\"\n", tree.display());
         let c = ctx(&with, d.path());
         let a = strings(child_args(Stage::Reconstruct, &c));
         assert_eq!(value(&a, "--loop-pairs"), Some("3"));
+        assert_eq!(value(&a, "--retrieve"), Some("20"));
+        assert_eq!(reconstruct_options(&c).unwrap().retrieve, Some(20));
         assert_eq!(value(&a, "--vocab-tree"), tree.to_str());
         let o = reconstruct_options(&c).unwrap();
         assert_eq!((o.loop_pairs, o.vocab_tree.as_deref()), (Some(3), Some(tree.as_path())));
