@@ -75,7 +75,7 @@ pub struct ReconstructArgs {
     /// After the mapper, match every frame it left in no sub-model with the K registered frames
     /// most like it (tf-idf, outside the sequential window) and register it where COLMAP can
     /// (PnP rounds, no pose moves): fast turns and blurred frames that the sequential pairs
-    /// cannot place (docs/reconstruct.md; 0 = off).
+    /// cannot place (docs/retrieval.md; 0 = off).
     #[arg(long, value_name = "K")]
     pub retrieve: Option<usize>,
     /// Match descriptors exactly in Rust (every pair the matcher would try, COLMAP's ratio,
