@@ -140,6 +140,20 @@ pub(crate) struct Clip {
     desc: Vec<Vec<f32>>,
 }
 
+impl Clip {
+    /// The pair of images `a` before `b` (indices in name order) as a candidate.
+    pub(crate) fn candidate(&self, a: usize, b: usize, score: f32, ratio: f32) -> Candidate {
+        Candidate {
+            image_id1: self.ids[a],
+            image_id2: self.ids[b],
+            image1: self.names[a].clone(),
+            image2: self.names[b].clone(),
+            score,
+            ratio,
+        }
+    }
+}
+
 pub(crate) fn read_clip(db: &Database) -> Result<Clip, LoopError> {
     let mut images = db.images()?;
     images.sort_by(|a, b| a.name.cmp(&b.name));
@@ -285,14 +299,7 @@ pub fn find_loop_pairs(db_path: &Path, opts: &LoopOptions) -> Result<LoopCandida
         others.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
         for &(j, score, ratio) in others.iter().take(opts.top_k) {
             let (a, b) = if i < j { (i, j) } else { (j, i) };
-            chosen.entry((a, b)).or_insert_with(|| Candidate {
-                image_id1: clip.ids[a],
-                image_id2: clip.ids[b],
-                image1: clip.names[a].clone(),
-                image2: clip.names[b].clone(),
-                score,
-                ratio,
-            });
+            chosen.entry((a, b)).or_insert_with(|| clip.candidate(a, b, score, ratio));
         }
     }
     // Thinning: best first, a candidate goes when a kept one is within `spacing` frames of it

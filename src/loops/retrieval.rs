@@ -67,14 +67,7 @@ pub fn retrieval_pairs(
         }
         for &(j, score) in others.iter().take(opts.top_k) {
             let (a, b) = if i < j { (i, j) } else { (j, i) };
-            chosen.entry((a, b)).or_insert_with(|| Candidate {
-                image_id1: clip.ids[a],
-                image_id2: clip.ids[b],
-                image1: clip.names[a].clone(),
-                image2: clip.names[b].clone(),
-                score,
-                ratio: 1.0,
-            });
+            chosen.entry((a, b)).or_insert_with(|| clip.candidate(a, b, score, 1.0));
         }
     }
     out.candidates = chosen.into_values().collect();
