@@ -245,8 +245,7 @@ async fn register_rounds(
             // the continuity check still removes a frame far off its neighbours.
             judge_error: false,
         };
-        let (extended, mut lr) = leftovers::register(&stage, job, r.threads, cancel.clone()).await?;
-        lr.pass = 1;
+        let (extended, lr) = leftovers::register(&stage, job, r.threads, cancel.clone()).await?;
         if extended.images.len() > before {
             // Replace the staged model: the new files beside it, then swapped in.
             let tmp = r.staging.join("retrieve").join(format!("{k}.model"));

@@ -258,15 +258,12 @@ pub fn stage_options(
     } else {
         None
     };
-    // Loop pairs: matched with the clip's matching options (`[matching]`), never those of the
-    // sequential or exhaustive matcher; the sequential window is the matcher's overlap.
-    let loops = opts.loop_pairs.or(profile.loop_pairs).filter(|&k| k > 0).map(|k| {
-        let window = loop_window;
-        // With exact matching the candidates are matched in Rust as well, into a raw list.
-        let (list, kind) =
-            if exact.is_some() { (&paths.stage_exact_matches, "raw") } else { (&paths.stage_loop_pairs, "pairs") };
+    // `matches_importer`'s list for a pair list (loop pairs, retrieval): the clip's matching
+    // options (`[matching]`), never those of the sequential or exhaustive matcher. Both keep
+    // outside the sequential window, the matcher's overlap (`loop_window`).
+    let import = |db: &Path, list: &Path, kind: &str| {
         let mut imp = vec![
-            ("database_path".to_string(), s(&paths.stage_db)),
+            ("database_path".to_string(), s(db)),
             ("match_list_path".to_string(), s(list)),
             ("match_type".to_string(), kind.to_string()),
         ];
@@ -274,7 +271,13 @@ pub fn stage_options(
             imp.push(("SiftMatching.num_threads".into(), t.clone()));
         }
         imp.extend(gpu("SiftMatching.use_gpu", profile.stage("matching")));
-        (LoopOptions { top_k: k, window, ..Default::default() }, merged(profile, opts, &["matching"], imp))
+        merged(profile, opts, &["matching"], imp)
+    };
+    let loops = opts.loop_pairs.or(profile.loop_pairs).filter(|&k| k > 0).map(|k| {
+        // With exact matching the candidates are matched in Rust as well, into a raw list.
+        let (list, kind) =
+            if exact.is_some() { (&paths.stage_exact_matches, "raw") } else { (&paths.stage_loop_pairs, "pairs") };
+        (LoopOptions { top_k: k, window: loop_window, ..Default::default() }, import(&paths.stage_db, list, kind))
     });
     let mut mapper = merged(profile, opts, &["mapper"], map);
     let chunk_options = super::options::resolve_chunking(opts, profile)?;
@@ -285,31 +288,9 @@ pub fn stage_options(
             crate::pipeline::chunked::WINDOW_INIT_MIN_TRI_ANGLE_DEG.to_string(),
         );
     }
-    let retrieve = match opts.retrieve.filter(|&k| k > 0) {
-        Some(_) if exact.is_some() => {
-            return Err(ReconstructError::Input(
-                "--retrieve matches its pairs with COLMAP's matcher, which --exact-matching replaces: use one of them"
-                    .into(),
-            ));
-        }
-        Some(k) => {
-            let mut imp = vec![
-                ("database_path".to_string(), s(&paths.staging.join(RETRIEVE_DB))),
-                ("match_list_path".to_string(), s(&paths.staging.join(RETRIEVE_PAIRS))),
-                ("match_type".to_string(), "pairs".to_string()),
-            ];
-            if let Some(t) = &threads {
-                imp.push(("SiftMatching.num_threads".into(), t.clone()));
-            }
-            imp.extend(gpu("SiftMatching.use_gpu", profile.stage("matching")));
-            Some(RetrievePlan {
-                options: LoopOptions { top_k: k, window: loop_window, ..Default::default() },
-                import: merged(profile, opts, &["matching"], imp),
-                cli_mapper: mapper.clone(),
-            })
-        }
-        None => None,
-    };
+    let retrieve = retrieve_plan(opts, exact.is_some(), loop_window, &mapper, || {
+        import(&paths.staging.join(RETRIEVE_DB), &paths.staging.join(RETRIEVE_PAIRS), "pairs")
+    })?;
     let chunking = chunk_options.map(|c| Chunking {
         options: c,
         ba_options: bundle_adjuster_options(&mapper, profile, opts),
@@ -333,6 +314,29 @@ pub fn matcher_table(m: Matcher) -> &'static str {
         Matcher::Sequential => "sequential_matcher",
         Matcher::Exhaustive => "exhaustive_matcher",
     }
+}
+
+/// `--retrieve K`'s step: K candidates per frame outside the matcher's window, matched with
+/// `import()`'s list, registered with the mapper's options (CLI names); `None` when off.
+fn retrieve_plan(
+    opts: &ReconstructOptions,
+    exact: bool,
+    window: usize,
+    mapper: &[(String, String)],
+    import: impl FnOnce() -> Vec<(String, String)>,
+) -> Result<Option<RetrievePlan>, ReconstructError> {
+    let Some(k) = opts.retrieve.filter(|&k| k > 0) else { return Ok(None) };
+    if exact {
+        return Err(ReconstructError::Input(
+            "--retrieve matches its pairs with COLMAP's matcher, which --exact-matching replaces: use one of them"
+                .into(),
+        ));
+    }
+    Ok(Some(RetrievePlan {
+        options: LoopOptions { top_k: k, window, ..Default::default() },
+        import: import(),
+        cli_mapper: mapper.to_vec(),
+    }))
 }
 
 /// One stage's options: the profile's tables, then overrides, then `fixed`.

@@ -615,15 +615,7 @@ fn commit(stage: &str, paths: &Paths) -> Result<(), String> {
     if stage == "matcher" {
         // Exact matching's figures go with the database they describe; without exact matching
         // an older run's file would describe another database.
-        let moved = if paths.stage_exact_report.is_file() {
-            std::fs::rename(&paths.stage_exact_report, &paths.exact_report)
-        } else {
-            std::fs::remove_file(&paths.exact_report).or_else(|e| match e.kind() {
-                std::io::ErrorKind::NotFound => Ok(()),
-                _ => Err(e),
-            })
-        };
-        moved.map_err(|e| format!("{}: {e}", paths.exact_report.display()))?;
+        steps::commit_record(&paths.stage_exact_report, &paths.exact_report)?;
     }
     if stage != "mapper" {
         // The file alone must hold the stage's work (see `checkpoint`), and no older log of

@@ -176,10 +176,16 @@ fn retrieval_json(paths: &Paths) -> (std::path::PathBuf, std::path::PathBuf) {
 /// without the step an older run's file would describe other models.
 pub(super) fn commit_retrieval(paths: &Paths) -> Result<(), String> {
     let (staged, kept) = retrieval_json(paths);
+    commit_record(&staged, &kept)
+}
+
+/// A stage's record committed with its output: the staged file moved to `kept`, or, when the
+/// run staged none, an older `kept` removed.
+pub(super) fn commit_record(staged: &std::path::Path, kept: &std::path::Path) -> Result<(), String> {
     let moved = if staged.is_file() {
-        std::fs::rename(&staged, &kept)
+        std::fs::rename(staged, kept)
     } else {
-        std::fs::remove_file(&kept).or_else(|e| match e.kind() {
+        std::fs::remove_file(kept).or_else(|e| match e.kind() {
             std::io::ErrorKind::NotFound => Ok(()),
             _ => Err(e),
         })
