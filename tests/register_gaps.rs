@@ -15,8 +15,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde_json::{Value, json};
+use vq3d_colmap::geometry::Rigid3;
 use vq3d_colmap::poses::{INTERPOLATED, PoseTable, Unposed};
-use vq3d_colmap::register::gaps::{DEFAULT_FILL_GAPS, error_by_gap_length, interpolate};
+use vq3d_colmap::register::gaps::{DEFAULT_FILL_GAPS, GapEnds, GapMotion, error_by_gap_length};
 
 /// The clip of the measurement in docs/register.md.
 const HARD240: &[&str] = &[
@@ -45,15 +46,33 @@ fn interpolation_error_by_gap_length_on_a_hard_clip() {
     let truth = PoseTable::read_any(&clip.join("gt/poses.json"), None).unwrap();
     assert_eq!(truth.num_posed(false), 240);
     let gaps: Vec<usize> = (1..=16).collect();
-    let rows = error_by_gap_length(&truth, &gaps, 1);
+    let rows = error_by_gap_length(&truth, &gaps, 1, GapMotion::Cubic);
+    let linear = error_by_gap_length(&truth, &gaps, 1, GapMotion::Linear);
     eprintln!(
-        "| gap (frames) | frames | rotation median (°) | rotation p90 (°) | centre median (m) | centre p90 (m) |"
+        "| gap (frames) | frames | rotation median (°) | rotation p90 (°) | centre median (m) | centre p90 (m) | linear: rotation median, p90 (°) |"
     );
-    for r in &rows {
+    for (r, l) in rows.iter().zip(&linear) {
         eprintln!(
-            "| {} | {} | {:.2} | {:.2} | {:.3} | {:.3} |",
-            r.gap, r.frames, r.rotation_median_deg, r.rotation_p90_deg, r.center_median_m, r.center_p90_m
+            "| {} | {} | {:.2} | {:.2} | {:.3} | {:.3} | {:.2}, {:.2} |",
+            r.gap,
+            r.frames,
+            r.rotation_median_deg,
+            r.rotation_p90_deg,
+            r.center_median_m,
+            r.center_p90_m,
+            l.rotation_median_deg,
+            l.rotation_p90_deg
         );
+    }
+    // The cubic motion (the default) keeps the velocity at both ends: on this path it is closer
+    // than SLERP and a straight line at every gap length the default could take.
+    for (r, l) in rows.iter().zip(&linear).take(8) {
+        assert!(
+            r.rotation_median_deg < l.rotation_median_deg && r.rotation_p90_deg < l.rotation_p90_deg,
+            "gap {}: cubic {r:?}, linear {l:?}",
+            r.gap
+        );
+        assert!(r.center_median_m < l.center_median_m, "gap {}: cubic {r:?}, linear {l:?}", r.gap);
     }
     let at = |g: usize| rows.iter().find(|r| r.gap == g).unwrap();
     // The default comes from the suite's registered models (gaps where COLMAP failed, at the
@@ -257,21 +276,35 @@ fn gap_filling_raises_qwp_on_a_hard_clip_and_unanswered_queries_say_why() {
     // both are their sub-model's (elsewhere an end may be a sub-model pose the table does not
     // hold: a frame the reference poses too, or a sub-model frame beyond reference frames).
     let real = |f: usize| poses.get(f).filter(|p| p.source != INTERPOLATED);
+    // The neighbour beyond an end gives the cubic motion its velocity when it is a pose of the
+    // same sub-model; a frame without a real pose gives none; anything else is ambiguous here.
+    let neighbour = |f: Option<usize>, source: &str| -> Option<Option<Rigid3>> {
+        match f.and_then(real) {
+            None => Some(None),
+            Some(p) if p.source == source => Some(Some(p.cam_from_world)),
+            Some(_) => None,
+        }
+    };
     let checked = poses
         .interpolated_gap
         .iter()
         .filter_map(|(&f0, &gap)| {
             let a = (0..f0).rev().find(|&f| real(f).is_some())?;
             let b = (f0..100).find(|&f| real(f).is_some())?;
-            let same = real(a)?.source == real(b)?.source && real(a)?.source.starts_with("submodel:");
-            (same && b - a - 1 == gap).then_some((f0, a, b))
+            let source = real(a)?.source.clone();
+            let same = source == real(b)?.source && source.starts_with("submodel:");
+            let ends = GapEnds {
+                before: neighbour(a.checked_sub(1), &source)?,
+                a: real(a)?.cam_from_world,
+                b: real(b)?.cam_from_world,
+                after: neighbour(Some(b + 1), &source)?,
+                span: b - a,
+            };
+            (same && b - a - 1 == gap).then_some((f0, a, b, ends))
         })
-        .inspect(|&(f0, a, b)| {
-            let mid = interpolate(
-                poses.pose(a, true).unwrap(),
-                poses.pose(b, true).unwrap(),
-                (f0 - a) as f64 / (b - a) as f64,
-            );
+        .inspect(|&(f0, a, b, ends)| {
+            let t = (f0 - a) as f64 / (b - a) as f64;
+            let mid = ends.at(GapMotion::Cubic, t);
             assert!(
                 (mid.unwrap().to_matrix3x4() - poses.pose(f0, true).unwrap().to_matrix3x4()).norm() < 1e-9,
                 "frame {f0}"

@@ -47,6 +47,11 @@ pub struct Args {
     /// (docs/register.md). Marked `source: "interpolated"` in the outputs.
     #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = register::gaps::DEFAULT_FILL_GAPS_ARG)]
     pub fill_gaps: Option<usize>,
+    /// With `--fill-gaps`: how the poses move between a gap's ends. `cubic` keeps the velocity
+    /// of the posed frames just outside the gap (a head turn that starts or stops inside it);
+    /// `linear` is SLERP and a straight line (docs/register.md has both measured).
+    #[arg(long, value_enum, default_value_t = register::gaps::GapMotion::Cubic, requires = "fill_gaps")]
+    pub gap_motion: register::gaps::GapMotion,
     /// With `--fill-gaps`: also pose the frames of longer gaps (fast head turns) that share a
     /// verified image pair with a frame of a sub-model, from this reconstruction's COLMAP
     /// database (WS/database.db; docs/register.md). Marked like interpolated frames.
@@ -80,6 +85,7 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         num_frames: args.num_frames,
         seed: args.seed,
         fill_gaps: args.fill_gaps.unwrap_or(0),
+        gap_motion: args.gap_motion,
     };
     let pairs = match &args.database {
         Some(db) => Some(

@@ -225,6 +225,8 @@ pub struct GapStudy {
     pub reconstructions: Vec<Recon>,
     pub max_gap: usize,
     pub by_gap: Vec<GapRow>,
+    /// The same gaps filled with `--gap-motion linear` (SLERP and a straight line), for comparison.
+    pub linear_by_gap: Vec<GapRow>,
     /// The largest measured gap length N such that every measured gap length up to N has a
     /// median rotation error within [`GAP_ROTATION_LIMIT_DEG`] (0: not even the shortest).
     pub largest_gap_within_limit: usize,
@@ -296,7 +298,7 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
     let mut script = Script { exe, commands: Vec::new(), logs: out.join("logs") };
     std::fs::create_dir_all(&script.logs).with_context(|| format!("creating {}", script.logs.display()))?;
     let mut parts: Vec<RowParts> = CONFIGS.iter().map(|_| RowParts::default()).collect();
-    let mut study = GapErrors::new();
+    let (mut study, mut linear_study) = (GapErrors::new(), GapErrors::new());
     let mut query_frame_hazards = BTreeMap::new();
     for &seed in &opts.seeds {
         let dir = out.join(format!("clip_{seed}"));
@@ -342,13 +344,14 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
                 part.walls.push(r.stages.iter().map(|s| s.wall_s).sum());
             }
         }
-        for r in GAP_STUDY {
+        for (r, linear) in GAP_STUDY.into_iter().flat_map(|r| [(r, false), (r, true)]) {
             ensure_reconstructed(&mut script, &dir, &clip, r, &mut reports).await?;
-            let reg = dir.join(format!("registered_{}_study", r.dir()));
-            register(&mut script, &dir.join(r.dir()), &clip, &reg, Fill::InterpolateOnly(GAP_STUDY_MAX)).await?;
+            let reg = dir.join(format!("registered_{}_study{}", r.dir(), if linear { "_linear" } else { "" }));
+            register(&mut script, &dir.join(r.dir()), &clip, &reg, Fill::InterpolateOnly(GAP_STUDY_MAX, linear))
+                .await?;
             let poses = reg.join("poses.json");
             let table = PoseTable::read_any(&poses, None).with_context(|| format!("reading {}", poses.display()))?;
-            add_gap_errors(&table, &truth, &mut study);
+            add_gap_errors(&table, &truth, if linear { &mut linear_study } else { &mut study });
         }
     }
     let rows = CONFIGS
@@ -362,6 +365,7 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
         max_gap: GAP_STUDY_MAX,
         largest_gap_within_limit: largest_gap_within_limit(&by_gap),
         by_gap,
+        linear_by_gap: gap_rows(linear_study),
     };
     let results = SuiteResults {
         options: opts.clone(),
@@ -530,8 +534,9 @@ enum Fill {
     /// `--fill-gaps N --database WS/database.db`: short gaps and the frames of longer ones
     /// with a verified pair (the rows).
     WithPairs(usize),
-    /// `--fill-gaps N` alone: interpolation only (the gap study measures it).
-    InterpolateOnly(usize),
+    /// `--fill-gaps N` alone: interpolation only (the gap study measures it), `--gap-motion
+    /// linear` when true.
+    InterpolateOnly(usize, bool),
 }
 
 async fn register(script: &mut Script, ws: &Path, clip: &Path, out: &Path, fill: Fill) -> anyhow::Result<()> {
@@ -544,7 +549,10 @@ async fn register(script: &mut Script, ws: &Path, clip: &Path, out: &Path, fill:
         Fill::WithPairs(n) => {
             args.extend(["--fill-gaps".into(), n.to_string(), "--database".into(), p(&ws.join("database.db"))]);
         }
-        Fill::InterpolateOnly(n) => args.extend(["--fill-gaps".into(), n.to_string()]),
+        Fill::InterpolateOnly(n, linear) => {
+            args.extend(["--fill-gaps".into(), n.to_string()]);
+            args.extend(linear.then(|| ["--gap-motion".into(), "linear".into()]).into_iter().flatten());
+        }
     }
     script.run_owned("register", &args).await
 }
@@ -610,15 +618,19 @@ pub fn table(r: &SuiteResults) -> String {
     let names: Vec<&str> = g.reconstructions.iter().map(|x| x.dir()).collect();
     s.push_str(&format!(
         "\nInterpolated frames against the truth by gap length, every gap of up to {} frames filled \
-         (`register --fill-gaps {}` on the reconstructions {}, pooled):\n\n",
+         (`register --fill-gaps {}` on the reconstructions {}, pooled; the default cubic motion, and \
+         `--gap-motion linear` in the last column):\n\n",
         g.max_gap,
         g.max_gap,
         names.join(" and ")
     ));
-    s.push_str("| gap | frames | median rotation error | median centre error |\n|---|---|---|---|\n");
+    s.push_str("| gap | frames | median rotation error | median centre error | linear motion: rotation, centre |\n");
+    s.push_str("|---|---|---|---|---|\n");
     for x in &g.by_gap {
+        let l = g.linear_by_gap.iter().find(|l| l.gap == x.gap);
+        let lin = l.map_or("–".into(), |l| format!("{:.2}°, {:.3} m", l.rotation_median_deg, l.center_median_m));
         s.push_str(&format!(
-            "| {} | {} | {:.2}° | {:.3} m |\n",
+            "| {} | {} | {:.2}° | {:.3} m | {lin} |\n",
             x.gap, x.frames, x.rotation_median_deg, x.center_median_m
         ));
     }

@@ -4,9 +4,11 @@
 //! — one registered sub-model, or the reference — or, where the nearest posed frames on one
 //! side are reference frames COLMAP did not register, when frames of one sub-model lie on both
 //! sides within `N` frames with only reference frames between (the sub-model's own poses are
-//! the ends, never the reference's). The rotation is SLERP'd and the camera centre
-//! moves linearly in time (`t = (f − a) / (b − a)`); docs/register.md has the measured error by
-//! gap length behind [`DEFAULT_FILL_GAPS`].
+//! the ends, never the reference's). By default ([`GapMotion::Cubic`]) rotation and centre
+//! follow a cubic Hermite curve in time (`t = (f − a) / (b − a)`) that keeps the velocities of
+//! the posed frames just outside the gap — a head turn starts and stops smoothly, so a gap
+//! inside one is not a constant-velocity motion; [`GapMotion::Linear`] is SLERP and a straight
+//! line. docs/register.md has the measured error by gap length behind [`DEFAULT_FILL_GAPS`].
 //!
 //! A real pose always wins (only frames without any pose are filled). A gap is not filled
 //! across a sub-model boundary (ends from two sub-models, or a sub-model and the reference:
@@ -20,6 +22,7 @@
 
 use std::collections::BTreeMap;
 
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::geometry::Rigid3;
@@ -51,6 +54,7 @@ pub enum Segment {
 pub struct GapReport {
     /// The longest gap filled (unposed frames between two posed ones).
     pub max_gap: usize,
+    pub motion: GapMotion,
     pub gaps_filled: usize,
     pub frames_filled: usize,
     /// Gaps left unposed: longer than `max_gap`, across a boundary, at a scale break.
@@ -62,6 +66,96 @@ pub struct GapReport {
     /// Frames of longer gaps posed from verified image pairs (`--database`, [`super::pairs`]);
     /// not in the counts above.
     pub from_pairs: usize,
+}
+
+/// How the poses of a gap move between its two ends (`register --gap-motion`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum GapMotion {
+    /// Constant velocity: rotation by SLERP, centre on the straight line.
+    Linear,
+    /// Cubic Hermite in rotation and centre: the curve leaves and reaches the ends with the
+    /// velocities of the posed frames one frame beyond them (same run), so a head turn that
+    /// starts or stops inside the gap is followed; an end without such a neighbour uses the
+    /// straight chord's velocity. Exact on a uniform motion and on a smoothstep turn.
+    #[default]
+    Cubic,
+}
+
+/// The posed frames around a gap: its two ends `a` (t = 0) and `b` (t = 1), `span` frames apart,
+/// and the frames of the same run one frame before `a` and one after `b` where posed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GapEnds {
+    pub before: Option<Rigid3>,
+    pub a: Rigid3,
+    pub b: Rigid3,
+    pub after: Option<Rigid3>,
+    pub span: usize,
+}
+
+impl GapEnds {
+    /// `cam_from_world` at `t ∈ [0, 1]`. `None` when the end rotations are half a turn apart
+    /// (no unique shortest path).
+    pub fn at(&self, motion: GapMotion, t: f64) -> Option<Rigid3> {
+        match motion {
+            GapMotion::Linear => interpolate(&self.a, &self.b, t),
+            GapMotion::Cubic => self.cubic(t),
+        }
+    }
+
+    fn cubic(&self, t: f64) -> Option<Rigid3> {
+        let span = self.span as f64;
+        let rel = self.a.rotation.inverse() * self.b.rotation;
+        if rel.angle() > std::f64::consts::PI - 1e-6 {
+            return None;
+        }
+        // The rotation as R(t) = R_a · exp(r(t)): r(0) = 0, r(1) = d, and r's derivative at the
+        // ends is the neighbours' angular velocity per frame times the span (at t = 1 through
+        // the inverse right Jacobian of d, which is what exp's derivative there needs).
+        let d = rel.scaled_axis();
+        let m0 = self.before.map(|p| (p.rotation.inverse() * self.a.rotation).scaled_axis() * span);
+        let m1 = self
+            .after
+            .map(|p| inverse_right_jacobian(&d) * (self.b.rotation.inverse() * p.rotation).scaled_axis() * span);
+        let (ca, cb) = (self.a.center(), self.b.center());
+        let chord = cb - ca;
+        let v0 = self.before.map(|p| (ca - p.center()) * span);
+        let v1 = self.after.map(|p| (p.center() - cb) * span);
+        // Fritsch–Carlson: a tangent longer than three chords makes the curve overshoot its
+        // ends, which a velocity measured one frame away overstates at the start of a turn;
+        // and a neighbour's step far longer than that is a jump, not a velocity.
+        let limit = |m: Option<Vector3<f64>>, chord: Vector3<f64>, floor: f64| -> Vector3<f64> {
+            let cap = 3.0 * chord.norm().max(floor);
+            match m {
+                Some(m) if m.norm() <= cap => m,
+                Some(m) if m.norm() <= BREAK_FACTOR * cap => m * (cap / m.norm()),
+                _ => chord,
+            }
+        };
+        let (m0, m1) = (limit(m0, d, 0.0), limit(m1, d, 0.0));
+        let (v0, v1) = (limit(v0, chord, BREAK_FLOOR_M * span), limit(v1, chord, BREAK_FLOOR_M * span));
+        let (h00, h01, h10, h11) = hermite(t);
+        let rotation = self.a.rotation * UnitQuaternion::from_scaled_axis(d * h01 + m0 * h10 + m1 * h11);
+        let center = ca * h00 + cb * h01 + v0 * h10 + v1 * h11;
+        Some(Rigid3::new(rotation, -(rotation * center)))
+    }
+}
+
+/// The cubic Hermite basis at `t`: weights of the start value, end value, start and end tangent.
+fn hermite(t: f64) -> (f64, f64, f64, f64) {
+    let (t2, t3) = (t * t, t * t * t);
+    (2.0 * t3 - 3.0 * t2 + 1.0, -2.0 * t3 + 3.0 * t2, t3 - 2.0 * t2 + t, t3 - t2)
+}
+
+/// `J_r⁻¹(φ)`: maps a right perturbation `exp(φ)·exp(δ)` to the change of φ.
+fn inverse_right_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
+    let theta = phi.norm();
+    let k = phi.cross_matrix();
+    if theta < 1e-6 {
+        return Matrix3::identity() + k * 0.5;
+    }
+    let c = 1.0 / (theta * theta) - (1.0 + theta.cos()) / (2.0 * theta * theta.sin());
+    Matrix3::identity() + k * 0.5 + k * k * c
 }
 
 /// `cam_from_world` at `t ∈ [0, 1]` between `a` (t = 0) and `b` (t = 1): rotation by SLERP,
@@ -149,8 +243,8 @@ pub(super) fn submodel_ends(
 /// the ends, never the reference's). `runs[f]` is the run frame `f`'s pose belongs to (`None`
 /// for none: a pose of no run ends a gap unfilled). Interpolated poses are `good` with source
 /// [`INTERPOLATED`] and their gap length (the frames between the two ends) in the table.
-pub fn fill_gaps(poses: &mut PoseTable, runs: &[Option<RunPose>], max_gap: usize) -> GapReport {
-    let mut report = GapReport { max_gap, ..Default::default() };
+pub fn fill_gaps(poses: &mut PoseTable, runs: &[Option<RunPose>], max_gap: usize, motion: GapMotion) -> GapReport {
+    let mut report = GapReport { max_gap, motion, ..Default::default() };
     let n = poses.len().min(runs.len());
     let posed: Vec<usize> = (0..n).filter(|&f| poses.get(f).is_some()).collect();
     let mut fills = Vec::new();
@@ -178,10 +272,10 @@ pub fn fill_gaps(poses: &mut PoseTable, runs: &[Option<RunPose>], max_gap: usize
         fills.push((l, r, a + 1..b));
     }
     for (l, r, inner) in fills {
-        let (pl, pr) = (runs[l].unwrap().cam_from_world, runs[r].unwrap().cam_from_world);
+        let ends = run_ends(runs, l, r);
         let gap = r - l - 1;
         let filled: Option<Vec<Rigid3>> =
-            inner.clone().map(|f| interpolate(&pl, &pr, (f - l) as f64 / (r - l) as f64)).collect();
+            inner.clone().map(|f| ends.at(motion, (f - l) as f64 / (r - l) as f64)).collect();
         let Some(filled) = filled else {
             report.gaps_at_scale_break += 1;
             continue;
@@ -196,6 +290,23 @@ pub fn fill_gaps(poses: &mut PoseTable, runs: &[Option<RunPose>], max_gap: usize
         *report.frames_by_gap_length.entry(gap).or_default() += count;
     }
     report
+}
+
+/// The ends of the gap between the posed frames `l` and `r` of one run, with the run's frames
+/// just outside them.
+fn run_ends(runs: &[Option<RunPose>], l: usize, r: usize) -> GapEnds {
+    let pose = |f: usize| runs[f].unwrap();
+    let seg = pose(l).segment;
+    let of = |f: Option<usize>| -> Option<Rigid3> {
+        f.and_then(|f| runs.get(f).copied().flatten()).filter(|p| p.segment == seg).map(|p| p.cam_from_world)
+    };
+    GapEnds {
+        before: of(l.checked_sub(1)),
+        a: pose(l).cam_from_world,
+        b: pose(r).cam_from_world,
+        after: of(Some(r + 1)),
+        span: r - l,
+    }
 }
 
 /// Records why each frame of `poses` without a pose has none: an image of an unregistered
@@ -231,7 +342,7 @@ pub struct GapError {
 
 /// For each gap length: cut every window of `gap` frames (stepping by `stride`) out of a fully
 /// posed trajectory, interpolate it from the two frames around it and compare with the truth.
-pub fn error_by_gap_length(truth: &PoseTable, gaps: &[usize], stride: usize) -> Vec<GapError> {
+pub fn error_by_gap_length(truth: &PoseTable, gaps: &[usize], stride: usize, motion: GapMotion) -> Vec<GapError> {
     let q = |v: &mut Vec<f64>, p: f64| -> f64 {
         v.sort_by(f64::total_cmp);
         v.get(((v.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(f64::NAN)
@@ -243,9 +354,15 @@ pub fn error_by_gap_length(truth: &PoseTable, gaps: &[usize], stride: usize) -> 
         while a + gap + 1 < truth.len() {
             let b = a + gap + 1;
             if let (Some(pa), Some(pb)) = (truth.pose(a, false), truth.pose(b, false)) {
+                let ends = GapEnds {
+                    before: a.checked_sub(1).and_then(|f| truth.pose(f, false)).copied(),
+                    a: *pa,
+                    b: *pb,
+                    after: truth.pose(b + 1, false).copied(),
+                    span: b - a,
+                };
                 for f in a + 1..b {
-                    let (Some(t), Some(p)) =
-                        (truth.pose(f, false), interpolate(pa, pb, (f - a) as f64 / (b - a) as f64))
+                    let (Some(t), Some(p)) = (truth.pose(f, false), ends.at(motion, (f - a) as f64 / (b - a) as f64))
                     else {
                         continue;
                     };
@@ -270,7 +387,6 @@ pub fn error_by_gap_length(truth: &PoseTable, gaps: &[usize], stride: usize) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{UnitQuaternion, Vector3};
 
     fn pose(axis_angle: Vector3<f64>, center: Vector3<f64>) -> Rigid3 {
         let r = UnitQuaternion::from_scaled_axis(axis_angle);
@@ -304,7 +420,7 @@ mod tests {
         let p = pose(Vector3::new(0.3, -0.2, 1.1), Vector3::new(1.0, 2.0, -0.5));
         let mut t = table(&[(2, p, "submodel:0"), (9, p, "submodel:0")], 12);
         let seg = runs(&t, |_| Segment::Submodel(0));
-        let r = fill_gaps(&mut t, &seg, 8);
+        let r = fill_gaps(&mut t, &seg, 8, GapMotion::Linear);
         assert_eq!((r.gaps_filled, r.frames_filled), (1, 6));
         for f in 3..9 {
             assert!(close(t.pose(f, true).unwrap(), &p), "frame {f}");
@@ -315,19 +431,78 @@ mod tests {
     }
 
     #[test]
-    fn a_uniform_rotation_and_walk_is_exact() {
+    fn a_uniform_rotation_and_walk_is_exact_in_both_motions() {
         // Truth: constant angular velocity about a fixed axis, constant velocity of the centre.
         let axis = Vector3::new(0.2, 1.0, -0.3).normalize();
         let truth = |f: usize| pose(axis * (0.05 * f as f64), Vector3::new(0.1, 0.0, 0.03) * f as f64);
-        let mut t = table(&[(0, truth(0), "reference"), (7, truth(7), "reference")], 8);
-        let seg = runs(&t, |_| Segment::Reference);
-        let r = fill_gaps(&mut t, &seg, 6);
-        assert_eq!(r.frames_filled, 6);
-        for f in 1..7 {
-            assert!(close(t.pose(f, true).unwrap(), &truth(f)), "frame {f}");
+        for motion in [GapMotion::Linear, GapMotion::Cubic] {
+            let mut t = table(&[(0, truth(0), "reference"), (1, truth(1), "reference"), (8, truth(8), "reference")], 9);
+            let seg = runs(&t, |_| Segment::Reference);
+            let r = fill_gaps(&mut t, &seg, 6, motion);
+            assert_eq!((r.frames_filled, r.motion), (6, motion));
+            for f in 2..8 {
+                assert!(close(t.pose(f, true).unwrap(), &truth(f)), "{motion:?}: frame {f}");
+            }
+            let e = error_by_gap_length(&PoseTable { frames: t.frames.clone(), ..Default::default() }, &[3], 1, motion);
+            assert!(e[0].rotation_median_deg < 1e-6 && e[0].center_median_m < 1e-9, "{motion:?}: {e:?}");
         }
-        let e = error_by_gap_length(&PoseTable { frames: t.frames.clone(), ..Default::default() }, &[3], 1);
-        assert!(e[0].rotation_median_deg < 1e-6 && e[0].center_median_m < 1e-9, "{e:?}");
+    }
+
+    /// A camera walking along x that whips its head `amp` about a tilted axis over frames
+    /// `s..=s + len` with a smoothstep, the way synth's fast turns (and heads) move.
+    fn whip(f: usize, s: usize, len: usize, amp: f64) -> Rigid3 {
+        let x = ((f as f64 - s as f64) / len as f64).clamp(0.0, 1.0);
+        let tilt = UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 0.0, 0.1));
+        let yaw = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, amp * x * x * (3.0 - 2.0 * x), 0.0));
+        let r = tilt * yaw;
+        Rigid3::new(r, -(r * Vector3::new(0.05 * f as f64, 0.0, 0.0)))
+    }
+
+    fn rotation_error_deg(a: &Rigid3, b: &Rigid3) -> f64 {
+        crate::geometry::rotation_angle_deg(&(a.rotation * b.rotation.inverse()))
+    }
+
+    #[test]
+    fn cubic_follows_a_head_turn_that_starts_and_stops_inside_the_gap() {
+        let amp = 90f64.to_radians();
+        let truth = |f: usize| whip(f, 10, 4, amp);
+        // Posed up to 10 and from 14 on: the whole whip is the gap; the neighbours stand still.
+        let rows: Vec<(usize, Rigid3, &str)> = (7..=10).chain(14..=17).map(|f| (f, truth(f), "submodel:0")).collect();
+        let t = table(&rows, 18);
+        let seg = runs(&t, |_| Segment::Submodel(0));
+        let (mut cubic, mut linear) = (t.clone(), t.clone());
+        fill_gaps(&mut cubic, &seg, 3, GapMotion::Cubic);
+        fill_gaps(&mut linear, &seg, 3, GapMotion::Linear);
+        for f in 11..14 {
+            let (c, l) = (cubic.pose(f, true).unwrap(), linear.pose(f, true).unwrap());
+            assert!(rotation_error_deg(c, &truth(f)) < 1e-6, "frame {f}: cubic is the smoothstep");
+            assert!((c.center() - truth(f).center()).norm() < 1e-9, "frame {f}");
+            assert!(rotation_error_deg(l, &truth(f)) > 5.0 || f == 12, "frame {f}: linear misses the turn");
+        }
+        // A gap that ends mid-turn (posed 8 and 12, velocities from 7 and 13): still far closer.
+        let rows: Vec<(usize, Rigid3, &str)> = [7, 8, 12, 13].map(|f| (f, truth(f), "submodel:0")).to_vec();
+        let t = table(&rows, 18);
+        let seg = runs(&t, |_| Segment::Submodel(0));
+        let (mut cubic, mut linear) = (t.clone(), t.clone());
+        fill_gaps(&mut cubic, &seg, 3, GapMotion::Cubic);
+        fill_gaps(&mut linear, &seg, 3, GapMotion::Linear);
+        let worst = |p: &PoseTable| {
+            (9..12).map(|f| rotation_error_deg(p.pose(f, true).unwrap(), &truth(f))).fold(0.0, f64::max)
+        };
+        assert!(worst(&cubic) < 0.5 * worst(&linear), "cubic {:.2}° vs linear {:.2}°", worst(&cubic), worst(&linear));
+    }
+
+    #[test]
+    fn a_neighbour_that_jumps_gives_no_velocity() {
+        let p = |f: usize| pose(Vector3::new(0.0, 0.02 * f as f64, 0.0), Vector3::new(0.01 * f as f64, 0.0, 0.0));
+        let ends = GapEnds { before: None, a: p(3), b: p(7), after: None, span: 4 };
+        // One frame before the start, 2 m away: a jump, not the camera's velocity.
+        let far = pose(Vector3::new(0.0, 0.04, 0.0), Vector3::new(-2.0, 0.0, 0.0));
+        let jumped = GapEnds { before: Some(far), ..ends };
+        for t in [0.25, 0.5, 0.75] {
+            let (a, b) = (ends.at(GapMotion::Cubic, t).unwrap(), jumped.at(GapMotion::Cubic, t).unwrap());
+            assert!((a.center() - b.center()).norm() < 1e-9, "t = {t}");
+        }
     }
 
     #[test]
@@ -338,21 +513,21 @@ mod tests {
         rows.extend((6..10).map(|f| (f, p(f), "submodel:1")));
         let mut t = table(&rows, 10);
         let seg = runs(&t, |f| Segment::Submodel((f >= 6) as usize));
-        let r = fill_gaps(&mut t, &seg, 8);
+        let r = fill_gaps(&mut t, &seg, 8, GapMotion::Linear);
         assert_eq!((r.gaps_filled, r.gaps_across_boundary), (0, 1));
         assert!(t.get(4).is_none() && t.get(5).is_none());
         // The same gap inside one sub-model is filled, but not when limited to one frame.
         let seg = runs(&t, |_| Segment::Submodel(0));
-        let r = fill_gaps(&mut t.clone(), &seg, 1);
+        let r = fill_gaps(&mut t.clone(), &seg, 1, GapMotion::Linear);
         assert_eq!((r.gaps_filled, r.gaps_too_long), (0, 1));
-        assert_eq!(fill_gaps(&mut t.clone(), &seg, 2).frames_filled, 2);
+        assert_eq!(fill_gaps(&mut t.clone(), &seg, 2, GapMotion::Linear).frames_filled, 2);
         // A jump of 1 m between frames that otherwise step 1 cm: a break, left alone.
         let jump = pose(Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0));
         for f in 6..10 {
             t.set(f, FramePose { cam_from_world: jump.compose(&p(f)), good: true, source: "submodel:0".into() });
         }
         let seg = runs(&t, |_| Segment::Submodel(0));
-        let r = fill_gaps(&mut t, &seg, 8);
+        let r = fill_gaps(&mut t, &seg, 8, GapMotion::Linear);
         assert_eq!((r.gaps_filled, r.gaps_at_scale_break), (0, 1));
         mark_unposed(&mut t, &[false, false, false, false, true, false, false, false, false, false], true);
         assert_eq!(t.unposed.get(&4), Some(&Unposed::SubmodelUnregistered));
@@ -369,10 +544,10 @@ mod tests {
         rows.extend([(4, off(4), "reference"), (5, off(5), "reference")]);
         let t = table(&rows, 10);
         let sub = |f: usize| if f == 4 || f == 5 { Segment::Reference } else { Segment::Submodel(0) };
-        let r = fill_gaps(&mut t.clone(), &runs(&t, sub), 2);
+        let r = fill_gaps(&mut t.clone(), &runs(&t, sub), 2, GapMotion::Linear);
         assert_eq!((r.gaps_filled, r.gaps_too_long + r.gaps_across_boundary), (0, 1), "3..=7 holds 3 frames: {r:?}");
         let mut filled = t.clone();
-        let r = fill_gaps(&mut filled, &runs(&t, sub), 3);
+        let r = fill_gaps(&mut filled, &runs(&t, sub), 3, GapMotion::Linear);
         assert_eq!((r.gaps_filled, r.frames_filled), (1, 1), "{r:?}");
         let (q3, q7) = (p(3), p(7));
         assert!(close(filled.pose(6, true).unwrap(), &interpolate(&q3, &q7, 0.75).unwrap()), "between 3 and 7");
@@ -380,7 +555,7 @@ mod tests {
         assert!(close(filled.pose(4, true).unwrap(), &off(4)), "a real pose always wins");
         // Another sub-model between the ends is a boundary: not filled.
         let other = |f: usize| if f == 5 { Segment::Submodel(1) } else { sub(f) };
-        let r = fill_gaps(&mut t.clone(), &runs(&t, other), 3);
+        let r = fill_gaps(&mut t.clone(), &runs(&t, other), 3, GapMotion::Linear);
         assert_eq!((r.gaps_filled, r.gaps_across_boundary), (0, 1), "{r:?}");
     }
 }

@@ -84,6 +84,8 @@ pub struct RegisterOptions {
     pub seed: u64,
     /// Interpolate gaps of at most this many unposed frames ([`gaps`]); 0: none.
     pub fill_gaps: usize,
+    /// How interpolated poses move between a gap's ends.
+    pub gap_motion: gaps::GapMotion,
 }
 
 impl Default for RegisterOptions {
@@ -97,6 +99,7 @@ impl Default for RegisterOptions {
             num_frames: None,
             seed: 0,
             fill_gaps: 0,
+            gap_motion: gaps::GapMotion::default(),
         }
     }
 }
@@ -441,7 +444,8 @@ pub fn register_with_pairs(
             res.frames_posed += 1;
         }
     }
-    let mut gap_report = (opts.fill_gaps > 0).then(|| gaps::fill_gaps(&mut poses, &runs, opts.fill_gaps));
+    let mut gap_report =
+        (opts.fill_gaps > 0).then(|| gaps::fill_gaps(&mut poses, &runs, opts.fill_gaps, opts.gap_motion));
     if let (Some(report), Some(pairs)) = (gap_report.as_mut(), pairs) {
         let point_of = |g: usize, k: u32| {
             let &(m, id) = image_at.get(&g)?;
