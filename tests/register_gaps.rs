@@ -367,14 +367,16 @@ fn a_query_without_a_posed_track_frame_or_depth_says_so() {
     register(&clip, &ws, &reg, true);
     let poses = PoseTable::read_any(&reg.join("poses.json"), None).unwrap();
     let real = |f: u64| poses.pose(f as usize, true).is_some() && !poses.is_interpolated(f as usize);
-    // Track 0 keeps only its frames without a real pose; track 2 loses its depth maps.
+    // Track 0 keeps only its frames without any pose; track 2 loses its depth maps.
     let mut tracks = read_json(&clip.join("tracks.json"));
     let uids: Vec<String> =
         tracks["dataset_uids"].as_array().unwrap().iter().map(|u| u.as_str().unwrap().to_string()).collect();
     let t0 = &mut tracks["predicted_response_track"][0][0]["bboxes"];
+    let unposed = |f: u64| poses.get(f as usize).is_none();
     let kept: Vec<Value> =
-        t0.as_array().unwrap().iter().filter(|b| !real(b["fno"].as_u64().unwrap())).cloned().collect();
+        t0.as_array().unwrap().iter().filter(|b| unposed(b["fno"].as_u64().unwrap())).cloned().collect();
     assert!(!kept.is_empty(), "every frame of track 0 is posed");
+    let first_box = t0[0].clone();
     *t0 = Value::Array(kept);
     let no_depth: Vec<u64> = tracks["predicted_response_track"][2][0]["bboxes"]
         .as_array()
@@ -421,4 +423,29 @@ fn a_query_without_a_posed_track_frame_or_depth_says_so() {
     assert_eq!(e["per_clip"][0]["unanswered_reasons"], s["reasons"]);
     let text = common::run_ok(["evaluate", "--results", out.to_str().unwrap(), "--per-clip"]);
     assert!(text.contains("| no_depth | 100 |") && text.contains("| no_posed_track_frame | 100 |"), "{text}");
+
+    // Track 0's boxes on interpolated frames only: it answers from their poses, flagged, and
+    // `--no-interpolated` takes that back.
+    let interp: Vec<u64> = poses.interpolated_gap.keys().map(|&f| f as u64).collect();
+    assert!(!interp.is_empty() && interp.iter().all(|&f| !real(f)));
+    tracks["predicted_response_track"][0][0]["bboxes"] = interp
+        .iter()
+        .map(|&f| {
+            let mut b = first_box.clone();
+            b["fno"] = json!(f);
+            b
+        })
+        .collect();
+    std::fs::write(clip2.join("tracks.json"), tracks.to_string()).unwrap();
+    let out_interp = tmp.path().join("interp.json");
+    let s = localize(&clip2, &ann, &reg.join("poses.json"), &out_interp, &[]);
+    assert_eq!((s["reasons"].get("no_posed_track_frame"), &s["with_interpolated_track_pose"]), (None, &json!(100)));
+    for (f, q) in query_sets(&out_interp).iter().filter(|(_, q)| uid_of(q) == 0) {
+        assert_eq!(q["track_pose_interpolated"], json!(true), "frame {f}");
+        let used: Vec<u64> = q["pred_frames"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
+        assert_eq!(used, [*interp.last().unwrap()], "frame {f}: the last interpolated track frame");
+    }
+    let out_excl = tmp.path().join("interp-excluded.json");
+    let s = localize(&clip2, &ann, &reg.join("poses.json"), &out_excl, &["--no-interpolated"]);
+    assert_eq!((&s["reasons"]["no_posed_track_frame"], &s["with_interpolated_track_pose"]), (&json!(100), &json!(0)));
 }

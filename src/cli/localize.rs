@@ -66,8 +66,9 @@ pub struct MoreArgs {
     /// Use every pose, not only those that passed the producer's filter (`good` flag).
     #[arg(long)]
     pub all_poses: bool,
-    /// Do not answer in a query frame whose pose `register --fill-gaps` interpolated (such a
-    /// query then has no query-frame pose, reason `query_frame_interpolated_excluded`).
+    /// Use no pose `register --fill-gaps` interpolated: not for a query frame (such a query then
+    /// has no query-frame pose, reason `query_frame_interpolated_excluded`), nor for a track
+    /// whose frames have no real pose (by default it answers from them, `track_pose_interpolated`).
     #[arg(long)]
     pub no_interpolated: bool,
     /// Minimum angle between two track rays for `--depth-source triangulate` (degrees).
@@ -199,6 +200,9 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         }
         if summary.with_interpolated_query_pose > 0 {
             println!("  query-frame pose interpolated: {}", summary.with_interpolated_query_pose);
+        }
+        if summary.with_interpolated_track_pose > 0 {
+            println!("  track poses interpolated: {}", summary.with_interpolated_track_pose);
         }
         for (code, n) in &summary.reasons {
             println!("  without a full answer, {code}: {n}");

@@ -13,9 +13,10 @@
 //! Usable track frames are those with a frame number inside the pose table, a box inside the
 //! image (Ego4D's test) and a pose (passing the quality filter unless told otherwise). `last`
 //! answers from the latest of them (the benchmark default); `mean`, `median`, `weighted` (by
-//! detection score) aggregate the per-frame answers of all of them. Track frames use real poses
-//! only; the query frame may use a pose `register --fill-gaps` interpolated (unless
-//! [`Options::use_interpolated`] is off).
+//! detection score) aggregate the per-frame answers of all of them. The query frame may use a
+//! pose `register --fill-gaps` interpolated; track frames use real poses when any has one, and
+//! the interpolated ones only when none has (`track_pose_interpolated`). [`Options::use_interpolated`]
+//! off: real poses only.
 //!
 //! A query without a full answer (a world answer *and* a query-frame pose) records why in
 //! `localize_reasons` ([`Unanswered::code`], [`QueryUnposed::code`]), which `evaluate
@@ -68,7 +69,8 @@ pub struct Options {
     pub good_only: bool,
     /// Triangulation needs two rays at least this far apart (degrees).
     pub min_ray_angle_deg: f64,
-    /// Query frames may use interpolated poses (`register --fill-gaps`).
+    /// Interpolated poses (`register --fill-gaps`) for query frames, and for track frames
+    /// when no track frame has a real pose.
     pub use_interpolated: bool,
 }
 
@@ -188,6 +190,8 @@ pub struct Prediction {
     pub selected_frame: usize,
     pub selected_box: TrackBox,
     pub depth_m: Option<f64>,
+    /// The track frames' poses are interpolated: no track frame had a real pose.
+    pub track_pose_interpolated: bool,
 }
 
 struct Usable {
@@ -196,13 +200,15 @@ struct Usable {
     cam_from_world: Rigid3,
 }
 
-fn usable_frames(ctx: &ClipContext, opts: &Options, track: &Track) -> Vec<Usable> {
+/// The track frames with a box inside the image and a pose: real poses only (`interpolated`
+/// false), or interpolated poses only.
+fn usable_frames(ctx: &ClipContext, opts: &Options, track: &Track, interpolated: bool) -> Vec<Usable> {
     let (w, h) = (ctx.camera.width as f64, ctx.camera.height as f64);
     track
         .bboxes
         .iter()
         .filter(|b| b.fno >= 0 && (b.fno as usize) < ctx.poses.len() && b.inside(w, h))
-        .filter(|b| !ctx.poses.is_interpolated(b.fno as usize))
+        .filter(|b| ctx.poses.is_interpolated(b.fno as usize) == interpolated)
         .filter_map(|b| {
             ctx.poses.pose(b.fno as usize, opts.good_only).map(|p| Usable {
                 frame: b.fno as usize,
@@ -302,7 +308,13 @@ pub fn localize_query(
     if track.bboxes.is_empty() {
         return Ok(Err(Unanswered::EmptyTrack));
     }
-    let usable = usable_frames(ctx, opts, track);
+    // Real poses answer when any track frame has one; a track whose frames are all in gaps
+    // answers from the interpolated ones (unless told not to use them).
+    let mut usable = usable_frames(ctx, opts, track, false);
+    let track_pose_interpolated = usable.is_empty() && opts.use_interpolated;
+    if track_pose_interpolated {
+        usable = usable_frames(ctx, opts, track, true);
+    }
     if usable.is_empty() {
         return Ok(Err(Unanswered::NoPosedTrackFrame));
     }
@@ -366,6 +378,7 @@ pub fn localize_query(
         selected_frame: usable[sel].frame,
         selected_box: usable[sel].b,
         depth_m,
+        track_pose_interpolated,
     }))
 }
 
@@ -408,6 +421,8 @@ pub struct Summary {
     pub with_query_pose: usize,
     /// Answered queries whose query-frame pose is interpolated.
     pub with_interpolated_query_pose: usize,
+    /// Answered queries whose track frames' poses are interpolated (no real one).
+    pub with_interpolated_track_pose: usize,
     /// Unanswered queries by reason.
     pub unanswered: BTreeMap<String, usize>,
     /// Queries without a full answer (world answer and query-frame pose) by reason code; a query
@@ -419,7 +434,7 @@ pub struct Summary {
 
 /// Every key `localize` writes into a query set (removed first, so that a results file
 /// localized again holds only the new answer).
-pub const PREDICTION_KEYS: [&str; 15] = [
+pub const PREDICTION_KEYS: [&str; 16] = [
     "pred_3d_vec_world",
     "mp_pred_3d_vec_world",
     "pred_3d_vec",
@@ -435,6 +450,7 @@ pub const PREDICTION_KEYS: [&str; 15] = [
     "localize_unanswered",
     "localize_reasons",
     "query_frame_pose_interpolated",
+    "track_pose_interpolated",
 ];
 
 fn matrix4_value(p: &Rigid3) -> Value {
@@ -557,6 +573,10 @@ pub fn localize_annotations(
                 if p.query_cam.is_some() && interpolated {
                     summary.with_interpolated_query_pose += 1;
                     q.insert("query_frame_pose_interpolated".into(), json!(true));
+                }
+                if p.track_pose_interpolated {
+                    summary.with_interpolated_track_pose += 1;
+                    q.insert("track_pose_interpolated".into(), json!(true));
                 }
                 *summary.by_source.entry(p.source.name().into()).or_default() += 1;
                 write_prediction(q, &p);
