@@ -83,16 +83,6 @@ fn interpolation_error_by_gap_length_on_a_hard_clip() {
     assert!(at(16).rotation_median_deg > 5.0, "{:?}", at(16));
 }
 
-/// The clip and workspace of tests/synth_hard.rs (same keys, same arguments: one cache entry).
-fn hard100() -> (std::path::PathBuf, std::path::PathBuf) {
-    let clip = common::synth_clip(
-        "hard100",
-        &["--frames", "100", "--width", "320", "--height", "240", "--seed", "5", "--preset", "hard"],
-    );
-    let ws = common::reconstructed("hard100-egoloc", &clip.join("images"), &["--profile", "egoloc"]);
-    (clip, ws)
-}
-
 fn register(clip: &Path, ws: &Path, out: &Path, fill: bool) -> Value {
     let mut args: Vec<String> = [
         "register",
@@ -221,7 +211,7 @@ fn gap_filling_raises_qwp_on_a_hard_clip_and_unanswered_queries_say_why() {
     if !common::require_colmap("gap_filling_raises_qwp_on_a_hard_clip_and_unanswered_queries_say_why") {
         return;
     }
-    let (clip, ws) = hard100();
+    let (clip, ws) = common::hard100();
     let tmp = tempfile::tempdir().unwrap();
     let (plain, filled) = (tmp.path().join("plain"), tmp.path().join("filled"));
     let reg_plain = register(&clip, &ws, &plain, false);
@@ -361,7 +351,7 @@ fn a_query_without_a_posed_track_frame_or_depth_says_so() {
     if !common::require_colmap("a_query_without_a_posed_track_frame_or_depth_says_so") {
         return;
     }
-    let (clip, ws) = hard100();
+    let (clip, ws) = common::hard100();
     let tmp = tempfile::tempdir().unwrap();
     let reg = tmp.path().join("filled");
     register(&clip, &ws, &reg, true);

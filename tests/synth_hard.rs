@@ -166,11 +166,7 @@ fn hard_preset_registers_between_half_and_nine_tenths_with_egoloc() {
     if !common::require_colmap("hard_preset_registers_between_half_and_nine_tenths_with_egoloc") {
         return;
     }
-    let clip = common::synth_clip(
-        "hard100",
-        &["--frames", "100", "--width", "320", "--height", "240", "--seed", "5", "--preset", "hard"],
-    );
-    let ws = common::reconstructed("hard100-egoloc", &clip.join("images"), &["--profile", "egoloc"]);
+    let (_, ws) = common::hard100();
     let report = read_json(&ws.join("report.json"));
     let f = report["model"]["fraction_posed"].as_f64().unwrap();
     eprintln!(

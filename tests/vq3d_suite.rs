@@ -1,7 +1,7 @@
 //! `vq3d-colmap demo --suite hard` end to end on one short clip (100 frames) with the real
 //! COLMAP 3.8 and pycolmap 4.2.1: every row of the suite's table is there and scores the same queries, and the
-//! rows that only add to another one answer at least as many (gap filling adds poses, a real
-//! pose always wins), and the gap study behind the default `--fill-gaps` fills at least the
+//! rows that only add to another one answer at least as many (gap filling and the depth anchor
+//! add poses, a real pose always wins), and the gap study (cubic and linear motion) behind the default `--fill-gaps` fills at least the
 //! gaps the rows fill; every unanswered query is labelled by the hazard at the frames it lacks.
 //! The table's numbers at the suite's full size come from
 //! `cargo bench --bench vq3d_suite`.
@@ -34,7 +34,7 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
     ]);
     let v: Value = serde_json::from_str(&stdout).expect("demo --suite --json prints JSON");
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 12, "{stdout}");
+    assert_eq!(rows.len(), 13, "{stdout}");
     let row = |prefix: &str| {
         rows.iter()
             .find(|r| r["name"].as_str().unwrap().starts_with(prefix))
@@ -63,8 +63,10 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
         qwp(loops),
         qwp(ours)
     );
-    for (without, with) in [(method, gaps), (engine, engine_gaps), (loops, loops_gaps)] {
-        assert!(qwp(with) >= qwp(without), "gap filling lost answers: {} -> {}", without["name"], with["name"]);
+    for (without, with) in
+        [(method, gaps), (engine, engine_gaps), (loops, loops_gaps), (method, row("method + depth anchor"))]
+    {
+        assert!(qwp(with) >= qwp(without), "an addition lost answers: {} -> {}", without["name"], with["name"]);
     }
     // The rows without gap filling interpolate nothing; the method's COLMAP reports its models.
     assert_eq!(method["interpolated_frames"], 0);
@@ -95,6 +97,16 @@ fn the_hard_suite_scores_every_configuration_on_the_same_queries() {
         assert!(study_frames(gap) >= g["frames"].as_u64().unwrap(), "gap {gap}: {study}");
     }
     assert!(study["largest_gap_within_limit"].as_u64().unwrap() <= max_gap);
+    // The linear motion fills the same gaps (only the poses differ).
+    let frames_by_gap = |k: &str| -> Vec<(u64, u64)> {
+        study[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|g| (g["gap"].as_u64().unwrap(), g["frames"].as_u64().unwrap()))
+            .collect()
+    };
+    assert_eq!(frames_by_gap("by_gap"), frames_by_gap("linear_by_gap"));
     // Every unanswered query is labelled once by the hazard at the frames it lacks, and every
     // query frame by its own.
     let sum = |m: &Value| m.as_object().unwrap().values().map(|n| n.as_u64().unwrap()).sum::<u64>();

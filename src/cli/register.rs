@@ -57,6 +57,12 @@ pub struct Args {
     /// database (WS/database.db; docs/register.md). Marked like interpolated frames.
     #[arg(long, requires = "fill_gaps")]
     pub database: Option<PathBuf>,
+    /// Metric depth maps of the clip's frames (`.npy` metres or `.pfm`, frame number in the
+    /// name; `localize --depth`'s folder): a sub-model with only one or two common frames, or
+    /// collinear ones, is placed by a common frame's reference pose and the scale its depth map
+    /// gives (docs/register.md), when every common frame agrees.
+    #[arg(long, value_name = "DIR")]
+    pub depth: Option<PathBuf>,
     /// Print registration.json to stdout instead of the summary table.
     #[arg(long)]
     pub json: bool,
@@ -94,7 +100,14 @@ pub async fn run(args: Args) -> anyhow::Result<u8> {
         ),
         None => None,
     };
-    let reg = register::register_with_pairs(&models, &reference, &frames, &opts, pairs.as_ref())?;
+    let mut depth = match &args.depth {
+        Some(d) => Some(
+            crate::vq3d::depth::DepthStore::open(d)
+                .with_context(|| format!("reading the depth maps in {}", d.display()))?,
+        ),
+        None => None,
+    };
+    let reg = register::register_with_pairs(&models, &reference, &frames, &opts, pairs.as_ref(), depth.as_mut())?;
     let clip = args.clip_uid.clone().or_else(|| reference.clip_uid.clone()).unwrap_or_else(|| "clip".into());
     register::write_outputs_as(&reg, &models, &args.out, &clip, args.write_format)?;
     if args.json {

@@ -19,6 +19,7 @@
 mod hazards;
 mod report;
 pub mod suite;
+pub mod suite_table;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -20,6 +20,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use serde::Serialize;
 
+pub use super::suite_table::table;
 use super::{CONVENTION, Script, clip_camera, copy_features_and_matches, hazards, p};
 use crate::engine::Engine;
 use crate::pipeline::reconstruct::{ReconstructOptions, ReconstructReport};
@@ -97,7 +98,8 @@ pub enum Recon {
 pub const RETRIEVE_K: usize = 20;
 
 impl Recon {
-    fn dir(self) -> &'static str {
+    /// The folder of this reconstruction in each clip's directory (also its name in the table).
+    pub fn dir(self) -> &'static str {
         match self {
             Recon::Method => "method",
             Recon::LoopPairs => "loop_pairs",
@@ -148,17 +150,24 @@ pub struct Config {
     /// `None`: the baseline's poses only.
     pub recon: Option<Recon>,
     pub fill_gaps: bool,
+    /// `register --depth`: sub-models with too few agreeing common frames anchored on depth.
+    pub depth_anchor: bool,
     pub frame: FrameChoice,
 }
 
 const fn row(name: &'static str, recon: Option<Recon>, fill_gaps: bool, frame: FrameChoice) -> Config {
-    Config { name, recon, fill_gaps, frame }
+    Config { name, recon, fill_gaps, depth_anchor: false, frame }
+}
+
+/// [`row`] with `register --depth`.
+const fn anchored(name: &'static str, recon: Recon, fill_gaps: bool) -> Config {
+    Config { name, recon: Some(recon), fill_gaps, depth_anchor: true, frame: FrameChoice::Last }
 }
 
 /// The rows, in the table's order: the baseline, the method, each addition alone on top of
 /// the method, combinations on the default engine, and ours. Ours maps with `egoloc`, not
 /// `long`: on these clips `long`'s keyframe windows register fewer frames (the `long` row).
-pub const CONFIGS: [Config; 12] = [
+pub const CONFIGS: [Config; 13] = [
     row("baseline poses only", None, false, FrameChoice::Last),
     row("the method (COLMAP 3.8 egoloc)", Some(Recon::Method), false, FrameChoice::Last),
     row("method + default engine", Some(Recon::DefaultEngine), false, FrameChoice::Last),
@@ -166,11 +175,12 @@ pub const CONFIGS: [Config; 12] = [
     row("method + retrieval", Some(Recon::Retrieval), false, FrameChoice::Last),
     row("method + gap filling", Some(Recon::Method), true, FrameChoice::Last),
     row("method + median track frame", Some(Recon::Method), false, FrameChoice::Median),
+    anchored("method + depth anchor", Recon::Method, false),
     row("default engine + gap filling", Some(Recon::DefaultEngine), true, FrameChoice::Last),
     row("default engine + loop pairs", Some(Recon::DefaultLoops), false, FrameChoice::Last),
     row("default engine + long + loop pairs + gap filling", Some(Recon::LongLoops), true, FrameChoice::Last),
     row("default engine + loop pairs + gap filling", Some(Recon::DefaultLoops), true, FrameChoice::Last),
-    row("ours (default engine + loop pairs + retrieval + gap filling)", Some(Recon::Ours), true, FrameChoice::Last),
+    anchored("ours (default engine + loop pairs + retrieval + gap filling + depth anchor)", Recon::Ours, true),
 ];
 
 /// The reconstructions whose gaps the study fills up to [`GAP_STUDY_MAX`] frames: the method's
@@ -314,15 +324,15 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
                 None => clip.join("baseline"),
                 Some(r) => {
                     ensure_reconstructed(&mut script, &dir, &clip, r, &mut reports).await?;
-                    let reg = dir.join(format!("registered_{}{}", r.dir(), if c.fill_gaps { "_gaps" } else { "" }));
-                    register(
-                        &mut script,
-                        &dir.join(r.dir()),
-                        &clip,
-                        &reg,
-                        if c.fill_gaps { Fill::WithPairs(opts.fill_gaps) } else { Fill::None },
-                    )
-                    .await?;
+                    let tag = |on: bool, t: &'static str| if on { t } else { "" };
+                    let reg = dir.join(format!(
+                        "registered_{}{}{}",
+                        r.dir(),
+                        tag(c.fill_gaps, "_gaps"),
+                        tag(c.depth_anchor, "_anchor")
+                    ));
+                    let fill = if c.fill_gaps { Fill::WithPairs(opts.fill_gaps) } else { Fill::None };
+                    register(&mut script, &dir.join(r.dir()), &clip, &reg, fill, c.depth_anchor).await?;
                     reg.join("poses.json")
                 }
             };
@@ -347,8 +357,8 @@ pub async fn run_suite(opts: &SuiteOptions) -> anyhow::Result<SuiteResults> {
         for (r, linear) in GAP_STUDY.into_iter().flat_map(|r| [(r, false), (r, true)]) {
             ensure_reconstructed(&mut script, &dir, &clip, r, &mut reports).await?;
             let reg = dir.join(format!("registered_{}_study{}", r.dir(), if linear { "_linear" } else { "" }));
-            register(&mut script, &dir.join(r.dir()), &clip, &reg, Fill::InterpolateOnly(GAP_STUDY_MAX, linear))
-                .await?;
+            let fill = Fill::InterpolateOnly(GAP_STUDY_MAX, linear);
+            register(&mut script, &dir.join(r.dir()), &clip, &reg, fill, false).await?;
             let poses = reg.join("poses.json");
             let table = PoseTable::read_any(&poses, None).with_context(|| format!("reading {}", poses.display()))?;
             add_gap_errors(&table, &truth, if linear { &mut linear_study } else { &mut study });
@@ -526,7 +536,6 @@ async fn reconstruct(script: &mut Script, dir: &Path, clip: &Path, r: Recon) -> 
     ReconstructReport::read(&path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
-/// `register` with the reference filter (the method's), filling gaps of up to `fill` frames.
 /// How a row's `register` fills gaps.
 #[derive(Clone, Copy)]
 enum Fill {
@@ -539,11 +548,23 @@ enum Fill {
     InterpolateOnly(usize, bool),
 }
 
-async fn register(script: &mut Script, ws: &Path, clip: &Path, out: &Path, fill: Fill) -> anyhow::Result<()> {
+/// `register` of `ws`'s sub-models on the clip's baseline (the method's reference filter), with
+/// `--depth` (the clip's depth maps) when `anchor`.
+async fn register(
+    script: &mut Script,
+    ws: &Path,
+    clip: &Path,
+    out: &Path,
+    fill: Fill,
+    anchor: bool,
+) -> anyhow::Result<()> {
     let mut args: Vec<String> = ["register", "--model"].map(String::from).to_vec();
     args.extend([p(&ws.join("sparse")), "--reference".into(), p(&clip.join("baseline"))]);
     args.extend(["--frames".into(), p(&ws.join("frames.json")), "--out".into(), p(out)]);
     args.extend(["--reference-filter".into(), "good".into()]);
+    if anchor {
+        args.extend(["--depth".into(), p(&clip.join("depth"))]);
+    }
     match fill {
         Fill::None => {}
         Fill::WithPairs(n) => {
@@ -572,107 +593,6 @@ async fn localize(
     args.extend(["--intrinsics".into(), p(&clip.join("gt/sparse/0")), "--frame".into(), frame]);
     args.extend(["--out".into(), p(out)]);
     script.run_owned("localize", &args).await
-}
-
-fn pct(v: Option<f64>) -> String {
-    v.map_or("–".into(), |x| format!("{x:.1}"))
-}
-
-/// The suite's table in Markdown: Table 1's columns, then the pose columns, then the gaps and
-/// the reasons.
-pub fn table(r: &SuiteResults) -> String {
-    let o = &r.options;
-    let mut s = format!(
-        "{} clips (seeds {:?}) of {} frames at {}×{}, {} queries; {} convention.\n\n",
-        o.seeds.len(),
-        o.seeds,
-        o.frames,
-        o.width,
-        o.height,
-        r.queries,
-        CONVENTION
-    );
-    s.push_str("| configuration | Succ | Succ* | L2 | angle | QwP | registered (clips) | sub-models | world-posed | interpolated | s per clip |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
-    for row in &r.rows {
-        let sc = &row.scores;
-        s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1}% | {} | {} |\n",
-            row.name,
-            pct(sc.succ),
-            pct(sc.succ_star),
-            sc.l2.map_or("–".into(), |x| format!("{x:.2}")),
-            sc.angle_clamped.map_or("–".into(), |x| format!("{x:.2}")),
-            pct(sc.qwp),
-            match (row.registered_fraction, row.registered_range) {
-                (Some(x), Some([lo, hi])) => format!("{:.1}% ({:.0}–{:.0})", 100.0 * x, 100.0 * lo, 100.0 * hi),
-                _ => "–".into(),
-            },
-            row.sub_models,
-            100.0 * row.world_posed_fraction,
-            row.interpolated_frames,
-            row.wall_per_clip_s.map_or("–".into(), |x| format!("{x:.0}")),
-        ));
-    }
-    let g = &r.gap_study;
-    let names: Vec<&str> = g.reconstructions.iter().map(|x| x.dir()).collect();
-    s.push_str(&format!(
-        "\nInterpolated frames against the truth by gap length, every gap of up to {} frames filled \
-         (`register --fill-gaps {}` on the reconstructions {}, pooled; the default cubic motion, and \
-         `--gap-motion linear` in the last column):\n\n",
-        g.max_gap,
-        g.max_gap,
-        names.join(" and ")
-    ));
-    s.push_str("| gap | frames | median rotation error | median centre error | linear motion: rotation, centre |\n");
-    s.push_str("|---|---|---|---|---|\n");
-    for x in &g.by_gap {
-        let l = g.linear_by_gap.iter().find(|l| l.gap == x.gap);
-        let lin = l.map_or("–".into(), |l| format!("{:.2}°, {:.3} m", l.rotation_median_deg, l.center_median_m));
-        s.push_str(&format!(
-            "| {} | {} | {:.2}° | {:.3} m | {lin} |\n",
-            x.gap, x.frames, x.rotation_median_deg, x.center_median_m
-        ));
-    }
-    s.push_str(&format!(
-        "\nLargest gap length with every median rotation error up to it within {GAP_ROTATION_LIMIT_DEG}°: {} \
-         (the rows fill gaps of up to {} frames).\n",
-        g.largest_gap_within_limit, o.fill_gaps
-    ));
-    s.push_str(&format!(
-        "\nFrames of gaps longer than {} posed from verified pairs (`register --database`), against the truth:\n\n",
-        o.fill_gaps
-    ));
-    for row in r.rows.iter().filter(|row| row.from_pairs.is_some()) {
-        let x = row.from_pairs.as_ref().unwrap();
-        s.push_str(&format!(
-            "- {}: {} frames, median rotation error {:.2}°, median centre error {:.3} m\n",
-            row.name, x.frames, x.rotation_median_deg, x.center_median_m
-        ));
-    }
-    s.push_str("\nUnanswered queries, by reason:\n\n");
-    for row in &r.rows {
-        let reasons: Vec<String> = row.unanswered.iter().map(|(k, n)| format!("{k} {n}")).collect();
-        s.push_str(&format!(
-            "- {}: {}\n",
-            row.name,
-            if reasons.is_empty() { "none".into() } else { reasons.join(", ") }
-        ));
-    }
-    let list = |m: &BTreeMap<String, usize>| {
-        let v: Vec<String> = m.iter().map(|(k, n)| format!("{k} {n}")).collect();
-        if v.is_empty() { "none".into() } else { v.join(", ") }
-    };
-    s.push_str(&format!(
-        "\nUnanswered queries, by the hazard at the frames they lack a pose for (the generator's truth; \
-         the query frames of all {} queries: {}):\n\n",
-        r.queries,
-        list(&r.query_frame_hazards)
-    ));
-    for row in &r.rows {
-        s.push_str(&format!("- {}: {}\n", row.name, list(&row.unanswered_by_hazard)));
-    }
-    s
 }
 
 #[cfg(test)]

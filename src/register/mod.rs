@@ -18,6 +18,7 @@
 //! the reference) are filled by interpolation ([`gaps`]); every frame left without a pose
 //! records why ([`crate::poses::Unposed`]).
 
+pub mod anchor;
 mod estimate;
 pub mod gaps;
 pub mod pairs;
@@ -114,6 +115,8 @@ pub enum RegisterError {
     NeedsRotations(Method, PathBuf),
     #[error("{0}: no reference poses{1}")]
     EmptyReference(PathBuf, &'static str),
+    #[error("reading the depth maps for --depth: {0}")]
+    Depth(#[from] crate::vq3d::depth::DepthError),
 }
 
 /// `world_from_model` as it appears in `registration.json`.
@@ -180,6 +183,9 @@ pub struct SubModelResult {
     /// Frames of the output that take their pose from this sub-model.
     pub frames_posed: usize,
     pub common_frames: Vec<CommonFrame>,
+    /// Set when the sub-model was placed by one common frame and its depth map ([`anchor`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub depth_anchor: Option<anchor::DepthAnchor>,
 }
 
 /// The whole registration: per sub-model results and the merged per-frame poses.
@@ -278,6 +284,7 @@ pub fn register_one(
                 rotation_error_deg: None,
             })
             .collect(),
+        depth_anchor: None,
     };
     if corr.len() < MIN_INLIERS {
         res.reason =
@@ -290,8 +297,50 @@ pub fn register_one(
         res.reason = est.failure;
         return res;
     };
+    score(&mut res, corr, s, opts);
+    if let Some(f) = est.failure {
+        res.reason = Some(f);
+    } else if res.num_inliers < MIN_INLIERS {
+        res.reason = Some(format!(
+            "only {} inlier frame(s) of {} common (within {} m and {}°); at least {MIN_INLIERS} are needed",
+            res.num_inliers,
+            corr.len(),
+            opts.max_error,
+            opts.max_rotation_error_deg
+        ));
+    } else {
+        res.registered = true;
+    }
+    res
+}
+
+/// Places a sub-model the similarity left unregistered (too few, collinear or disagreeing
+/// common frames) on one common frame and its depth map ([`anchor`]), when most common
+/// frames agree.
+fn try_anchor(
+    res: &mut SubModelResult,
+    rec: &Reconstruction,
+    corr: &[Correspondence],
+    depth: &mut crate::vq3d::depth::DepthStore,
+    opts: &RegisterOptions,
+) -> Result<(), RegisterError> {
+    if res.registered || corr.is_empty() {
+        return Ok(());
+    }
+    if let Some((s, a)) = anchor::anchor(rec, corr, depth, opts)? {
+        score(res, corr, s, opts);
+        res.registered = true;
+        res.reason = None;
+        res.depth_anchor = Some(a);
+    }
+    Ok(())
+}
+
+/// Sets `res`'s transform and its residuals over the common frames.
+fn score(res: &mut SubModelResult, corr: &[Correspondence], s: Sim3, opts: &RegisterOptions) {
     res.world_from_model = Some(s);
     res.world_from_model_json = Some(TransformJson::from(&s));
+    res.num_rotation_rejected = 0;
     let mut pos_in = Vec::new();
     let mut rot_in = Vec::new();
     let mut pos_all = Vec::new();
@@ -315,20 +364,6 @@ pub fn register_one(
     res.position_residual_m = ErrorStats::of(&pos_in);
     res.rotation_residual_deg = ErrorStats::of(&rot_in);
     res.position_residual_all_m = ErrorStats::of(&pos_all);
-    if let Some(f) = est.failure {
-        res.reason = Some(f);
-    } else if res.num_inliers < MIN_INLIERS {
-        res.reason = Some(format!(
-            "only {} inlier frame(s) of {} common (within {} m and {}°); at least {MIN_INLIERS} are needed",
-            res.num_inliers,
-            corr.len(),
-            opts.max_error,
-            opts.max_rotation_error_deg
-        ));
-    } else {
-        res.registered = true;
-    }
-    res
 }
 
 /// Registers every sub-model and merges the registered poses with the reference poses into one
@@ -339,17 +374,19 @@ pub fn register(
     frames: &FrameIndex,
     opts: &RegisterOptions,
 ) -> Result<Registration, RegisterError> {
-    register_with_pairs(models, reference, frames, opts, None)
+    register_with_pairs(models, reference, frames, opts, None, None)
 }
 
-/// [`register`], and with gap filling on, the frames of longer gaps posed from the verified
-/// image pairs of the reconstruction's database ([`pairs`]).
+/// [`register`]; with gap filling on, the frames of longer gaps posed from the verified image
+/// pairs of the reconstruction's database ([`pairs`]); with depth maps, sub-models with one or
+/// two (or collinear) common frames anchored on a frame and its depth ([`anchor`]).
 pub fn register_with_pairs(
     models: &[(String, Reconstruction)],
     reference: &Reference,
     frames: &FrameIndex,
     opts: &RegisterOptions,
     pairs: Option<&pairs::PairMatches>,
+    mut depth: Option<&mut crate::vq3d::depth::DepthStore>,
 ) -> Result<Registration, RegisterError> {
     if !(opts.max_error > 0.0 && opts.max_error.is_finite()) {
         return Err(RegisterError::BadMaxError(opts.max_error));
@@ -377,14 +414,15 @@ pub fn register_with_pairs(
         ));
     }
 
-    let mut submodels: Vec<SubModelResult> = models
-        .iter()
-        .enumerate()
-        .map(|(k, (name, rec))| {
-            let corr = correspondences(rec, reference, frames, opts.reference_filter);
-            register_one(name, k, rec, &corr, opts)
-        })
-        .collect();
+    let mut submodels = Vec::with_capacity(models.len());
+    for (k, (name, rec)) in models.iter().enumerate() {
+        let corr = correspondences(rec, reference, frames, opts.reference_filter);
+        let mut res = register_one(name, k, rec, &corr, opts);
+        if let Some(d) = depth.as_deref_mut() {
+            try_anchor(&mut res, rec, &corr, d, opts)?;
+        }
+        submodels.push(res);
+    }
 
     // Merge into one table.
     let mut max_frame = 0usize;
@@ -589,7 +627,9 @@ pub fn summary_table(reg: &Registration) -> String {
             f(m.world_from_model.map(|w| w.scale), 4),
             f(m.position_residual_m.rmse, 4),
             f(m.rotation_residual_deg.median, 2),
-            if m.registered {
+            if let (true, Some(a)) = (m.registered, &m.depth_anchor) {
+                format!("registered: anchored on {} and its depth ({} points)", a.image, a.points)
+            } else if m.registered {
                 "registered".to_string()
             } else {
                 format!("unregistered: {}", m.reason.as_deref().unwrap_or(""))

@@ -124,6 +124,18 @@ pub fn breaks2() -> PathBuf {
 pub const BREAKS2_ARGS: &[&str] =
     &["--frames", "120", "--width", "320", "--height", "240", "--seed", "2", "--breaks", "2"];
 
+/// The 100-frame `--preset hard` clip (seed 5) and its COLMAP 3.8 `egoloc` workspace: 2
+/// sub-models, the second sharing 3 frames with the baseline (tests/synth_hard.rs,
+/// tests/register_gaps.rs, tests/register_anchor.rs).
+pub fn hard100() -> (PathBuf, PathBuf) {
+    let clip = synth_clip(
+        "hard100",
+        &["--frames", "100", "--width", "320", "--height", "240", "--seed", "5", "--preset", "hard"],
+    );
+    let ws = reconstructed("hard100-egoloc", &clip.join("images"), &["--profile", "egoloc"]);
+    (clip, ws)
+}
+
 /// A COLMAP workspace made once per run by `vq3d-colmap reconstruct --images <images_dir>
 /// --workspace <cache>/<key> <extra_args…>` and shared by every test that asks for the same
 /// key. Canonical keys: `"clip60-fast"` = [`clip60`]'s images with [`CLIP60_FAST_ARGS`];
