@@ -63,7 +63,8 @@ fn a_sub_model_with_too_few_agreeing_common_frames_is_anchored_on_depth() {
         assert_eq!(a["world_from_model"], b["world_from_model"]);
     }
 
-    // The anchored sub-model's frames against the truth (the baseline's own error is ~5 cm).
+    // The anchored sub-model's frames against the truth (the anchor frame's baseline pose has
+    // 5 cm of noise per axis, synth's default).
     let truth = PoseTable::read_any(&clip.join("gt/poses.json"), None).unwrap();
     let poses = PoseTable::read_any(&anchored.join("poses.json"), None).unwrap();
     let plain_poses = PoseTable::read_any(&plain.join("poses.json"), None).unwrap();

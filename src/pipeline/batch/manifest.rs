@@ -22,6 +22,8 @@
 //! ground_truth = "gt/sparse/0"          # reconstruct --ground-truth: centre RMSE in the summary
 //! loop_pairs = 3                        # reconstruct --loop-pairs: native loop-closure pairs
 //! retrieve = 20                         # reconstruct --retrieve: frames the mapper left, registered
+//! fill_gaps = 3                         # register --fill-gaps 3 --database WS/database.db
+//! depth_anchor = true                   # register --depth <depth>: sub-models on one frame's depth
 //! # vocab_tree = "trees/vocab.bin"      # or COLMAP's own loop detection with a tree
 //! # exact_matching = true               # reconstruct --exact-matching: reproducible database
 //! # no_space_check = true               # reconstruct --no-space-check: start on a tight disk
@@ -113,6 +115,11 @@ pub struct ClipFields {
     pub reference: Option<PathBuf>,
     /// `register --method`.
     pub register_method: Option<Method>,
+    /// `register --fill-gaps N --database WS/database.db` (0 = off).
+    pub fill_gaps: Option<usize>,
+    /// `depth_anchor = true`: `register --depth` with the clip's `depth` folder.
+    #[serde(default)]
+    pub depth_anchor: Option<bool>,
     pub annotations: Option<PathBuf>,
     pub tracks: Option<PathBuf>,
     pub depth: Option<PathBuf>,
@@ -188,6 +195,10 @@ pub struct ClipSpec {
     pub timeout: Option<f64>,
     pub reference: Option<PathBuf>,
     pub register_method: Option<Method>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fill_gaps: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_anchor: Option<bool>,
     pub annotations: Option<PathBuf>,
     pub tracks: Option<PathBuf>,
     pub depth: Option<PathBuf>,
@@ -356,6 +367,9 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
     if let Some(k) = pick!(loop_pairs) {
         crate::pipeline::limits::check_loop_pairs(k).map_err(|e| format!("{who}: `loop_pairs` {e}"))?;
     }
+    if pick!(depth_anchor) == Some(true) && pick!(depth).is_none() {
+        return Err(format!("{who}: `depth_anchor = true` needs `depth`, the folder of the clip's depth maps"));
+    }
     if let Some(k) = pick!(retrieve) {
         crate::pipeline::limits::check_loop_pairs(k).map_err(|e| format!("{who}: `retrieve` {e}"))?;
     }
@@ -412,6 +426,8 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         timeout: pick!(timeout),
         reference: p(pick!(reference)),
         register_method: pick!(register_method),
+        fill_gaps: pick!(fill_gaps).filter(|&n| n > 0),
+        depth_anchor: pick!(depth_anchor).filter(|&on| on),
         annotations: p(pick!(annotations)),
         tracks: p(pick!(tracks)),
         depth: p(pick!(depth)),

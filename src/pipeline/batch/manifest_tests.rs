@@ -103,6 +103,8 @@ fn errors_name_the_clip_and_field() {
     assert!(e.contains("position 1"), "{e}");
     let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nstages=['reconstruct','register']\n").unwrap_err().to_string();
     assert!(e.contains("stage `register` needs `reference`"), "{e}");
+    let e = parse_toml("[[clip]]\nid='a'\nimages='x'\ndepth_anchor=true\n").unwrap_err().to_string();
+    assert!(e.contains("clip 0 (`a`)") && e.contains("`depth_anchor = true` needs `depth`"), "{e}");
     let e = parse_toml("[[clip]]\nid='a'\nimages='x'\nstages=['mapping']\n").unwrap_err().to_string();
     assert!(e.contains("mapping"), "{e}");
     let e = parse_toml("").unwrap_err().to_string();

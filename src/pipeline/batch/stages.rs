@@ -140,6 +140,12 @@ fn child_args(stage: Stage, ctx: &StageCtx) -> Vec<OsString> {
             if let Some(m) = c.register_method {
                 a.extend([os("--method"), cli(m)]);
             }
+            if let Some(n) = c.fill_gaps {
+                a.extend([os("--fill-gaps"), os(n.to_string()), os("--database"), os(ws.join("database.db"))]);
+            }
+            if let (Some(true), Some(d)) = (c.depth_anchor, &c.depth) {
+                a.extend([os("--depth"), os(d)]);
+            }
         }
         Stage::Localize => {
             a.push(os("localize"));
@@ -499,6 +505,25 @@ depth = "depth"
         assert!(!strings(child_args(Stage::Reconstruct, &plain)).iter().any(|x| x.starts_with("--chunk")));
         let r = PipelineRunner { bin: "vq3d-colmap".into() };
         assert_ne!(r.fingerprint(Stage::Reconstruct, &c), r.fingerprint(Stage::Reconstruct, &plain));
+    }
+
+    #[test]
+    fn gap_filling_and_the_depth_anchor_reach_register() {
+        let d = tempfile::tempdir().unwrap();
+        let base = "[[clip]]\nid = \"c\"\nimages = \"f\"\nreference = \"ref.json\"\ndepth = \"depth\"\n";
+        let with = format!("{base}fill_gaps = 3\ndepth_anchor = true\n");
+        let c = ctx(&with, d.path());
+        let a = strings(child_args(Stage::Register, &c));
+        assert_eq!(value(&a, "--fill-gaps"), Some("3"));
+        assert!(value(&a, "--database").is_some_and(|p| p.ends_with("database.db")), "{a:?}");
+        assert!(value(&a, "--depth").is_some_and(|p| p.ends_with("depth")), "{a:?}");
+        let plain = ctx(base, d.path());
+        let p = strings(child_args(Stage::Register, &plain));
+        assert!(!p.iter().any(|x| x == "--fill-gaps" || x == "--depth" || x == "--database"), "{p:?}");
+        let off = ctx(&format!("{base}fill_gaps = 0\ndepth_anchor = false\n"), d.path());
+        assert_eq!(strings(child_args(Stage::Register, &off)), p, "0 and false are off");
+        let r = PipelineRunner { bin: "vq3d-colmap".into() };
+        assert_ne!(r.fingerprint(Stage::Register, &c), r.fingerprint(Stage::Register, &plain));
     }
 
     #[test]
