@@ -200,12 +200,7 @@ fn loop_pairs_join_the_two_visits_of_a_room() {
         assert_eq!(g.inliers.len() as u64, entry["inliers"].as_u64().unwrap(), "{line}");
         assert!(g.inliers.len() >= 15, "{line}: {} inliers", g.inliers.len());
     }
-    let stages: Vec<(&str, bool)> = report["stages"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|s| (s["name"].as_str().unwrap(), s["reused"].as_bool().unwrap()))
-        .collect();
+    let stages = common::stages_reused(&report);
     assert_eq!(
         stages,
         [("feature_extractor", true), ("matcher", true), ("loop_pairs", false), ("mapper", false)],
@@ -324,11 +319,6 @@ fn loop_pairs_join_the_visits_on_pycolmap() {
     let cands = lp["candidates"].as_u64().unwrap();
     assert!(cands > 0, "no loop candidates: {lp}");
     assert_eq!(lp["verified"].as_u64(), Some(cands), "not every candidate verified: {lp}");
-    let stages: Vec<(&str, bool)> = report["stages"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|s| (s["name"].as_str().unwrap(), s["reused"].as_bool().unwrap()))
-        .collect();
+    let stages = common::stages_reused(&report);
     assert_eq!(stages, [("feature_extractor", true), ("matcher", true), ("loop_pairs", false), ("mapper", false)]);
 }

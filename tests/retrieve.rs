@@ -52,12 +52,7 @@ fn retrieval_poses_frames_of_fast_turns_and_moves_no_pose() {
     common::run_ok(args);
 
     let report: Value = serde_json::from_slice(&std::fs::read(ws.join("report.json")).unwrap()).unwrap();
-    let ran: Vec<(&str, bool)> = report["stages"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|s| (s["name"].as_str().unwrap(), s["reused"].as_bool().unwrap()))
-        .collect();
+    let ran = common::stages_reused(&report);
     assert_eq!(ran, [("feature_extractor", true), ("matcher", true), ("mapper", false)], "only the mapper reruns");
     let r = &report["retrieval"];
     let kept: Value = serde_json::from_slice(&std::fs::read(ws.join("retrieval.json")).unwrap()).unwrap();

@@ -346,3 +346,13 @@ pub fn turns140_reconstruct(py: &Path, clip: &Path, ws: &Path) -> Vec<String> {
     a.extend(["--threads", "1", "--no-progress"].map(String::from));
     a
 }
+
+/// The (stage, reused) list of a `report.json`: which stages a rerun took from the workspace.
+pub fn stages_reused(report: &serde_json::Value) -> Vec<(&str, bool)> {
+    report["stages"]
+        .as_array()
+        .expect("report.json has stages")
+        .iter()
+        .map(|s| (s["name"].as_str().unwrap(), s["reused"].as_bool().unwrap()))
+        .collect()
+}
