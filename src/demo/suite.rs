@@ -197,6 +197,8 @@ pub struct GapRow {
     pub gap: usize,
     pub frames: usize,
     pub rotation_median_deg: f64,
+    /// The mean, which a few frames inside fast turns pull up.
+    pub rotation_mean_deg: f64,
     pub center_median_m: f64,
 }
 
@@ -275,6 +277,7 @@ fn gap_rows(errors: GapErrors) -> Vec<GapRow> {
         .map(|(gap, (mut r, mut c))| GapRow {
             gap,
             frames: r.len(),
+            rotation_mean_deg: r.iter().sum::<f64>() / r.len().max(1) as f64,
             rotation_median_deg: med(&mut r),
             center_median_m: med(&mut c),
         })
@@ -600,7 +603,7 @@ mod tests {
     use super::*;
 
     fn g(gap: usize, rot: f64) -> GapRow {
-        GapRow { gap, frames: 1, rotation_median_deg: rot, center_median_m: 0.0 }
+        GapRow { gap, frames: 1, rotation_median_deg: rot, rotation_mean_deg: rot, center_median_m: 0.0 }
     }
 
     #[test]

@@ -57,14 +57,16 @@ pub fn table(r: &SuiteResults) -> String {
         g.max_gap,
         names.join(" and ")
     ));
-    s.push_str("| gap | frames | median rotation error | median centre error | linear motion: rotation, centre |\n");
+    s.push_str("| gap | frames | rotation error: median (mean) | median centre error | linear motion: rotation median (mean), centre |\n");
     s.push_str("|---|---|---|---|---|\n");
     for x in &g.by_gap {
         let l = g.linear_by_gap.iter().find(|l| l.gap == x.gap);
-        let lin = l.map_or("–".into(), |l| format!("{:.2}°, {:.3} m", l.rotation_median_deg, l.center_median_m));
+        let lin = l.map_or("–".into(), |l| {
+            format!("{:.2}° ({:.2}°), {:.3} m", l.rotation_median_deg, l.rotation_mean_deg, l.center_median_m)
+        });
         s.push_str(&format!(
-            "| {} | {} | {:.2}° | {:.3} m | {lin} |\n",
-            x.gap, x.frames, x.rotation_median_deg, x.center_median_m
+            "| {} | {} | {:.2}° ({:.2}°) | {:.3} m | {lin} |\n",
+            x.gap, x.frames, x.rotation_median_deg, x.rotation_mean_deg, x.center_median_m
         ));
     }
     s.push_str(&format!(
