@@ -43,7 +43,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Interpolate a pose for the frames of every gap of at most N unposed frames between two
-    /// posed frames of the same sub-model (or of the reference); `--fill-gaps` alone: N = 3
+    /// posed frames of the same sub-model (or of the reference); `--fill-gaps` alone: N = 4
     /// (docs/register.md). Marked `source: "interpolated"` in the outputs.
     #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = register::gaps::DEFAULT_FILL_GAPS_ARG)]
     pub fill_gaps: Option<usize>,

@@ -15,7 +15,8 @@
 //! their scales and drifts differ) nor at a scale break: when the centre's step per frame
 //! across the gap is more than [`BREAK_FACTOR`] times the median step of the posed frames just
 //! before and after it (and more than [`BREAK_FLOOR_M`] per frame), the ends do not describe one
-//! smooth motion and a straight line between them would be a guess.
+//! smooth motion and a straight line between them would be a guess; nor inside a fast head
+//! turn, when the ends turn by more than [`MAX_TURN_DEG_PER_FRAME`] per frame.
 //!
 //! The same module says why each frame left without a pose has none ([`Unposed`]), which
 //! `localize` reports for query frames.
@@ -32,13 +33,19 @@ use crate::poses::{FramePose, INTERPOLATED, PoseTable, Unposed};
 /// The gap length `--fill-gaps` uses when given without a number: the largest gap whose
 /// median rotation error stays ≤ 5° on the hard VQ3D suite's registered models, where the gaps
 /// are where COLMAP failed (`cargo bench --bench vq3d_suite`, its gap study; docs/register.md).
-pub const DEFAULT_FILL_GAPS: usize = 3;
+pub const DEFAULT_FILL_GAPS: usize = 4;
 /// [`DEFAULT_FILL_GAPS`] as the command line's `--fill-gaps` default.
-pub const DEFAULT_FILL_GAPS_ARG: &str = "3";
+pub const DEFAULT_FILL_GAPS_ARG: &str = "4";
 /// A gap's centre step per frame above this many times the neighbours' median step is a break.
 pub const BREAK_FACTOR: f64 = 3.0;
 /// Steps below this (metres per frame) are never a break (a camera that stood still).
 pub const BREAK_FLOOR_M: f64 = 0.02;
+/// A gap whose ends turn by more than this many degrees per frame (the ends' rotation apart
+/// over their distance in frames) is inside a fast head turn and not filled: how the head
+/// moved between the ends is unknown (a whip, then a hold), and interpolating it was off by
+/// 7–8° median on the hard suite's gaps of 2 and 4 frames; 10°/frame is 50°/s at 5 fps, well
+/// above a walk's turning (docs/register.md; `cargo bench --bench vq3d_suite`).
+pub const MAX_TURN_DEG_PER_FRAME: f64 = 10.0;
 /// How many frames on each side give the neighbours' median step.
 const BREAK_CONTEXT: usize = 5;
 
@@ -61,6 +68,8 @@ pub struct GapReport {
     pub gaps_too_long: usize,
     pub gaps_across_boundary: usize,
     pub gaps_at_scale_break: usize,
+    /// Gaps left unposed because their ends turn faster than [`MAX_TURN_DEG_PER_FRAME`].
+    pub gaps_in_fast_turns: usize,
     /// Interpolated frames by the length of their gap.
     pub frames_by_gap_length: BTreeMap<usize, usize>,
     /// Frames of longer gaps posed from verified image pairs (`--database`, [`super::pairs`]);
@@ -269,6 +278,11 @@ pub fn fill_gaps(poses: &mut PoseTable, runs: &[Option<RunPose>], max_gap: usize
             report.gaps_at_scale_break += 1;
             continue;
         }
+        let (pl, pr) = (runs[l].unwrap().cam_from_world, runs[r].unwrap().cam_from_world);
+        if pl.rotation.angle_to(&pr.rotation).to_degrees() > MAX_TURN_DEG_PER_FRAME * (r - l) as f64 {
+            report.gaps_in_fast_turns += 1;
+            continue;
+        }
         fills.push((l, r, a + 1..b));
     }
     for (l, r, inner) in fills {
@@ -464,7 +478,8 @@ mod tests {
 
     #[test]
     fn cubic_follows_a_head_turn_that_starts_and_stops_inside_the_gap() {
-        let amp = 90f64.to_radians();
+        // 30° over 4 frames: under MAX_TURN_DEG_PER_FRAME, so the gap is filled.
+        let amp = 30f64.to_radians();
         let truth = |f: usize| whip(f, 10, 4, amp);
         // Posed up to 10 and from 14 on: the whole whip is the gap; the neighbours stand still.
         let rows: Vec<(usize, Rigid3, &str)> = (7..=10).chain(14..=17).map(|f| (f, truth(f), "submodel:0")).collect();
@@ -477,7 +492,7 @@ mod tests {
             let (c, l) = (cubic.pose(f, true).unwrap(), linear.pose(f, true).unwrap());
             assert!(rotation_error_deg(c, &truth(f)) < 1e-6, "frame {f}: cubic is the smoothstep");
             assert!((c.center() - truth(f).center()).norm() < 1e-9, "frame {f}");
-            assert!(rotation_error_deg(l, &truth(f)) > 5.0 || f == 12, "frame {f}: linear misses the turn");
+            assert!(rotation_error_deg(l, &truth(f)) > 1.0 || f == 12, "frame {f}: linear misses the turn");
         }
         // A gap that ends mid-turn (posed 8 and 12, velocities from 7 and 13): still far closer.
         let rows: Vec<(usize, Rigid3, &str)> = [7, 8, 12, 13].map(|f| (f, truth(f), "submodel:0")).to_vec();
@@ -490,6 +505,20 @@ mod tests {
             (9..12).map(|f| rotation_error_deg(p.pose(f, true).unwrap(), &truth(f))).fold(0.0, f64::max)
         };
         assert!(worst(&cubic) < 0.5 * worst(&linear), "cubic {:.2}° vs linear {:.2}°", worst(&cubic), worst(&linear));
+    }
+
+    #[test]
+    fn a_gap_inside_a_fast_head_turn_is_not_filled() {
+        // 90° over the 4 frames between the ends: 22.5° per frame.
+        let truth = |f: usize| whip(f, 10, 4, 90f64.to_radians());
+        let rows: Vec<(usize, Rigid3, &str)> = (7..=10).chain(14..=17).map(|f| (f, truth(f), "submodel:0")).collect();
+        let mut t = table(&rows, 18);
+        let seg = runs(&t, |_| Segment::Submodel(0));
+        let r = fill_gaps(&mut t, &seg, 3, GapMotion::Cubic);
+        assert_eq!((r.gaps_filled, r.gaps_in_fast_turns), (0, 1), "{r:?}");
+        assert!((11..14).all(|f| t.get(f).is_none()));
+        mark_unposed(&mut t, &[false; 18], true);
+        assert_eq!(t.unposed.get(&12), Some(&Unposed::OutsideGaps));
     }
 
     #[test]

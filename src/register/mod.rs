@@ -645,8 +645,14 @@ pub fn summary_table(reg: &Registration) -> String {
         let _ = writeln!(
             s,
             "gaps of at most {} frames: {} filled ({} frames); left: {} longer, {} across a sub-model boundary, {} at a \
-             scale break",
-            g.max_gap, g.gaps_filled, g.frames_filled, g.gaps_too_long, g.gaps_across_boundary, g.gaps_at_scale_break
+             scale break, {} in fast turns",
+            g.max_gap,
+            g.gaps_filled,
+            g.frames_filled,
+            g.gaps_too_long,
+            g.gaps_across_boundary,
+            g.gaps_at_scale_break,
+            g.gaps_in_fast_turns
         );
         if g.from_pairs > 0 {
             let _ = writeln!(s, "{} frames of longer gaps posed from verified image pairs", g.from_pairs);
