@@ -448,20 +448,24 @@ fn resolve_clip(i: usize, c: &ClipFields, d: &ClipFields, base: &Path) -> Result
         convention: pick!(convention),
         stages: Vec::new(),
     };
-    spec.stages = match pick!(stages) {
-        Some(list) => {
-            check_stages(&list).map_err(|e| format!("{who}: {e}"))?;
-            for st in &list {
-                let missing = missing_inputs(&spec, *st);
-                if !missing.is_empty() {
-                    return Err(format!("{who}: stage `{st}` needs {}", missing.join(", ")));
-                }
-            }
-            list
-        }
-        None => Stage::ALL.into_iter().take_while(|st| missing_inputs(&spec, *st).is_empty()).collect(),
-    };
+    spec.stages = decide_stages(&spec, pick!(stages), &who)?;
     Ok(spec)
+}
+
+/// The clip's stages: the listed ones, each with its inputs, or every leading stage whose
+/// inputs the clip has.
+fn decide_stages(spec: &ClipSpec, listed: Option<Vec<Stage>>, who: &str) -> Result<Vec<Stage>, String> {
+    let Some(list) = listed else {
+        return Ok(Stage::ALL.into_iter().take_while(|st| missing_inputs(spec, *st).is_empty()).collect());
+    };
+    check_stages(&list).map_err(|e| format!("{who}: {e}"))?;
+    for st in &list {
+        let missing = missing_inputs(spec, *st);
+        if !missing.is_empty() {
+            return Err(format!("{who}: stage `{st}` needs {}", missing.join(", ")));
+        }
+    }
+    Ok(list)
 }
 
 /// Stages must start with `reconstruct` and follow the pipeline order without gaps.
